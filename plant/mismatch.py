@@ -1,0 +1,44 @@
+"""Model mismatch: the plant's true leg parameters versus the nominal ones the controller uses.
+
+Either explicit per-parameter factors, or a seeded uniform draw of every factor in ±``percent``,
+or both (the factors multiply the draw).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from model.fields import check_ranges, check_value, param
+from model.leg_params import MISMATCH_PARAMETERS, LegParams
+
+FACTOR_META = {"doc": "factor on a nominal leg parameter", "lo": 0.0, "lo_open": True, "hi": 10.0}
+
+
+@dataclass(frozen=True)
+class MismatchParams:
+    percent: float = param(0.0, doc="random mismatch: every leg parameter drawn uniformly in ±percent (%)",
+                           lo=0, hi=90)
+    seed: int = param(0, doc="seed of the random mismatch draw", lo=0)
+    factors: dict = field(default_factory=dict)   # parameter name -> factor (FACTOR_META)
+
+    def __post_init__(self):
+        check_ranges(self)
+        for name, value in self.factors.items():
+            if name not in MISMATCH_PARAMETERS:
+                raise ValueError(f"factors.{name}: unknown leg parameter; expected one of "
+                                 f"{', '.join(MISMATCH_PARAMETERS)}")
+            check_value(f"factors.{name}", value, FACTOR_META)
+
+
+def mismatch_factors(params: MismatchParams) -> dict[str, float]:
+    """The factor applied to each leg parameter (1.0 where nothing is mismatched)."""
+    rng = np.random.default_rng(params.seed)
+    draw = rng.uniform(-params.percent / 100, params.percent / 100, len(MISMATCH_PARAMETERS))
+    return {name: float((1.0 + d) * params.factors.get(name, 1.0))
+            for name, d in zip(MISMATCH_PARAMETERS, draw)}
+
+
+def true_leg_params(nominal: LegParams, params: MismatchParams) -> LegParams:
+    """The plant's true parameters: nominal × factors."""
+    return nominal.scaled(mismatch_factors(params))

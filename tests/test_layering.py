@@ -1,0 +1,43 @@
+"""Contract: pure modules do no I/O; firmware and plant share nothing but model/, bus/ and dbc/."""
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+IO_LIBRARIES = {"can", "cantools", "rerun", "socket", "subprocess", "tqdm", "time"}
+PURE_PACKAGES = ("model", "plant", "firmware")
+EDGE_MODULES = {"main.py"}   # the process entry modules do the I/O
+
+
+def imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+def modules(package):
+    return sorted((ROOT / package).rglob("*.py"))
+
+
+@pytest.mark.parametrize("package", PURE_PACKAGES)
+def test_pure_modules_import_no_io_library(package):
+    for path in modules(package):
+        if path.name in EDGE_MODULES:
+            continue
+        bad = {n for n in imports(path) if n.split(".")[0] in IO_LIBRARIES}
+        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
+
+
+@pytest.mark.parametrize("package, forbidden", [("firmware", "plant"), ("plant", "firmware"),
+                                                ("model", "plant"), ("model", "firmware"),
+                                                ("model", "tools")])
+def test_packages_do_not_import_each_other(package, forbidden):
+    for path in modules(package):
+        bad = {n for n in imports(path) if n.split(".")[0] == forbidden}
+        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"

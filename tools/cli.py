@@ -1,0 +1,39 @@
+"""``exohil``: the command line. Each subcommand is one module with ``add_subparser`` and ``run``."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from tools.errors import UserError
+from tools.scenario_file import ScenarioError
+
+SUBCOMMANDS = ("tools.cmd_simulate",)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="exohil", description=__doc__.splitlines()[0].strip("`: "))
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module_name in SUBCOMMANDS:
+        importlib.import_module(module_name).add_subparser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except (UserError, ScenarioError) as err:
+        if args.debug:
+            raise
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

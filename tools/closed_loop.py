@@ -1,0 +1,122 @@
+"""The in-process closed loop: plant, encoders and any controller stepped through the
+:class:`firmware.controller.Controller` protocol. Deterministic for a given scenario (every
+random draw is seeded from it); it is the reference the two-process runs over CAN are checked
+against.
+
+Timing per control period k (t = k·Ts): read the encoders → controller step → the drives clamp
+the torque → the plant integrates [k·Ts, (k+1)·Ts) under that torque (zero-order hold).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from firmware.registry import build_controller
+from model.leg_dynamics import inverse_dynamics, motor_from_generalized, absolute_from_joint
+from model.limits import clamp
+from model.metrics import run_metrics
+from model.reference import GaitReference, StepReference
+from plant.human import HumanTorque
+from plant.leg import LegPlant
+from plant.mismatch import true_leg_params
+from plant.sensors import Encoders
+from tools.scenario_file import Scenario
+
+
+def build_reference(scenario: Scenario):
+    if scenario.run.reference == "gait":
+        return GaitReference(scenario.gait)
+    return StepReference(scenario.step)
+
+
+def control_steps(scenario: Scenario) -> int:
+    """Number of control periods of the run."""
+    return int(round(build_reference(scenario).duration_s / scenario.run.ts_s))
+
+
+def build_plant(scenario: Scenario) -> tuple[LegPlant, Encoders]:
+    """The plant (true parameters, human, friction) at the reference's initial state, and its encoders."""
+    reference = build_reference(scenario)
+    human = HumanTorque(scenario.human, scenario.gait.period_s, reference.duration_s)
+    plant = LegPlant(true_leg_params(scenario.leg, scenario.mismatch), scenario.friction, human)
+    (qh, qk), (qdh, qdk), _ = reference.sample(0.0)
+    plant.reset(qh + math.radians(scenario.run.initial_hip_offset_deg),
+                qk + math.radians(scenario.run.initial_knee_offset_deg), qdh, qdk)
+    return plant, Encoders(scenario.sensors)
+
+
+def make_controller(scenario: Scenario, name: str | None = None):
+    name = name or scenario.controller.name
+    return build_controller(name, scenario.controller.params_for(name), scenario.leg,
+                            build_reference(scenario), scenario.run.ts_s, scenario.actuators.limits_nm)
+
+
+@dataclass
+class Trace:
+    """Per control period k: time (s), reference, true and measured joint angles (rad), commanded
+    and applied motor torques (N·m), each (N, 2) in joint order (hip, knee), and the controller's
+    diagnostics (name -> (N,) array)."""
+    t_s: np.ndarray
+    reference_rad: np.ndarray
+    true_rad: np.ndarray
+    measured_rad: np.ndarray
+    command_nm: np.ndarray
+    applied_nm: np.ndarray
+    diagnostics: dict[str, np.ndarray]
+
+    @property
+    def error_rad(self) -> np.ndarray:
+        return self.reference_rad - self.true_rad
+
+
+def run_closed_loop(scenario: Scenario, controller=None,
+                    progress: Callable[[int, int], None] | None = None) -> Trace:
+    """Run ``controller`` (default: the scenario's) on the scenario's plant; return the trace."""
+    controller = controller or make_controller(scenario)
+    reference = build_reference(scenario)
+    plant, encoders = build_plant(scenario)
+    ts, n = scenario.run.ts_s, control_steps(scenario)
+    limits = scenario.actuators.limits_nm
+    arrays = {k: np.zeros((n, 2)) for k in ("reference", "true", "measured", "command", "applied")}
+    diag: dict[str, np.ndarray] = {}
+    for k in range(n):
+        counts = encoders.counts(*plant.joint_angles_rad())
+        measured = encoders.angles_from_counts(*counts)
+        if k == 0:
+            controller.reset(measured)
+        command = controller.step(k, measured)
+        applied = (clamp(command[0], limits[0]), clamp(command[1], limits[1]))
+        arrays["reference"][k] = reference.sample(k * ts)[0]
+        arrays["true"][k] = plant.joint_angles_rad()
+        arrays["measured"][k] = measured
+        arrays["command"][k] = command
+        arrays["applied"][k] = applied
+        for key, value in controller.diagnostics().items():
+            diag.setdefault(key, np.zeros(n))[k] = value
+        plant.step(applied[0], applied[1], ts, scenario.run.substeps)
+        if progress is not None:
+            progress(k + 1, n)
+    return Trace(np.arange(n) * ts, arrays["reference"], arrays["true"], arrays["measured"],
+                 arrays["command"], arrays["applied"], diag)
+
+
+def trace_metrics(trace: Trace, scenario: Scenario) -> dict:
+    """Per-joint metrics of a trace (``model.metrics.run_metrics``)."""
+    return run_metrics(trace.error_rad, trace.applied_nm, scenario.actuators.limits_nm)
+
+
+def reference_torque_demand_nm(scenario: Scenario, samples: int = 400) -> tuple[float, float]:
+    """Peak motor torques (hip, knee) in N·m that the nominal leg needs to follow the gait reference
+    exactly, without the human (inverse dynamics over one cycle)."""
+    ref = GaitReference(scenario.gait)
+    peak = [0.0, 0.0]
+    for t in np.linspace(0.0, scenario.gait.period_s, samples, endpoint=False):
+        q, qd, qdd = ref.sample(float(t))
+        (th, ph), (thd, phd), (thdd, phdd) = (absolute_from_joint(*q), absolute_from_joint(*qd),
+                                              absolute_from_joint(*qdd))
+        motor = motor_from_generalized(*inverse_dynamics(scenario.leg, th, thd, ph, phd, thdd, phdd))
+        peak = [max(peak[i], abs(motor[i])) for i in range(2)]
+    return peak[0], peak[1]

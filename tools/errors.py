@@ -1,0 +1,5 @@
+"""The error a user's mistake raises: the CLI prints ``error: <message>`` and exits with 2."""
+
+
+class UserError(Exception):
+    """Bad input from the user (value, file, option); the message is one line."""

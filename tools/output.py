@@ -1,0 +1,43 @@
+"""Shared output helpers of the subcommands: the Table 2 layout, JSON files, progress bars."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from model.reference import JOINTS
+from tools.errors import UserError
+
+
+def write_json(path: str | Path, data: dict) -> None:
+    """Write ``data`` as indented JSON; a path that cannot be written is a one-line user error."""
+    try:
+        Path(path).write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
+    except OSError as err:
+        raise UserError(f"--json {path}: cannot write: {err.strerror}") from None
+
+
+def table2(rows: dict[str, dict]) -> str:
+    """Per-controller Me, μ, σ (deg) of hip and knee in the layout of the paper's Table 2."""
+    head = f"{'controller':<16}" + "".join(f"| {j:^26} " for j in JOINTS)
+    sub = f"{'':<16}" + "".join(f"| {'Me':>8}{'mu':>9}{'sigma':>9} " for _ in JOINTS)
+    lines = [head, sub, "-" * len(sub)]
+    for name, m in rows.items():
+        lines.append(f"{name:<16}" + "".join(
+            f"| {m[j]['Me_deg']:8.4f}{m[j]['mu_deg']:9.4f}{m[j]['sigma_deg']:9.4f} " for j in JOINTS))
+    return "\n".join(lines) + "\n(degrees; Me = max |e| eq. 23, mu = mean |e| eq. 24, sigma eq. 25)"
+
+
+def progress_bar(total: int, description: str):
+    """A tqdm progress bar on stderr (silent when stderr is not a terminal), as a callback."""
+    from tqdm import tqdm
+    bar = tqdm(total=total, desc=description, unit="cycle", file=sys.stderr, leave=False,
+               disable=not sys.stderr.isatty(), mininterval=0.2)
+
+    def update(done: int, _total: int) -> None:
+        bar.n = done
+        if done >= _total:
+            bar.close()
+        else:
+            bar.refresh() if done % 50 == 0 else None
+    return update

@@ -1,0 +1,172 @@
+"""Scenario files: one TOML loader that rejects unknown keys, wrong types and out-of-range values
+with one-line errors, and returns frozen dataclasses (``docs/scenarios.md`` documents each key).
+
+Error format: ``run.toml: [human] noise_std_nm: expected in [0, 20], got -1``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from firmware.registry import CONTROLLERS
+from model.fields import ParamError, check_ranges, describe_range, param
+from model.leg_params import MISMATCH_PARAMETERS, LegParams
+from model.reference import GaitParams, StepParams
+from plant.human import HumanTorqueParams
+from plant.leg import FrictionParams
+from plant.mismatch import FACTOR_META, MismatchParams
+from plant.sensors import ActuatorParams, SensorParams
+
+DEFAULT_SCENARIO = "default.toml"
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message is one line naming file, key and range."""
+
+
+@dataclass(frozen=True)
+class RunParams:
+    ts_s: float = param(0.01, doc="control period Ts (s); the paper uses 0.01", lo=1e-4, hi=0.1)
+    substeps: int = param(10, doc="RK4 substeps of the plant per control period (10 → 1 ms at Ts = 10 ms)",
+                          lo=1, hi=1000)
+    reference: str = param("gait", doc="reference trajectory: the normative gait or the Fig. 4 hip step",
+                           choices=("gait", "step"))
+    initial_hip_offset_deg: float = param(0.0, doc="initial hip angle minus reference (deg)", lo=-30, hi=30)
+    initial_knee_offset_deg: float = param(0.0, doc="initial knee angle minus reference (deg)", lo=-30, hi=30)
+
+    def __post_init__(self):
+        check_ranges(self)
+
+
+@dataclass(frozen=True)
+class ControllerChoice:
+    name: str = param("ct_pd", doc="controller to run", choices=tuple(CONTROLLERS))
+    params: dict = field(default_factory=dict)   # controller name -> its parameter dataclass
+
+    def __post_init__(self):
+        check_ranges(self)
+
+    def params_for(self, name: str | None = None):
+        name = name or self.name
+        return self.params.get(name) or CONTROLLERS[name][0]()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    source: str
+    run: RunParams = RunParams()
+    gait: GaitParams = GaitParams()
+    step: StepParams = StepParams()
+    controller: ControllerChoice = ControllerChoice()
+    leg: LegParams = LegParams()
+    friction: FrictionParams = FrictionParams()
+    human: HumanTorqueParams = HumanTorqueParams()
+    mismatch: MismatchParams = MismatchParams()
+    sensors: SensorParams = SensorParams()
+    actuators: ActuatorParams = ActuatorParams()
+
+    def with_section(self, **changes) -> "Scenario":
+        return dataclasses.replace(self, **changes)
+
+
+#: plain sections: TOML table name -> parameter dataclass
+SECTIONS: dict[str, type] = {
+    "run": RunParams, "gait": GaitParams, "step": StepParams, "leg": LegParams,
+    "friction": FrictionParams, "human": HumanTorqueParams, "sensors": SensorParams,
+    "actuators": ActuatorParams,
+}
+
+
+def _type_name(t: type) -> str:
+    return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}[t]
+
+
+def _check_type(where: str, value: Any, expected: type) -> Any:
+    ok = (isinstance(value, expected) and not (expected is not bool and isinstance(value, bool))) or \
+         (expected is float and isinstance(value, int) and not isinstance(value, bool))
+    if not ok:
+        raise ScenarioError(f"{where}: expected {_type_name(expected)}, got {value!r}")
+    return float(value) if expected is float else value
+
+
+def _build(cls: type, table: Any, where: str, skip: tuple[str, ...] = ()):
+    """Instance of ``cls`` from a TOML table, every key checked for name, type and range."""
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{where}: expected a table, got {table!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if "doc" in f.metadata}
+    values = {}
+    for key, value in table.items():
+        if key in skip:
+            continue
+        if key not in fields:
+            raise ScenarioError(f"{where} {key}: unknown key; expected one of {', '.join(fields)}")
+        f = fields[key]
+        values[key] = _check_type(f"{where} {key}", value, type(f.default))
+    try:
+        return cls(**values)
+    except ParamError as err:
+        meta = fields[err.key].metadata if err.key in fields else {}
+        raise ScenarioError(f"{where} {err}" if not meta else
+                            f"{where} {err.key}: expected {describe_range(meta)}, got {table[err.key]!r}") from err
+    except ValueError as err:
+        raise ScenarioError(f"{where} {err}") from err
+
+
+def parse_scenario(data: dict, source: str) -> Scenario:
+    """A :class:`Scenario` from parsed TOML ``data``; ``source`` names the file in errors."""
+    known = set(SECTIONS) | {"controller", "mismatch"}
+    for name in data:
+        if name not in known and not isinstance(data[name], dict):
+            raise ScenarioError(f"{source}: {name}: unknown top-level key; every key belongs to a "
+                                f"section, one of {', '.join(sorted(known))}")
+        if name not in known:
+            raise ScenarioError(f"{source}: [{name}]: unknown section; expected one of {', '.join(sorted(known))}")
+    parts: dict[str, Any] = {name: _build(cls, data[name], f"{source}: [{name}]")
+                             for name, cls in SECTIONS.items() if name in data}
+    if "mismatch" in data:
+        table = data["mismatch"]
+        base = _build(MismatchParams, table, f"{source}: [mismatch]", skip=("factors",))
+        factors = {}
+        ftable = table.get("factors", {}) if isinstance(table, dict) else {}
+        if not isinstance(ftable, dict):
+            raise ScenarioError(f"{source}: [mismatch] factors: expected a table, got {ftable!r}")
+        for key, value in ftable.items():
+            where = f"{source}: [mismatch.factors] {key}"
+            if key not in MISMATCH_PARAMETERS:
+                raise ScenarioError(f"{where}: unknown leg parameter; expected one of {', '.join(MISMATCH_PARAMETERS)}")
+            factors[key] = _check_type(where, value, float)
+            if not (factors[key] > FACTOR_META["lo"] and factors[key] <= FACTOR_META["hi"]):
+                raise ScenarioError(f"{where}: expected {describe_range(FACTOR_META)}, got {value!r}")
+        parts["mismatch"] = dataclasses.replace(base, factors=factors)
+    if "controller" in data:
+        table = data["controller"]
+        base = _build(ControllerChoice, table, f"{source}: [controller]", skip=tuple(CONTROLLERS))
+        params = {name: _build(CONTROLLERS[name][0], table[name], f"{source}: [controller.{name}]")
+                  for name in CONTROLLERS if isinstance(table, dict) and name in table}
+        parts["controller"] = dataclasses.replace(base, params=params)
+    return Scenario(source=source, **parts)
+
+
+def load_scenario(path: str | Path | None = None) -> Scenario:
+    """Load a scenario file (``None``: the default scenario shipped with the package)."""
+    if path is None:
+        text = resources.files("model.scenarios").joinpath(DEFAULT_SCENARIO).read_text()
+        source = DEFAULT_SCENARIO
+    else:
+        p = Path(path)
+        source = p.name
+        try:
+            text = p.read_text()
+        except FileNotFoundError:
+            raise ScenarioError(f"{path}: no such scenario file") from None
+        except OSError as err:
+            raise ScenarioError(f"{path}: cannot read: {err.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{source}: not valid TOML: {err}") from None
+    return parse_scenario(data, source)
