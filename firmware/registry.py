@@ -1,18 +1,70 @@
-"""Every controller the firmware can run: name -> (parameter dataclass, constructor).
+"""Every controller the firmware can run: name -> parameters, their defaults, and constructor.
 
-The scenario loader validates ``[controller.<name>]`` against the parameter dataclass; the
-in-process loop and the firmware process build controllers through :func:`build_controller`.
+The scenario loader validates ``[controller.<name>]`` against the parameter dataclass, starting
+from the name's defaults; the in-process loop and the firmware process build controllers
+through :func:`build_controller`. Controllers with ``needs_gains`` run on a gains file computed
+offline (``exohil gains``); the firmware never computes gains itself.
+
+The defaults of the six compared controllers come from the tuning procedure of
+``docs/paper-notes.md`` (``exohil tune``), the same procedure and constraints for every one.
 """
 from __future__ import annotations
 
-from firmware.computed_torque import ComputedTorqueParams, ComputedTorquePD
+from dataclasses import dataclass
+from typing import Callable
 
-CONTROLLERS = {
-    "ct_pd": (ComputedTorqueParams, ComputedTorquePD),
+from firmware.computed_torque import ComputedTorqueParams, ComputedTorquePD
+from firmware.mpc_params import MpcParams
+from firmware.observer_mpc import ObserverMpc
+from firmware.pid import PidController, PidParams
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    params_cls: type
+    defaults: dict
+    summary: str
+    needs_gains: bool = False
+
+    def default_params(self):
+        return self.params_cls(**self.defaults)
+
+
+PAPER_MPC = dict(discretisation="euler", observer_form="predictor", use_delta_d=False,
+                 compensate_disturbance=False, feedforward=False)
+
+CONTROLLERS: dict[str, ControllerSpec] = {
+    "ct_pd": ControllerSpec(ComputedTorqueParams, {}, "computed-torque PD on the nominal model (demo)"),
+    "pid": ControllerSpec(PidParams, dict(fuzzy=False, bandwidth_rad_s=15.0),
+                          "PID per decoupled joint"),
+    "fuzzy_pid": ControllerSpec(PidParams, dict(fuzzy=True, bandwidth_rad_s=15.0),
+                                "fuzzy self-tuning PID per decoupled joint (paper's baseline)"),
+    "mpc_fd": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="fd"),
+                             "conventional MPC, Δx from finite differences of the encoder", True),
+    "mpc_observer": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="plain"),
+                                   "conventional MPC, Δx from an observer without disturbance state", True),
+    "eso_mpc_paper": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="eso", use_delta_d=True),
+                                    "the paper's ESO-MPC: Euler model, one-sample-late ESO (eq. 11)", True),
+    "eso_mpc": ControllerSpec(MpcParams, dict(discretisation="zoh", observer="eso", observer_form="current",
+                                              use_delta_d=False, compensate_disturbance=True,
+                                              feedforward=True, prefilter_s=0.15),
+                              "improved ESO-MPC: ZOH model, current ESO, full d̂ compensation, "
+                              "gravity/Coriolis feed-forward, step prefilter", True),
 }
 
+#: the controllers of ``exohil compare``, in the order of the table
+COMPARED = ("pid", "fuzzy_pid", "mpc_fd", "mpc_observer", "eso_mpc_paper", "eso_mpc")
 
-def build_controller(name: str, params, nominal, reference, ts_s: float, limits_nm: tuple[float, float]):
-    """A ready controller ``name`` with its parameters, nominal leg model and reference."""
-    _, cls = CONTROLLERS[name]
-    return cls(params, nominal, reference, ts_s, limits_nm)
+
+def build_controller(name: str, params, nominal, reference, ts_s: float, limits_nm: tuple[float, float],
+                     gains=None):
+    """A ready controller ``name``; ``gains`` (a :class:`firmware.gains.ControllerGains`) is
+    required for the observer + MPC controllers."""
+    if name == "ct_pd":
+        return ComputedTorquePD(params, nominal, reference, ts_s, limits_nm)
+    if name in ("pid", "fuzzy_pid"):
+        return PidController(params, nominal, reference, ts_s, limits_nm, name=name)
+    if gains is None:
+        raise ValueError(f"controller {name!r} needs a gains file (exohil gains)")
+    gains.check_matches(name, ts_s, params)
+    return ObserverMpc(gains, nominal, reference, ts_s, limits_nm)

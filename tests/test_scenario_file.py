@@ -71,8 +71,8 @@ def all_documented_keys():
     sections = dict(SECTIONS)
     sections["mismatch"] = MismatchParams
     sections["controller"] = ControllerChoice
-    for name, (cls, _) in CONTROLLERS.items():
-        sections[f"controller.{name}"] = cls
+    for name, spec in CONTROLLERS.items():
+        sections[f"controller.{name}"] = spec.params_cls
     for section, cls in sections.items():
         for f in dataclasses.fields(cls):
             if "doc" in f.metadata:

@@ -14,7 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-from firmware.registry import build_controller
+from design.gains_builder import compute_gains
+from firmware.registry import CONTROLLERS, build_controller
 from model.leg_dynamics import inverse_dynamics, motor_from_generalized, absolute_from_joint
 from model.limits import clamp
 from model.metrics import run_metrics
@@ -48,10 +49,15 @@ def build_plant(scenario: Scenario) -> tuple[LegPlant, Encoders]:
     return plant, Encoders(scenario.sensors)
 
 
-def make_controller(scenario: Scenario, name: str | None = None):
+def make_controller(scenario: Scenario, name: str | None = None, gains=None):
+    """Controller ``name`` (default: the scenario's). Observer + MPC controllers run on
+    ``gains``; when none are given they are computed here, offline, as ``exohil gains`` would."""
     name = name or scenario.controller.name
-    return build_controller(name, scenario.controller.params_for(name), scenario.leg,
-                            build_reference(scenario), scenario.run.ts_s, scenario.actuators.limits_nm)
+    params = scenario.controller.params_for(name)
+    if gains is None and CONTROLLERS[name].needs_gains:
+        gains = compute_gains(name, params, scenario.run.ts_s, with_stability=False)
+    return build_controller(name, params, scenario.leg, build_reference(scenario), scenario.run.ts_s,
+                            scenario.actuators.limits_nm, gains)
 
 
 @dataclass

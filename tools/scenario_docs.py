@@ -46,11 +46,12 @@ SECTION_NOTES = {
 }
 
 
-def _table(cls) -> list[str]:
+def _table(cls, defaults: dict | None = None) -> list[str]:
     rows = ["| key | default | accepted | meaning |", "|---|---|---|---|"]
     for f in dataclasses.fields(cls):
         if "doc" in f.metadata:
-            rows.append(f"| `{f.name}` | `{f.default!r}` | {describe_range(f.metadata)} | {f.metadata['doc']} |")
+            default = (defaults or {}).get(f.name, f.default)
+            rows.append(f"| `{f.name}` | `{default!r}` | {describe_range(f.metadata)} | {f.metadata['doc']} |")
     return rows
 
 
@@ -61,9 +62,10 @@ def render() -> str:
     sections["controller"] = ControllerChoice
     for name, cls in sections.items():
         out += [f"## [{name}]", "", SECTION_NOTES.get(name, ""), "", *_table(cls), ""]
-    for name, (cls, ctor) in CONTROLLERS.items():
-        doc = (sys.modules[ctor.__module__].__doc__ or "").strip().splitlines()[0]
-        out += [f"## [controller.{name}]", "", doc, "", *_table(cls), ""]
+    for name, spec in CONTROLLERS.items():
+        gains = " Runs on a gains file computed offline (`exohil gains`)." if spec.needs_gains else ""
+        out += [f"## [controller.{name}]", "", spec.summary[0].upper() + spec.summary[1:] + "." + gains, "",
+                *_table(spec.params_cls, spec.defaults), ""]
     return "\n".join(out)
 
 

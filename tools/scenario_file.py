@@ -52,7 +52,7 @@ class ControllerChoice:
 
     def params_for(self, name: str | None = None):
         name = name or self.name
-        return self.params.get(name) or CONTROLLERS[name][0]()
+        return self.params.get(name) or CONTROLLERS[name].default_params()
 
 
 @dataclass(frozen=True)
@@ -93,8 +93,9 @@ def _check_type(where: str, value: Any, expected: type) -> Any:
     return float(value) if expected is float else value
 
 
-def _build(cls: type, table: Any, where: str, skip: tuple[str, ...] = ()):
-    """Instance of ``cls`` from a TOML table, every key checked for name, type and range."""
+def _build(cls: type, table: Any, where: str, skip: tuple[str, ...] = (), defaults: dict | None = None):
+    """Instance of ``cls`` from a TOML table, every key checked for name, type and range;
+    keys not in the table take ``defaults``, then the field defaults."""
     if not isinstance(table, dict):
         raise ScenarioError(f"{where}: expected a table, got {table!r}")
     fields = {f.name: f for f in dataclasses.fields(cls) if "doc" in f.metadata}
@@ -107,12 +108,12 @@ def _build(cls: type, table: Any, where: str, skip: tuple[str, ...] = ()):
         f = fields[key]
         values[key] = _check_type(f"{where} {key}", value, type(f.default))
     try:
-        return cls(**values)
+        return cls(**{**(defaults or {}), **values})
     except ParamError as err:
         meta = fields[err.key].metadata if err.key in fields else {}
         raise ScenarioError(f"{where} {err}" if not meta else
                             f"{where} {err.key}: expected {describe_range(meta)}, got {table[err.key]!r}") from err
-    except ValueError as err:
+    except (ValueError, TypeError) as err:
         raise ScenarioError(f"{where} {err}") from err
 
 
@@ -145,7 +146,8 @@ def parse_scenario(data: dict, source: str) -> Scenario:
     if "controller" in data:
         table = data["controller"]
         base = _build(ControllerChoice, table, f"{source}: [controller]", skip=tuple(CONTROLLERS))
-        params = {name: _build(CONTROLLERS[name][0], table[name], f"{source}: [controller.{name}]")
+        params = {name: _build(CONTROLLERS[name].params_cls, table[name], f"{source}: [controller.{name}]",
+                               defaults=CONTROLLERS[name].defaults)
                   for name in CONTROLLERS if isinstance(table, dict) and name in table}
         parts["controller"] = dataclasses.replace(base, params=params)
     return Scenario(source=source, **parts)

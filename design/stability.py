@@ -1,0 +1,98 @@
+"""Closed-loop stability of one joint: the loop as implemented versus the paper's eq. (22).
+
+*Implemented loop.* The plant of one decoupled joint is the exact ZOH discretisation of
+ÿ = β·v (β the input-gain error that an inertia mismatch causes through M⁻¹M̂; β = 1 nominal).
+The controller is the firmware's own :class:`firmware.joint_law.JointLaw` run with the reference
+at zero and saturation inactive: it is linear, so its closed-loop matrix is obtained exactly by
+stepping it from unit states. The state holds the plant [y, ẏ] and every memory of the law:
+observer [z1, z2, z3], previous estimates [x1, x2, d̂] for the increments, y(k−1) and v(k−1).
+
+*Paper, eq. (22).* A_l = [[Ã − B̃K(H_x + H_I C), 0], [L̃C − B̃_eK(H_x + H_I C), Ã_e − L̃C_e]]
+(written K_mpc·B̃ in the paper; only B̃·K_mpc has matching dimensions). It assumes the MPC acts on
+the *true* Δx, treats y(k−1) as an input and the design model as the plant, so it separates into
+controller and observer poles; it cannot see the one-sample delay of the predictor ESO acting
+through the loop, nor the Euler model's error, nor β.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from design.discretize import extended_model, joint_model
+from design.mpc_gain import prediction_matrices
+from firmware.gains import ControllerGains, JointGains
+from firmware.joint_law import JointLaw
+
+STATE = ("y", "y_rate", "z1", "z2", "z3", "x1_prev", "x2_prev", "d_prev", "y_prev", "u_prev")
+#: β range of ±20 % inertia error: M⁻¹M̂ between 1/1.2 and 1/0.8
+BETA_RANGE = (1 / 1.2, 1 / 0.8)
+
+
+def _law(gains: ControllerGains, joint: JointGains) -> JointLaw:
+    p = gains.params
+    return JointLaw(joint, gains.ts_s, p.observer, p.observer_form, p.use_delta_d, p.compensate_disturbance)
+
+
+def active_states(gains: ControllerGains) -> list[int]:
+    """Indices of STATE that are modes of the loop: finite differences use no observer, and the
+    plain observer's disturbance state is never excited (it stays 0 from reset)."""
+    unused = {"fd": {"z1", "z2", "z3"}, "plain": {"z3"}}.get(gains.params.observer, set())
+    return [i for i, name in enumerate(STATE) if name not in unused]
+
+
+def implemented_matrix(gains: ControllerGains, joint: JointGains, beta: float = 1.0) -> np.ndarray:
+    """Closed-loop matrix of plant + :class:`JointLaw` over :func:`active_states`, built by
+    probing the law."""
+    a_p, b_p, _, _ = joint_model(gains.ts_s, "zoh", b0=beta)
+    law = _law(gains, joint)
+    zeros = [0.0] * gains.params.horizon_np
+    active = active_states(gains)
+    cols = []
+    for i in active:
+        x = np.zeros(len(STATE))
+        x[i] = 1.0
+        law.reset(0.0)
+        law.z1, law.z2, law.z3, law.x1_prev, law.x2_prev, law.d_prev, law.y_prev, law.u_prev = x[2:]
+        y = x[0]
+        v = law.command(y, zeros)
+        law.applied(v, y)
+        plant = a_p @ x[:2] + b_p[:, 0] * v
+        new = [plant[0], plant[1], law.z1, law.z2, law.z3, law.x1_prev, law.x2_prev, law.d_prev,
+               law.y_prev, law.u_prev]
+        cols.append([new[j] for j in active])
+    return np.array(cols).T
+
+
+def spectral_radius(m: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(m))))
+
+
+def paper_matrix(gains: ControllerGains, joint: JointGains) -> np.ndarray:
+    """A_l of eq. (22) (5×5) from the design model, K_mpc and the observer gain."""
+    p = gains.params
+    a, b, e, c = joint_model(gains.ts_s, p.discretisation)
+    h = prediction_matrices(a, b, e, c, p.horizon_np, p.horizon_nc)
+    a_e, b_e, c_e = extended_model(gains.ts_s, p.discretisation)
+    k = np.array(joint.k_ref).reshape(1, -1)
+    l = np.array(joint.obs_gain).reshape(3, 1)
+    fb = k @ (h.hx + h.hi @ c)                                   # K_mpc (H_x + H_I C), eq. (19)
+    n = {"fd": 0, "plain": 2}.get(p.observer, 3)                 # observer states in use
+    a_e, b_e, c_e, l = a_e[:n, :n], b_e[:n], c_e[:, :n], l[:n]
+    top = np.hstack([a - b @ fb, np.zeros((2, n))])              # eq. (20)
+    bottom = np.hstack([l @ c - b_e @ fb, a_e - l @ c_e])        # eq. (21)
+    return np.vstack([top, bottom])                              # eq. (22)
+
+
+def stability_report(gains: ControllerGains, betas: int = 11) -> dict:
+    """ρ of the implemented loop at β = 1 and over ``BETA_RANGE``, and ρ of eq. (22), per joint."""
+    out = {}
+    grid = np.linspace(*BETA_RANGE, betas)
+    for name, joint in (("hip", gains.hip), ("knee", gains.knee)):
+        rho = [spectral_radius(implemented_matrix(gains, joint, b)) for b in grid]
+        out[name] = {
+            "rho_implemented": spectral_radius(implemented_matrix(gains, joint, 1.0)),
+            "rho_implemented_worst": float(max(rho)),
+            "beta_worst": float(grid[int(np.argmax(rho))]),
+            "rho_eq22": spectral_radius(paper_matrix(gains, joint)),
+        }
+    out["beta_range"] = [float(BETA_RANGE[0]), float(BETA_RANGE[1])]
+    return out

@@ -1,0 +1,86 @@
+"""The gains file: everything the firmware needs to run an observer + MPC controller, computed
+offline by ``exohil gains`` (``design/``). The firmware only loads it; it never computes gains.
+
+The file is JSON and records what it was made from (controller, Ts, every parameter); the
+loader refuses a file made for another Ts or other parameters, in one line.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from firmware.mpc_params import MpcParams
+
+FORMAT = "exohil-gains/1"
+
+
+class GainsError(ValueError):
+    """A gains file that cannot be used (one line)."""
+
+
+@dataclass(frozen=True)
+class JointGains:
+    """One joint's precomputed matrices (row-major lists of floats).
+
+    phi (3×3) and gamma (3) are the observer's Ã_e, B̃_e (eq. (11)); obs_gain (3) its L̃ or L_c;
+    k_ref (Np) is K_mpc of eq. (18); k_x (2) = K_mpc·H_x, k_y = K_mpc·H_I, k_d = K_mpc·H_d.
+    """
+    phi: tuple
+    gamma: tuple
+    obs_gain: tuple
+    k_ref: tuple
+    k_x: tuple
+    k_y: float
+    k_d: float
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    controller: str
+    ts_s: float
+    params: MpcParams
+    hip: JointGains
+    knee: JointGains
+    stability: dict
+
+    def to_json(self) -> str:
+        doc = {"format": FORMAT, "controller": self.controller, "ts_s": self.ts_s,
+               "params": dataclasses.asdict(self.params),
+               "hip": dataclasses.asdict(self.hip), "knee": dataclasses.asdict(self.knee),
+               "stability": self.stability}
+        return json.dumps(doc, indent=2) + "\n"
+
+    @classmethod
+    def from_json(cls, text: str, source: str = "gains") -> "ControllerGains":
+        try:
+            doc = json.loads(text)
+            if doc.get("format") != FORMAT:
+                raise GainsError(f"{source}: format: expected {FORMAT!r}, got {doc.get('format')!r}")
+            joints = {j: JointGains(**{k: tuple(v) if isinstance(v, list) else v for k, v in doc[j].items()})
+                      for j in ("hip", "knee")}
+            return cls(doc["controller"], float(doc["ts_s"]), MpcParams(**doc["params"]),
+                       joints["hip"], joints["knee"], doc.get("stability", {}))
+        except GainsError:
+            raise
+        except (KeyError, TypeError, ValueError) as err:
+            raise GainsError(f"{source}: not a valid gains file ({err})") from None
+
+    def check_matches(self, controller: str, ts_s: float, params: MpcParams, source: str = "gains") -> None:
+        """Refuse gains made for another controller, Ts or parameters."""
+        if self.controller != controller:
+            raise GainsError(f"{source}: made for controller {self.controller!r}, the scenario runs {controller!r}")
+        if abs(self.ts_s - ts_s) > 1e-12:
+            raise GainsError(f"{source}: made for Ts = {self.ts_s} s, the scenario has Ts = {ts_s} s")
+        if self.params != params:
+            diff = [f.name for f in dataclasses.fields(params) if getattr(params, f.name) != getattr(self.params, f.name)]
+            raise GainsError(f"{source}: made with other [controller.{controller}] parameters: {', '.join(diff)}")
+
+
+def load_gains(path: str | Path) -> ControllerGains:
+    try:
+        text = Path(path).read_text()
+    except OSError as err:
+        raise GainsError(f"{path}: cannot read gains file: {err.strerror}") from None
+    return ControllerGains.from_json(text, str(path))

@@ -1,0 +1,43 @@
+"""The reference as firmware holds it: a table of the paper's absolute angles (θ_ref, φ_ref) in
+rad for every control period of the run plus the prediction horizon, computed once at start-up
+(a gait plan in flash), optionally with its steps shaped.
+
+Step shaping ("prefilter"): an increment faster than ``JUMP_RATE_RAD_S`` is a step; it is
+replaced by a minimum-jerk transition s(x) = 10x³ − 15x⁴ + 6x⁵ over ``prefilter_s`` starting at
+the step, so the closed-form MPC is not asked for an instantaneous 32° move. Smooth references
+(the gait) are left untouched.
+"""
+from __future__ import annotations
+
+from model.leg_dynamics import absolute_from_joint
+
+JUMP_RATE_RAD_S = 20.0   # faster than any gait the scenario accepts (period >= 0.5 s)
+
+
+def shape_steps(values: list[float], ts_s: float, duration_s: float) -> list[float]:
+    """``values`` with every step replaced by a minimum-jerk transition of ``duration_s``."""
+    m = int(round(duration_s / ts_s))
+    out = list(values)
+    if m < 1:
+        return out
+    for k in range(1, len(values)):
+        jump = values[k] - values[k - 1]
+        if abs(jump) > JUMP_RATE_RAD_S * ts_s:
+            for i in range(min(m, len(values) - k)):
+                x = i / m
+                out[k + i] -= jump * (1.0 - (10 * x ** 3 - 15 * x ** 4 + 6 * x ** 5))
+    return out
+
+
+def reference_table(reference, ts_s: float, horizon: int, prefilter_s: float = 0.0):
+    """(θ_ref list, φ_ref list) for k = 0 … N + horizon, N the run's control periods."""
+    n = int(round(reference.duration_s / ts_s)) + horizon + 1
+    theta, phi = [], []
+    for k in range(n):
+        q, _, _ = reference.sample(k * ts_s)
+        t, p = absolute_from_joint(*q)
+        theta.append(t)
+        phi.append(p)
+    if prefilter_s > 0:
+        theta, phi = shape_steps(theta, ts_s, prefilter_s), shape_steps(phi, ts_s, prefilter_s)
+    return theta, phi
