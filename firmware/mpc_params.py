@@ -36,6 +36,8 @@ class MpcParams:
                                                     "virtual control (beyond the paper)")
     feedforward: bool = param(False, doc="add gravity and Coriolis torques of the nominal model (beyond the "
                                          "paper)")
+    reference_feedforward: bool = param(False, doc="feed the reference acceleration forward and let the MPC "
+                                                   "regulate the error to the reference (beyond the paper)")
     prefilter_s: float = param(0.0, doc="duration of the minimum-jerk shaping of reference steps (s), 0 = off",
                                lo=0, hi=5)
     torque_rate_limit_nm: float = param(0.0, doc="largest motor-torque change per control period (N·m), "

@@ -12,7 +12,7 @@ from __future__ import annotations
 from firmware.decoupling import generalized_from_virtual, virtual_from_generalized
 from firmware.gains import ControllerGains
 from firmware.joint_law import JointLaw
-from firmware.reference_table import reference_table
+from firmware.reference_table import midpoint_accelerations, rates, reference_table
 from firmware.saturation import clamp, clamp_rate
 from model.leg_dynamics import (absolute_from_joint, bias_torques, generalized_from_motor,
                                 motor_from_generalized)
@@ -29,19 +29,28 @@ class ObserverMpc:
         self.laws = tuple(JointLaw(g, ts_s, p.observer, p.observer_form, p.use_delta_d,
                                    p.compensate_disturbance) for g in (gains.hip, gains.knee))
         self.theta_ref, self.phi_ref = reference_table(reference, ts_s, p.horizon_np, p.prefilter_s)
+        self.ref_ff = p.reference_feedforward
+        if self.ref_ff:
+            self.theta_rate, self.phi_rate = rates(self.theta_ref, ts_s), rates(self.phi_ref, ts_s)
+            self.theta_acc = midpoint_accelerations(self.theta_ref, ts_s)
+            self.phi_acc = midpoint_accelerations(self.phi_ref, ts_s)
         self._diag = {}
 
     def reset(self, measured_joint_rad):
         theta, phi = absolute_from_joint(*measured_joint_rad)
-        self.laws[0].reset(theta)
-        self.laws[1].reset(phi)
+        self.laws[0].reset(theta, self.theta_ref[0] if self.ref_ff else 0.0)
+        self.laws[1].reset(phi, self.phi_ref[0] if self.ref_ff else 0.0)
         self.last = (0.0, 0.0)
 
     def step(self, k, measured_joint_rad):
         theta, phi = absolute_from_joint(*measured_joint_rad)
-        lo, hi = k + 1, k + 1 + self.np_                              # X_r(k+1), eq. (16)
-        v1 = self.laws[0].command(theta, self.theta_ref[lo:hi])
-        v2 = self.laws[1].command(phi, self.phi_ref[lo:hi])
+        if self.ref_ff:
+            v1 = self.laws[0].command_tracking_error(theta, self.theta_ref[k], self.theta_rate[k], self.theta_acc[k])
+            v2 = self.laws[1].command_tracking_error(phi, self.phi_ref[k], self.phi_rate[k], self.phi_acc[k])
+        else:
+            lo, hi = k + 1, k + 1 + self.np_                          # X_r(k+1), eq. (16)
+            v1 = self.laws[0].command(theta, self.theta_ref[lo:hi])
+            v2 = self.laws[1].command(phi, self.phi_ref[lo:hi])
         tau1, tau2 = generalized_from_virtual(self.nominal, theta, phi, v1, v2)
         ff1 = ff2 = 0.0
         if self.ff:

@@ -29,6 +29,28 @@ def shape_steps(values: list[float], ts_s: float, duration_s: float) -> list[flo
     return out
 
 
+def midpoint_accelerations(values: list[float], ts_s: float) -> list[float]:
+    """Acceleration (rad/s²) over each period [k, k+1] of a table: the mean of the second
+    differences at k and k+1, (r[k+2] − r[k+1] − r[k] + r[k−1]) / (2 Ts²); ends held."""
+    n = len(values)
+    out = [0.0] * n
+    for k in range(1, n - 2):
+        out[k] = (values[k + 2] - values[k + 1] - values[k] + values[k - 1]) / (2 * ts_s * ts_s)
+    if n > 3:
+        out[0], out[n - 2], out[n - 1] = out[1], out[n - 3], out[n - 3]
+    return out
+
+
+def rates(values: list[float], ts_s: float) -> list[float]:
+    """Central-difference rate (rad/s) of a table; ends one-sided."""
+    n = len(values)
+    if n < 2:
+        return [0.0] * n
+    out = [(values[min(k + 1, n - 1)] - values[max(k - 1, 0)]) / (ts_s * (min(k + 1, n - 1) - max(k - 1, 0)))
+           for k in range(n)]
+    return out
+
+
 def reference_table(reference, ts_s: float, horizon: int, prefilter_s: float = 0.0):
     """(θ_ref list, φ_ref list) for k = 0 … N + horizon, N the run's control periods."""
     n = int(round(reference.duration_s / ts_s)) + horizon + 1

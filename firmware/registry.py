@@ -33,21 +33,33 @@ class ControllerSpec:
 PAPER_MPC = dict(discretisation="euler", observer_form="predictor", use_delta_d=False,
                  compensate_disturbance=False, feedforward=False)
 
+# Tuned values: `exohil tune` on the default scenario, 2026-12-12 (docs/paper-notes.md, "Tuning").
+# mpc_fd met no constraint set (it chatters under 0.01° of encoder noise); its value is the
+# procedure's documented fallback.
+TUNED = {
+    "pid": dict(bandwidth_rad_s=12.6),
+    "fuzzy_pid": dict(bandwidth_rad_s=12.6),
+    "mpc_fd": dict(q_hip=1e-3, q_knee=1e-3),
+    "mpc_observer": dict(q_hip=1.78e-3, q_knee=1.78e-3, omega_o_rad_s=42.2),
+    "eso_mpc_paper": dict(q_hip=1.78e-3, q_knee=1.78e-3, omega_o_rad_s=23.7),
+    "eso_mpc": dict(q_hip=1.78e-3, q_knee=1.78e-3, omega_o_rad_s=31.6),
+}
+
 CONTROLLERS: dict[str, ControllerSpec] = {
     "ct_pd": ControllerSpec(ComputedTorqueParams, {}, "computed-torque PD on the nominal model (demo)"),
-    "pid": ControllerSpec(PidParams, dict(fuzzy=False, bandwidth_rad_s=15.0),
-                          "PID per decoupled joint"),
-    "fuzzy_pid": ControllerSpec(PidParams, dict(fuzzy=True, bandwidth_rad_s=15.0),
+    "pid": ControllerSpec(PidParams, dict(fuzzy=False, **TUNED["pid"]), "PID per decoupled joint"),
+    "fuzzy_pid": ControllerSpec(PidParams, dict(fuzzy=True, **TUNED["fuzzy_pid"]),
                                 "fuzzy self-tuning PID per decoupled joint (paper's baseline)"),
-    "mpc_fd": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="fd"),
+    "mpc_fd": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="fd", **TUNED["mpc_fd"]),
                              "conventional MPC, Δx from finite differences of the encoder", True),
-    "mpc_observer": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="plain"),
+    "mpc_observer": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="plain", **TUNED["mpc_observer"]),
                                    "conventional MPC, Δx from an observer without disturbance state", True),
-    "eso_mpc_paper": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="eso", use_delta_d=True),
+    "eso_mpc_paper": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="eso", use_delta_d=True,
+                                                    **TUNED["eso_mpc_paper"]),
                                     "the paper's ESO-MPC: Euler model, one-sample-late ESO (eq. 11)", True),
     "eso_mpc": ControllerSpec(MpcParams, dict(discretisation="zoh", observer="eso", observer_form="current",
                                               use_delta_d=False, compensate_disturbance=True,
-                                              feedforward=True, prefilter_s=0.15),
+                                              feedforward=True, prefilter_s=0.15, **TUNED["eso_mpc"]),
                               "improved ESO-MPC: ZOH model, current ESO, full d̂ compensation, "
                               "gravity/Coriolis feed-forward, step prefilter", True),
 }

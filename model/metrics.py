@@ -32,7 +32,7 @@ def torque_metrics(torque_nm: np.ndarray, limit_nm: float, at_limit_tol_nm: floa
     """Effort measures of one joint's applied motor torque.
 
     ``at_limit_pct``: percentage of control cycles with |u| within ``at_limit_tol_nm`` of the limit.
-    ``total_variation_nm``: Σ|u(k) − u(k−1)| (N·m), a chattering measure.
+    ``total_variation_nm``: Σ|u(k) − u(k−1)| (N·m).
     """
     u = np.asarray(torque_nm, dtype=float)
     return {
@@ -42,8 +42,35 @@ def torque_metrics(torque_nm: np.ndarray, limit_nm: float, at_limit_tol_nm: floa
     }
 
 
+CHATTER_CUTOFF_HZ = 15.0     # above the gait harmonics that carry torque and the human's band
+CHATTER_FRACTION = 0.05      # a torque with more of its variation above the cut-off chatters
+DIVERGED_ERROR_DEG = 20.0    # a run whose tracking error exceeds this has lost the reference
+
+
+def high_frequency_fraction(torque_nm: np.ndarray, ts_s: float, cutoff_hz: float = CHATTER_CUTOFF_HZ) -> float:
+    """Fraction of a torque's variance (mean removed) at frequencies >= ``cutoff_hz``."""
+    u = np.asarray(torque_nm, dtype=float)
+    spectrum = np.abs(np.fft.rfft(u - u.mean())) ** 2
+    total = spectrum[1:].sum()
+    if total <= 0:
+        return 0.0
+    f = np.fft.rfftfreq(u.size, ts_s)
+    return float(spectrum[f >= cutoff_hz].sum() / total)
+
+
+def classify_run(metrics: dict[str, dict[str, float]]) -> str:
+    """``"unstable"`` (error beyond DIVERGED_ERROR_DEG, not finite, or > 20 % of cycles at a torque
+    limit), ``"chattering"`` (a joint's hf_fraction above CHATTER_FRACTION) or ``"ok"``."""
+    for m in metrics.values():
+        if not np.isfinite(m["Me_deg"]) or m["Me_deg"] > DIVERGED_ERROR_DEG or m["at_limit_pct"] > 20.0:
+            return "unstable"
+    if any(m["hf_fraction"] > CHATTER_FRACTION for m in metrics.values()):
+        return "chattering"
+    return "ok"
+
+
 def run_metrics(error_rad: np.ndarray, torque_nm: np.ndarray, limits_nm: tuple[float, float],
-                skip_samples: int = 0) -> dict[str, dict[str, float]]:
+                skip_samples: int = 0, ts_s: float = 0.01) -> dict[str, dict[str, float]]:
     """Per-joint metrics: ``{"hip": {...}, "knee": {...}}``.
 
     ``error_rad`` and ``torque_nm`` are (N, 2) arrays in joint order ``JOINTS``; the first
@@ -52,5 +79,6 @@ def run_metrics(error_rad: np.ndarray, torque_nm: np.ndarray, limits_nm: tuple[f
     out = {}
     for j, name in enumerate(JOINTS):
         out[name] = {**tracking_metrics_deg(error_rad[skip_samples:, j]),
-                     **torque_metrics(torque_nm[:, j], limits_nm[j])}
+                     **torque_metrics(torque_nm[:, j], limits_nm[j]),
+                     "hf_fraction": high_frequency_fraction(torque_nm[:, j], ts_s)}
     return out

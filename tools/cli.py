@@ -8,7 +8,7 @@ import sys
 from tools.errors import UserError
 from tools.scenario_file import ScenarioError
 
-SUBCOMMANDS = ("tools.cmd_simulate",)
+SUBCOMMANDS = ("tools.cmd_simulate", "tools.cmd_tune")
 
 
 def build_parser() -> argparse.ArgumentParser:

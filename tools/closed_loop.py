@@ -103,6 +103,9 @@ def run_closed_loop(scenario: Scenario, controller=None,
         for key, value in controller.diagnostics().items():
             diag.setdefault(key, np.zeros(n))[k] = value
         plant.step(applied[0], applied[1], ts, scenario.run.substeps)
+        if not all(math.isfinite(v) for v in plant.state):
+            break          # diverged: the rest of the trace keeps the last finite values
+
         if progress is not None:
             progress(k + 1, n)
     return Trace(np.arange(n) * ts, arrays["reference"], arrays["true"], arrays["measured"],
@@ -111,7 +114,7 @@ def run_closed_loop(scenario: Scenario, controller=None,
 
 def trace_metrics(trace: Trace, scenario: Scenario) -> dict:
     """Per-joint metrics of a trace (``model.metrics.run_metrics``)."""
-    return run_metrics(trace.error_rad, trace.applied_nm, scenario.actuators.limits_nm)
+    return run_metrics(trace.error_rad, trace.applied_nm, scenario.actuators.limits_nm, ts_s=scenario.run.ts_s)
 
 
 def reference_torque_demand_nm(scenario: Scenario, samples: int = 400) -> tuple[float, float]:

@@ -1,0 +1,38 @@
+"""``exohil tune``: the tuning procedure of docs/paper-notes.md for one or all compared controllers."""
+from __future__ import annotations
+
+from firmware.registry import COMPARED
+from tools.errors import UserError
+from tools.output import progress_bar, write_json
+from tools.scenario_file import load_scenario
+from tools.tuning import candidates, tune
+
+
+def add_subparser(sub) -> None:
+    p = sub.add_parser("tune", help="tune the compared controllers by the one documented procedure")
+    p.add_argument("--scenario", metavar="FILE", help="base scenario (default: the packaged default.toml)")
+    p.add_argument("--controller", action="append", metavar="NAME",
+                   help=f"controller to tune (repeatable; default: all of {', '.join(COMPARED)})")
+    p.add_argument("--json", metavar="OUT", help="write every candidate's cost and verdict as JSON")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    names = args.controller or list(COMPARED)
+    for name in names:
+        if name not in COMPARED:
+            raise UserError(f"--controller {name}: expected one of {', '.join(COMPARED)}")
+    base = load_scenario(args.scenario)
+    report = {}
+    for name in names:
+        result = tune(name, base, progress_bar(len(candidates(name)), f"tune {name}"))
+        report[name] = result
+        rejected = sum(not c["admissible"] for c in result["candidates"])
+        best = result["best"]
+        note = "" if result["best_admissible"] else " (NOT admissible: chatters; no candidate met the constraints)"
+        print(f"{name:<14} best {best} mean(mu_hip + mu_knee) = "
+              f"{result['best_cost_deg']:.4f} deg; {rejected}/{len(result['candidates'])} rejected{note}"
+              if best else f"{name:<14} no usable candidate ({len(result['candidates'])} rejected)")
+    if args.json:
+        write_json(args.json, report)
+    return 0
