@@ -27,17 +27,21 @@ def observer_matrices(p: MpcParams, ts_s: float):
     return a_e, b_e, gain
 
 
-def compute_gains(controller: str, p: MpcParams, ts_s: float, with_stability: bool = True) -> ControllerGains:
+def compute_gains(controller: str, p: MpcParams, ts_s: float, with_stability: bool = True,
+                  beta_ranges: dict | None = None) -> ControllerGains:
+    """Gains of ``controller``; with a stability report over ``beta_ranges`` (name -> (lo, hi);
+    default: ±20 % inertia)."""
     a, b, e, c = joint_model(ts_s, p.discretisation)
     h = prediction_matrices(a, b, e, c, p.horizon_np, p.horizon_nc)
     a_e, b_e, gain = observer_matrices(p, ts_s)
     joints = []
     for r, q in ((p.r_hip, p.q_hip), (p.r_knee, p.q_knee)):
         k = mpc_gain(h, r, q)
+        k_x, k_y, k_d = k @ h.hx, float(k @ h.hi[:, 0]), float(k @ h.hd[:, 0])
         joints.append(JointGains(phi=_flat(a_e), gamma=_flat(b_e), obs_gain=_flat(gain), k_ref=_flat(k),
-                                 k_x=_flat(k @ h.hx), k_y=float(k @ h.hi[:, 0]), k_d=float(k @ h.hd[:, 0])))
+                                 k_x=_flat(k_x), k_y=float(k_y), k_d=float(k_d)))
     gains = ControllerGains(controller, ts_s, p, joints[0], joints[1], {})
     if with_stability:
         from design.stability import stability_report
-        gains = ControllerGains(controller, ts_s, p, joints[0], joints[1], stability_report(gains))
+        gains = ControllerGains(controller, ts_s, p, joints[0], joints[1], stability_report(gains, beta_ranges))
     return gains

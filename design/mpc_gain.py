@@ -49,3 +49,4 @@ def mpc_gain(h: PredictionMatrices, r_weight: float, q_weight: float) -> np.ndar
     qtq = (q_weight ** 2) * np.eye(nc)
     full = np.linalg.solve(h.hu.T @ rtr @ h.hu + qtq, h.hu.T @ rtr)   # eq. (17)
     return full[0]                                                    # eq. (18)
+

@@ -15,16 +15,38 @@ through the loop, nor the Euler model's error, nor β.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from design.discretize import extended_model, joint_model
 from design.mpc_gain import prediction_matrices
 from firmware.gains import ControllerGains, JointGains
 from firmware.joint_law import JointLaw
+from model.leg_dynamics import mass_matrix
 
 STATE = ("y", "y_rate", "z1", "z2", "z3", "x1_prev", "x2_prev", "d_prev", "y_prev", "u_prev")
-#: β range of ±20 % inertia error: M⁻¹M̂ between 1/1.2 and 1/0.8
-BETA_RANGE = (1 / 1.2, 1 / 0.8)
+#: β range of a ±20 % error of the whole inertia: M⁻¹M̂ between 1/1.2 and 1/0.8
+INERTIA_20PCT = (1 / 1.2, 1 / 0.8)
+
+
+def input_gain_range(nominal, true_legs, postures) -> tuple[float, float]:
+    """Smallest and largest eigenvalue of M(q)⁻¹·M̂(q) over plants ``true_legs`` and postures
+    ``postures`` ((θ, φ) pairs in rad).
+
+    Both joints run identical gains, so the linearised two-joint loop decomposes along the
+    eigenvectors of B = M⁻¹M̂, each mode a single joint with input gain β = an eigenvalue of B:
+    the per-joint analysis is exact over this range. Used with ±20 % draws of every leg
+    parameter, where the coupling term m2·l1·l_c2 makes the range far wider than ±20 %.
+    """
+    lo, hi = math.inf, -math.inf
+    for leg in true_legs:
+        for theta, phi in postures:
+            m = np.array(mass_matrix(leg, theta, phi))[[0, 1, 1, 2]].reshape(2, 2)
+            m_hat = np.array(mass_matrix(nominal, theta, phi))[[0, 1, 1, 2]].reshape(2, 2)
+            ev = np.linalg.eigvals(np.linalg.solve(m, m_hat)).real
+            lo, hi = min(lo, ev.min()), max(hi, ev.max())
+    return float(lo), float(hi)
 
 
 def _law(gains: ControllerGains, joint: JointGains) -> JointLaw:
@@ -82,17 +104,24 @@ def paper_matrix(gains: ControllerGains, joint: JointGains) -> np.ndarray:
     return np.vstack([top, bottom])                              # eq. (22)
 
 
-def stability_report(gains: ControllerGains, betas: int = 11) -> dict:
-    """ρ of the implemented loop at β = 1 and over ``BETA_RANGE``, and ρ of eq. (22), per joint."""
-    out = {}
-    grid = np.linspace(*BETA_RANGE, betas)
+def stability_report(gains: ControllerGains, beta_ranges: dict[str, tuple[float, float]] | None = None,
+                     betas: int = 15) -> dict:
+    """Per joint: ρ of the implemented loop at β = 1, its worst value over each named β range
+    (geometric grid of ``betas`` points), and ρ of eq. (22)."""
+    beta_ranges = beta_ranges or {"inertia_20pct": INERTIA_20PCT}
+    out = {"beta_ranges": {k: [float(v[0]), float(v[1])] for k, v in beta_ranges.items()}}
     for name, joint in (("hip", gains.hip), ("knee", gains.knee)):
-        rho = [spectral_radius(implemented_matrix(gains, joint, b)) for b in grid]
-        out[name] = {
-            "rho_implemented": spectral_radius(implemented_matrix(gains, joint, 1.0)),
-            "rho_implemented_worst": float(max(rho)),
-            "beta_worst": float(grid[int(np.argmax(rho))]),
-            "rho_eq22": spectral_radius(paper_matrix(gains, joint)),
-        }
-    out["beta_range"] = [float(BETA_RANGE[0]), float(BETA_RANGE[1])]
+        row = {"rho_implemented": spectral_radius(implemented_matrix(gains, joint, 1.0)),
+               "rho_eq22": spectral_radius(paper_matrix(gains, joint))}
+        for label, (lo, hi) in beta_ranges.items():
+            grid = np.geomspace(lo, hi, betas)
+            rho = [spectral_radius(implemented_matrix(gains, joint, b)) for b in grid]
+            row[f"rho_worst_{label}"] = float(max(rho))
+            row[f"beta_worst_{label}"] = float(grid[int(np.argmax(rho))])
+        out[name] = row
     return out
+
+
+def worst_rho(stability: dict, label: str) -> float:
+    """Largest ρ of either joint over the β range ``label`` of a stability report."""
+    return max(stability[j][f"rho_worst_{label}"] for j in ("hip", "knee"))

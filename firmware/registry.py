@@ -39,10 +39,10 @@ PAPER_MPC = dict(discretisation="euler", observer_form="predictor", use_delta_d=
 TUNED = {
     "pid": dict(bandwidth_rad_s=12.6),
     "fuzzy_pid": dict(bandwidth_rad_s=12.6),
-    "mpc_fd": dict(q_hip=1e-3, q_knee=1e-3),
-    "mpc_observer": dict(q_hip=1.78e-3, q_knee=1.78e-3, omega_o_rad_s=42.2),
-    "eso_mpc_paper": dict(q_hip=1.78e-3, q_knee=1.78e-3, omega_o_rad_s=23.7),
-    "eso_mpc": dict(q_hip=1.78e-3, q_knee=1.78e-3, omega_o_rad_s=31.6),
+    "mpc_fd": dict(q_hip=1.78e-3, q_knee=1.78e-3),
+    "mpc_observer": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=15.8),
+    "eso_mpc_paper": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=10.8),
+    "eso_mpc": dict(q_hip=1e-3, q_knee=1e-3, omega_o_rad_s=15.8),
 }
 
 CONTROLLERS: dict[str, ControllerSpec] = {
@@ -59,7 +59,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
                                     "the paper's ESO-MPC: Euler model, one-sample-late ESO (eq. 11)", True),
     "eso_mpc": ControllerSpec(MpcParams, dict(discretisation="zoh", observer="eso", observer_form="current",
                                               use_delta_d=False, compensate_disturbance=True,
-                                              feedforward=True, prefilter_s=0.15, **TUNED["eso_mpc"]),
+                                              feedforward=True, prefilter_s=0.5, **TUNED["eso_mpc"]),
                               "improved ESO-MPC: ZOH model, current ESO, full d̂ compensation, "
                               "gravity/Coriolis feed-forward, step prefilter", True),
 }

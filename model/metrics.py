@@ -19,6 +19,9 @@ def tracking_metrics_deg(error_rad: np.ndarray) -> dict[str, float]:
     e = np.abs(np.rad2deg(np.asarray(error_rad, dtype=float)))
     if e.size == 0:
         raise ValueError("tracking_metrics_deg: expected at least one error sample, got 0")
+    if not np.all(np.isfinite(e)):
+        nan = float("nan")
+        return {"Me_deg": float("inf"), "mu_deg": nan, "sigma_deg": nan, "rms_deg": nan}
     mu = float(np.mean(e))                                   # eq. (24)
     return {
         "Me_deg": float(np.max(e)),                           # eq. (23)
@@ -35,6 +38,7 @@ def torque_metrics(torque_nm: np.ndarray, limit_nm: float, at_limit_tol_nm: floa
     ``total_variation_nm``: Σ|u(k) − u(k−1)| (N·m).
     """
     u = np.asarray(torque_nm, dtype=float)
+    u = u[np.isfinite(u)]
     return {
         "max_abs_nm": float(np.max(np.abs(u))) if u.size else 0.0,
         "at_limit_pct": float(100.0 * np.mean(np.abs(u) >= limit_nm - at_limit_tol_nm)) if u.size else 0.0,
@@ -50,6 +54,8 @@ DIVERGED_ERROR_DEG = 20.0    # a run whose tracking error exceeds this has lost 
 def high_frequency_fraction(torque_nm: np.ndarray, ts_s: float, cutoff_hz: float = CHATTER_CUTOFF_HZ) -> float:
     """Fraction of a torque's variance (mean removed) at frequencies >= ``cutoff_hz``."""
     u = np.asarray(torque_nm, dtype=float)
+    if not np.all(np.isfinite(u)):
+        return float("nan")
     spectrum = np.abs(np.fft.rfft(u - u.mean())) ** 2
     total = spectrum[1:].sum()
     if total <= 0:

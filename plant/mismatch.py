@@ -1,7 +1,9 @@
 """Model mismatch: the plant's true leg parameters versus the nominal ones the controller uses.
 
 Either explicit per-parameter factors, or a seeded uniform draw of every factor in ±``percent``,
-or both (the factors multiply the draw).
+or both (the factors multiply the draw). A centre-of-mass factor scales the centre of mass as a
+fraction of its link's *true* length (l_c = f·(l_c/l)_nominal·l_true), capped at the link end,
+so independent draws of length and centre of mass keep the centre of mass on the link.
 """
 from __future__ import annotations
 
@@ -39,6 +41,13 @@ def mismatch_factors(params: MismatchParams) -> dict[str, float]:
             for name, d in zip(MISMATCH_PARAMETERS, draw)}
 
 
+COM_OF_LINK = {"thigh_com_m": "thigh_length_m", "shank_com_m": "shank_length_m"}
+
+
 def true_leg_params(nominal: LegParams, params: MismatchParams) -> LegParams:
-    """The plant's true parameters: nominal × factors."""
-    return nominal.scaled(mismatch_factors(params))
+    """The plant's true parameters: nominal × factors (centres of mass relative to their link)."""
+    factors = mismatch_factors(params)
+    for com, length in COM_OF_LINK.items():
+        ratio = factors[com] * getattr(nominal, com) / getattr(nominal, length)
+        factors[com] = min(ratio, 1.0) * getattr(nominal, length) * factors[length] / getattr(nominal, com)
+    return nominal.scaled(factors)

@@ -15,7 +15,7 @@ def test_simulate_writes_the_documented_json(tmp_path, write_toml, capsys):
     for joint in ("hip", "knee"):
         assert set(doc["metrics"][joint]) >= {"Me_deg", "mu_deg", "sigma_deg", "rms_deg",
                                               "at_limit_pct", "total_variation_nm"}
-    assert "ct_pd" in capsys.readouterr().out
+    assert f"controller {doc['controller']}" in capsys.readouterr().out
 
 
 def test_bad_scenario_is_one_line_and_exit_2(write_toml, capsys):

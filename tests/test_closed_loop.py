@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tools.closed_loop import reference_torque_demand_nm, run_closed_loop, trace_metrics
+from tools.closed_loop import make_controller, reference_torque_demand_nm, run_closed_loop, trace_metrics
 
 
 def test_the_loop_is_deterministic(short_gait):
@@ -14,7 +14,7 @@ def test_the_loop_is_deterministic(short_gait):
 
 
 def test_computed_torque_pd_tracks_the_default_gait(short_gait):
-    m = trace_metrics(run_closed_loop(short_gait), short_gait)
+    m = trace_metrics(run_closed_loop(short_gait, make_controller(short_gait, "ct_pd")), short_gait)
     # a 15 rad/s computed-torque loop against a few N·m of human torque: degrees, not tens
     assert m["hip"]["mu_deg"] < 2.0 and m["knee"]["mu_deg"] < 5.0
     assert m["hip"]["at_limit_pct"] == 0.0

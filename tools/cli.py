@@ -6,9 +6,11 @@ import importlib
 import sys
 
 from tools.errors import UserError
+from firmware.gains import GainsError
 from tools.scenario_file import ScenarioError
 
-SUBCOMMANDS = ("tools.cmd_simulate", "tools.cmd_tune")
+SUBCOMMANDS = ("tools.cmd_simulate", "tools.cmd_compare", "tools.cmd_step", "tools.cmd_sweep",
+               "tools.cmd_gains", "tools.cmd_tune", "tools.cmd_bench")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -25,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (UserError, ScenarioError) as err:
+    except (UserError, ScenarioError, GainsError) as err:
         if args.debug:
             raise
         print(f"error: {err}", file=sys.stderr)

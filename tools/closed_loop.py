@@ -78,6 +78,9 @@ class Trace:
         return self.reference_rad - self.true_rad
 
 
+DIVERGED_STATE = 1e4   # |angle| (rad) or |rate| (rad/s) beyond which a run has diverged
+
+
 def run_closed_loop(scenario: Scenario, controller=None,
                     progress: Callable[[int, int], None] | None = None) -> Trace:
     """Run ``controller`` (default: the scenario's) on the scenario's plant; return the trace."""
@@ -88,26 +91,35 @@ def run_closed_loop(scenario: Scenario, controller=None,
     limits = scenario.actuators.limits_nm
     arrays = {k: np.zeros((n, 2)) for k in ("reference", "true", "measured", "command", "applied")}
     diag: dict[str, np.ndarray] = {}
+    diverged_at = None
     for k in range(n):
-        counts = encoders.counts(*plant.joint_angles_rad())
-        measured = encoders.angles_from_counts(*counts)
-        if k == 0:
-            controller.reset(measured)
-        command = controller.step(k, measured)
-        applied = (clamp(command[0], limits[0]), clamp(command[1], limits[1]))
-        arrays["reference"][k] = reference.sample(k * ts)[0]
-        arrays["true"][k] = plant.joint_angles_rad()
-        arrays["measured"][k] = measured
-        arrays["command"][k] = command
-        arrays["applied"][k] = applied
-        for key, value in controller.diagnostics().items():
-            diag.setdefault(key, np.zeros(n))[k] = value
-        plant.step(applied[0], applied[1], ts, scenario.run.substeps)
-        if not all(math.isfinite(v) for v in plant.state):
-            break          # diverged: the rest of the trace keeps the last finite values
-
+        try:
+            counts = encoders.counts(*plant.joint_angles_rad())
+            measured = encoders.angles_from_counts(*counts)
+            if k == 0:
+                controller.reset(measured)
+            command = controller.step(k, measured)
+            applied = (clamp(command[0], limits[0]), clamp(command[1], limits[1]))
+            arrays["reference"][k] = reference.sample(k * ts)[0]
+            arrays["true"][k] = plant.joint_angles_rad()
+            arrays["measured"][k] = measured
+            arrays["command"][k] = command
+            arrays["applied"][k] = applied
+            for key, value in controller.diagnostics().items():
+                diag.setdefault(key, np.zeros(n))[k] = value
+            plant.step(applied[0], applied[1], ts, scenario.run.substeps)
+            if not all(math.isfinite(v) and abs(v) < DIVERGED_STATE for v in plant.state):
+                raise OverflowError("plant state left the numeric range")
+        except (OverflowError, ValueError, ZeroDivisionError):
+            diverged_at = k          # the loop blew up: the rest of the trace is NaN
+            break
         if progress is not None:
             progress(k + 1, n)
+    if diverged_at is not None:
+        for a in arrays.values():
+            a[diverged_at + 1:] = np.nan
+        if progress is not None:
+            progress(n, n)
     return Trace(np.arange(n) * ts, arrays["reference"], arrays["true"], arrays["measured"],
                  arrays["command"], arrays["applied"], diag)
 

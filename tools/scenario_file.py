@@ -44,7 +44,7 @@ class RunParams:
 
 @dataclass(frozen=True)
 class ControllerChoice:
-    name: str = param("ct_pd", doc="controller to run", choices=tuple(CONTROLLERS))
+    name: str = param("eso_mpc", doc="controller to run", choices=tuple(CONTROLLERS))
     params: dict = field(default_factory=dict)   # controller name -> its parameter dataclass
 
     def __post_init__(self):

@@ -2,15 +2,18 @@
 
 1. Tuning runs use a scenario of their own: the default gait, 2 cycles, with a human-torque
    seed (101) and encoder noise (0.01°, seed 13) that the evaluation (seed 7, no noise) does not
-   use; on three plants: nominal, and every mass and inertia × 0.8 and × 1.2.
+   use; on nine plants: nominal, every mass and inertia × 0.8 and × 1.2, and six draws of every
+   leg parameter in ±20 % with seeds 500–505 (``exohil sweep`` evaluates on seeds 1000 on).
 2. One grid per controller over its main knobs, the same grid for shared knobs:
    PID/fuzzy PID: bandwidth ω_c; MPC: the move weight q (R = 1, so q is the Q/R ratio); and,
    for observer-based MPC, the observer bandwidth ω_o.
 3. A candidate is admissible only if on all three plants it is neither unstable nor chattering
    (``model.metrics.classify_run``) and no joint spends more than 1 % of the cycles at its
-   torque limit; for MPC candidates also the implemented loop must have ρ < 1 over the whole
-   β range of ±20 % inertia (``design.stability``).
-4. The admissible candidate with the lowest mean (μ_hip + μ_knee) over the three plants wins.
+   torque limit; for MPC candidates also the implemented loop must have ρ < 1 over the
+   input-gain range β of ±20 % inertia (``design.stability``). (Over the far wider range that
+   ±20 % draws of every parameter produce, β in about [0.34, 3.1], only designs with ω_o of a
+   few rad/s are stable, at a large loss of tracking; the random training plants stand in.)
+4. The admissible candidate with the lowest mean (μ_hip + μ_knee) over the nine plants wins.
    If no candidate is admissible, the best one whose only fault is chattering is taken and the
    result says so (``best_admissible: false``): the controller cannot meet the constraints.
 """
@@ -23,6 +26,8 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 
 from design.gains_builder import compute_gains
+from design.stability import worst_rho
+from tools.beta_ranges import beta_ranges
 from firmware.registry import CONTROLLERS
 from model.metrics import classify_run
 from plant.mismatch import MismatchParams
@@ -37,8 +42,10 @@ def _log_grid(lo: float, hi: float, per_decade: int) -> tuple[float, ...]:
 
 BANDWIDTHS_RAD_S = _log_grid(4.0, 40.0, 10)            # 4 … 40 rad/s, 10 per decade
 MOVE_WEIGHTS = _log_grid(1e-5, 1e-2, 4)                # 1e-5 … 1e-2, 4 per decade
-OBSERVER_BANDWIDTHS_RAD_S = _log_grid(10.0, 100.0, 8)  # 10 … 100 rad/s, 8 per decade
+OBSERVER_BANDWIDTHS_RAD_S = _log_grid(5.0, 100.0, 6)   # 5 … 100 rad/s, 6 per decade
 INERTIA_FACTORS = (1.0, 0.8, 1.2)
+TRAINING_DRAW_SEEDS = tuple(range(500, 506))
+TRAINING_DRAW_PERCENT = 20.0
 TUNING_HUMAN_SEED = 101
 TUNING_NOISE_DEG = 0.01
 MAX_AT_LIMIT_PCT = 1.0
@@ -46,14 +53,17 @@ INERTIAL = ("thigh_mass_kg", "shank_mass_kg", "thigh_inertia_kg_m2", "shank_iner
 
 
 def tuning_scenarios(base: Scenario) -> list[Scenario]:
-    """The three plants of step 1."""
+    """The nine plants of step 1."""
     s = base.with_section(
         run=dataclasses.replace(base.run, reference="gait"),
         gait=dataclasses.replace(base.gait, cycles=2),
         human=dataclasses.replace(base.human, seed=TUNING_HUMAN_SEED),
         sensors=SensorParams(base.sensors.encoder_counts_per_rev, TUNING_NOISE_DEG, 13))
-    return [s.with_section(mismatch=MismatchParams(factors={k: f for k in INERTIAL}) if f != 1.0 else MismatchParams())
-            for f in INERTIA_FACTORS]
+    scaled = [s.with_section(mismatch=MismatchParams(factors={k: f for k in INERTIAL}) if f != 1.0 else MismatchParams())
+              for f in INERTIA_FACTORS]
+    drawn = [s.with_section(mismatch=MismatchParams(percent=TRAINING_DRAW_PERCENT, seed=seed))
+             for seed in TRAINING_DRAW_SEEDS]
+    return scaled + drawn
 
 
 def candidates(name: str):
@@ -75,8 +85,8 @@ def evaluate(name: str, overrides: dict, plants: list[Scenario]) -> dict:
               "verdicts": []}
     gains = None
     if CONTROLLERS[name].needs_gains:
-        gains = compute_gains(name, params, plants[0].run.ts_s)
-        worst = max(gains.stability[j]["rho_implemented_worst"] for j in ("hip", "knee"))
+        gains = compute_gains(name, params, plants[0].run.ts_s, beta_ranges=beta_ranges(plants[0]))
+        worst = worst_rho(gains.stability, "inertia_20pct")
         result["rho_worst"] = worst
         if worst >= 1.0:
             return {**result, "reason": f"rho {worst:.3f} >= 1 over the beta range"}

@@ -1,0 +1,64 @@
+"""``exohil bench``: cost of one controller step (and of the plant), medians of repeated runs."""
+from __future__ import annotations
+
+import statistics
+import time
+
+from design.gains_builder import compute_gains
+from firmware.registry import COMPARED, CONTROLLERS
+from tools.closed_loop import build_plant, build_reference, make_controller
+from tools.numpy_law import NumpyObserverMpc
+from tools.output import write_json
+from tools.scenario_file import load_scenario
+
+
+def add_subparser(sub) -> None:
+    p = sub.add_parser("bench", help="median µs per controller step (scalar firmware code vs numpy arrays)")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    p.add_argument("--repeats", type=int, default=7, help="timed repeats of 500 steps each (default 7)")
+    p.add_argument("--json", metavar="OUT", help="write the figures as JSON")
+    p.set_defaults(run=run)
+
+
+def time_steps(step, steps: int, repeats: int) -> dict:
+    """Median and spread of µs per call of ``step(k)`` over ``repeats`` runs of ``steps`` calls."""
+    runs = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for k in range(steps):
+            step(k)
+        runs.append((time.perf_counter() - t0) / steps * 1e6)
+    return {"median_us": statistics.median(runs), "min_us": min(runs), "max_us": max(runs)}
+
+
+def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
+    measured = (0.55, 0.25)
+    rows = {}
+    for name in COMPARED:
+        c = make_controller(scenario, name)
+        c.reset(measured)
+        rows[name] = time_steps(lambda k: c.step(k, measured), steps, repeats)
+    for name in ("eso_mpc_paper", "eso_mpc"):
+        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s, with_stability=False)
+        c = NumpyObserverMpc(gains, scenario.leg, build_reference(scenario), scenario.run.ts_s,
+                             scenario.actuators.limits_nm)
+        c.reset(measured)
+        rows[f"{name} (numpy)"] = time_steps(lambda k: c.step(k, measured), steps, repeats)
+    plant, _ = build_plant(scenario)
+    rows["plant step (RK4, one Ts)"] = time_steps(
+        lambda k: plant.step(0.0, 0.0, scenario.run.ts_s, scenario.run.substeps), steps // 5, repeats)
+    return {"steps_per_repeat": steps, "repeats": repeats, "ts_s": scenario.run.ts_s, "rows": rows}
+
+
+def run(args) -> int:
+    result = bench(load_scenario(args.scenario), args.repeats)
+    ts_us = result["ts_s"] * 1e6
+    print(f"µs per call, median of {args.repeats} runs (min … max); control period {ts_us:g} µs")
+    for name, r in result["rows"].items():
+        print(f"  {name:<28}{r['median_us']:9.2f}   ({r['min_us']:.2f} … {r['max_us']:.2f})")
+    for name in ("eso_mpc_paper", "eso_mpc"):
+        ratio = result["rows"][f"{name} (numpy)"]["median_us"] / result["rows"][name]["median_us"]
+        print(f"  numpy / scalar for {name}: {ratio:.1f}×")
+    if args.json:
+        write_json(args.json, result)
+    return 0

@@ -1,0 +1,37 @@
+"""``exohil compare``: every controller on one scenario and seed, in the layout of Table 2."""
+from __future__ import annotations
+
+from tools.experiments import compare
+from tools.output import table2, write_json
+from tools.scenario_file import load_scenario
+
+
+def add_subparser(sub) -> None:
+    p = sub.add_parser("compare", help="run every controller on the same scenario; print Table 2")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    p.add_argument("--json", metavar="OUT", help="write the comparison as JSON (layout: docs/cli.md)")
+    p.set_defaults(run=run)
+
+
+def format_comparison(result: dict) -> str:
+    c = result["controllers"]
+    lines = [f"scenario {result['scenario']}", table2(c), "",
+             f"{'controller':<16}| verdict    | with {c[next(iter(c))]['noise_check']['noise_std_deg']}° encoder noise"]
+    for name, m in c.items():
+        n = m["noise_check"]
+        lines.append(f"{name:<16}| {m['verdict']:<10} | {n['verdict']:<10} mu hip {n['hip_mu_deg']:.4f} "
+                     f"knee {n['knee_mu_deg']:.4f}")
+    for x, rows in result["improvement_pct"].items():
+        lines.append("")
+        lines.append(f"improvement of mu by {x} over each baseline (%, positive = {x} better):")
+        for b, v in rows.items():
+            lines.append(f"  vs {b:<14} hip {v['hip']:+7.1f}   knee {v['knee']:+7.1f}")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    result = compare(load_scenario(args.scenario))
+    print(format_comparison(result))
+    if args.json:
+        write_json(args.json, result)
+    return 0

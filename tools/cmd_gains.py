@@ -1,0 +1,59 @@
+"""``exohil gains``: compute an observer + MPC controller's gains offline, check them, write them."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from design.gains_builder import compute_gains
+from design.stability import worst_rho
+from tools.beta_ranges import beta_ranges
+from firmware.registry import CONTROLLERS
+from tools.errors import UserError
+from tools.scenario_file import load_scenario
+
+
+def add_subparser(sub) -> None:
+    p = sub.add_parser("gains", help="compute and check the MPC/ESO gains; write a gains file")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    p.add_argument("--controller", metavar="NAME", help="controller (default: the scenario's)")
+    p.add_argument("--out", required=True, metavar="FILE", help="gains file to write (JSON)")
+    p.set_defaults(run=run)
+
+
+def format_stability(st: dict) -> str:
+    labels = list(st["beta_ranges"])
+    head = f"{'joint':<6}{'rho at beta=1':>15}" + "".join(f"{'worst, ' + l:>26}" for l in labels) + f"{'rho eq. (22)':>14}"
+    lines = [head]
+    for j in ("hip", "knee"):
+        r = st[j]
+        lines.append(f"{j:<6}{r['rho_implemented']:>15.4f}" + "".join(
+            f"{r[f'rho_worst_{l}']:>15.4f} (b={r[f'beta_worst_{l}']:.2f})" for l in labels) + f"{r['rho_eq22']:>14.4f}")
+    for l, (lo, hi) in st["beta_ranges"].items():
+        lines.append(f"beta range {l}: [{lo:.3f}, {hi:.3f}]")
+    lines.append("rho: spectral radius of the implemented loop (plant, observer, MPC memory); "
+                 "eq. (22) as the paper writes it")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    scenario = load_scenario(args.scenario)
+    name = args.controller or scenario.controller.name
+    if name not in CONTROLLERS or not CONTROLLERS[name].needs_gains:
+        gained = [n for n, s in CONTROLLERS.items() if s.needs_gains]
+        raise UserError(f"--controller {name}: expected a controller that runs on gains, one of {', '.join(gained)}")
+    gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
+                          beta_ranges=beta_ranges(scenario))
+    print(f"{name}: Ts = {1000 * gains.ts_s:g} ms, Np = {gains.params.horizon_np}, Nc = {gains.params.horizon_nc}")
+    print(format_stability(gains.stability))
+    worst = max(gains.stability[j]["rho_implemented"] for j in ("hip", "knee"))
+    if worst >= 1.0:
+        raise UserError(f"refused: the implemented closed loop is unstable (rho = {worst:.4f} >= 1); "
+                        f"no gains file written")
+    try:
+        Path(args.out).write_text(gains.to_json())
+    except OSError as err:
+        raise UserError(f"--out {args.out}: cannot write: {err.strerror}") from None
+    for label in gains.stability["beta_ranges"]:
+        if worst_rho(gains.stability, label) >= 1.0:
+            print(f"warning: rho reaches {worst_rho(gains.stability, label):.4f} within the beta range {label}")
+    print(f"wrote {args.out}")
+    return 0

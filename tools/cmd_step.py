@@ -1,0 +1,28 @@
+"""``exohil step``: the paper's Fig. 4 step test (hip 5° → 37°) for every controller."""
+from __future__ import annotations
+
+from tools.experiments import step_test
+from tools.output import write_json
+from tools.scenario_file import load_scenario
+
+
+def add_subparser(sub) -> None:
+    p = sub.add_parser("step", help="hip step 5° → 37° (Fig. 4): rise, overshoot, settling, terminal error")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML ([step] section; default: packaged)")
+    p.add_argument("--json", metavar="OUT", help="write the results as JSON (layout: docs/cli.md)")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    result = step_test(load_scenario(args.scenario))
+    st = result["step"]
+    print(f"hip step {st['hip_from_deg']:g}° → {st['hip_to_deg']:g}° at {st['step_time_s']:g} s "
+          f"(settling band ±2 % of the step)")
+    print(f"{'controller':<16}{'rise (s)':>10}{'overshoot (%)':>15}{'settling (s)':>14}"
+          f"{'terminal |e| (deg)':>20}{'max |T_hip| (N·m)':>19}")
+    for name, r in result["controllers"].items():
+        print(f"{name:<16}{r['rise_time_s']:>10.3f}{r['overshoot_pct']:>15.1f}{r['settling_time_s']:>14.3f}"
+              f"{r['terminal_error_deg']:>20.4f}{r['max_abs_torque_nm']:>19.1f}")
+    if args.json:
+        write_json(args.json, result)
+    return 0

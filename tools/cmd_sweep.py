@@ -1,0 +1,36 @@
+"""``exohil sweep``: seeded ±20 % parameter draws; mean and worst μ, unstable and chattering counts."""
+from __future__ import annotations
+
+from firmware.registry import COMPARED
+from tools.errors import UserError
+from tools.experiments import sweep
+from tools.output import progress_bar, write_json
+from tools.scenario_file import load_scenario
+
+
+def add_subparser(sub) -> None:
+    p = sub.add_parser("sweep", help="robustness over seeded random parameter draws")
+    p.add_argument("--draws", type=int, default=20, metavar="N", help="number of draws (default 20)")
+    p.add_argument("--percent", type=float, default=20.0, help="draw every leg parameter in ±PERCENT %% (default 20)")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    p.add_argument("--json", metavar="OUT", help="write every draw's result as JSON")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    if not 1 <= args.draws <= 10000:
+        raise UserError(f"--draws: expected an integer in [1, 10000], got {args.draws}")
+    if not 0 <= args.percent <= 90:
+        raise UserError(f"--percent: expected a number in [0, 90], got {args.percent:g}")
+    scenario = load_scenario(args.scenario)
+    result = sweep(scenario, args.draws, args.percent,
+                   progress=progress_bar(args.draws * len(COMPARED), "sweep"))
+    print(f"{args.draws} draws of every leg parameter in ±{args.percent:g} % (seeds {result['first_seed']}…)")
+    print(f"{'controller':<16}{'hip mu mean':>12}{'worst':>9}{'knee mu mean':>14}{'worst':>9}"
+          f"{'unstable':>10}{'chattering':>12}")
+    for name, r in result["controllers"].items():
+        print(f"{name:<16}{r['hip_mu_mean_deg']:>12.4f}{r['hip_mu_worst_deg']:>9.4f}{r['knee_mu_mean_deg']:>14.4f}"
+              f"{r['knee_mu_worst_deg']:>9.4f}{r['unstable']:>10d}{r['chattering']:>12d}")
+    if args.json:
+        write_json(args.json, result)
+    return 0

@@ -1,0 +1,151 @@
+"""The experiments behind ``compare``, ``step`` and ``sweep``: pure functions of a scenario that
+return JSON-ready dicts (the subcommands only print and write them)."""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from firmware.registry import COMPARED, CONTROLLERS
+from model.metrics import classify_run
+from plant.mismatch import MismatchParams
+from plant.sensors import SensorParams
+from tools.closed_loop import build_reference, make_controller, run_closed_loop, trace_metrics
+from tools.scenario_file import Scenario
+from tools.tuning import TUNING_NOISE_DEG
+from design.gains_builder import compute_gains
+from tools.beta_ranges import beta_ranges
+
+PAPER_CONTROLLERS = ("eso_mpc_paper", "eso_mpc")
+BASELINES = ("pid", "fuzzy_pid", "mpc_fd", "mpc_observer")
+
+
+def run_one(scenario: Scenario, name: str) -> dict:
+    """Metrics, verdict and (for MPC) stability of controller ``name`` on ``scenario``."""
+    gains = None
+    if CONTROLLERS[name].needs_gains:
+        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
+                              beta_ranges=beta_ranges(scenario))
+    trace = run_closed_loop(scenario, make_controller(scenario, name, gains))
+    m = trace_metrics(trace, scenario)
+    out = {**m, "verdict": classify_run(m)}
+    if gains is not None:
+        out["stability"] = gains.stability
+    return out
+
+
+def with_noise(scenario: Scenario, noise_deg: float = TUNING_NOISE_DEG) -> Scenario:
+    s = scenario.sensors
+    return scenario.with_section(sensors=SensorParams(s.encoder_counts_per_rev, noise_deg, s.noise_seed))
+
+
+def _parallel(fn, *iterables) -> list:
+    with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        return list(pool.map(fn, *iterables))
+
+
+def improvement_pct(controllers: dict) -> dict:
+    """(μ_baseline − μ_x)/μ_baseline in % for each of the paper's ESO-MPCs x against each baseline."""
+    out = {}
+    for x in PAPER_CONTROLLERS:
+        if x not in controllers:
+            continue
+        out[x] = {b: {j: 100.0 * (controllers[b][j]["mu_deg"] - controllers[x][j]["mu_deg"]) / controllers[b][j]["mu_deg"]
+                      for j in ("hip", "knee")}
+                  for b in COMPARED if b != x and b in controllers}
+    return out
+
+
+def compare(scenario: Scenario, names=COMPARED) -> dict:
+    """Every controller on the same scenario and seed, plus its verdict under encoder noise."""
+    names = list(names)
+    clean = _parallel(run_one, itertools.repeat(scenario), names)
+    noisy = _parallel(run_one, itertools.repeat(with_noise(scenario)), names)
+    controllers = {}
+    for name, c, n in zip(names, clean, noisy):
+        controllers[name] = {**c, "noise_check": {"noise_std_deg": TUNING_NOISE_DEG, "verdict": n["verdict"],
+                                                  "hip_mu_deg": n["hip"]["mu_deg"], "knee_mu_deg": n["knee"]["mu_deg"]}}
+    return {"scenario": scenario.source, "ts_s": scenario.run.ts_s, "controllers": controllers,
+            "improvement_pct": improvement_pct(controllers)}
+
+
+def step_response(t_s: np.ndarray, y_deg: np.ndarray, start_deg: float, target_deg: float, step_time_s: float,
+                  band_pct: float = 2.0, terminal_window_s: float = 0.5) -> dict:
+    """Rise time (10 → 90 %), overshoot (% of the step), settling time into ±``band_pct`` % of the
+    step (s after the step) and terminal error (mean |e| over the last ``terminal_window_s``, deg)."""
+    after = t_s >= step_time_s
+    t, y = t_s[after] - step_time_s, y_deg[after]
+    size = target_deg - start_deg
+    frac = (y - start_deg) / size
+    def first(cond):
+        idx = np.flatnonzero(cond)
+        return float(t[idx[0]]) if idx.size else math.nan
+    rise = first(frac >= 0.9) - first(frac >= 0.1)
+    overshoot = max(0.0, float(np.max(frac) - 1.0) * 100.0)
+    outside = np.flatnonzero(np.abs(y - target_deg) > abs(size) * band_pct / 100.0)
+    if not outside.size:
+        settling = 0.0
+    elif outside[-1] + 1 < t.size:
+        settling = float(t[outside[-1] + 1])
+    else:
+        settling = math.nan          # never settled within the run
+    window = t >= t[-1] - terminal_window_s
+    return {"rise_time_s": rise, "overshoot_pct": overshoot, "settling_time_s": settling,
+            "terminal_error_deg": float(np.mean(np.abs(y[window] - target_deg)))}
+
+
+def _step_one(scenario: Scenario, name: str) -> dict:
+    gains = None
+    if CONTROLLERS[name].needs_gains:
+        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s, with_stability=False)
+    trace = run_closed_loop(scenario, make_controller(scenario, name, gains))
+    p = scenario.step
+    result = step_response(trace.t_s, np.degrees(trace.true_rad[:, 0]), p.hip_from_deg, p.hip_to_deg, p.step_time_s)
+    result["max_abs_torque_nm"] = float(np.max(np.abs(trace.applied_nm[:, 0])))
+    return result
+
+
+def step_test(scenario: Scenario, names=COMPARED) -> dict:
+    """The Fig. 4 test: hip 5° → 37°, every controller, same scenario and seed."""
+    s = scenario.with_section(run=dataclasses.replace(scenario.run, reference="step"))
+    names = list(names)
+    results = _parallel(_step_one, itertools.repeat(s), names)
+    return {"scenario": scenario.source, "step": dataclasses.asdict(s.step),
+            "controllers": dict(zip(names, results))}
+
+
+def _sweep_one(scenario: Scenario, name: str, seed: int, percent: float) -> dict:
+    s = scenario.with_section(mismatch=MismatchParams(percent=percent, seed=seed))
+    m = run_one(s, name)
+    return {"seed": seed, "verdict": m["verdict"], "hip_mu_deg": m["hip"]["mu_deg"], "knee_mu_deg": m["knee"]["mu_deg"]}
+
+
+def sweep(scenario: Scenario, draws: int, percent: float = 20.0, names=COMPARED, first_seed: int = 1000,
+          progress=None) -> dict:
+    """``draws`` seeded ±``percent`` % parameter draws for every controller."""
+    jobs = [(name, first_seed + i) for name in names for i in range(draws)]
+    results = []
+    with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        futures = pool.map(_sweep_one, itertools.repeat(scenario), [j[0] for j in jobs], [j[1] for j in jobs],
+                           itertools.repeat(percent))
+        for i, r in enumerate(futures):
+            results.append(r)
+            if progress:
+                progress(i + 1, len(jobs))
+    out = {}
+    for name in names:
+        rows = [r for (n, _), r in zip(jobs, results) if n == name]
+        finite = [r for r in rows if r["verdict"] != "unstable"]
+        summary = {"draws": len(rows),
+                   "unstable": sum(r["verdict"] == "unstable" for r in rows),
+                   "chattering": sum(r["verdict"] == "chattering" for r in rows)}
+        for j in ("hip", "knee"):
+            values = [r[f"{j}_mu_deg"] for r in finite]
+            summary[f"{j}_mu_mean_deg"] = float(np.mean(values)) if values else math.nan
+            summary[f"{j}_mu_worst_deg"] = float(np.max(values)) if values else math.nan
+        out[name] = {**summary, "runs": rows}
+    return {"scenario": scenario.source, "percent": percent, "first_seed": first_seed, "controllers": out}
