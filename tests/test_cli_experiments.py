@@ -1,0 +1,102 @@
+"""The experiment commands write the JSON they document; bad values are one-line errors."""
+import json
+
+import pytest
+
+from firmware.registry import COMPARED
+from tools import tuning
+from tools.cli import main
+
+JOINT_KEYS = {"Me_deg", "mu_deg", "sigma_deg"}
+
+
+@pytest.fixture
+def one_cycle(write_toml):
+    return str(write_toml("[gait]\ncycles = 1\n[step]\nduration_s = 1.5\n"))
+
+
+def test_compare_writes_table2_json(one_cycle, tmp_path, capsys):
+    out = tmp_path / "c.json"
+    assert main(["compare", "--scenario", one_cycle, "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert set(doc["controllers"]) == set(COMPARED)
+    for name, c in doc["controllers"].items():
+        assert JOINT_KEYS <= set(c["hip"]) and JOINT_KEYS <= set(c["knee"])
+        assert c["verdict"] in ("ok", "chattering", "unstable")
+        assert c["noise_check"]["verdict"] in ("ok", "chattering", "unstable")
+    ratio = doc["improvement_pct"]["eso_mpc"]["pid"]["hip"]
+    mu = {n: doc["controllers"][n]["hip"]["mu_deg"] for n in ("pid", "eso_mpc")}
+    assert ratio == pytest.approx(100 * (mu["pid"] - mu["eso_mpc"]) / mu["pid"])
+    text = capsys.readouterr().out
+    assert "eso_mpc_paper" in text and "improvement of mu" in text
+
+
+def test_step_writes_its_json(one_cycle, tmp_path):
+    out = tmp_path / "s.json"
+    assert main(["step", "--scenario", one_cycle, "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    for r in doc["controllers"].values():
+        assert set(r) >= {"rise_time_s", "overshoot_pct", "settling_time_s", "terminal_error_deg"}
+        assert 0 < r["rise_time_s"] < 1.0
+    assert doc["step"]["hip_to_deg"] == 37.0
+
+
+def test_step_response_measures_a_known_curve():
+    import numpy as np
+    from tools.experiments import step_response
+    t = np.arange(0, 3, 0.01)
+    y = np.where(t < 0.5, 0.0, 10.0 * (1 - np.exp(-(t - 0.5) / 0.1)))    # first order, τ = 0.1 s
+    r = step_response(t, y, 0.0, 10.0, 0.5)
+    assert r["rise_time_s"] == pytest.approx(0.1 * np.log(9), abs=0.011)   # 10 → 90 %: τ ln 9
+    assert r["overshoot_pct"] == 0.0
+    assert r["settling_time_s"] == pytest.approx(0.1 * np.log(50), abs=0.011)  # into ±2 %
+
+
+def test_sweep_counts_draws(one_cycle, tmp_path):
+    out = tmp_path / "w.json"
+    assert main(["sweep", "--draws", "2", "--scenario", one_cycle, "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    for r in doc["controllers"].values():
+        assert r["draws"] == 2 and len(r["runs"]) == 2
+        assert r["unstable"] + r["chattering"] <= 2
+
+
+def test_sweep_rejects_bad_draws(capsys):
+    assert main(["sweep", "--draws", "0"]) == 2
+    assert capsys.readouterr().err == "error: --draws: expected an integer in [1, 10000], got 0\n"
+
+
+def test_gains_writes_a_loadable_file_and_refuses_unstable_designs(tmp_path, write_toml, capsys):
+    out = tmp_path / "g.json"
+    assert main(["gains", "--controller", "eso_mpc", "--out", str(out)]) == 0
+    from firmware.gains import load_gains
+    assert load_gains(out).controller == "eso_mpc"
+    assert "rho eq. (22)" in capsys.readouterr().out
+    bad = write_toml("[controller.mpc_fd]\nq_hip = 0.01\nq_knee = 0.01\n", "bad.toml")
+    out2 = tmp_path / "g2.json"
+    assert main(["gains", "--scenario", str(bad), "--controller", "mpc_fd", "--out", str(out2)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: refused: the implemented closed loop is unstable (rho = 1.0")
+    assert not out2.exists()
+
+
+def test_gains_rejects_a_controller_without_gains(tmp_path, capsys):
+    assert main(["gains", "--controller", "pid", "--out", str(tmp_path / "g.json")]) == 2
+    assert "expected a controller that runs on gains" in capsys.readouterr().err
+
+
+def test_tuning_rejects_unstable_and_picks_the_cheapest_admissible(scenario, monkeypatch):
+    plants = tuning.tuning_scenarios(scenario)[:2]
+    unstable = tuning.evaluate("mpc_fd", {"q_hip": 1e-2, "q_knee": 1e-2}, plants)
+    assert not unstable["admissible"] and unstable["reason"].startswith("rho")
+    monkeypatch.setattr(tuning, "candidates", lambda name: [{"bandwidth_rad_s": 5.0}, {"bandwidth_rad_s": 12.6}])
+    monkeypatch.setattr(tuning, "tuning_scenarios", lambda base: plants)
+    result = tuning.tune("pid", scenario)
+    costs = [c["cost_deg"] for c in result["candidates"]]
+    assert result["best"] == result["candidates"][costs.index(min(costs))]["params"]
+
+
+def test_bench_prints_scalar_and_numpy_figures(capsys):
+    assert main(["bench", "--repeats", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "eso_mpc (numpy)" in out and "numpy / scalar for eso_mpc:" in out

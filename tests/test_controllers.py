@@ -1,0 +1,126 @@
+"""Every compared controller on the default gait, anti-windup, the gains file, fuzzy rules."""
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from design.gains_builder import compute_gains
+from firmware import fuzzy
+from firmware.gains import ControllerGains, GainsError, load_gains
+from firmware.registry import COMPARED, CONTROLLERS
+from firmware.reference_table import shape_steps
+from plant.sensors import ActuatorParams
+from tools.closed_loop import build_reference, make_controller, run_closed_loop, trace_metrics
+from tools.numpy_law import NumpyObserverMpc
+
+# μ bounds (deg) on two cycles of the default gait: an order of magnitude above what each
+# controller measures (docs/paper-notes.md), far below what an untracked gait gives (> 5°)
+BOUNDS = {"pid": (2.0, 4.0), "fuzzy_pid": (2.0, 4.0), "mpc_fd": (0.5, 1.0), "mpc_observer": (2.0, 4.0),
+          "eso_mpc_paper": (2.0, 4.0), "eso_mpc": (0.5, 1.5)}
+
+
+@pytest.mark.parametrize("name", COMPARED)
+def test_each_controller_tracks_the_default_gait(short_gait, name):
+    m = trace_metrics(run_closed_loop(short_gait, make_controller(short_gait, name)), short_gait)
+    hip, knee = BOUNDS[name]
+    assert m["hip"]["mu_deg"] < hip and m["knee"]["mu_deg"] < knee, m
+    assert m["hip"]["at_limit_pct"] < 5.0
+
+
+def tight_step(scenario, name):
+    """The Fig. 4 step with a hip limit that the move saturates but the end point does not need."""
+    s = scenario.with_section(run=dataclasses.replace(scenario.run, reference="step"),
+                              step=dataclasses.replace(scenario.step, duration_s=5.0),
+                              actuators=ActuatorParams(hip_torque_limit_nm=40.0, knee_torque_limit_nm=25.0),
+                              controller=dataclasses.replace(scenario.controller, name=name, params={
+                                  name: dataclasses.replace(CONTROLLERS[name].default_params(), prefilter_s=0.0)}))
+    return s, run_closed_loop(s, make_controller(s, name))
+
+
+@pytest.mark.parametrize("name", ["eso_mpc_paper", "eso_mpc"])
+def test_anti_windup_keeps_torque_bounded_and_recovers(scenario, name):
+    s, tr = tight_step(scenario, name)
+    hip = tr.applied_nm[:, 0]
+    assert np.max(np.abs(hip)) <= 40.0
+    assert np.mean(np.abs(hip) >= 40.0 - 1e-9) > 0.01            # the step did saturate
+    end = np.abs(np.degrees(tr.error_rad[-200:, 0]))              # the last 2 s
+    assert np.all(np.isfinite(end)) and end.mean() < 0.5         # and the loop came back to the
+                                                                 # human-torque level of the gait
+
+
+def test_without_anti_windup_the_incremental_law_runs_away(scenario):
+    # the same step, but the law continues from its own command instead of the applied torque
+    from firmware import observer_mpc
+    s, good = tight_step(scenario, "eso_mpc_paper")
+
+    class NoAntiWindup(observer_mpc.ObserverMpc):
+        def step(self, k, measured):
+            limits, self.limits = self.limits, (1e9, 1e9)       # the law never sees the clamp
+            out = super().step(k, measured)
+            self.limits = limits
+            return max(-limits[0], min(limits[0], out[0])), max(-limits[1], min(limits[1], out[1]))
+    p = s.controller.params_for("eso_mpc_paper")
+    bad_ctrl = NoAntiWindup(compute_gains("eso_mpc_paper", p, 0.01, with_stability=False), s.leg,
+                            build_reference(s), 0.01, s.actuators.limits_nm)
+    bad = run_closed_loop(s, bad_ctrl)
+    good_err = np.mean(np.abs(np.degrees(good.error_rad[-200:, 0])))
+    bad_err = np.mean(np.abs(np.degrees(bad.error_rad[-200:, 0])))
+    assert not np.isfinite(bad_err) or bad_err > 5 * good_err, (good_err, bad_err)
+
+
+def test_step_shaping_leaves_smooth_references_alone_and_shapes_steps():
+    smooth = list(np.sin(np.linspace(0, 3, 300)))
+    assert shape_steps(smooth, 0.01, 0.5) == smooth
+    step = [0.0] * 10 + [1.0] * 100
+    shaped = shape_steps(step, 0.01, 0.5)
+    assert shaped[10] == 0.0 and shaped[60] == 1.0 and 0.0 < shaped[35] < 1.0
+    assert max(abs(b - a) for a, b in zip(shaped, shaped[1:])) < 0.05
+
+
+def test_gains_file_round_trip_and_refusals(tmp_path):
+    p = CONTROLLERS["eso_mpc"].default_params()
+    g = compute_gains("eso_mpc", p, 0.01)
+    path = tmp_path / "g.json"
+    path.write_text(g.to_json())
+    loaded = load_gains(path)
+    assert loaded == g
+    loaded.check_matches("eso_mpc", 0.01, p)
+    with pytest.raises(GainsError, match="Ts = 0.01 s, the scenario has Ts = 0.005 s"):
+        loaded.check_matches("eso_mpc", 0.005, p)
+    with pytest.raises(GainsError, match="omega_o_rad_s"):
+        loaded.check_matches("eso_mpc", 0.01, dataclasses.replace(p, omega_o_rad_s=99.0))
+    with pytest.raises(GainsError, match="controller 'eso_mpc'"):
+        loaded.check_matches("mpc_fd", 0.01, p)
+    doc = json.loads(path.read_text())
+    doc["format"] = "other"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(GainsError, match="format"):
+        load_gains(path)
+
+
+def test_a_controller_from_a_gains_file_runs_like_one_from_memory(short_gait, tmp_path):
+    p = short_gait.controller.params_for("eso_mpc")
+    path = tmp_path / "g.json"
+    path.write_text(compute_gains("eso_mpc", p, 0.01).to_json())
+    a = run_closed_loop(short_gait, make_controller(short_gait, "eso_mpc", load_gains(path)))
+    b = run_closed_loop(short_gait, make_controller(short_gait, "eso_mpc"))
+    assert np.array_equal(a.applied_nm, b.applied_nm)
+
+
+@pytest.mark.parametrize("name", ["eso_mpc_paper", "eso_mpc"])
+def test_numpy_benchmark_variant_computes_the_same_law(short_gait, name):
+    p = short_gait.controller.params_for(name)
+    g = compute_gains(name, p, 0.01, with_stability=False)
+    ref = build_reference(short_gait)
+    a = run_closed_loop(short_gait, make_controller(short_gait, name, g))
+    b = run_closed_loop(short_gait, NumpyObserverMpc(g, short_gait.leg, ref, 0.01, short_gait.actuators.limits_nm))
+    assert np.max(np.abs(a.applied_nm - b.applied_nm)) < 1e-6
+
+
+def test_fuzzy_rules_hit_the_table_at_set_peaks_and_blend_between():
+    assert fuzzy.infer(0.0, 0.0) == (fuzzy.DELTA_KP[3][3], fuzzy.DELTA_KI[3][3], fuzzy.DELTA_KD[3][3])
+    assert fuzzy.infer(-3.0, 3.0)[0] == fuzzy.DELTA_KP[0][6]
+    assert fuzzy.infer(9.0, -9.0) == fuzzy.infer(3.0, -3.0)                # saturating universe
+    mid = fuzzy.infer(0.5, 0.0)[0]
+    assert mid == pytest.approx(0.5 * fuzzy.DELTA_KP[3][3] + 0.5 * fuzzy.DELTA_KP[4][3])

@@ -1,0 +1,83 @@
+"""The stability check: the implemented loop versus eq. (22), checked against simulation."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from design.discretize import joint_model
+from design.gains_builder import compute_gains
+from design.stability import implemented_matrix, paper_matrix, spectral_radius, STATE, active_states
+from firmware.joint_law import JointLaw
+from firmware.registry import CONTROLLERS
+from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+
+
+def gains_for(name, **changes):
+    p = dataclasses.replace(CONTROLLERS[name].default_params(), **changes)
+    return compute_gains(name, p, 0.01)
+
+
+def simulate_linear_loop(gains, beta, steps=300, x0=0.01):
+    """The joint law against an exact ZOH double integrator with input gain β, from an offset."""
+    p = gains.params
+    law = JointLaw(gains.hip, 0.01, p.observer, p.observer_form, p.use_delta_d, p.compensate_disturbance)
+    a, b, _, _ = joint_model(0.01, "zoh", b0=beta)
+    x = np.array([x0, 0.0])
+    law.reset(0.0)
+    peak = []
+    for _ in range(steps):
+        v = law.command(x[0], [0.0] * p.horizon_np)
+        law.applied(v, x[0])
+        x = a @ x + b[:, 0] * v
+        peak.append(abs(x[0]))
+    return np.array(peak)
+
+
+@pytest.mark.parametrize("name", ["mpc_fd", "mpc_observer", "eso_mpc_paper", "eso_mpc"])
+def test_probed_matrix_predicts_the_simulated_loop(name):
+    g = gains_for(name)
+    m = implemented_matrix(g, g.hip, 1.0)
+    idx = active_states(g)
+    state = np.zeros(len(STATE))
+    state[STATE.index("y")] = 0.01
+    state[STATE.index("x1_prev")] = 0.0
+    v = state[idx]
+    predicted = []
+    for _ in range(50):
+        v = m @ v
+        predicted.append(abs(v[0]))
+    assert np.array(predicted) == pytest.approx(simulate_linear_loop(g, 1.0, 50), abs=1e-12)
+
+
+def test_a_design_eq22_calls_stable_is_flagged_and_diverges():
+    # the conventional MPC with a heavy move weight: eq. (22) says ρ < 1, the loop is unstable
+    g = gains_for("mpc_fd", q_hip=1e-2, q_knee=1e-2)
+    assert spectral_radius(paper_matrix(g, g.hip)) < 1.0
+    assert g.stability["hip"]["rho_implemented"] > 1.0
+    assert simulate_linear_loop(g, 1.0)[-1] > 10 * 0.01          # the offset grows
+    s = run_and_measure("mpc_fd", q_hip=1e-2, q_knee=1e-2)
+    assert s["hip"]["Me_deg"] > 20.0                            # and the leg loses the gait
+
+
+def test_the_tuned_default_design_is_stable_and_converges():
+    g = gains_for("eso_mpc")
+    assert g.stability["hip"]["rho_implemented"] < 1.0
+    assert g.stability["hip"]["rho_worst_inertia_20pct"] < 1.0
+    assert simulate_linear_loop(g, 1.0)[-1] < 1e-6
+
+
+def test_high_observer_bandwidth_breaks_the_papers_one_sample_late_loop():
+    # raising ω_o with the Euler model and the predictor ESO: eq. (22) stays below 1
+    # (1 − ω_o·Ts = −0.5), the implemented loop does not
+    g = gains_for("eso_mpc_paper", omega_o_rad_s=150.0)
+    assert spectral_radius(paper_matrix(g, g.hip)) < 1.0
+    assert g.stability["hip"]["rho_implemented"] > 1.0
+
+
+def run_and_measure(name, **changes):
+    from tools.scenario_file import load_scenario
+    s = load_scenario()
+    s = s.with_section(gait=dataclasses.replace(s.gait, cycles=2),
+                       controller=dataclasses.replace(s.controller, name=name, params={
+                           name: dataclasses.replace(CONTROLLERS[name].default_params(), **changes)}))
+    return trace_metrics(run_closed_loop(s, make_controller(s)), s)
