@@ -8,15 +8,16 @@ from design.gains_builder import compute_gains
 from firmware.registry import COMPARED, CONTROLLERS
 from tools.closed_loop import build_plant, build_reference, make_controller
 from tools.numpy_law import NumpyObserverMpc
-from tools.output import write_json
+from tools.errors import UserError
+from tools.output import add_json_option, add_scenario_option, write_json
 from tools.scenario_file import load_scenario
 
 
 def add_subparser(sub) -> None:
     p = sub.add_parser("bench", help="median µs per controller step (scalar firmware code vs numpy arrays)")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    add_scenario_option(p)
     p.add_argument("--repeats", type=int, default=7, help="timed repeats of 500 steps each (default 7)")
-    p.add_argument("--json", metavar="OUT", help="write the figures as JSON")
+    add_json_option(p, "the figures")
     p.set_defaults(run=run)
 
 
@@ -51,6 +52,8 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
 
 
 def run(args) -> int:
+    if not 1 <= args.repeats <= 1000:
+        raise UserError(f"--repeats: expected an integer in [1, 1000], got {args.repeats}")
     result = bench(load_scenario(args.scenario), args.repeats)
     ts_us = result["ts_s"] * 1e6
     print(f"µs per call, median of {args.repeats} runs (min … max); control period {ts_us:g} µs")

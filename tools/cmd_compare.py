@@ -2,14 +2,14 @@
 from __future__ import annotations
 
 from tools.experiments import compare
-from tools.output import table2, write_json
+from tools.output import add_json_option, add_scenario_option, table2, write_json
 from tools.scenario_file import load_scenario
 
 
 def add_subparser(sub) -> None:
     p = sub.add_parser("compare", help="run every controller on the same scenario; print Table 2")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
-    p.add_argument("--json", metavar="OUT", help="write the comparison as JSON (layout: docs/cli.md)")
+    add_scenario_option(p)
+    add_json_option(p, "the comparison")
     p.set_defaults(run=run)
 
 

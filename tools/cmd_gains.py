@@ -8,12 +8,13 @@ from design.stability import worst_rho
 from tools.beta_ranges import beta_ranges
 from firmware.registry import CONTROLLERS
 from tools.errors import UserError
+from tools.output import add_scenario_option
 from tools.scenario_file import load_scenario
 
 
 def add_subparser(sub) -> None:
     p = sub.add_parser("gains", help="compute and check the MPC/ESO gains; write a gains file")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    add_scenario_option(p)
     p.add_argument("--controller", metavar="NAME", help="controller (default: the scenario's)")
     p.add_argument("--out", required=True, metavar="FILE", help="gains file to write (JSON)")
     p.set_defaults(run=run)

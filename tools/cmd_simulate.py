@@ -2,14 +2,14 @@
 from __future__ import annotations
 
 from tools.closed_loop import control_steps, run_closed_loop, trace_metrics
-from tools.output import progress_bar, table2, write_json
+from tools.output import add_json_option, add_scenario_option, progress_bar, table2, write_json
 from tools.scenario_file import load_scenario
 
 
 def add_subparser(sub) -> None:
     p = sub.add_parser("simulate", help="run the scenario's controller on the simulated leg, in process")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
-    p.add_argument("--json", metavar="OUT", help="write the metrics as JSON (layout: docs/cli.md)")
+    add_scenario_option(p)
+    add_json_option(p, "the metrics")
     p.set_defaults(run=run)
 
 

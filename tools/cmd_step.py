@@ -2,14 +2,14 @@
 from __future__ import annotations
 
 from tools.experiments import step_test
-from tools.output import write_json
+from tools.output import add_json_option, add_scenario_option, write_json
 from tools.scenario_file import load_scenario
 
 
 def add_subparser(sub) -> None:
     p = sub.add_parser("step", help="hip step 5° → 37° (Fig. 4): rise, overshoot, settling, terminal error")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML ([step] section; default: packaged)")
-    p.add_argument("--json", metavar="OUT", help="write the results as JSON (layout: docs/cli.md)")
+    add_scenario_option(p)
+    add_json_option(p, "the results")
     p.set_defaults(run=run)
 
 

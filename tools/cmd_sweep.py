@@ -4,7 +4,7 @@ from __future__ import annotations
 from firmware.registry import COMPARED
 from tools.errors import UserError
 from tools.experiments import sweep
-from tools.output import progress_bar, write_json
+from tools.output import add_json_option, add_scenario_option, progress_bar, write_json
 from tools.scenario_file import load_scenario
 
 
@@ -12,8 +12,8 @@ def add_subparser(sub) -> None:
     p = sub.add_parser("sweep", help="robustness over seeded random parameter draws")
     p.add_argument("--draws", type=int, default=20, metavar="N", help="number of draws (default 20)")
     p.add_argument("--percent", type=float, default=20.0, help="draw every leg parameter in ±PERCENT %% (default 20)")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
-    p.add_argument("--json", metavar="OUT", help="write every draw's result as JSON")
+    add_scenario_option(p)
+    add_json_option(p, "every draw's result")
     p.set_defaults(run=run)
 
 

@@ -3,17 +3,17 @@ from __future__ import annotations
 
 from firmware.registry import COMPARED
 from tools.errors import UserError
-from tools.output import progress_bar, write_json
+from tools.output import add_json_option, add_scenario_option, progress_bar, write_json
 from tools.scenario_file import load_scenario
 from tools.tuning import candidates, tune
 
 
 def add_subparser(sub) -> None:
     p = sub.add_parser("tune", help="tune the compared controllers by the one documented procedure")
-    p.add_argument("--scenario", metavar="FILE", help="base scenario (default: the packaged default.toml)")
+    add_scenario_option(p)
     p.add_argument("--controller", action="append", metavar="NAME",
                    help=f"controller to tune (repeatable; default: all of {', '.join(COMPARED)})")
-    p.add_argument("--json", metavar="OUT", help="write every candidate's cost and verdict as JSON")
+    add_json_option(p, "every candidate's cost and verdict")
     p.set_defaults(run=run)
 
 

@@ -41,3 +41,13 @@ def progress_bar(total: int, description: str):
         else:
             bar.refresh() if done % 50 == 0 else None
     return update
+
+
+def add_scenario_option(parser) -> None:
+    """``--scenario FILE``, the same on every subcommand."""
+    parser.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+
+
+def add_json_option(parser, what: str = "the results") -> None:
+    """``--json OUT``, the same on every subcommand."""
+    parser.add_argument("--json", metavar="OUT", help=f"write {what} as JSON (layout: docs/cli.md)")
