@@ -102,3 +102,10 @@ class StepReference:
         p = self.params
         hip = p.hip_to_deg if t_s >= p.step_time_s else p.hip_from_deg
         return (math.radians(hip), math.radians(p.knee_deg)), (0.0, 0.0), (0.0, 0.0)
+
+
+def build_reference(scenario):
+    """The reference a scenario asks for (``[run] reference``)."""
+    if scenario.run.reference == "gait":
+        return GaitReference(scenario.gait)
+    return StepReference(scenario.step)

@@ -58,5 +58,9 @@ class Encoders:
         return (math.floor(hip_flex_rad / self.rad_per_count),
                 math.floor(knee_flex_rad / self.rad_per_count))
 
+    def quantise(self, hip_flex_rad: float, knee_flex_rad: float) -> tuple[int, int]:
+        """Counts without measurement noise (and without drawing from the noise generator)."""
+        return (math.floor(hip_flex_rad / self.rad_per_count), math.floor(knee_flex_rad / self.rad_per_count))
+
     def angles_from_counts(self, hip_counts: int, knee_counts: int) -> tuple[float, float]:
         return hip_counts * self.rad_per_count, knee_counts * self.rad_per_count

@@ -9,7 +9,7 @@ from tools.errors import UserError
 from firmware.gains import GainsError
 from tools.scenario_file import ScenarioError
 
-SUBCOMMANDS = ("tools.cmd_simulate", "tools.cmd_compare", "tools.cmd_step", "tools.cmd_sweep",
+SUBCOMMANDS = ("tools.cmd_rehearse", "tools.cmd_processes", "tools.cmd_simulate", "tools.cmd_compare", "tools.cmd_step", "tools.cmd_sweep",
                "tools.cmd_gains", "tools.cmd_tune", "tools.cmd_bench")
 
 

@@ -14,39 +14,20 @@ from typing import Callable
 
 import numpy as np
 
+from bus.units import permille_to_torque, torque_to_permille
 from design.gains_builder import compute_gains
 from firmware.registry import CONTROLLERS, build_controller
 from model.leg_dynamics import inverse_dynamics, motor_from_generalized, absolute_from_joint
 from model.limits import clamp
 from model.metrics import run_metrics
-from model.reference import GaitReference, StepReference
-from plant.human import HumanTorque
-from plant.leg import LegPlant
-from plant.mismatch import true_leg_params
-from plant.sensors import Encoders
+from model.reference import GaitReference, build_reference
+from plant.setup import build_plant
 from tools.scenario_file import Scenario
-
-
-def build_reference(scenario: Scenario):
-    if scenario.run.reference == "gait":
-        return GaitReference(scenario.gait)
-    return StepReference(scenario.step)
 
 
 def control_steps(scenario: Scenario) -> int:
     """Number of control periods of the run."""
     return int(round(build_reference(scenario).duration_s / scenario.run.ts_s))
-
-
-def build_plant(scenario: Scenario) -> tuple[LegPlant, Encoders]:
-    """The plant (true parameters, human, friction) at the reference's initial state, and its encoders."""
-    reference = build_reference(scenario)
-    human = HumanTorque(scenario.human, scenario.gait.period_s, reference.duration_s)
-    plant = LegPlant(true_leg_params(scenario.leg, scenario.mismatch), scenario.friction, human)
-    (qh, qk), (qdh, qdk), _ = reference.sample(0.0)
-    plant.reset(qh + math.radians(scenario.run.initial_hip_offset_deg),
-                qk + math.radians(scenario.run.initial_knee_offset_deg), qdh, qdk)
-    return plant, Encoders(scenario.sensors)
 
 
 def make_controller(scenario: Scenario, name: str | None = None, gains=None):
@@ -82,8 +63,11 @@ DIVERGED_STATE = 1e4   # |angle| (rad) or |rate| (rad/s) beyond which a run has 
 
 
 def run_closed_loop(scenario: Scenario, controller=None,
-                    progress: Callable[[int, int], None] | None = None) -> Trace:
-    """Run ``controller`` (default: the scenario's) on the scenario's plant; return the trace."""
+                    progress: Callable[[int, int], None] | None = None, permille_torque: bool = False) -> Trace:
+    """Run ``controller`` (default: the scenario's) on the scenario's plant; return the trace.
+
+    ``permille_torque``: apply each command as the drives do over CAN, rounded to ‰ of the
+    rated torque ([drives]) before the clamp, so a bus run can be compared like for like."""
     controller = controller or make_controller(scenario)
     reference = build_reference(scenario)
     plant, encoders = build_plant(scenario)
@@ -99,7 +83,11 @@ def run_closed_loop(scenario: Scenario, controller=None,
             if k == 0:
                 controller.reset(measured)
             command = controller.step(k, measured)
-            applied = (clamp(command[0], limits[0]), clamp(command[1], limits[1]))
+            wire = command
+            if permille_torque:
+                wire = tuple(permille_to_torque(torque_to_permille(c, r), r)
+                             for c, r in zip(command, scenario.drives.rated_nm))
+            applied = (clamp(wire[0], limits[0]), clamp(wire[1], limits[1]))
             arrays["reference"][k] = reference.sample(k * ts)[0]
             arrays["true"][k] = plant.joint_angles_rad()
             arrays["measured"][k] = measured

@@ -38,6 +38,10 @@ SECTION_NOTES = {
     "human": "The seeded human-interaction torque model (`plant/human.py`).",
     "sensors": "Encoders: resolution and measurement noise.",
     "actuators": "Motor torque limits, applied by the firmware and again by the drives.",
+    "drives": "The emulated CiA 402 drives of the plant process (`plant/drive.py`): rated torque (1000 ‰), "
+              "when a target torque takes effect, heartbeats.",
+    "supervisor": "Supervision in the firmware process (`firmware/supervisor.py`): joint-angle limits, "
+                  "feedback and heartbeat timeouts.",
     "mismatch": "Plant model mismatch: true = nominal × factor. `percent` draws every factor "
                 "uniformly in ±percent with `seed`; `[mismatch.factors]` sets factors by name "
                 f"(any `[leg]` key but `gravity_m_s2`, each {describe_range(FACTOR_META)}); "

@@ -16,6 +16,8 @@ from firmware.registry import CONTROLLERS
 from model.fields import ParamError, check_ranges, describe_range, param
 from model.leg_params import MISMATCH_PARAMETERS, LegParams
 from model.reference import GaitParams, StepParams
+from firmware.supervisor import SupervisorLimits
+from plant.drive import DriveParams
 from plant.human import HumanTorqueParams
 from plant.leg import FrictionParams
 from plant.mismatch import FACTOR_META, MismatchParams
@@ -68,6 +70,8 @@ class Scenario:
     mismatch: MismatchParams = MismatchParams()
     sensors: SensorParams = SensorParams()
     actuators: ActuatorParams = ActuatorParams()
+    drives: DriveParams = DriveParams()
+    supervisor: SupervisorLimits = SupervisorLimits()
 
     def with_section(self, **changes) -> "Scenario":
         return dataclasses.replace(self, **changes)
@@ -77,7 +81,7 @@ class Scenario:
 SECTIONS: dict[str, type] = {
     "run": RunParams, "gait": GaitParams, "step": StepParams, "leg": LegParams,
     "friction": FrictionParams, "human": HumanTorqueParams, "sensors": SensorParams,
-    "actuators": ActuatorParams,
+    "actuators": ActuatorParams, "drives": DriveParams, "supervisor": SupervisorLimits,
 }
 
 

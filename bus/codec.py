@@ -1,0 +1,55 @@
+"""The DBC codec: the one place that turns signal dictionaries into CAN frames and back, through
+cantools and ``dbc/exohil.dbc`` (loaded once, ``strict=True``). No hand-packed bytes anywhere.
+
+Frames that the DBC does not know, or whose length differs from the DBC's, are counted and
+ignored (``decode`` returns ``None``), never fatal.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from importlib import resources
+
+import can
+import cantools
+
+DBC_FILE = "exohil.dbc"
+
+
+def load_database():
+    """The project's DBC as a cantools database (strict)."""
+    text = resources.files("dbc").joinpath(DBC_FILE).read_text()
+    return cantools.database.load_string(text, database_format="dbc", strict=True)
+
+
+class Codec:
+    def __init__(self, database=None):
+        self.db = database or load_database()
+        self._by_id = {m.frame_id: m for m in self.db.messages}
+        self._by_name = {m.name: m for m in self.db.messages}
+        self.ignored = Counter()          # "unknown_id" / "wrong_dlc" -> count
+
+    def message(self, name: str):
+        return self._by_name[name]
+
+    def encode(self, name: str, signals: dict | None = None) -> can.Message:
+        """A frame of message ``name`` with ``signals`` (physical values; choices by name or value)."""
+        m = self._by_name[name]
+        data = m.encode(signals or {}, strict=True) if m.signals else b""
+        return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
+
+    def decode(self, frame: can.Message) -> tuple[str, dict] | None:
+        """(message name, {signal: value}) or ``None`` for an unknown ID or a wrong DLC (counted).
+        Choice signals decode to their numeric value."""
+        m = self._by_id.get(frame.arbitration_id)
+        if m is None or frame.is_extended_id:
+            self.ignored["unknown_id"] += 1
+            return None
+        if len(frame.data) != m.length:
+            self.ignored["wrong_dlc"] += 1
+            return None
+        values = m.decode(bytes(frame.data), decode_choices=False, scaling=True) if m.signals else {}
+        return m.name, values
+
+    @property
+    def ignored_total(self) -> int:
+        return sum(self.ignored.values())

@@ -1,0 +1,48 @@
+"""Bus load of classic CAN frames (pure): from the DBC's cycle times and from a frame log.
+
+Frame length with 11-bit IDs, n data bytes, including the 3-bit interframe space:
+47 + 8n bits nominal, 55 + 10n with worst-case bit stuffing (Davis, Burns, Bril, Lukkien,
+Real-Time Systems 35, 2007; Linux ``include/linux/can/length.h``; see
+``../shared/reference/canopen-akd.md``).
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+
+def frame_bits(data_bytes: int, worst_case: bool = False) -> int:
+    return 55 + 10 * data_bytes if worst_case else 47 + 8 * data_bytes
+
+
+def load_from_rates(frames: list[tuple[str, int, float]], bitrate: int) -> dict:
+    """Load of ``frames`` = [(name, data bytes, frames per second)] at ``bitrate`` (bit/s)."""
+    nominal = sum(rate * frame_bits(n) for _, n, rate in frames)
+    worst = sum(rate * frame_bits(n, True) for _, n, rate in frames)
+    return {"bitrate": bitrate, "bits_per_s_nominal": nominal, "bits_per_s_worst": worst,
+            "load_nominal_pct": 100.0 * nominal / bitrate, "load_worst_pct": 100.0 * worst / bitrate,
+            "frames_per_s": sum(rate for _, _, rate in frames)}
+
+
+def load_from_dbc(database, bitrate: int, cycle_scale: float = 1.0) -> dict:
+    """Load of every periodic DBC message at its GenMsgCycleTime (× ``cycle_scale``)."""
+    frames = [(m.name, m.length, 1000.0 / (m.cycle_time * cycle_scale))
+              for m in database.messages if m.cycle_time]
+    return load_from_rates(frames, bitrate)
+
+
+def load_from_log(frames: list[tuple[float, int, int]], bitrate: int, duration_s: float | None = None) -> dict:
+    """Load of a recorded log: ``frames`` = [(timestamp s, arbitration id, data bytes)].
+
+    ``duration_s`` defaults to the span of the timestamps. Also returns frames per ID.
+    """
+    if not frames:
+        return {**load_from_rates([], bitrate), "duration_s": 0.0, "frames": 0, "frames_by_id": {}}
+    span = duration_s if duration_s is not None else max(t for t, _, _ in frames) - min(t for t, _, _ in frames)
+    span = span if span > 0 else 1.0
+    count = Counter((i, n) for _, i, n in frames)
+    rates = [(f"0x{i:03X}", n, c / span) for (i, n), c in count.items()]
+    by_id = Counter()
+    for (i, _), c in count.items():
+        by_id[f"0x{i:03X}"] += c
+    return {**load_from_rates(rates, bitrate), "duration_s": span, "frames": len(frames),
+            "frames_by_id": dict(sorted(by_id.items()))}

@@ -1,0 +1,112 @@
+"""CiA 402 and CiA 301 definitions both processes share (pure): the drive state machine's
+states and statusword masks, named controlwords, NMT commands and states.
+
+Values from ``../shared/reference/canopen-akd.md`` (CiA 402 summary, Kollmorgen AKD manual).
+"""
+from __future__ import annotations
+
+import enum
+
+
+class DriveState(enum.Enum):
+    NOT_READY_TO_SWITCH_ON = "not ready to switch on"
+    SWITCH_ON_DISABLED = "switch on disabled"
+    READY_TO_SWITCH_ON = "ready to switch on"
+    SWITCHED_ON = "switched on"
+    OPERATION_ENABLED = "operation enabled"
+    QUICK_STOP_ACTIVE = "quick stop active"
+    FAULT_REACTION_ACTIVE = "fault reaction active"
+    FAULT = "fault"
+
+
+#: state -> (mask, value) of the statusword 6041h
+STATUSWORD_PATTERN = {
+    DriveState.NOT_READY_TO_SWITCH_ON: (0x4F, 0x00),
+    DriveState.SWITCH_ON_DISABLED: (0x4F, 0x40),
+    DriveState.READY_TO_SWITCH_ON: (0x6F, 0x21),
+    DriveState.SWITCHED_ON: (0x6F, 0x23),
+    DriveState.OPERATION_ENABLED: (0x6F, 0x27),
+    DriveState.QUICK_STOP_ACTIVE: (0x6F, 0x07),
+    DriveState.FAULT_REACTION_ACTIVE: (0x4F, 0x0F),
+    DriveState.FAULT: (0x4F, 0x08),
+}
+STATUS_VOLTAGE_ENABLED = 0x0010
+STATUS_REMOTE = 0x0200
+STATUS_INTERNAL_LIMIT = 0x0800
+
+
+def state_from_statusword(statusword: int) -> DriveState | None:
+    """The CiA 402 state a statusword reports (``None`` if it matches none)."""
+    for state, (mask, value) in STATUSWORD_PATTERN.items():
+        if statusword & mask == value:
+            return state
+    return None
+
+
+def statusword(state: DriveState, internal_limit: bool = False) -> int:
+    """The statusword a drive in ``state`` reports (remote bit set; voltage bit when switched on)."""
+    word = STATUSWORD_PATTERN[state][1] | STATUS_REMOTE
+    if state in (DriveState.READY_TO_SWITCH_ON, DriveState.SWITCHED_ON, DriveState.OPERATION_ENABLED,
+                 DriveState.QUICK_STOP_ACTIVE):
+        word |= STATUS_VOLTAGE_ENABLED
+    if internal_limit:
+        word |= STATUS_INTERNAL_LIMIT
+    return word
+
+
+class Controlword(enum.IntEnum):
+    DISABLE_VOLTAGE = 0x0000
+    QUICK_STOP = 0x0002
+    SHUTDOWN = 0x0006
+    SWITCH_ON = 0x0007
+    ENABLE_OPERATION = 0x000F
+    FAULT_RESET = 0x0080
+
+
+CW_SWITCH_ON, CW_ENABLE_VOLTAGE, CW_QUICK_STOP, CW_ENABLE_OPERATION, CW_FAULT_RESET = 0x01, 0x02, 0x04, 0x08, 0x80
+
+
+class Command(enum.Enum):
+    """A controlword's device-control command (bits 0–3, 7; CiA 402 table)."""
+    SHUTDOWN = "shutdown"
+    SWITCH_ON = "switch on"
+    ENABLE_OPERATION = "enable operation"
+    DISABLE_VOLTAGE = "disable voltage"
+    QUICK_STOP = "quick stop"
+    DISABLE_OPERATION = "disable operation"
+    NONE = "none"
+
+
+def command_from_controlword(cw: int) -> Command:
+    if not cw & CW_ENABLE_VOLTAGE:
+        return Command.DISABLE_VOLTAGE
+    if not cw & CW_QUICK_STOP:
+        return Command.QUICK_STOP
+    low = cw & 0x0F
+    if low == 0x06:
+        return Command.SHUTDOWN
+    if low == 0x07:
+        return Command.SWITCH_ON
+    if low == 0x0F:
+        return Command.ENABLE_OPERATION
+    return Command.NONE
+
+
+class NmtCommand(enum.IntEnum):
+    START = 0x01
+    STOP = 0x02
+    ENTER_PRE_OPERATIONAL = 0x80
+    RESET_NODE = 0x81
+    RESET_COMMUNICATION = 0x82
+
+
+class NmtState(enum.IntEnum):
+    BOOT_UP = 0x00
+    STOPPED = 0x04
+    OPERATIONAL = 0x05
+    PRE_OPERATIONAL = 0x7F
+
+
+EMCY_NO_ERROR = 0x0000
+EMCY_HEARTBEAT = 0x8130          # CiA 301: life guard or heartbeat error
+JOINTS = {"Hip": 1, "Knee": 2}   # DBC joint name -> node-ID

@@ -1,0 +1,322 @@
+"""``exohil firmware``: the controller as firmware runs it, one process on the bus.
+
+NMT master and SYNC producer. Boot: wait for a heartbeat (boot-up or later) of both drives,
+NMT start. Enable: SYNC,
+read both statuswords, send each drive the next controlword of the CiA 402 sequence, until both
+report Operation enabled (that SYNC is k = 0). Run: per cycle SYNC → both TPDO1 (the n-th TPDO1 of a drive answers the n-th SYNC; one
+that comes after its SYNC's window is dropped as late) → ``cycle`` →
+both RPDO1 and the diagnostics. Lock-step by default (the next SYNC follows the commands);
+``--realtime``: SYNC every Ts by the wall clock. Faults lead to the safe state (zero torque,
+quick stop) and exit code 3. Writes ``OUT/firmware_trace.npz`` and ``OUT/firmware.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import signal
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bus.codec import Codec
+from bus.connect import BusConfigError, add_bus_arguments, open_bus, resolve
+from bus.units import counts_to_rad, torque_to_permille
+from dbc.cia402 import JOINTS, DriveState, NmtCommand, NmtState, state_from_statusword
+from firmware.cia402_master import SAFE_STOP, SHUTDOWN, next_controlword
+from firmware.gains import GainsError, load_gains
+from firmware.registry import CONTROLLERS, build_controller
+from firmware.supervisor import Fault, angle_faults, describe
+from model.reference import build_reference
+
+log = logging.getLogger("exohil.firmware")
+STATE_CODE = {"BOOT": 0, "ENABLING": 1, "RUNNING": 2, "SAFE_STOP": 3, "DONE": 4}
+EXIT_SAFE_STOP = 3
+
+
+class FirmwareNode:
+    """Frame handling and the control cycle; ``send`` is injected, the loop lives in ``run``."""
+
+    def __init__(self, scenario, controller, codec: Codec, send):
+        self.s, self.controller, self.codec, self.send = scenario, controller, codec, send
+        self.cpr = scenario.sensors.encoder_counts_per_rev
+        self.rated = dict(zip(JOINTS, scenario.drives.rated_nm))
+        self.feedback: dict[str, dict] = {}
+        self.sync_count = 0                       # SYNCs sent
+        self.rx_count = {j: 0 for j in JOINTS}    # TPDO1 received per drive: the n-th answers the n-th SYNC
+        self.late_frames = 0
+        self.drive_hb = {j: None for j in JOINTS}
+        self.booted = set()
+        self.emcy = Fault.NONE
+        self.last_cw = {j: 0 for j in JOINTS}
+        self.state = "BOOT"
+        self.faults = Fault.NONE
+        self.deadline_misses = 0
+        self.consecutive_misses = 0
+        self.rows: list[tuple] = []
+        self.compute_us: list[float] = []
+        self.latency_us: list[float] = []
+        self.counter = 0
+        self.last_measurement = None
+        self.last_command = (0.0, 0.0)
+        self.saturation = 0
+
+    # -- frames in ---------------------------------------------------------------------
+    def on_frame(self, frame, now: float) -> None:
+        decoded = self.codec.decode(frame)
+        if decoded is None:
+            return
+        name, v = decoded
+        if name.startswith("TPDO1_"):
+            j = name[6:]
+            self.rx_count[j] += 1
+            if self.rx_count[j] < self.sync_count:        # answers an earlier SYNC: too late, drop
+                self.late_frames += 1
+                return
+            self.rx_count[j] = self.sync_count
+            self.feedback[j] = {"statusword": int(v[f"Statusword_{j}"]), "counts": int(v[f"PositionActual_{j}"]),
+                                "torque_permille": v[f"TorqueActual_{j}"], "t": now}
+        elif name.startswith("HB_") and name != "HB_Controller":
+            j = name[3:]
+            self.drive_hb[j] = now
+            self.booted.add(j)          # boot-up or any later heartbeat: the node is present
+        elif name.startswith("EMCY_"):
+            j = name[5:]
+            if int(v[f"EmcyErrorCode_{j}"]) != 0:
+                self.emcy |= Fault.EMERGENCY
+
+    def have_feedback(self) -> bool:
+        return all(j in self.feedback for j in JOINTS)
+
+    def drive_states(self) -> dict:
+        return {j: state_from_statusword(self.feedback[j]["statusword"]) for j in JOINTS if j in self.feedback}
+
+    # -- frames out --------------------------------------------------------------------
+    def send_sync(self) -> None:
+        self.feedback = {}
+        self.sync_count += 1
+        self.send(self.codec.encode("SYNC"))
+
+    def send_commands(self, words: dict, torques_nm: tuple[float, float]) -> None:
+        for (j, cw), torque in zip(words.items(), torques_nm):
+            self.last_cw[j] = int(cw)
+            self.send(self.codec.encode(f"RPDO1_{j}", {f"Controlword_{j}": int(cw),
+                                                        f"TargetTorque_{j}": torque_to_permille(torque, self.rated[j])}))
+
+    def send_heartbeat(self) -> None:
+        state = NmtState.OPERATIONAL if self.state in ("RUNNING", "ENABLING") else NmtState.PRE_OPERATIONAL
+        self.send(self.codec.encode("HB_Controller", {"NmtState_Controller": int(state)}))
+
+    def send_diagnostics(self, k: int) -> None:
+        self.counter = (self.counter + 1) % 16
+        d = self.controller.diagnostics()
+        last = self.compute_us[-1] if self.compute_us else 0.0
+        self.send(self.codec.encode("DIAG_Status", {
+            "DiagState": STATE_CODE[self.state], "DiagCounter": self.counter, "DiagFaultBits": int(self.faults),
+            "DiagSaturation": self.saturation, "DiagDeadlineMisses": min(self.deadline_misses, 65535),
+            "DiagBadFrames": min(self.codec.ignored_total, 65535)}))
+        self.send(self.codec.encode("DIAG_Timing", {
+            "DiagLastCycle": min(round(last), 65535), "DiagMaxCycle": min(round(max(self.compute_us, default=0)), 65535),
+            "DiagFeedbackLatency": min(round(self.latency_us[-1] if self.latency_us else 0), 65535),
+            "DiagTimingCounter": k % 256}))
+        clip = lambda x: max(-327.68, min(327.67, round(float(x), 2)))
+        self.send(self.codec.encode("DIAG_Disturbance", {
+            "DiagDHatHip": clip(d.get("d_hat_hip", 0.0)), "DiagDHatKnee": clip(d.get("d_hat_knee", 0.0)),
+            "DiagCycle": k}))
+
+    # -- the control cycle -----------------------------------------------------------------
+    def cycle(self, k: int, now: float) -> bool:
+        """One control period: freshness → supervisor → controller → words → frames.
+        Returns False when the loop must go to the safe state."""
+        t0 = time.perf_counter()
+        fresh = self.have_feedback()
+        if fresh:
+            self.consecutive_misses = 0
+            self.latency_us.append(1e6 * (max(f["t"] for f in self.feedback.values()) - now))
+            self.last_measurement = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr) for j in JOINTS)
+        else:
+            self.deadline_misses += 1
+            self.consecutive_misses += 1
+        faults = self.emcy
+        if self.consecutive_misses >= self.s.supervisor.missed_cycles_to_safe:
+            faults |= Fault.FEEDBACK_TIMEOUT
+        for j, seen in self.drive_hb.items():
+            if seen is not None and now - seen > self.s.supervisor.drive_heartbeat_timeout_s:
+                faults |= Fault.DRIVE_HEARTBEAT_LOST
+        if fresh:
+            for state in self.drive_states().values():
+                if state in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE):
+                    faults |= Fault.DRIVE_FAULT
+                elif state != DriveState.OPERATION_ENABLED:
+                    faults |= Fault.DRIVE_NOT_ENABLED
+            faults |= angle_faults(self.s.supervisor, *self.last_measurement)
+        self.faults |= faults
+        if self.faults:
+            self.state = "SAFE_STOP"
+            self.send_commands({j: SAFE_STOP for j in JOINTS}, (0.0, 0.0))
+            self.send_diagnostics(k)
+            return False
+        if fresh:
+            if k == 0:
+                self.controller.reset(self.last_measurement)
+            command = self.controller.step(k, self.last_measurement)
+            self.last_command = command
+            limits = self.s.actuators.limits_nm
+            self.saturation = sum(1 << i for i, c in enumerate(command) if abs(c) >= limits[i] - 1e-9)
+        self.compute_us.append(1e6 * (time.perf_counter() - t0))      # supervisor + control law
+        self.send_commands({j: next_controlword(DriveState.OPERATION_ENABLED, 0) for j in JOINTS}, self.last_command)
+        d = self.controller.diagnostics()
+        self.rows.append((k, fresh, *(self.last_measurement or (math.nan, math.nan)), *self.last_command,
+                          d.get("d_hat_hip", 0.0), d.get("d_hat_knee", 0.0), self.compute_us[-1],
+                          self.latency_us[-1] if fresh else math.nan))
+        self.send_diagnostics(k)
+        return True
+
+    def trace(self) -> dict:
+        a = np.array(self.rows, dtype=float).reshape(-1, 10)
+        return {"k": a[:, 0].astype(int), "fresh": a[:, 1].astype(bool), "measured_rad": a[:, 2:4],
+                "command_nm": a[:, 4:6], "d_hat": a[:, 6:8], "compute_us": a[:, 8], "latency_us": a[:, 9]}
+
+    def summary(self, realtime_jitter_us: list[float]) -> dict:
+        def stats(values):
+            v = sorted(x for x in values if math.isfinite(x))
+            if not v:
+                return {}
+            return {"median": statistics.median(v), "p99": v[min(len(v) - 1, int(0.99 * len(v)))], "max": v[-1]}
+        return {"state": self.state, "faults": describe(self.faults) if self.faults else "",
+                "fault_bits": int(self.faults), "cycles": len(self.rows), "deadline_misses": self.deadline_misses,
+                "late_feedback_frames": self.late_frames, "ignored_frames": dict(self.codec.ignored), "compute_us": stats(self.compute_us),
+                "feedback_latency_us": stats(self.latency_us), "sync_jitter_us": stats(realtime_jitter_us)}
+
+
+class Loop:
+    """The firmware's timing: receive with timeouts, produce SYNC and heartbeats."""
+
+    def __init__(self, node: FirmwareNode, bus, scenario, realtime: bool):
+        self.node, self.bus, self.s, self.realtime = node, bus, scenario, realtime
+        self.next_hb = 0.0
+        self.jitter_us: list[float] = []
+        self.stop = False
+
+    def pump(self, until: float, done=lambda: False) -> None:
+        """Receive frames until ``until`` (monotonic s) or ``done()``; keep the heartbeat going."""
+        while not self.stop:
+            now = time.monotonic()
+            if now >= self.next_hb:
+                self.node.send_heartbeat()
+                self.next_hb = now + self.s.supervisor.heartbeat_period_s
+            if done() or now >= until:
+                return
+            frame = self.bus.recv(timeout=max(0.0, min(until - now, 0.005)))
+            if frame is not None:
+                self.node.on_frame(frame, time.monotonic())
+
+    def sync_and_wait(self, scheduled: float | None) -> float:
+        if scheduled is not None:
+            while time.monotonic() < scheduled:
+                self.pump(scheduled)
+        now = time.monotonic()
+        if scheduled is not None:
+            self.jitter_us.append(1e6 * (now - scheduled))
+        self.node.send_sync()
+        wait = self.s.supervisor.feedback_timeout_s
+        if self.realtime:
+            wait = min(wait, 0.8 * self.s.run.ts_s)
+        self.pump(now + wait, self.node.have_feedback)
+        return now
+
+    def run(self, cycles: int) -> int:
+        node, sup = self.node, self.s.supervisor
+        deadline = time.monotonic() + sup.boot_timeout_s
+        self.pump(deadline, lambda: len(node.booted) == len(JOINTS))
+        if len(node.booted) < len(JOINTS):
+            log.error("drives %s did not boot within %g s", sorted(set(JOINTS) - node.booted), sup.boot_timeout_s)
+            return 1
+        node.send(node.codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}))
+        node.state = "ENABLING"
+        while True:
+            if self.stop or time.monotonic() > deadline:
+                log.error("drives not in Operation enabled within %g s: %s", sup.boot_timeout_s, node.drive_states())
+                return 1
+            t_sync = self.sync_and_wait(None)
+            states = node.drive_states()
+            if len(states) == len(JOINTS) and all(s == DriveState.OPERATION_ENABLED for s in states.values()):
+                break
+            node.send_commands({j: next_controlword(states.get(j), node.last_cw[j]) for j in JOINTS}, (0.0, 0.0))
+        node.state = "RUNNING"
+        log.info("both drives in Operation enabled; running %d cycles", cycles)
+        start = time.monotonic()
+        for k in range(cycles):
+            if k > 0:
+                t_sync = self.sync_and_wait(start + k * self.s.run.ts_s if self.realtime else None)
+            if self.stop or not node.cycle(k, t_sync):
+                break
+        if node.state == "SAFE_STOP":
+            log.error("safe state: %s", describe(node.faults))
+            return EXIT_SAFE_STOP
+        self.sync_and_wait(None)      # closing SYNC: the plant integrates the last period
+        node.state = "DONE"
+        node.send_commands({j: SHUTDOWN for j in JOINTS}, (0.0, 0.0))
+        node.send_diagnostics(cycles)
+        return 0 if not self.stop else 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="exohil firmware", description="the controller firmware on a CAN bus")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    p.add_argument("--gains", metavar="FILE", help="gains file (exohil gains); needed by the MPC controllers")
+    p.add_argument("--out", metavar="DIR", help="write firmware_trace.npz and firmware.json here")
+    p.add_argument("--realtime", action="store_true", help="SYNC every Ts by the wall clock (default: lock-step)")
+    add_bus_arguments(p)
+    return p
+
+
+def main(argv=None) -> int:
+    from tools.scenario_file import ScenarioError, load_scenario
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="firmware: %(message)s")
+    try:
+        scenario = load_scenario(args.scenario)
+        name = scenario.controller.name
+        gains = load_gains(args.gains) if args.gains else None
+        if gains is None and CONTROLLERS[name].needs_gains:
+            raise GainsError(f"controller {name!r} runs on a gains file: pass --gains FILE (exohil gains)")
+        controller = build_controller(name, scenario.controller.params_for(name), scenario.leg,
+                                      build_reference(scenario), scenario.run.ts_s, scenario.actuators.limits_nm,
+                                      gains)
+        config = resolve(args.interface, args.channel, args.bitrate)
+        bus = open_bus(config)
+    except (ScenarioError, GainsError, BusConfigError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    log.info("bus %s, scenario %s, controller %s, %s", config.describe(), scenario.source, name,
+             "real time" if args.realtime else "lock-step")
+    node = FirmwareNode(scenario, controller, Codec(), bus.send)
+    loop = Loop(node, bus, scenario, args.realtime)
+    signal.signal(signal.SIGTERM, lambda *_: setattr(loop, "stop", True))
+    cycles = int(round(build_reference(scenario).duration_s / scenario.run.ts_s))
+    code = 1
+    try:
+        code = loop.run(cycles)
+    except KeyboardInterrupt:
+        code = 130
+    except OSError as err:
+        log.error("bus lost: %s", err)
+        code = 1
+    finally:
+        if args.out:
+            out = Path(args.out)
+            np.savez(out / "firmware_trace.npz", **node.trace())
+            (out / "firmware.json").write_text(json.dumps({"exit_code": code, "controller": name,
+                                                           "realtime": args.realtime,
+                                                           **node.summary(loop.jitter_us)}, indent=2))
+        bus.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,122 @@
+"""One emulated Kollmorgen-style drive: NMT slave and CiA 402 state machine (pure).
+
+Torque is produced only in Operation enabled and is clamped to the drive's peak. A
+controller-heartbeat timeout (consumer, 1016h) faults the drive; the fault is reported as an
+EMCY and cleared by the rising edge of controlword bit 7, then the enable sequence again.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from dbc.cia402 import (CW_FAULT_RESET, EMCY_HEARTBEAT, EMCY_NO_ERROR, Command, DriveState, NmtCommand, NmtState,
+                        command_from_controlword, statusword)
+from model.fields import check_ranges, param
+
+
+@dataclass(frozen=True)
+class DriveParams:
+    hip_rated_torque_nm: float = param(25.0, doc="hip drive's rated torque = 1000 ‰ (N·m); C043A figures "
+                                                 "not published, half the ±50 N·m limit", lo=0, lo_open=True,
+                                       hi=1000)
+    knee_rated_torque_nm: float = param(12.5, doc="knee drive's rated torque = 1000 ‰ (N·m); C053A figures "
+                                                  "not published, half the ±25 N·m limit", lo=0, lo_open=True,
+                                        hi=1000)
+    torque_applied: str = param("receipt", doc="when a drive applies a new target torque: on receipt of the "
+                                               "RPDO (matches the paper's zero-order hold) or at the next SYNC",
+                                choices=("receipt", "sync"))
+    heartbeat_period_s: float = param(0.1, doc="drive heartbeat producer time 1017h (s, wall clock)",
+                                      lo=0.01, hi=10)
+    controller_timeout_s: float = param(0.5, doc="heartbeat consumer time 1016h: no controller heartbeat "
+                                                 "for this long faults the drives (s, wall clock)", lo=0.05, hi=60)
+
+    def __post_init__(self):
+        check_ranges(self)
+
+    @property
+    def rated_nm(self) -> tuple[float, float]:
+        return self.hip_rated_torque_nm, self.knee_rated_torque_nm
+
+
+class Drive:
+    def __init__(self, node_id: int, peak_torque_nm: float):
+        self.node_id = node_id
+        self.peak_torque_nm = peak_torque_nm
+        self.reset()
+
+    def reset(self) -> None:
+        """Power-on / NMT reset: boot-up, pre-operational, switch on disabled, no torque."""
+        self.nmt = NmtState.PRE_OPERATIONAL
+        self.state = DriveState.SWITCH_ON_DISABLED      # not-ready passes on its own at boot
+        self.fault_code = EMCY_NO_ERROR
+        self._last_cw = 0
+        self.target_nm = 0.0
+
+    # --- NMT ---------------------------------------------------------------------------
+    def nmt_command(self, command: int, node_id: int) -> bool:
+        """Apply an NMT command addressed to ``node_id`` (0 = all). True if it reset the node
+        (the caller then sends a boot-up heartbeat)."""
+        if node_id not in (0, self.node_id):
+            return False
+        if command == NmtCommand.START:
+            self.nmt = NmtState.OPERATIONAL
+        elif command == NmtCommand.STOP:
+            self.nmt = NmtState.STOPPED
+        elif command == NmtCommand.ENTER_PRE_OPERATIONAL:
+            self.nmt = NmtState.PRE_OPERATIONAL
+        elif command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
+            self.reset()
+            return True
+        return False
+
+    @property
+    def pdo_active(self) -> bool:
+        return self.nmt == NmtState.OPERATIONAL
+
+    # --- CiA 402 -----------------------------------------------------------------------
+    def controlword(self, cw: int) -> None:
+        """Apply controlword 6040h (transitions of the CiA 402 state machine)."""
+        rising_reset = bool(cw & CW_FAULT_RESET) and not self._last_cw & CW_FAULT_RESET
+        self._last_cw = cw
+        s, cmd = self.state, command_from_controlword(cw)
+        if s == DriveState.FAULT:
+            if rising_reset:
+                self.state, self.fault_code = DriveState.SWITCH_ON_DISABLED, EMCY_NO_ERROR
+            return
+        if cmd == Command.DISABLE_VOLTAGE:
+            self.state = DriveState.SWITCH_ON_DISABLED
+        elif cmd == Command.QUICK_STOP:
+            self.state = (DriveState.QUICK_STOP_ACTIVE if s == DriveState.OPERATION_ENABLED
+                          else DriveState.SWITCH_ON_DISABLED)
+        elif cmd == Command.SHUTDOWN and s in (DriveState.SWITCH_ON_DISABLED, DriveState.SWITCHED_ON,
+                                               DriveState.OPERATION_ENABLED):
+            self.state = DriveState.READY_TO_SWITCH_ON
+        elif cmd == Command.SWITCH_ON and s in (DriveState.READY_TO_SWITCH_ON, DriveState.OPERATION_ENABLED):
+            self.state = DriveState.SWITCHED_ON
+        elif cmd == Command.ENABLE_OPERATION and s in (DriveState.SWITCHED_ON, DriveState.QUICK_STOP_ACTIVE):
+            self.state = DriveState.OPERATION_ENABLED
+
+    def fault(self, code: int) -> bool:
+        """Enter Fault with EMCY ``code``; True if this is a new fault (send the EMCY)."""
+        if self.state == DriveState.FAULT:
+            return False
+        self.state, self.fault_code, self.target_nm = DriveState.FAULT, code, 0.0
+        return True
+
+    def heartbeat_lost(self) -> bool:
+        """The controller's heartbeat stopped: fault an enabled drive (CiA 301 0x8130)."""
+        if self.state in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCHED_ON):
+            return self.fault(EMCY_HEARTBEAT)
+        return False
+
+    def statusword(self) -> int:
+        limited = self.state == DriveState.OPERATION_ENABLED and abs(self.target_nm) > self.peak_torque_nm
+        return statusword(self.state, internal_limit=limited)
+
+    def set_target(self, torque_nm: float) -> None:
+        self.target_nm = torque_nm
+
+    def torque_nm(self) -> float:
+        """Torque the motor produces now (N·m): the target, clamped, in Operation enabled only."""
+        if self.state != DriveState.OPERATION_ENABLED:
+            return 0.0
+        return max(-self.peak_torque_nm, min(self.peak_torque_nm, self.target_nm))

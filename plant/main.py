@@ -1,0 +1,169 @@
+"""``exohil plant``: the leg, the human and two emulated CiA 402 drives, as one process on the bus.
+
+The only loop of the plant side. Each frame in: NMT → drives; RPDO1 → controlword and target
+torque; SYNC → (lock-step) integrate one Ts with the torques in force, then TPDO1/TPDO2 of both
+drives; the controller's heartbeat → consumer timer. The leg is held at its initial pose until
+both drives are in Operation enabled; the first SYNC after that is k = 0. Writes its ground
+truth to ``OUT/plant_trace.npz`` when it stops (SIGTERM, SIGINT, or the bus going away).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bus.codec import Codec
+from bus.connect import BusConfigError, add_bus_arguments, open_bus, resolve
+from bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
+from dbc.cia402 import JOINTS, NmtState
+from plant.drive import Drive
+from plant.setup import build_plant
+
+log = logging.getLogger("exohil.plant")
+
+
+class PlantNode:
+    """Frame handling of the two drives and the leg (no I/O of its own: ``send`` is injected)."""
+
+    def __init__(self, scenario, codec: Codec, send):
+        self.s, self.codec, self.send = scenario, codec, send
+        self.plant, self.encoders = build_plant(scenario)
+        limits = scenario.actuators.limits_nm
+        self.drives = {j: Drive(n, limits[i]) for i, (j, n) in enumerate(JOINTS.items())}
+        self.rated = dict(zip(JOINTS, scenario.drives.rated_nm))
+        self.pending = {j: 0.0 for j in JOINTS}
+        self.k = -1                        # -1: held at the initial pose
+        self.rows: list[tuple] = []
+        self.last_controller_hb = None
+        self.emcy_sent = 0
+
+    # -- frames in ---------------------------------------------------------------------
+    def on_frame(self, frame, now: float) -> None:
+        decoded = self.codec.decode(frame)
+        if decoded is None:
+            return
+        name, v = decoded
+        if name == "NMT":
+            for j, d in self.drives.items():
+                if d.nmt_command(int(v["NmtCommand"]), int(v["NmtNodeId"])):
+                    self.send_heartbeat(j, NmtState.BOOT_UP)
+        elif name == "SYNC":
+            self.on_sync()
+        elif name == "HB_Controller":
+            self.last_controller_hb = now
+        elif name.startswith("RPDO1_"):
+            j = name[len("RPDO1_"):]
+            d = self.drives[j]
+            if not d.pdo_active:
+                return
+            d.controlword(int(v[f"Controlword_{j}"]))
+            torque = permille_to_torque(v[f"TargetTorque_{j}"], self.rated[j])
+            if self.s.drives.torque_applied == "receipt":
+                d.set_target(torque)
+            else:
+                self.pending[j] = torque
+
+    def on_sync(self) -> None:
+        if self.s.drives.torque_applied == "sync":
+            for j, d in self.drives.items():
+                d.set_target(self.pending[j])
+        running = all(d.state.name == "OPERATION_ENABLED" for d in self.drives.values())
+        if self.k >= 0:      # integrate [k, k+1] with the torques in force, record row k
+            hip, knee = self.drives["Hip"].torque_nm(), self.drives["Knee"].torque_nm()
+            self.rows.append((self.k, *self.plant.joint_angles_rad(), hip, knee, *self.plant.human(self.plant.t_s)))
+            self.plant.step(hip, knee, self.s.run.ts_s, self.s.run.substeps)
+            self.k += 1
+        elif running:
+            self.k = 0
+        true = self.plant.joint_angles_rad()
+        counts = self.encoders.counts(*true) if self.k >= 0 else self.encoders.quantise(*true)
+        rates = (self.plant.state[1], self.plant.state[1] - self.plant.state[3])
+        for i, (j, d) in enumerate(self.drives.items()):
+            if not d.pdo_active:
+                continue
+            self.send(self.codec.encode(f"TPDO1_{j}", {
+                f"Statusword_{j}": d.statusword(), f"PositionActual_{j}": counts[i],
+                f"TorqueActual_{j}": torque_to_permille(d.torque_nm(), self.rated[j])}))
+            self.send(self.codec.encode(f"TPDO2_{j}", {f"VelocityActual_{j}": round(rad_s_to_rpm(rates[i]), 3)}))
+
+    # -- timers ------------------------------------------------------------------------
+    def send_heartbeat(self, joint: str, state: int) -> None:
+        self.send(self.codec.encode(f"HB_{joint}", {f"NmtState_{joint}": int(state)}))
+
+    def check_controller(self, now: float) -> None:
+        """Heartbeat consumer: fault the drives when the controller's heartbeat stopped."""
+        if self.last_controller_hb is None or now - self.last_controller_hb < self.s.drives.controller_timeout_s:
+            return
+        for j, d in self.drives.items():
+            if d.heartbeat_lost():
+                self.emcy_sent += 1
+                self.send(self.codec.encode(f"EMCY_{j}", {f"EmcyErrorCode_{j}": d.fault_code,
+                                                          f"EmcyErrorRegister_{j}": 0x11, f"EmcyCategory_{j}": 0,
+                                                          f"EmcyInfo_{j}": 0}))
+
+    def trace(self) -> dict:
+        a = np.array(self.rows, dtype=float).reshape(-1, 7)
+        return {"k": a[:, 0].astype(int), "true_rad": a[:, 1:3], "applied_nm": a[:, 3:5], "human_nm": a[:, 5:7]}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="exohil plant", description="the leg and two CiA 402 drives on a CAN bus")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    p.add_argument("--out", metavar="DIR", help="write plant_trace.npz and plant.json here when stopping")
+    add_bus_arguments(p)
+    return p
+
+
+def main(argv=None) -> int:
+    from tools.scenario_file import ScenarioError, load_scenario
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="plant: %(message)s")
+    try:
+        scenario = load_scenario(args.scenario)
+        config = resolve(args.interface, args.channel, args.bitrate)
+        bus = open_bus(config)
+    except (ScenarioError, BusConfigError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    log.info("bus %s, scenario %s", config.describe(), scenario.source)
+    stop = {"now": False}
+    signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
+    node = PlantNode(scenario, Codec(), bus.send)
+    code = 0
+    try:
+        for j in JOINTS:
+            node.send_heartbeat(j, NmtState.BOOT_UP)
+        next_hb = time.monotonic() + scenario.drives.heartbeat_period_s
+        while not stop["now"]:
+            frame = bus.recv(timeout=0.01)
+            now = time.monotonic()
+            if frame is not None:
+                node.on_frame(frame, now)
+            if now >= next_hb:
+                for j, d in node.drives.items():
+                    node.send_heartbeat(j, d.nmt)
+                next_hb = now + scenario.drives.heartbeat_period_s
+            node.check_controller(now)
+    except KeyboardInterrupt:
+        pass
+    except OSError as err:                  # the bus server went away
+        log.info("bus lost: %s", err)
+        code = 1
+    finally:
+        if args.out:
+            out = Path(args.out)
+            np.savez(out / "plant_trace.npz", **node.trace())
+            (out / "plant.json").write_text(json.dumps({"cycles": len(node.rows), "ignored_frames": dict(node.codec.ignored),
+                                                        "emcy_sent": node.emcy_sent}))
+        bus.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,40 @@
+"""``exohil rehearse``: firmware and plant as two processes over (virtual) CAN, the main job."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from bus.connect import BusConfigError, add_bus_arguments, resolve
+from tools.closed_loop import control_steps
+from tools.errors import UserError
+from tools.output import add_scenario_option, progress_bar
+from tools.rehearsal import rehearse, summary_text
+from tools.scenario_file import load_scenario
+
+
+def add_subparser(sub) -> None:
+    p = sub.add_parser("rehearse", help="run the firmware and the plant as two processes on a CAN bus")
+    add_scenario_option(p)
+    add_bus_arguments(p)
+    p.add_argument("--realtime", action="store_true", help="SYNC every Ts by the wall clock (default: lock-step)")
+    p.add_argument("--out", default="out/rehearse", metavar="DIR",
+                   help="run directory: bus.log, metrics.json, summary.txt, traces (default out/rehearse)")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    scenario = load_scenario(args.scenario)
+    try:
+        config = resolve(args.interface, args.channel, args.bitrate)
+    except BusConfigError as err:
+        raise UserError(str(err)) from None
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UserError(f"--out {args.out}: cannot create: {err.strerror}") from None
+    print(f"bus: {'embedded python-can-remote server on 127.0.0.1' if config.is_embedded else config.describe()}")
+    result = rehearse(scenario, args.scenario, config, out, args.realtime,
+                      progress_bar(control_steps(scenario), "rehearse"))
+    print(summary_text(result))
+    print(f"wrote {out}/metrics.json, {out}/summary.txt, {out}/bus.log")
+    return 0

@@ -1,0 +1,143 @@
+"""Generates ``dbc/exohil.dbc`` with cantools (``python -m tools.gen_dbc``), as ODrive's
+``create_can_dbc.py`` does; a test regenerates it and fails when the committed file differs.
+
+The message set follows a Kollmorgen AKD in CiA 402 cyclic synchronous torque mode
+(``../shared/reference/canopen-akd.md``): per drive (hip = node 1, knee = node 2) RPDO1 with
+controlword 6040h and target torque 6071h (‰ of rated torque), TPDO1 with statusword 6041h,
+position actual 6064h (counts, 2^20 per revolution) and torque actual 6077h (‰), TPDO2 with
+velocity actual 606Ch, EMCY and heartbeat; the controller (node 0x10) produces SYNC, NMT, its
+heartbeat and three diagnostics messages. CANopen is little-endian throughout.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import cantools
+from cantools.database.can import Database, Message, Node, Signal
+from cantools.database.conversion import BaseConversion
+
+DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "exohil.dbc"
+DRIVES = {"Hip": 1, "Knee": 2}
+CONTROLLER_NODE = 0x10
+CYCLE_MS = 10          # the paper's Ts
+HEARTBEAT_MS = 100
+
+CONTROLWORD = {0x0000: "DISABLE_VOLTAGE", 0x0002: "QUICK_STOP", 0x0006: "SHUTDOWN", 0x0007: "SWITCH_ON",
+               0x000F: "ENABLE_OPERATION", 0x0080: "FAULT_RESET"}
+NMT_COMMAND = {0x01: "START", 0x02: "STOP", 0x80: "ENTER_PRE_OPERATIONAL", 0x81: "RESET_NODE",
+               0x82: "RESET_COMMUNICATION"}
+NMT_STATE = {0x00: "BOOT_UP", 0x04: "STOPPED", 0x05: "OPERATIONAL", 0x7F: "PRE_OPERATIONAL"}
+EMCY_CODE = {0x0000: "NO_ERROR", 0x8130: "HEARTBEAT_ERROR", 0x8611: "FOLLOWING_ERROR",
+             0x5530: "TORQUE_LIMIT", 0x6100: "INTERNAL_SOFTWARE"}
+CONTROLLER_STATE = {0: "BOOT", 1: "ENABLING", 2: "RUNNING", 3: "SAFE_STOP", 4: "DONE"}
+
+
+def sig(name, start, length, *, signed=False, scale=1, offset=0, lo, hi, unit, comment, choices=None,
+        receivers=None):
+    conv = BaseConversion.factory(scale=scale, offset=offset, choices=choices, is_float=False)
+    return Signal(name, start, length, "little_endian", signed, conversion=conv, minimum=lo, maximum=hi,
+                  unit=unit, comment=comment, receivers=receivers or [])
+
+
+def drive_messages(joint: str, node: int) -> list[Message]:
+    drive = f"Drive{joint}"
+    return [
+        Message(0x200 + node, f"RPDO1_{joint}", 4, [
+            sig(f"Controlword_{joint}", 0, 16, lo=0, hi=65535, unit="", choices=CONTROLWORD,
+                comment="6040h controlword (CiA 402)", receivers=[drive]),
+            sig(f"TargetTorque_{joint}", 16, 16, signed=True, lo=-32768, hi=32767, unit="permille",
+                comment="6071h target torque, per mille of the rated torque", receivers=[drive]),
+        ], senders=["Controller"], cycle_time=CYCLE_MS, comment="RPDO1: controlword 6040h, target torque 6071h"),
+        Message(0x180 + node, f"TPDO1_{joint}", 8, [
+            sig(f"Statusword_{joint}", 0, 16, lo=0, hi=65535, unit="",
+                comment="6041h statusword (CiA 402); states by mask 0x4F/0x6F", receivers=["Controller"]),
+            sig(f"PositionActual_{joint}", 16, 32, signed=True, lo=-2147483648, hi=2147483647, unit="counts",
+                comment="6064h position actual, 2^20 counts per revolution (FB1.PSCALE 20)",
+                receivers=["Controller"]),
+            sig(f"TorqueActual_{joint}", 48, 16, signed=True, lo=-32768, hi=32767, unit="permille",
+                comment="6077h torque actual, per mille of the rated torque", receivers=["Controller"]),
+        ], senders=[drive], cycle_time=CYCLE_MS, comment="TPDO1 on every SYNC: 6041h, 6064h, 6077h"),
+        Message(0x280 + node, f"TPDO2_{joint}", 4, [
+            sig(f"VelocityActual_{joint}", 0, 32, signed=True, scale=0.001, lo=-2147483.648, hi=2147483.647,
+                unit="rpm", comment="606Ch velocity actual, 0.001 rpm per bit", receivers=["Controller"]),
+        ], senders=[drive], cycle_time=CYCLE_MS, comment="TPDO2 on every SYNC: 606Ch"),
+        Message(0x080 + node, f"EMCY_{joint}", 8, [
+            sig(f"EmcyErrorCode_{joint}", 0, 16, lo=0, hi=65535, unit="", choices=EMCY_CODE,
+                comment="CiA 301 emergency error code (0 = error cleared)", receivers=["Controller"]),
+            sig(f"EmcyErrorRegister_{joint}", 16, 8, lo=0, hi=255, unit="",
+                comment="1001h error register", receivers=["Controller"]),
+            sig(f"EmcyCategory_{joint}", 24, 8, lo=0, hi=255, unit="", comment="error category",
+                receivers=["Controller"]),
+            sig(f"EmcyInfo_{joint}", 32, 32, lo=0, hi=4294967295, unit="", comment="additional information",
+                receivers=["Controller"]),
+        ], senders=[drive], comment="EMCY: sent on a drive fault and when it clears"),
+        Message(0x700 + node, f"HB_{joint}", 1, [
+            sig(f"NmtState_{joint}", 0, 8, lo=0, hi=127, unit="", choices=NMT_STATE,
+                comment="NMT state (CiA 301 heartbeat)", receivers=["Controller"]),
+        ], senders=[drive], cycle_time=HEARTBEAT_MS, comment="heartbeat, producer time 1017h"),
+    ]
+
+
+def controller_messages() -> list[Message]:
+    drives = [f"Drive{j}" for j in DRIVES]
+    n = CONTROLLER_NODE
+    return [
+        Message(0x000, "NMT", 2, [
+            sig("NmtCommand", 0, 8, lo=0, hi=255, unit="", choices=NMT_COMMAND, comment="NMT command specifier",
+                receivers=drives),
+            sig("NmtNodeId", 8, 8, lo=0, hi=127, unit="", comment="addressed node (0 = all)", receivers=drives),
+        ], senders=["Controller"], comment="NMT module control"),
+        Message(0x080, "SYNC", 0, [], senders=["Controller"], cycle_time=CYCLE_MS,
+                comment="SYNC: one control period; the drives answer with TPDO1 and TPDO2"),
+        Message(0x700 + n, "HB_Controller", 1, [
+            sig("NmtState_Controller", 0, 8, lo=0, hi=127, unit="", choices=NMT_STATE,
+                comment="controller heartbeat; the drives consume it (1016h)", receivers=drives),
+        ], senders=["Controller"], cycle_time=HEARTBEAT_MS, comment="controller heartbeat"),
+        Message(0x180 + n, "DIAG_Status", 8, [
+            sig("DiagState", 0, 4, lo=0, hi=15, unit="", choices=CONTROLLER_STATE, comment="controller state"),
+            sig("DiagCounter", 4, 4, lo=0, hi=15, unit="", comment="rolling counter"),
+            sig("DiagFaultBits", 8, 16, lo=0, hi=65535, unit="", comment="firmware.supervisor.Fault bits"),
+            sig("DiagSaturation", 24, 8, lo=0, hi=255, unit="", comment="bit 0 hip, bit 1 knee torque clamped"),
+            sig("DiagDeadlineMisses", 32, 16, lo=0, hi=65535, unit="", comment="cycles with late or missing feedback"),
+            sig("DiagBadFrames", 48, 16, lo=0, hi=65535, unit="", comment="frames ignored: unknown ID or wrong DLC"),
+        ], senders=["Controller"], cycle_time=CYCLE_MS, comment="controller diagnostics: state and faults"),
+        Message(0x280 + n, "DIAG_Timing", 8, [
+            sig("DiagLastCycle", 0, 16, lo=0, hi=65535, unit="us", comment="compute time of the last cycle"),
+            sig("DiagMaxCycle", 16, 16, lo=0, hi=65535, unit="us", comment="largest compute time so far"),
+            sig("DiagFeedbackLatency", 32, 16, lo=0, hi=65535, unit="us", comment="SYNC to last feedback frame"),
+            sig("DiagTimingCounter", 48, 8, lo=0, hi=255, unit="", comment="rolling counter"),
+        ], senders=["Controller"], cycle_time=CYCLE_MS, comment="controller diagnostics: timing"),
+        Message(0x380 + n, "DIAG_Disturbance", 8, [
+            sig("DiagDHatHip", 0, 16, signed=True, scale=0.01, lo=-327.68, hi=327.67, unit="rad/s^2",
+                comment="ESO total-disturbance estimate, hip (paper's theta)"),
+            sig("DiagDHatKnee", 16, 16, signed=True, scale=0.01, lo=-327.68, hi=327.67, unit="rad/s^2",
+                comment="ESO total-disturbance estimate, shank (paper's phi)"),
+            sig("DiagCycle", 32, 32, lo=0, hi=4294967295, unit="", comment="control period index k"),
+        ], senders=["Controller"], cycle_time=CYCLE_MS, comment="controller diagnostics: ESO estimates"),
+    ]
+
+
+def build() -> Database:
+    messages = controller_messages()
+    for joint, node in DRIVES.items():
+        messages += drive_messages(joint, node)
+    nodes = [Node("Controller", comment=f"exohil firmware, NMT master and SYNC producer, node 0x{CONTROLLER_NODE:02X}")]
+    nodes += [Node(f"Drive{j}", comment=f"Kollmorgen-style CiA 402 drive, {j.lower()} joint, node {n}")
+              for j, n in DRIVES.items()]
+    return Database(messages=sorted(messages, key=lambda m: m.frame_id), nodes=nodes, version="1.0")
+
+
+def render() -> str:
+    return build().as_dbc_string()
+
+
+def main() -> int:
+    DBC_PATH.write_text(render())
+    cantools.database.load_file(str(DBC_PATH), strict=True)   # refuses overlaps and bad ranges
+    print(f"wrote {DBC_PATH}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

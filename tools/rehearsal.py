@@ -1,0 +1,197 @@
+"""``exohil rehearse``: the firmware and the plant as two processes on one CAN bus.
+
+Starts the embedded bus (unless another is configured), a candump logger, the plant process and
+then the firmware process; shows progress by the SYNC frames on the bus; stops everything on
+completion, on Ctrl-C and when a child dies; then computes the metrics from the plant's ground
+truth, the bus statistics from the log, and writes ``metrics.json`` and ``summary.txt``.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+
+from bus.codec import Codec
+from bus.connect import DEFAULT_BITRATE, BusConfig, open_bus
+from bus.embedded import EmbeddedBus
+from bus.load import load_from_dbc, load_from_log
+from design.gains_builder import compute_gains
+from firmware.registry import CONTROLLERS
+from model.metrics import classify_run, run_metrics
+from model.reference import build_reference
+from tools.closed_loop import control_steps
+from tools.errors import UserError
+
+LOG_NAME = "bus.log"
+
+
+class SyncCounter(can.Listener):
+    def __init__(self):
+        self.count = 0
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id == 0x080 and not msg.is_extended_id:
+            self.count += 1
+
+
+def _child_bus_args(config: BusConfig, embedded: EmbeddedBus | None) -> list[str]:
+    if embedded is not None:
+        return ["-i", "remote", "-c", embedded.url]
+    args = ["-i", config.interface]
+    if config.channel:
+        args += ["-c", str(config.channel)]
+    return args
+
+
+def _stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _last_line(path: Path) -> str:
+    lines = [l for l in path.read_text().splitlines() if l.strip()] if path.exists() else []
+    return lines[-1] if lines else "(no output)"
+
+
+def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, realtime: bool = False,
+             progress=None, budget_s: float | None = None) -> dict:
+    """Run the scenario over the bus; return the result document (also written to ``out``)."""
+    out.mkdir(parents=True, exist_ok=True)
+    name = scenario.controller.name
+    child = ["--out", str(out)] + (["--scenario", str(Path(scenario_path).resolve())] if scenario_path else [])
+    fw_extra = ["--realtime"] if realtime else []
+    if CONTROLLERS[name].needs_gains:
+        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s)
+        if max(gains.stability[j]["rho_implemented"] for j in ("hip", "knee")) >= 1.0:
+            raise UserError(f"refused: controller {name}'s implemented loop is unstable (exohil gains shows why)")
+        (out / "gains.json").write_text(gains.to_json())
+        fw_extra += ["--gains", str(out / "gains.json")]
+    cycles = control_steps(scenario)
+    budget_s = budget_s or 60.0 + cycles * (0.05 + (scenario.run.ts_s if realtime else 0.0))
+    status = {"plant": None, "firmware": None, "interrupted": False}
+    with contextlib.ExitStack() as stack:
+        embedded = stack.enter_context(EmbeddedBus()) if config.is_embedded else None
+        log_bus = embedded.local_bus() if embedded else open_bus(config)
+        stack.callback(log_bus.shutdown)
+        counter = SyncCounter()
+        logger = can.Logger(str(out / LOG_NAME))
+        notifier = can.Notifier(log_bus, [logger, counter], timeout=0.05)
+        stack.callback(logger.stop)
+        stack.callback(notifier.stop)
+        bus_args = _child_bus_args(config, embedded)
+        procs = {}
+        try:
+            for role, module, extra in (("plant", "plant.main", []), ("firmware", "firmware.main", fw_extra)):
+                err = open(out / f"{role}.stderr.txt", "w")
+                stack.callback(err.close)
+                procs[role] = subprocess.Popen([sys.executable, "-m", module, *child, *bus_args, *extra],
+                                               stdout=err, stderr=subprocess.STDOUT)
+                stack.callback(_stop, procs[role])
+            start = time.monotonic()
+            while procs["firmware"].poll() is None:
+                if procs["plant"].poll() is not None and status["plant"] is None:
+                    status["plant"] = procs["plant"].returncode          # the firmware will safe-stop
+                if time.monotonic() - start > budget_s:
+                    raise UserError(f"the run took longer than {budget_s:.0f} s; see {out}/firmware.stderr.txt")
+                if progress:
+                    progress(min(max(counter.count - 1, 0), cycles), cycles)
+                time.sleep(0.05)
+            status["firmware"] = procs["firmware"].returncode
+            if progress:
+                progress(cycles, cycles)
+        except KeyboardInterrupt:
+            status["interrupted"] = True
+        finally:
+            _stop(procs["plant"]) if "plant" in procs else None
+            if status["plant"] is None and "plant" in procs:
+                status["plant"] = procs["plant"].returncode
+    if status["interrupted"]:
+        raise KeyboardInterrupt
+    result = analyse(scenario, out, config)
+    result["exit_codes"] = {"plant": status["plant"], "firmware": status["firmware"]}
+    (out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "summary.txt").write_text(summary_text(result) + "\n")
+    if status["firmware"] != 0:
+        fw = result.get("firmware", {})
+        why = fw.get("faults") or _last_line(out / "firmware.stderr.txt")
+        raise UserError(f"firmware process exited with code {status['firmware']}: {why} (logs in {out})")
+    if status["plant"] not in (0, -15, None):
+        raise UserError(f"plant process exited with code {status['plant']}: "
+                        f"{_last_line(out / 'plant.stderr.txt')} (logs in {out})")
+    return result
+
+
+def bus_statistics(out: Path, bitrate: int, duration_s: float) -> dict:
+    codec = Codec()
+    frames, per_message = [], {}
+    for msg in can.LogReader(str(out / LOG_NAME)):
+        frames.append((msg.timestamp, msg.arbitration_id, len(msg.data)))
+        decoded = codec.decode(msg)
+        key = decoded[0] if decoded else "(not in the DBC)"
+        per_message[key] = per_message.get(key, 0) + 1
+    return {"log": LOG_NAME, "frames": len(frames), "frames_per_message": dict(sorted(per_message.items())),
+            "undecodable_frames": codec.ignored_total,
+            "from_log": {k: v for k, v in load_from_log(frames, bitrate).items() if k != "frames_by_id"},
+            "from_dbc_at_ts": load_from_dbc(codec.db, bitrate, duration_s and 1.0)}
+
+
+def analyse(scenario, out: Path, config: BusConfig) -> dict:
+    """Metrics (same layout as ``compare``) from the plant's ground truth, plus bus statistics."""
+    name = scenario.controller.name
+    doc = {"scenario": scenario.source, "ts_s": scenario.run.ts_s, "bus": {"interface": config.describe()}}
+    fw_file = out / "firmware.json"
+    doc["firmware"] = json.loads(fw_file.read_text()) if fw_file.exists() else {}
+    trace_file = out / "plant_trace.npz"
+    if trace_file.exists():
+        t = np.load(trace_file)
+        ref = build_reference(scenario)
+        k = t["k"]
+        reference = np.array([ref.sample(i * scenario.run.ts_s)[0] for i in k]).reshape(-1, 2)
+        cycles = min(len(k), control_steps(scenario))
+        if cycles:
+            m = run_metrics(reference[:cycles] - t["true_rad"][:cycles], t["applied_nm"][:cycles],
+                            scenario.actuators.limits_nm, ts_s=scenario.run.ts_s)
+            doc["controllers"] = {name: {**m, "verdict": classify_run(m)}}
+        doc["plant"] = {"cycles": int(cycles)}
+    bitrate = config.bitrate or DEFAULT_BITRATE
+    doc["bus"].update(bus_statistics(out, bitrate, scenario.run.ts_s) if (out / LOG_NAME).exists() else {})
+    return doc
+
+
+def summary_text(result: dict) -> str:
+    from tools.output import table2
+    lines = [f"scenario {result['scenario']} over {result['bus']['interface']}"]
+    if "controllers" in result:
+        lines.append(table2({n: m for n, m in result["controllers"].items()}))
+    fw = result.get("firmware", {})
+    if fw:
+        ct = fw.get("compute_us", {})
+        lines.append(f"firmware: {fw.get('state')}, {fw.get('cycles')} cycles, {fw.get('deadline_misses')} deadline "
+                     f"misses, compute median {ct.get('median', float('nan')):.1f} µs, p99 {ct.get('p99', float('nan')):.1f}"
+                     f" µs, max {ct.get('max', float('nan')):.1f} µs")
+        if fw.get("sync_jitter_us"):
+            j = fw["sync_jitter_us"]
+            lines.append(f"SYNC jitter: median {j['median']:.0f} µs, p99 {j['p99']:.0f} µs, max {j['max']:.0f} µs")
+        if fw.get("faults"):
+            lines.append(f"faults: {fw['faults']}")
+    b = result.get("bus", {})
+    if "frames" in b:
+        lg = b["from_log"]
+        lines.append(f"bus: {b['frames']} frames logged ({b['log']}), {b['undecodable_frames']} not in the DBC")
+        lines.append("  " + ", ".join(f"{n} {c}" for n, c in b["frames_per_message"].items()))
+        d = b["from_dbc_at_ts"]
+        lines.append(f"  load at {d['bitrate']} bit/s from the DBC cycle times: {d['load_nominal_pct']:.1f} % nominal, "
+                     f"{d['load_worst_pct']:.1f} % worst case (bit stuffing); lock-step log rate "
+                     f"{lg['frames_per_s']:.0f} frames/s of wall time")
+    return "\n".join(lines)
