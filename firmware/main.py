@@ -190,7 +190,8 @@ class FirmwareNode:
         return {"state": self.state, "faults": describe(self.faults) if self.faults else "",
                 "fault_bits": int(self.faults), "cycles": len(self.rows), "deadline_misses": self.deadline_misses,
                 "late_feedback_frames": self.late_frames, "ignored_frames": dict(self.codec.ignored), "compute_us": stats(self.compute_us),
-                "feedback_latency_us": stats(self.latency_us), "sync_jitter_us": stats(realtime_jitter_us)}
+                "feedback_latency_us": stats(self.latency_us), "sync_jitter_us": stats(realtime_jitter_us),
+                "sync_jitter_trace_us": [round(x) for x in realtime_jitter_us]}
 
 
 class Loop:
@@ -249,12 +250,21 @@ class Loop:
             node.send_commands({j: next_controlword(states.get(j), node.last_cw[j]) for j in JOINTS}, (0.0, 0.0))
         node.state = "RUNNING"
         log.info("both drives in Operation enabled; running %d cycles", cycles)
+        ts = self.s.run.ts_s
         start = time.monotonic()
         for k in range(cycles):
             if k > 0:
-                t_sync = self.sync_and_wait(start + k * self.s.run.ts_s if self.realtime else None)
+                scheduled = None
+                if self.realtime:
+                    scheduled = start + k * ts
+                    if time.monotonic() > scheduled + ts:      # overrun: re-anchor, no burst of SYNCs
+                        start = time.monotonic() - k * ts
+                        scheduled = start + k * ts
+                t_sync = self.sync_and_wait(scheduled)
             if self.stop or not node.cycle(k, t_sync):
                 break
+            if self.realtime and time.monotonic() > start + (k + 1) * ts:
+                node.deadline_misses += 1                      # the command left after the next slot
         if node.state == "SAFE_STOP":
             log.error("safe state: %s", describe(node.faults))
             return EXIT_SAFE_STOP

@@ -5,7 +5,7 @@ import argparse
 import importlib
 import sys
 
-from tools.errors import UserError
+from tools.errors import RunError, UserError
 from firmware.gains import GainsError
 from tools.scenario_file import ScenarioError
 
@@ -32,6 +32,11 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except RunError as err:
+        if args.debug:
+            raise
+        print(f"error: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130

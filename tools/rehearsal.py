@@ -26,7 +26,7 @@ from firmware.registry import CONTROLLERS
 from model.metrics import classify_run, run_metrics
 from model.reference import build_reference
 from tools.closed_loop import control_steps
-from tools.errors import UserError
+from tools.errors import RunError, UserError
 
 LOG_NAME = "bus.log"
 
@@ -103,7 +103,7 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
                 if procs["plant"].poll() is not None and status["plant"] is None:
                     status["plant"] = procs["plant"].returncode          # the firmware will safe-stop
                 if time.monotonic() - start > budget_s:
-                    raise UserError(f"the run took longer than {budget_s:.0f} s; see {out}/firmware.stderr.txt")
+                    raise RunError(f"the run took longer than {budget_s:.0f} s; see {out}/firmware.stderr.txt")
                 if progress:
                     progress(min(max(counter.count - 1, 0), cycles), cycles)
                 time.sleep(0.05)
@@ -125,9 +125,9 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     if status["firmware"] != 0:
         fw = result.get("firmware", {})
         why = fw.get("faults") or _last_line(out / "firmware.stderr.txt")
-        raise UserError(f"firmware process exited with code {status['firmware']}: {why} (logs in {out})")
+        raise RunError(f"firmware process exited with code {status['firmware']}: {why} (logs in {out})")
     if status["plant"] not in (0, -15, None):
-        raise UserError(f"plant process exited with code {status['plant']}: "
+        raise RunError(f"plant process exited with code {status['plant']}: "
                         f"{_last_line(out / 'plant.stderr.txt')} (logs in {out})")
     return result
 

@@ -1,0 +1,86 @@
+"""The emulated CiA 402 drive and the controller's enable sequence."""
+import pytest
+
+from dbc.cia402 import Controlword, DriveState, NmtCommand, NmtState, state_from_statusword
+from firmware.cia402_master import next_controlword
+from plant.drive import Drive
+
+
+def operational():
+    d = Drive(1, 50.0)
+    d.nmt_command(NmtCommand.START, 0)
+    return d
+
+
+def test_enable_sequence_and_torque_only_in_operation_enabled():
+    d = operational()
+    seen = [state_from_statusword(d.statusword())]
+    d.set_target(10.0)
+    for cw in (Controlword.SHUTDOWN, Controlword.SWITCH_ON):
+        d.controlword(cw)
+        seen.append(state_from_statusword(d.statusword()))
+        assert d.torque_nm() == 0.0
+    d.controlword(Controlword.ENABLE_OPERATION)
+    seen.append(state_from_statusword(d.statusword()))
+    assert seen == [DriveState.SWITCH_ON_DISABLED, DriveState.READY_TO_SWITCH_ON, DriveState.SWITCHED_ON,
+                    DriveState.OPERATION_ENABLED]
+    assert d.torque_nm() == 10.0
+    d.set_target(80.0)
+    assert d.torque_nm() == 50.0                      # clamped to the drive's peak
+
+
+def test_enable_operation_from_switch_on_disabled_is_refused():
+    d = operational()
+    d.controlword(Controlword.ENABLE_OPERATION)
+    assert d.state == DriveState.SWITCH_ON_DISABLED
+
+
+def test_quick_stop_zeroes_torque_and_fault_needs_a_reset_edge():
+    d = operational()
+    for cw in (6, 7, 15):
+        d.controlword(cw)
+    d.set_target(5.0)
+    d.controlword(Controlword.QUICK_STOP)
+    assert d.state == DriveState.QUICK_STOP_ACTIVE and d.torque_nm() == 0.0
+    assert d.fault(0x5530)
+    d.controlword(Controlword.FAULT_RESET | 0)        # first word with bit 7: rising edge from 0x0002
+    assert d.state == DriveState.SWITCH_ON_DISABLED
+    assert d.fault(0x5530)
+    d.controlword(Controlword.FAULT_RESET)            # bit 7 still high: no edge, stays in Fault
+    assert d.state == DriveState.FAULT
+    d.controlword(Controlword.DISABLE_VOLTAGE)
+    d.controlword(Controlword.FAULT_RESET)
+    assert d.state == DriveState.SWITCH_ON_DISABLED
+
+
+def test_heartbeat_loss_faults_an_enabled_drive_only():
+    d = operational()
+    assert not d.heartbeat_lost()
+    for cw in (6, 7, 15):
+        d.controlword(cw)
+    assert d.heartbeat_lost() and d.state == DriveState.FAULT and d.fault_code == 0x8130
+
+
+def test_nmt_states_and_addressing():
+    d = Drive(2, 25.0)
+    assert d.nmt == NmtState.PRE_OPERATIONAL and not d.pdo_active
+    d.nmt_command(NmtCommand.START, 1)               # addressed to the other node
+    assert not d.pdo_active
+    d.nmt_command(NmtCommand.START, 2)
+    assert d.pdo_active
+    assert d.nmt_command(NmtCommand.RESET_NODE, 0) and d.nmt == NmtState.PRE_OPERATIONAL
+
+
+@pytest.mark.parametrize("start", ["fresh", "fault"])
+def test_master_sequence_brings_a_drive_to_operation_enabled(start):
+    d = operational()
+    if start == "fault":
+        d.fault(0x6100)
+    last = 0
+    for _ in range(8):
+        state = state_from_statusword(d.statusword())
+        if state == DriveState.OPERATION_ENABLED:
+            break
+        last = next_controlword(state, last)
+        d.controlword(last)
+    assert d.state == DriveState.OPERATION_ENABLED

@@ -1,0 +1,247 @@
+"""Two real processes over the embedded bus, end to end. Every wait is bounded in time."""
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from bus.codec import Codec
+from bus.connect import BusConfig
+from bus.embedded import EmbeddedBus
+from dbc.cia402 import DriveState, state_from_statusword
+from firmware.supervisor import Fault
+from design.gains_builder import compute_gains
+from tools.closed_loop import run_closed_loop, trace_metrics
+from tools.rehearsal import rehearse
+from tools.scenario_file import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# python-can-remote's server threads meet a broken pipe when a test kills a client process
+KILLED_CLIENT = pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory):
+    """One lock-step rehearsal of one gait cycle (200 periods), shared by the checks below."""
+    out = tmp_path_factory.mktemp("rehearse")
+    path = out / "one.toml"
+    path.write_text("[gait]\ncycles = 1\n")
+    scenario = load_scenario(path)
+    result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out)
+    return scenario, out, result
+
+
+def test_lockstep_run_equals_the_in_process_run(lockstep_run):
+    scenario, out, result = lockstep_run
+    plant = np.load(out / "plant_trace.npz")
+    same_wire = run_closed_loop(scenario, permille_torque=True)      # ‰ torque, as the drives apply it
+    float_torque = run_closed_loop(scenario)
+    assert len(plant["k"]) == len(same_wire.t_s) == 200
+    # identical arithmetic: the same numbers, to float rounding
+    assert np.max(np.abs(plant["true_rad"] - same_wire.true_rad)) < 1e-12
+    # against float torque: the ‰ quantisation (1 ‰ = 0.025 N·m hip, 0.0125 N·m knee) is all that differs
+    assert np.max(np.abs(plant["true_rad"] - float_torque.true_rad)) < np.radians(0.05)
+    bus_mu = result["controllers"]["eso_mpc"]
+    ref_mu = trace_metrics(float_torque, scenario)
+    for j in ("hip", "knee"):
+        assert abs(bus_mu[j]["mu_deg"] - ref_mu[j]["mu_deg"]) < 0.005
+    fw = json.loads((out / "firmware.json").read_text())
+    assert fw["state"] == "DONE" and fw["deadline_misses"] == 0
+
+
+def test_every_logged_frame_decodes_and_cantools_reads_the_log(lockstep_run):
+    _, out, result = lockstep_run
+    codec = Codec()
+    frames = list(can.LogReader(str(out / "bus.log")))
+    assert len(frames) == result["bus"]["frames"] > 2000
+    assert all(codec.decode(f) is not None for f in frames)
+    text = (out / "bus.log").read_text()
+    decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", str(ROOT / "dbc" / "exohil.dbc")],
+                             input=text, capture_output=True, text=True, timeout=120)
+    assert decoded.returncode == 0
+    assert "TPDO1_Hip(" in decoded.stdout and "TargetTorque_Knee:" in decoded.stdout
+    assert result["bus"]["frames_per_message"]["SYNC"] >= 201
+
+
+def test_enable_sequence_follows_cia402(lockstep_run):
+    _, out, _ = lockstep_run
+    codec = Codec()
+    words, states = {"Hip": [], "Knee": []}, {"Hip": [], "Knee": []}
+    for f in can.LogReader(str(out / "bus.log")):
+        name, v = codec.decode(f)
+        for j in words:
+            if name == f"RPDO1_{j}":
+                cw = int(v[f"Controlword_{j}"])
+                if not words[j] or words[j][-1] != cw:
+                    words[j].append(cw)
+            if name == f"TPDO1_{j}":
+                s = state_from_statusword(int(v[f"Statusword_{j}"]))
+                if not states[j] or states[j][-1] != s:
+                    states[j].append(s)
+    for j in words:
+        assert words[j][:3] == [0x0006, 0x0007, 0x000F]
+        assert words[j][-1] == 0x0006                                   # shutdown at the end
+        assert states[j][:4] == [DriveState.SWITCH_ON_DISABLED, DriveState.READY_TO_SWITCH_ON,
+                                 DriveState.SWITCHED_ON, DriveState.OPERATION_ENABLED]
+
+
+class Rig:
+    """The embedded bus, a test client on it, and the two processes, all ended by ``close``."""
+
+    def __init__(self, out: Path, cycles: int = 30):
+        self.out = out
+        self.scenario = out / "long.toml"
+        self.scenario.write_text(f"[gait]\ncycles = {cycles}\n")
+        s = load_scenario(self.scenario)
+        (out / "gains.json").write_text(compute_gains("eso_mpc", s.controller.params_for("eso_mpc"), 0.01).to_json())
+        self.bus_server = EmbeddedBus().__enter__()
+        self.client = can.Bus(interface="remote", channel=self.bus_server.url, ignore_config=True)
+        self.codec = Codec()
+        self.procs = {}
+
+    def start(self, role: str, *extra: str) -> None:
+        module = {"plant": "plant.main", "firmware": "firmware.main"}[role]
+        args = [sys.executable, "-m", module, "--scenario", str(self.scenario), "--out", str(self.out),
+                "-i", "remote", "-c", self.bus_server.url, *extra]
+        if role == "firmware":
+            args += ["--gains", str(self.out / "gains.json")]
+        self.procs[role] = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def frames(self, seconds: float):
+        """Decoded frames seen by the test client for at most ``seconds``."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            f = self.client.recv(timeout=0.05)
+            if f is not None:
+                d = self.codec.decode(f)
+                if d is not None:
+                    yield d
+
+    def wait_running(self, seconds: float = 30.0) -> None:
+        for name, v in self.frames(seconds):
+            if name == "DIAG_Status" and v["DiagState"] == 2:
+                return
+        raise AssertionError("the firmware never reached RUNNING")
+
+    def close(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
+        self.client.shutdown()
+        self.bus_server.__exit__(None, None, None)
+
+
+@pytest.fixture
+def rig(tmp_path):
+    r = Rig(tmp_path)
+    yield r
+    r.close()
+
+
+@KILLED_CLIENT
+def test_killing_the_plant_puts_the_firmware_in_its_safe_state_within_3_cycles(rig):
+    rig.start("plant")
+    rig.start("firmware")
+    rig.wait_running()
+    rig.procs["plant"].send_signal(signal.SIGKILL)
+    syncs_after_kill, safe = 0, False
+    for name, v in rig.frames(15.0):
+        if name == "SYNC":
+            syncs_after_kill += 1
+        if name == "DIAG_Status" and v["DiagState"] == 3:
+            safe = v
+            break
+    assert safe, "no SAFE_STOP diagnostics after the plant died"
+    # the SYNC already in flight, then at most missed_cycles_to_safe = 3 cycles without feedback
+    assert syncs_after_kill <= 4
+    # whichever comes first: three cycles without feedback, or the drives' heartbeats (0.5 s)
+    assert safe["DiagFaultBits"] & (Fault.FEEDBACK_TIMEOUT | Fault.DRIVE_HEARTBEAT_LOST)
+    assert rig.procs["firmware"].wait(15) == 3
+    fw = json.loads((rig.out / "firmware.json").read_text())
+    assert fw["state"] == "SAFE_STOP" and ("feedback_timeout" in fw["faults"] or "drive_heartbeat_lost" in fw["faults"])
+
+
+@KILLED_CLIENT
+def test_killing_the_firmware_disables_the_drives_after_their_heartbeat_timeout(rig):
+    rig.start("plant")
+    rig.start("firmware")
+    rig.wait_running()
+    rig.procs["firmware"].send_signal(signal.SIGKILL)
+    killed = time.monotonic()
+    emcy = {}
+    for name, v in rig.frames(10.0):
+        if name.startswith("EMCY_"):
+            emcy[name] = (v, time.monotonic() - killed)
+        if len(emcy) == 2:
+            break
+    assert set(emcy) == {"EMCY_Hip", "EMCY_Knee"}
+    for name, (v, after) in emcy.items():
+        joint = name[5:]
+        assert v[f"EmcyErrorCode_{joint}"] == 0x8130
+        assert 0.3 < after < 3.0                                        # controller_timeout_s = 0.5 s
+    rig.client.send(rig.codec.encode("SYNC"))                           # ask the drives for their state
+    states = {}
+    for name, v in rig.frames(5.0):
+        if name.startswith("TPDO1_"):
+            states[name] = state_from_statusword(int(v[f"Statusword_{name[6:]}"]))
+        if len(states) == 2:
+            break
+    assert set(states.values()) == {DriveState.FAULT}
+
+
+@KILLED_CLIENT
+def test_bad_frames_are_counted_and_ignored(rig):
+    rig.start("plant")
+    rig.start("firmware")
+    rig.wait_running()
+    bad = [can.Message(arbitration_id=0x555, data=b"\x01\x02", is_extended_id=False),
+           can.Message(arbitration_id=0x201, data=b"\x0f", is_extended_id=False),           # RPDO1_Hip, DLC 1
+           can.Message(arbitration_id=0x181, data=b"\x00" * 3, is_extended_id=False)]       # TPDO1_Hip, DLC 3
+    for _ in range(5):
+        for f in bad:
+            rig.client.send(f)
+        time.sleep(0.02)
+    for name, v in rig.frames(20.0):
+        if name == "DIAG_Status" and v["DiagBadFrames"] >= 15:
+            break
+    else:
+        raise AssertionError("the firmware did not count the bad frames")
+    rig.procs["plant"].send_signal(signal.SIGTERM)
+    rig.procs["plant"].wait(15)
+    plant = json.loads((rig.out / "plant.json").read_text())
+    assert sum(plant["ignored_frames"].values()) >= 15
+
+
+def test_rehearse_command_writes_its_run_directory(tmp_path, capsys):
+    from tools.cli import main
+    scenario = tmp_path / "one.toml"
+    scenario.write_text("[gait]\ncycles = 1\n")
+    out = tmp_path / "run"
+    assert main(["rehearse", "--scenario", str(scenario), "--out", str(out)]) == 0
+    for name in ("bus.log", "metrics.json", "summary.txt", "gains.json", "plant_trace.npz", "firmware.json"):
+        assert (out / name).exists(), name
+    doc = json.loads((out / "metrics.json").read_text())
+    assert {"Me_deg", "mu_deg", "sigma_deg"} <= set(doc["controllers"]["eso_mpc"]["hip"])
+    assert doc["bus"]["from_dbc_at_ts"]["load_nominal_pct"] > 0
+    assert doc["exit_codes"] == {"plant": 0, "firmware": 0} or doc["exit_codes"]["plant"] in (0, -15)
+    text = capsys.readouterr().out
+    assert "deadline misses" in text and "frames logged" in text
+
+
+def test_a_failing_firmware_ends_the_run_with_exit_1_and_a_reason(tmp_path, capsys):
+    from tools.cli import main
+    scenario = tmp_path / "tight.toml"
+    scenario.write_text("[gait]\ncycles = 1\n[supervisor]\nhip_min_deg = -5.0\nhip_max_deg = 1.0\n")
+    out = tmp_path / "run"
+    assert main(["rehearse", "--scenario", str(scenario), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: firmware process exited with code 3: hip_angle_limit") and err.count("\n") == 1
+    assert (out / "bus.log").stat().st_size > 0                         # the log was flushed
