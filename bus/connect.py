@@ -31,6 +31,8 @@ class BusConfig:
         return self.source == "embedded"
 
     def describe(self) -> str:
+        if self.is_embedded:
+            return "embedded python-can-remote server (virtual backend) on 127.0.0.1"
         rate = f", {self.bitrate} bit/s" if self.bitrate else ""
         return f"{self.interface} {self.channel}{rate} (from {self.source})"
 

@@ -41,3 +41,13 @@ def test_packages_do_not_import_each_other(package, forbidden):
     for path in modules(package):
         bad = {n for n in imports(path) if n.split(".")[0] == forbidden}
         assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
+
+
+def test_only_bus_talks_to_python_can_and_cantools():
+    allowed = {ROOT / "tools" / "gen_dbc.py"}          # generates the DBC with cantools' objects
+    for package in ("model", "plant", "firmware", "design", "dbc", "tools"):
+        for path in modules(package):
+            if path in allowed:
+                continue
+            bad = {n for n in imports(path) if n.split(".")[0] in ("can", "cantools", "can_remote")}
+            assert not bad, f"{path.relative_to(ROOT)} imports {bad}; go through bus/"

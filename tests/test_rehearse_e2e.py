@@ -230,7 +230,9 @@ def test_rehearse_command_writes_its_run_directory(tmp_path, capsys):
         assert (out / name).exists(), name
     doc = json.loads((out / "metrics.json").read_text())
     assert {"Me_deg", "mu_deg", "sigma_deg"} <= set(doc["controllers"]["eso_mpc"]["hip"])
-    assert doc["bus"]["from_dbc_at_ts"]["load_nominal_pct"] > 0
+    assert doc["bus"]["from_dbc"]["load_nominal_pct"] > 0
+    # the log's traffic over simulated time is the DBC's periodic traffic, plus start-up frames
+    assert doc["bus"]["from_log"]["load_nominal_pct"] >= doc["bus"]["from_dbc"]["load_nominal_pct"] * 0.95
     assert doc["exit_codes"] == {"plant": 0, "firmware": 0} or doc["exit_codes"]["plant"] in (0, -15)
     text = capsys.readouterr().out
     assert "deadline misses" in text and "frames logged" in text

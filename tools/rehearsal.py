@@ -14,13 +14,13 @@ import sys
 import time
 from pathlib import Path
 
-import can
 import numpy as np
 
 from bus.codec import Codec
 from bus.connect import DEFAULT_BITRATE, BusConfig, open_bus
 from bus.embedded import EmbeddedBus
 from bus.load import load_from_dbc, load_from_log
+from bus.recorder import BusRecorder, read_log
 from design.gains_builder import compute_gains
 from firmware.registry import CONTROLLERS
 from model.metrics import classify_run, run_metrics
@@ -29,15 +29,6 @@ from tools.closed_loop import control_steps
 from tools.errors import RunError, UserError
 
 LOG_NAME = "bus.log"
-
-
-class SyncCounter(can.Listener):
-    def __init__(self):
-        self.count = 0
-
-    def on_message_received(self, msg: can.Message) -> None:
-        if msg.arbitration_id == 0x080 and not msg.is_extended_id:
-            self.count += 1
 
 
 def _child_bus_args(config: BusConfig, embedded: EmbeddedBus | None) -> list[str]:
@@ -84,11 +75,7 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         embedded = stack.enter_context(EmbeddedBus()) if config.is_embedded else None
         log_bus = embedded.local_bus() if embedded else open_bus(config)
         stack.callback(log_bus.shutdown)
-        counter = SyncCounter()
-        logger = can.Logger(str(out / LOG_NAME))
-        notifier = can.Notifier(log_bus, [logger, counter], timeout=0.05)
-        stack.callback(logger.stop)
-        stack.callback(notifier.stop)
+        recorder = stack.enter_context(BusRecorder(log_bus, out / LOG_NAME))
         bus_args = _child_bus_args(config, embedded)
         procs = {}
         try:
@@ -105,7 +92,7 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
                 if time.monotonic() - start > budget_s:
                     raise RunError(f"the run took longer than {budget_s:.0f} s; see {out}/firmware.stderr.txt")
                 if progress:
-                    progress(min(max(counter.count - 1, 0), cycles), cycles)
+                    progress(min(max(recorder.syncs - 1, 0), cycles), cycles)
                 time.sleep(0.05)
             status["firmware"] = procs["firmware"].returncode
             if progress:
@@ -132,18 +119,23 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     return result
 
 
-def bus_statistics(out: Path, bitrate: int, duration_s: float) -> dict:
+def bus_statistics(out: Path, bitrate: int, simulated_s: float) -> dict:
+    """Frames per message and load: from the DBC's cycle times, and from the log over the
+    simulated time it covers (lock-step runs faster than real time: the wall-clock rate is
+    reported apart)."""
     codec = Codec()
     frames, per_message = [], {}
-    for msg in can.LogReader(str(out / LOG_NAME)):
+    for msg in read_log(out / LOG_NAME):
         frames.append((msg.timestamp, msg.arbitration_id, len(msg.data)))
         decoded = codec.decode(msg)
         key = decoded[0] if decoded else "(not in the DBC)"
         per_message[key] = per_message.get(key, 0) + 1
+    wall = load_from_log(frames, bitrate)
     return {"log": LOG_NAME, "frames": len(frames), "frames_per_message": dict(sorted(per_message.items())),
             "undecodable_frames": codec.ignored_total,
-            "from_log": {k: v for k, v in load_from_log(frames, bitrate).items() if k != "frames_by_id"},
-            "from_dbc_at_ts": load_from_dbc(codec.db, bitrate, duration_s and 1.0)}
+            "from_log": {k: v for k, v in load_from_log(frames, bitrate, simulated_s).items() if k != "frames_by_id"},
+            "from_dbc": load_from_dbc(codec.db, bitrate),
+            "wall_frames_per_s": wall["frames_per_s"], "wall_duration_s": wall["duration_s"]}
 
 
 def analyse(scenario, out: Path, config: BusConfig) -> dict:
@@ -165,7 +157,8 @@ def analyse(scenario, out: Path, config: BusConfig) -> dict:
             doc["controllers"] = {name: {**m, "verdict": classify_run(m)}}
         doc["plant"] = {"cycles": int(cycles)}
     bitrate = config.bitrate or DEFAULT_BITRATE
-    doc["bus"].update(bus_statistics(out, bitrate, scenario.run.ts_s) if (out / LOG_NAME).exists() else {})
+    simulated_s = doc.get("plant", {}).get("cycles", 0) * scenario.run.ts_s or None
+    doc["bus"].update(bus_statistics(out, bitrate, simulated_s) if (out / LOG_NAME).exists() else {})
     return doc
 
 
@@ -190,8 +183,9 @@ def summary_text(result: dict) -> str:
         lg = b["from_log"]
         lines.append(f"bus: {b['frames']} frames logged ({b['log']}), {b['undecodable_frames']} not in the DBC")
         lines.append("  " + ", ".join(f"{n} {c}" for n, c in b["frames_per_message"].items()))
-        d = b["from_dbc_at_ts"]
-        lines.append(f"  load at {d['bitrate']} bit/s from the DBC cycle times: {d['load_nominal_pct']:.1f} % nominal, "
-                     f"{d['load_worst_pct']:.1f} % worst case (bit stuffing); lock-step log rate "
-                     f"{lg['frames_per_s']:.0f} frames/s of wall time")
+        d = b["from_dbc"]
+        lines.append(f"  load at {d['bitrate']} bit/s: {d['load_nominal_pct']:.1f} % nominal, {d['load_worst_pct']:.1f} % "
+                     f"worst case (bit stuffing) from the DBC cycle times; {lg['load_nominal_pct']:.1f} % / "
+                     f"{lg['load_worst_pct']:.1f} % from the log over {lg['duration_s']:.2f} s of simulated time")
+        lines.append(f"  wall clock: {b['wall_frames_per_s']:.0f} frames/s over {b['wall_duration_s']:.2f} s")
     return "\n".join(lines)

@@ -1,0 +1,44 @@
+"""Recording the bus: every frame to a candump ``.log`` (python-can's Logger), and reading it back."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator
+
+import can
+
+SYNC_ID = 0x080
+
+
+class _SyncCounter(can.Listener):
+    def __init__(self):
+        self.count = 0
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
+            self.count += 1
+
+
+class BusRecorder:
+    """Context manager: log every frame of ``bus`` to ``path``; ``syncs`` counts SYNC frames."""
+
+    def __init__(self, bus: can.BusABC, path: str | Path):
+        self._bus, self._path = bus, str(path)
+
+    def __enter__(self) -> "BusRecorder":
+        self._counter = _SyncCounter()
+        self._logger = can.Logger(self._path)
+        self._notifier = can.Notifier(self._bus, [self._logger, self._counter], timeout=0.05)
+        return self
+
+    @property
+    def syncs(self) -> int:
+        return self._counter.count
+
+    def __exit__(self, *exc) -> None:
+        self._notifier.stop()
+        self._logger.stop()          # flushes and closes the file
+
+
+def read_log(path: str | Path) -> Iterator[can.Message]:
+    """The frames of a recorded log (any format python-can reads)."""
+    yield from can.LogReader(str(path))
