@@ -233,7 +233,7 @@ def test_rehearse_command_writes_its_run_directory(tmp_path, capsys):
     assert doc["bus"]["from_dbc"]["load_nominal_pct"] > 0
     # the log's traffic over simulated time is the DBC's periodic traffic, plus start-up frames
     assert doc["bus"]["from_log"]["load_nominal_pct"] >= doc["bus"]["from_dbc"]["load_nominal_pct"] * 0.95
-    assert doc["exit_codes"] == {"plant": 0, "firmware": 0} or doc["exit_codes"]["plant"] in (0, -15)
+    assert doc["exit_codes"]["firmware"] == 0 and doc["exit_codes"]["plant"] in (0, -15)   # -15: SIGTERM
     text = capsys.readouterr().out
     assert "deadline misses" in text and "frames logged" in text
 
