@@ -16,7 +16,7 @@ def _flat(a) -> tuple:
 
 def observer_matrices(p: MpcParams, ts_s: float):
     """(Ã_e, B̃_e, gain) of the observer the parameters select (gain zero for ``fd``)."""
-    a_e, b_e, _ = extended_model(ts_s, p.discretisation)
+    a_e, b_e, _ = extended_model(ts_s, p.discretisation, p.input_gain)
     if p.observer == "fd":
         gain = np.zeros(3)
     elif p.observer == "eso" and p.observer_form == "predictor" and p.discretisation == "euler":
@@ -31,7 +31,7 @@ def compute_gains(controller: str, p: MpcParams, ts_s: float, with_stability: bo
                   beta_ranges: dict | None = None) -> ControllerGains:
     """Gains of ``controller``; with a stability report over ``beta_ranges`` (name -> (lo, hi);
     default: ±20 % inertia)."""
-    a, b, e, c = joint_model(ts_s, p.discretisation)
+    a, b, e, c = joint_model(ts_s, p.discretisation, p.input_gain)
     h = prediction_matrices(a, b, e, c, p.horizon_np, p.horizon_nc)
     a_e, b_e, gain = observer_matrices(p, ts_s)
     joints = []
@@ -39,7 +39,7 @@ def compute_gains(controller: str, p: MpcParams, ts_s: float, with_stability: bo
         k = mpc_gain(h, r, q)
         k_x, k_y, k_d = k @ h.hx, float(k @ h.hi[:, 0]), float(k @ h.hd[:, 0])
         joints.append(JointGains(phi=_flat(a_e), gamma=_flat(b_e), obs_gain=_flat(gain), k_ref=_flat(k),
-                                 k_x=_flat(k_x), k_y=float(k_y), k_d=float(k_d)))
+                                 k_x=_flat(k_x), k_y=float(k_y), k_d=float(k_d), b0=float(p.input_gain)))
     gains = ControllerGains(controller, ts_s, p, joints[0], joints[1], {})
     if with_stability:
         from design.stability import stability_report

@@ -91,9 +91,9 @@ def spectral_radius(m: np.ndarray) -> float:
 def paper_matrix(gains: ControllerGains, joint: JointGains) -> np.ndarray:
     """A_l of eq. (22) (5×5) from the design model, K_mpc and the observer gain."""
     p = gains.params
-    a, b, e, c = joint_model(gains.ts_s, p.discretisation)
+    a, b, e, c = joint_model(gains.ts_s, p.discretisation, p.input_gain)
     h = prediction_matrices(a, b, e, c, p.horizon_np, p.horizon_nc)
-    a_e, b_e, c_e = extended_model(gains.ts_s, p.discretisation)
+    a_e, b_e, c_e = extended_model(gains.ts_s, p.discretisation, p.input_gain)
     k = np.array(joint.k_ref).reshape(1, -1)
     l = np.array(joint.obs_gain).reshape(3, 1)
     fb = k @ (h.hx + h.hi @ c)                                   # K_mpc (H_x + H_I C), eq. (19)
@@ -107,12 +107,13 @@ def paper_matrix(gains: ControllerGains, joint: JointGains) -> np.ndarray:
 def stability_report(gains: ControllerGains, beta_ranges: dict[str, tuple[float, float]] | None = None,
                      betas: int = 15) -> dict:
     """Per joint: ρ of the implemented loop at β = 1, its worst value over each named β range
-    (geometric grid of ``betas`` points), and ρ of eq. (22)."""
+    (geometric grid of ``betas`` points), the stable β interval, and ρ of eq. (22)."""
     beta_ranges = beta_ranges or {"inertia_20pct": INERTIA_20PCT}
     out = {"beta_ranges": {k: [float(v[0]), float(v[1])] for k, v in beta_ranges.items()}}
     for name, joint in (("hip", gains.hip), ("knee", gains.knee)):
         row = {"rho_implemented": spectral_radius(implemented_matrix(gains, joint, 1.0)),
-               "rho_eq22": spectral_radius(paper_matrix(gains, joint))}
+               "rho_eq22": spectral_radius(paper_matrix(gains, joint)),
+               "stable_beta_interval": _as_list(stable_interval(gains, joint))}
         for label, (lo, hi) in beta_ranges.items():
             grid = np.geomspace(lo, hi, betas)
             rho = [spectral_radius(implemented_matrix(gains, joint, b)) for b in grid]
@@ -120,6 +121,27 @@ def stability_report(gains: ControllerGains, beta_ranges: dict[str, tuple[float,
             row[f"beta_worst_{label}"] = float(grid[int(np.argmax(rho))])
         out[name] = row
     return out
+
+
+def _as_list(interval):
+    return [interval[0], interval[1]] if interval else None
+
+
+def stable_interval(gains: ControllerGains, joint: JointGains, lo: float = 0.02, hi: float = 50.0,
+                    points: int = 60) -> tuple[float, float] | None:
+    """The contiguous range of input gains β around 1 for which the implemented loop has ρ < 1
+    (on a geometric grid), or ``None`` if it is unstable at β = 1."""
+    grid = np.geomspace(lo, hi, points)
+    stable = [spectral_radius(implemented_matrix(gains, joint, b)) < 1.0 for b in grid]
+    i = int(np.argmin(np.abs(np.log(grid))))
+    if not stable[i]:
+        return None
+    a = b = i
+    while a > 0 and stable[a - 1]:
+        a -= 1
+    while b < points - 1 and stable[b + 1]:
+        b += 1
+    return float(grid[a]), float(grid[b])
 
 
 def worst_rho(stability: dict, label: str) -> float:

@@ -25,7 +25,8 @@ class JointGains:
     """One joint's precomputed matrices (row-major lists of floats).
 
     phi (3×3) and gamma (3) are the observer's Ã_e, B̃_e (eq. (11)); obs_gain (3) its L̃ or L_c;
-    k_ref (Np) is K_mpc of eq. (18); k_x (2) = K_mpc·H_x, k_y = K_mpc·H_I, k_d = K_mpc·H_d.
+    k_ref (Np) is K_mpc of eq. (18); k_x (2) = K_mpc·H_x, k_y = K_mpc·H_I, k_d = K_mpc·H_d;
+    b0 the input gain they were designed for.
     """
     phi: tuple
     gamma: tuple
@@ -34,6 +35,7 @@ class JointGains:
     k_x: tuple
     k_y: float
     k_d: float
+    b0: float = 1.0
 
 
 @dataclass(frozen=True)

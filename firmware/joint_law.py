@@ -26,7 +26,7 @@ from firmware.gains import JointGains
 class JointLaw:
     __slots__ = ("phi", "gamma", "l1", "l2", "l3", "k_ref", "kx1", "kx2", "ky", "kd", "ts",
                  "current", "fd", "use_dd", "compensate", "z1", "z2", "z3", "x1_prev", "x2_prev",
-                 "d_prev", "y_prev", "u_prev", "v_cmd", "e1", "e2", "e3", "a_ff", "zero_refs")
+                 "d_prev", "y_prev", "u_prev", "v_cmd", "e1", "e2", "e3", "a_ff", "zero_refs", "inv_b0")
 
     def __init__(self, gains: JointGains, ts_s: float, observer: str, form: str, use_delta_d: bool,
                  compensate: bool):
@@ -41,6 +41,7 @@ class JointLaw:
         self.fd = observer == "fd"
         self.use_dd = use_delta_d
         self.compensate = compensate
+        self.inv_b0 = 1.0 / float(gains.b0)
 
     def reset(self, y0: float, r0: float = 0.0) -> None:
         """Start at rest at the first measurement y0 (rad); disturbance and control zero.
@@ -87,14 +88,14 @@ class JointLaw:
             acc += k * ref
         du = acc - self.kx1 * dx1 - self.kx2 * dx2 - self.ky * (y - r) - self.kd * dd   # eq. (17)–(18)
         u = self.u_prev + du                                                          # eq. (18)
-        self.a_ff = a_ff
-        self.v_cmd = u + a_ff - e3 if self.compensate else u + a_ff
+        self.a_ff = a_ff * self.inv_b0                    # acceleration → input units
+        self.v_cmd = u + self.a_ff - e3 * self.inv_b0 if self.compensate else u + self.a_ff
         return self.v_cmd
 
     def applied(self, v_applied: float, y: float) -> None:
         """Continue from the applied virtual acceleration (rad/s²) and advance the observer."""
         u = v_applied - self.a_ff
-        self.u_prev = u + self.e3 if self.compensate else u
+        self.u_prev = u + self.e3 * self.inv_b0 if self.compensate else u
         self.y_prev = y
         if self.fd:
             return

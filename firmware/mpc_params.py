@@ -21,6 +21,8 @@ class MpcParams:
                          hi=1e6)
     q_knee: float = param(1e-3, doc="move weight Q of the knee (eq. 16), per rad/s² of Δv", lo=0,
                           lo_open=True, hi=1e6)
+    input_gain: float = param(1.0, doc="b0 the observer and the MPC are designed for: ÿ = b0·v + d (1 = the "
+                                       "nominal decoupled leg; ADRC's design b0)", lo=0.1, hi=10)
     omega_o_rad_s: float = param(20.0, doc="observer bandwidth ω_o (rad/s), eq. (7)", lo=0, lo_open=True,
                                  hi=1000)
     discretisation: str = param("euler", doc="model discretisation of the MPC and observer",

@@ -81,3 +81,15 @@ def run_and_measure(name, **changes):
                        controller=dataclasses.replace(s.controller, name=name, params={
                            name: dataclasses.replace(CONTROLLERS[name].default_params(), **changes)}))
     return trace_metrics(run_closed_loop(s, make_controller(s)), s)
+
+
+def test_stable_interval_matches_rho_and_moves_with_the_design_input_gain():
+    g1 = gains_for("eso_mpc")
+    lo, hi = g1.stability["hip"]["stable_beta_interval"]
+    assert lo < 1.0 < hi
+    assert spectral_radius(implemented_matrix(g1, g1.hip, lo * 1.01)) < 1.0
+    assert spectral_radius(implemented_matrix(g1, g1.hip, lo * 0.8)) >= 1.0
+    # designing for b0 = 1.5 (ADRC's design gain) shifts the interval towards larger true gains
+    g15 = gains_for("eso_mpc", input_gain=1.5)
+    lo15, hi15 = g15.stability["hip"]["stable_beta_interval"]
+    assert lo15 > 1.2 * lo and hi15 > 1.2 * hi

@@ -30,6 +30,9 @@ def format_stability(st: dict) -> str:
             f"{r[f'rho_worst_{l}']:>15.4f} (b={r[f'beta_worst_{l}']:.2f})" for l in labels) + f"{r['rho_eq22']:>14.4f}")
     for l, (lo, hi) in st["beta_ranges"].items():
         lines.append(f"beta range {l}: [{lo:.3f}, {hi:.3f}]")
+    for j in ("hip", "knee"):
+        iv = st[j]["stable_beta_interval"]
+        lines.append(f"{j}: implemented loop stable for beta in " + (f"[{iv[0]:.3f}, {iv[1]:.3f}]" if iv else "(none)"))
     lines.append("rho: spectral radius of the implemented loop (plant, observer, MPC memory); "
                  "eq. (22) as the paper writes it")
     return "\n".join(lines)
