@@ -43,3 +43,12 @@ def virtual_from_generalized(p: LegParams, theta_rad: float, phi_rad: float, tau
     """Inverse of :func:`generalized_from_virtual`: the virtual accelerations a torque produces."""
     m11, m12, m22 = mass_matrix(p, theta_rad, phi_rad)
     return solve_mass(m11, m12, m22, tau1_nm, tau2_nm)
+
+
+def disturbance_torque(p: LegParams, theta_rad: float, phi_rad: float, d_theta_rad_s2: float,
+                       d_phi_rad_s2: float) -> tuple[float, float]:
+    """The ESO's total-disturbance estimate as generalised torques (N·m), −M̂(q)·d̂: with the
+    nominal model's gravity and Coriolis fed forward, this estimates the human torques τ_t, τ_s
+    of the Lagrange equations plus the model error (for plotting next to the true human torque)."""
+    t1, t2 = generalized_from_virtual(p, theta_rad, phi_rad, d_theta_rad_s2, d_phi_rad_s2)
+    return -t1, -t2

@@ -19,6 +19,7 @@ import signal
 import statistics
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -28,10 +29,12 @@ from bus.connect import BusConfigError, add_bus_arguments, open_bus, resolve
 from bus.units import counts_to_rad, torque_to_permille
 from dbc.cia402 import JOINTS, DriveState, NmtCommand, NmtState, state_from_statusword
 from firmware.cia402_master import SAFE_STOP, SHUTDOWN, next_controlword
+from firmware.decoupling import disturbance_torque
 from firmware.gains import GainsError, load_gains
 from firmware.registry import CONTROLLERS, build_controller
 from firmware.supervisor import Fault, angle_faults, describe
 from model.reference import build_reference
+from record.recorder import NullRecorder
 
 log = logging.getLogger("exohil.firmware")
 STATE_CODE = {"BOOT": 0, "ENABLING": 1, "RUNNING": 2, "SAFE_STOP": 3, "DONE": 4}
@@ -125,7 +128,7 @@ class FirmwareNode:
             "DiagTimingCounter": k % 256}))
         clip = lambda x: max(-327.68, min(327.67, round(float(x), 2)))
         self.send(self.codec.encode("DIAG_Disturbance", {
-            "DiagDHatHip": clip(d.get("d_hat_hip", 0.0)), "DiagDHatKnee": clip(d.get("d_hat_knee", 0.0)),
+            "DiagDHatHip": clip(d.get("d_hat_theta", 0.0)), "DiagDHatKnee": clip(d.get("d_hat_phi", 0.0)),
             "DiagCycle": k}))
 
     # -- the control cycle -----------------------------------------------------------------
@@ -171,7 +174,7 @@ class FirmwareNode:
         self.send_commands({j: next_controlword(DriveState.OPERATION_ENABLED, 0) for j in JOINTS}, self.last_command)
         d = self.controller.diagnostics()
         self.rows.append((k, fresh, *(self.last_measurement or (math.nan, math.nan)), *self.last_command,
-                          d.get("d_hat_hip", 0.0), d.get("d_hat_knee", 0.0), self.compute_us[-1],
+                          d.get("d_hat_theta", 0.0), d.get("d_hat_phi", 0.0), self.compute_us[-1],
                           self.latency_us[-1] if fresh else math.nan))
         self.send_diagnostics(k)
         return True
@@ -194,11 +197,46 @@ class FirmwareNode:
                 "sync_jitter_trace_us": [round(x) for x in realtime_jitter_us]}
 
 
+def record_cycle(rec, node: FirmwareNode, k: int, reference_rad) -> None:
+    """The firmware's internals of cycle k into the recording (buffered, sent in batches)."""
+    t = k * node.s.run.ts_s
+    d = node.controller.diagnostics()
+    values = {"/timing/compute_us": node.compute_us[-1] if node.compute_us else 0.0,
+              "/timing/deadline_misses": float(node.deadline_misses),
+              "/hip/angle/reference": math.degrees(reference_rad[0]),
+              "/knee/angle/reference": math.degrees(reference_rad[1])}
+    if node.latency_us:
+        values["/timing/feedback_latency_us"] = node.latency_us[-1]
+    if node.last_measurement:
+        values["/hip/angle/measured"] = math.degrees(node.last_measurement[0])
+        values["/knee/angle/measured"] = math.degrees(node.last_measurement[1])
+    values["/hip/torque/saturated"], values["/knee/torque/saturated"] = node.last_command
+    if "hip_unclamped_nm" in d:
+        values["/hip/torque/commanded"], values["/knee/torque/commanded"] = d["hip_unclamped_nm"], d["knee_unclamped_nm"]
+    if "theta_hat" in d:
+        values["/hip/angle/estimated"] = math.degrees(d["theta_hat"])
+        values["/knee/angle/estimated"] = math.degrees(d["theta_hat"] - d["phi_hat"])
+        values["/hip/velocity/estimated"] = math.degrees(d["theta_rate_hat"])
+        values["/knee/velocity/estimated"] = math.degrees(d["theta_rate_hat"] - d["phi_rate_hat"])
+        tau = disturbance_torque(node.s.leg, d["theta_hat"], d["phi_hat"], d["d_hat_theta"], d["d_hat_phi"])
+        values["/hip/disturbance/eso_estimate"], values["/knee/disturbance/eso_estimate"] = tau
+    rec.scalars(k, t, values)
+    rec.state(k, t, "/state/controller", node.state)
+    if node.saturation and not getattr(node, "_was_saturated", 0):
+        joints = [j for i, j in enumerate(("hip", "knee")) if node.saturation & (1 << i)]
+        rec.event(k, t, f"saturation: {', '.join(joints)} torque at its limit", "WARN")
+    node._was_saturated = node.saturation
+    if node.rows and not node.rows[-1][1]:
+        rec.event(k, t, f"deadline miss: feedback incomplete ({node.deadline_misses} so far)", "WARN")
+
+
 class Loop:
     """The firmware's timing: receive with timeouts, produce SYNC and heartbeats."""
 
-    def __init__(self, node: FirmwareNode, bus, scenario, realtime: bool):
+    def __init__(self, node: FirmwareNode, bus, scenario, realtime: bool, recorder=None, reference_rad=()):
         self.node, self.bus, self.s, self.realtime = node, bus, scenario, realtime
+        self.rec = recorder or NullRecorder()
+        self.reference_rad = reference_rad
         self.next_hb = 0.0
         self.jitter_us: list[float] = []
         self.stop = False
@@ -249,6 +287,7 @@ class Loop:
                 break
             node.send_commands({j: next_controlword(states.get(j), node.last_cw[j]) for j in JOINTS}, (0.0, 0.0))
         node.state = "RUNNING"
+        self.rec.event(0, 0.0, "both drives in Operation enabled: control starts")
         log.info("both drives in Operation enabled; running %d cycles", cycles)
         ts = self.s.run.ts_s
         start = time.monotonic()
@@ -261,15 +300,21 @@ class Loop:
                         start = time.monotonic() - k * ts
                         scheduled = start + k * ts
                 t_sync = self.sync_and_wait(scheduled)
-            if self.stop or not node.cycle(k, t_sync):
+            running = not self.stop and node.cycle(k, t_sync)
+            record_cycle(self.rec, node, k, self.reference_rad[k])
+            if self.realtime and self.jitter_us:
+                self.rec.scalars(k, k * ts, {"/timing/sync_jitter_us": self.jitter_us[-1]})
+            if not running:
                 break
             if self.realtime and time.monotonic() > start + (k + 1) * ts:
                 node.deadline_misses += 1                      # the command left after the next slot
         if node.state == "SAFE_STOP":
             log.error("safe state: %s", describe(node.faults))
+            self.rec.event(k, k * ts, f"safe state: {describe(node.faults)}", "ERROR")
             return EXIT_SAFE_STOP
         self.sync_and_wait(None)      # closing SYNC: the plant integrates the last period
         node.state = "DONE"
+        self.rec.state(cycles - 1, (cycles - 1) * ts, "/state/controller", "DONE")
         node.send_commands({j: SHUTDOWN for j in JOINTS}, (0.0, 0.0))
         node.send_diagnostics(cycles)
         return 0 if not self.stop else 130
@@ -281,6 +326,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gains", metavar="FILE", help="gains file (exohil gains); needed by the MPC controllers")
     p.add_argument("--out", metavar="DIR", help="write firmware_trace.npz and firmware.json here")
     p.add_argument("--realtime", action="store_true", help="SYNC every Ts by the wall clock (default: lock-step)")
+    p.add_argument("--rrd", metavar="FILE", help="record the firmware's internals to this Rerun file")
+    p.add_argument("--recording-id", help="Rerun recording id shared with the plant's file (default: new)")
     add_bus_arguments(p)
     return p
 
@@ -306,9 +353,21 @@ def main(argv=None) -> int:
     log.info("bus %s, scenario %s, controller %s, %s", config.describe(), scenario.source, name,
              "real time" if args.realtime else "lock-step")
     node = FirmwareNode(scenario, controller, Codec(), bus.send)
-    loop = Loop(node, bus, scenario, args.realtime)
-    signal.signal(signal.SIGTERM, lambda *_: setattr(loop, "stop", True))
     cycles = int(round(build_reference(scenario).duration_s / scenario.run.ts_s))
+    reference = build_reference(scenario)
+    reference_rad = [reference.sample(k * scenario.run.ts_s)[0] for k in range(cycles)]
+    recorder = NullRecorder()
+    if args.rrd:
+        from record.blueprint import CONTROLLER_STATES, apply_styles
+        from record.recorder import RunRecorder
+        recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, wall_time=args.realtime)
+        recorder.states("/state/controller", CONTROLLER_STATES)
+        apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
+            ("angle", "reference"), ("angle", "measured"), ("angle", "estimated"), ("torque", "commanded"),
+            ("torque", "saturated"), ("disturbance", "eso_estimate"))])
+        recorder.state(0, 0.0, "/state/controller", "BOOT")
+    loop = Loop(node, bus, scenario, args.realtime, recorder, reference_rad)
+    signal.signal(signal.SIGTERM, lambda *_: setattr(loop, "stop", True))
     code = 1
     try:
         code = loop.run(cycles)
@@ -324,6 +383,7 @@ def main(argv=None) -> int:
             (out / "firmware.json").write_text(json.dumps({"exit_code": code, "controller": name,
                                                            "realtime": args.realtime,
                                                            **node.summary(loop.jitter_us)}, indent=2))
+        recorder.close()
         bus.shutdown()
     return code
 

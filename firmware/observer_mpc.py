@@ -64,7 +64,10 @@ class ObserverMpc:
         self.laws[0].applied(v1, theta)
         self.laws[1].applied(v2, phi)
         self.last = (hip_c, knee_c)
-        self._diag = {"d_hat_hip": self.laws[0].e3, "d_hat_knee": self.laws[1].e3,
+        self._diag = {"d_hat_theta": self.laws[0].e3, "d_hat_phi": self.laws[1].e3,
+                      "theta_hat": self.laws[0].e1, "phi_hat": self.laws[1].e1,
+                      "theta_rate_hat": self.laws[0].e2, "phi_rate_hat": self.laws[1].e2,
+                      "hip_unclamped_nm": hip, "knee_unclamped_nm": knee,
                       "saturated": float(hip_c != hip or knee_c != knee)}
         return hip_c, knee_c
 

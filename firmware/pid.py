@@ -82,7 +82,8 @@ class PidController:
         hip_c, knee_c = clamp(hip, self.limits[0]), clamp(knee, self.limits[1])
         if hip_c == hip and knee_c == knee:      # conditional integration (anti-windup)
             self.integral = trial
-        self._diag = {"saturated": float(hip_c != hip or knee_c != knee)}
+        self._diag = {"hip_unclamped_nm": hip, "knee_unclamped_nm": knee,
+                      "saturated": float(hip_c != hip or knee_c != knee)}
         return hip_c, knee_c
 
     def diagnostics(self):

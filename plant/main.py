@@ -11,9 +11,11 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +26,7 @@ from bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
 from dbc.cia402 import JOINTS, NmtState
 from plant.drive import Drive
 from plant.setup import build_plant
+from record.recorder import NullRecorder
 
 log = logging.getLogger("exohil.plant")
 
@@ -31,8 +34,9 @@ log = logging.getLogger("exohil.plant")
 class PlantNode:
     """Frame handling of the two drives and the leg (no I/O of its own: ``send`` is injected)."""
 
-    def __init__(self, scenario, codec: Codec, send):
+    def __init__(self, scenario, codec: Codec, send, recorder=None):
         self.s, self.codec, self.send = scenario, codec, send
+        self.rec = recorder or NullRecorder()
         self.plant, self.encoders = build_plant(scenario)
         limits = scenario.actuators.limits_nm
         self.drives = {j: Drive(n, limits[i]) for i, (j, n) in enumerate(JOINTS.items())}
@@ -76,11 +80,17 @@ class PlantNode:
         running = all(d.state.name == "OPERATION_ENABLED" for d in self.drives.values())
         if self.k >= 0:      # integrate [k, k+1] with the torques in force, record row k
             hip, knee = self.drives["Hip"].torque_nm(), self.drives["Knee"].torque_nm()
-            self.rows.append((self.k, *self.plant.joint_angles_rad(), hip, knee, *self.plant.human(self.plant.t_s)))
+            human = self.plant.human(self.plant.t_s)
+            self.rows.append((self.k, *self.plant.joint_angles_rad(), hip, knee, *human))
+            self.record(hip, knee, human)
             self.plant.step(hip, knee, self.s.run.ts_s, self.s.run.substeps)
             self.k += 1
         elif running:
             self.k = 0
+            self.rec.event(0, 0.0, "plant: both drives enabled, the leg is released")
+        at = max(self.k, 0)
+        for j, d in self.drives.items():
+            self.rec.state(at, at * self.s.run.ts_s, f"/state/drive_{j.lower()}", d.state.value)
         true = self.plant.joint_angles_rad()
         counts = self.encoders.counts(*true) if self.k >= 0 else self.encoders.quantise(*true)
         rates = (self.plant.state[1], self.plant.state[1] - self.plant.state[3])
@@ -91,6 +101,16 @@ class PlantNode:
                 f"Statusword_{j}": d.statusword(), f"PositionActual_{j}": counts[i],
                 f"TorqueActual_{j}": torque_to_permille(d.torque_nm(), self.rated[j])}))
             self.send(self.codec.encode(f"TPDO2_{j}", {f"VelocityActual_{j}": round(rad_s_to_rpm(rates[i]), 3)}))
+
+    def record(self, hip_nm: float, knee_nm: float, human) -> None:
+        """Ground truth of cycle k (before integrating it) into the recording."""
+        x = self.plant.state
+        q = self.plant.joint_angles_rad()
+        self.rec.scalars(self.k, self.k * self.s.run.ts_s, {
+            "/hip/angle/true": math.degrees(q[0]), "/knee/angle/true": math.degrees(q[1]),
+            "/hip/velocity/true": math.degrees(x[1]), "/knee/velocity/true": math.degrees(x[1] - x[3]),
+            "/hip/torque/applied": hip_nm, "/knee/torque/applied": knee_nm,
+            "/hip/disturbance/human": human[0], "/knee/disturbance/human": human[1]})
 
     # -- timers ------------------------------------------------------------------------
     def send_heartbeat(self, joint: str, state: int) -> None:
@@ -103,6 +123,9 @@ class PlantNode:
         for j, d in self.drives.items():
             if d.heartbeat_lost():
                 self.emcy_sent += 1
+                at = max(self.k, 0)
+                self.rec.event(at, at * self.s.run.ts_s, f"EMCY {j}: 0x{d.fault_code:04X} controller heartbeat lost",
+                               "ERROR")
                 self.send(self.codec.encode(f"EMCY_{j}", {f"EmcyErrorCode_{j}": d.fault_code,
                                                           f"EmcyErrorRegister_{j}": 0x11, f"EmcyCategory_{j}": 0,
                                                           f"EmcyInfo_{j}": 0}))
@@ -116,6 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="exohil plant", description="the leg and two CiA 402 drives on a CAN bus")
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
     p.add_argument("--out", metavar="DIR", help="write plant_trace.npz and plant.json here when stopping")
+    p.add_argument("--rrd", metavar="FILE", help="record the plant's ground truth to this Rerun file")
+    p.add_argument("--recording-id", help="Rerun recording id shared with the firmware's file (default: new)")
     add_bus_arguments(p)
     return p
 
@@ -134,7 +159,16 @@ def main(argv=None) -> int:
     log.info("bus %s, scenario %s", config.describe(), scenario.source)
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
-    node = PlantNode(scenario, Codec(), bus.send)
+    recorder = NullRecorder()
+    if args.rrd:
+        from record.blueprint import DRIVE_STATES, apply_styles
+        from record.recorder import RunRecorder
+        recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex)
+        for j in JOINTS:
+            recorder.states(f"/state/drive_{j.lower()}", DRIVE_STATES)
+        apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
+            ("angle", "true"), ("torque", "applied"), ("disturbance", "human"))])
+    node = PlantNode(scenario, Codec(), bus.send, recorder)
     code = 0
     try:
         for j in JOINTS:
@@ -161,6 +195,7 @@ def main(argv=None) -> int:
             np.savez(out / "plant_trace.npz", **node.trace())
             (out / "plant.json").write_text(json.dumps({"cycles": len(node.rows), "ignored_frames": dict(node.codec.ignored),
                                                         "emcy_sent": node.emcy_sent}))
+        recorder.close()
         bus.shutdown()
     return code
 

@@ -51,3 +51,10 @@ def test_only_bus_talks_to_python_can_and_cantools():
                 continue
             bad = {n for n in imports(path) if n.split(".")[0] in ("can", "cantools", "can_remote")}
             assert not bad, f"{path.relative_to(ROOT)} imports {bad}; go through bus/"
+
+
+def test_only_record_talks_to_rerun():
+    for package in ("model", "plant", "firmware", "design", "dbc", "bus", "tools"):
+        for path in modules(package):
+            bad = {n for n in imports(path) if n.split(".")[0] == "rerun"}
+            assert not bad, f"{path.relative_to(ROOT)} imports {bad}; go through record/"

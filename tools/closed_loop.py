@@ -44,8 +44,8 @@ def make_controller(scenario: Scenario, name: str | None = None, gains=None):
 @dataclass
 class Trace:
     """Per control period k: time (s), reference, true and measured joint angles (rad), commanded
-    and applied motor torques (N·m), each (N, 2) in joint order (hip, knee), and the controller's
-    diagnostics (name -> (N,) array)."""
+    and applied motor torques (N·m), each (N, 2) in joint order (hip, knee), the controller's
+    diagnostics (name -> (N,) array) and the true human torques τ_t, τ_s (N·m)."""
     t_s: np.ndarray
     reference_rad: np.ndarray
     true_rad: np.ndarray
@@ -53,6 +53,7 @@ class Trace:
     command_nm: np.ndarray
     applied_nm: np.ndarray
     diagnostics: dict[str, np.ndarray]
+    human_nm: np.ndarray
 
     @property
     def error_rad(self) -> np.ndarray:
@@ -73,7 +74,7 @@ def run_closed_loop(scenario: Scenario, controller=None,
     plant, encoders = build_plant(scenario)
     ts, n = scenario.run.ts_s, control_steps(scenario)
     limits = scenario.actuators.limits_nm
-    arrays = {k: np.zeros((n, 2)) for k in ("reference", "true", "measured", "command", "applied")}
+    arrays = {k: np.zeros((n, 2)) for k in ("reference", "true", "measured", "command", "applied", "human")}
     diag: dict[str, np.ndarray] = {}
     diverged_at = None
     for k in range(n):
@@ -93,6 +94,7 @@ def run_closed_loop(scenario: Scenario, controller=None,
             arrays["measured"][k] = measured
             arrays["command"][k] = command
             arrays["applied"][k] = applied
+            arrays["human"][k] = plant.human(plant.t_s)
             for key, value in controller.diagnostics().items():
                 diag.setdefault(key, np.zeros(n))[k] = value
             plant.step(applied[0], applied[1], ts, scenario.run.substeps)
@@ -109,7 +111,7 @@ def run_closed_loop(scenario: Scenario, controller=None,
         if progress is not None:
             progress(n, n)
     return Trace(np.arange(n) * ts, arrays["reference"], arrays["true"], arrays["measured"],
-                 arrays["command"], arrays["applied"], diag)
+                 arrays["command"], arrays["applied"], diag, arrays["human"])
 
 
 def trace_metrics(trace: Trace, scenario: Scenario) -> dict:

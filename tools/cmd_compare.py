@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from tools.experiments import compare
-from tools.output import add_json_option, add_scenario_option, table2, write_json
+from tools.output import add_json_option, add_record_options, add_scenario_option, output_dir, table2, write_json
 from tools.scenario_file import load_scenario
 
 
@@ -10,6 +10,7 @@ def add_subparser(sub) -> None:
     p = sub.add_parser("compare", help="run every controller on the same scenario; print Table 2")
     add_scenario_option(p)
     add_json_option(p, "the comparison")
+    add_record_options(p, "out/compare")
     p.set_defaults(run=run)
 
 
@@ -30,8 +31,17 @@ def format_comparison(result: dict) -> str:
 
 
 def run(args) -> int:
-    result = compare(load_scenario(args.scenario))
+    scenario = load_scenario(args.scenario)
+    out = output_dir(args.out)
+    result, traces = compare(scenario)
     print(format_comparison(result))
     if args.json:
         write_json(args.json, result)
+    if not args.no_rerun:
+        from tools.comparison_record import record_traces
+        print(f"recording: {record_traces(out / 'compare.rrd', scenario, traces)} (exohil view {out})")
+    if args.plot:
+        from tools.figures import table2_figure, tracking_figures
+        paths = tracking_figures(traces, out) + [table2_figure(result["controllers"], out / "table2.png")]
+        print("figures: " + ", ".join(str(p) for p in paths))
     return 0

@@ -16,6 +16,7 @@ def add_subparser(sub) -> None:
     add_scenario_option(p)
     add_bus_arguments(p)
     p.add_argument("--realtime", action="store_true", help="SYNC every Ts by the wall clock (default: lock-step)")
+    p.add_argument("--no-rerun", action="store_true", help="do not record the run for the Rerun viewer")
     p.add_argument("--out", default="out/rehearse", metavar="DIR",
                    help="run directory: bus.log, metrics.json, summary.txt, traces (default out/rehearse)")
     p.set_defaults(run=run)
@@ -34,7 +35,9 @@ def run(args) -> int:
         raise UserError(f"--out {args.out}: cannot create: {err.strerror}") from None
     print(f"bus: {'embedded python-can-remote server on 127.0.0.1' if config.is_embedded else config.describe()}")
     result = rehearse(scenario, args.scenario, config, out, args.realtime,
-                      progress_bar(control_steps(scenario), "rehearse"))
+                      progress_bar(control_steps(scenario), "rehearse"), rerun=not args.no_rerun)
     print(summary_text(result))
     print(f"wrote {out}/metrics.json, {out}/summary.txt, {out}/bus.log")
+    if result.get("recording"):
+        print(f"recording: {', '.join(result['recording']['files'])} in {out}; open with: exohil view {out}")
     return 0

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from tools.experiments import step_test
-from tools.output import add_json_option, add_scenario_option, write_json
+from tools.output import add_json_option, add_record_options, add_scenario_option, output_dir, write_json
 from tools.scenario_file import load_scenario
 
 
@@ -10,11 +10,14 @@ def add_subparser(sub) -> None:
     p = sub.add_parser("step", help="hip step 5° → 37° (Fig. 4): rise, overshoot, settling, terminal error")
     add_scenario_option(p)
     add_json_option(p, "the results")
+    add_record_options(p, "out/step")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    result = step_test(load_scenario(args.scenario))
+    scenario = load_scenario(args.scenario)
+    out = output_dir(args.out)
+    result, traces = step_test(scenario)
     st = result["step"]
     print(f"hip step {st['hip_from_deg']:g}° → {st['hip_to_deg']:g}° at {st['step_time_s']:g} s "
           f"(settling band ±2 % of the step)")
@@ -25,4 +28,12 @@ def run(args) -> int:
               f"{r['terminal_error_deg']:>20.4f}{r['max_abs_torque_nm']:>19.1f}")
     if args.json:
         write_json(args.json, result)
+    if not args.no_rerun:
+        import dataclasses
+        from tools.comparison_record import record_traces
+        step_scenario = scenario.with_section(run=dataclasses.replace(scenario.run, reference="step"))
+        print(f"recording: {record_traces(out / 'step.rrd', step_scenario, traces)} (exohil view {out})")
+    if args.plot:
+        from tools.figures import step_figure
+        print(f"figure: {step_figure(traces, out / 'fig4_step.png')}")
     return 0

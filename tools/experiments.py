@@ -24,8 +24,9 @@ PAPER_CONTROLLERS = ("eso_mpc_paper", "eso_mpc")
 BASELINES = ("pid", "fuzzy_pid", "mpc_fd", "mpc_observer")
 
 
-def run_one(scenario: Scenario, name: str) -> dict:
-    """Metrics, verdict and (for MPC) stability of controller ``name`` on ``scenario``."""
+def run_one(scenario: Scenario, name: str, with_trace: bool = False):
+    """Metrics, verdict and (for MPC) stability of controller ``name`` on ``scenario``
+    (and the trace, with ``with_trace``)."""
     gains = None
     if CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
@@ -35,7 +36,7 @@ def run_one(scenario: Scenario, name: str) -> dict:
     out = {**m, "verdict": classify_run(m)}
     if gains is not None:
         out["stability"] = gains.stability
-    return out
+    return (out, trace) if with_trace else out
 
 
 def with_noise(scenario: Scenario, noise_deg: float = TUNING_NOISE_DEG) -> Scenario:
@@ -60,17 +61,20 @@ def improvement_pct(controllers: dict) -> dict:
     return out
 
 
-def compare(scenario: Scenario, names=COMPARED) -> dict:
-    """Every controller on the same scenario and seed, plus its verdict under encoder noise."""
+def compare(scenario: Scenario, names=COMPARED) -> tuple[dict, dict]:
+    """Every controller on the same scenario and seed, plus its verdict under encoder noise.
+    Returns the JSON document and the traces (name -> Trace)."""
     names = list(names)
-    clean = _parallel(run_one, itertools.repeat(scenario), names)
+    clean_and_traces = _parallel(run_one, itertools.repeat(scenario), names, itertools.repeat(True))
+    clean = [c for c, _ in clean_and_traces]
+    traces = {n: t for n, (_, t) in zip(names, clean_and_traces)}
     noisy = _parallel(run_one, itertools.repeat(with_noise(scenario)), names)
     controllers = {}
     for name, c, n in zip(names, clean, noisy):
         controllers[name] = {**c, "noise_check": {"noise_std_deg": TUNING_NOISE_DEG, "verdict": n["verdict"],
                                                   "hip_mu_deg": n["hip"]["mu_deg"], "knee_mu_deg": n["knee"]["mu_deg"]}}
-    return {"scenario": scenario.source, "ts_s": scenario.run.ts_s, "controllers": controllers,
-            "improvement_pct": improvement_pct(controllers)}
+    return ({"scenario": scenario.source, "ts_s": scenario.run.ts_s, "controllers": controllers,
+             "improvement_pct": improvement_pct(controllers)}, traces)
 
 
 def step_response(t_s: np.ndarray, y_deg: np.ndarray, start_deg: float, target_deg: float, step_time_s: float,
@@ -106,16 +110,18 @@ def _step_one(scenario: Scenario, name: str) -> dict:
     p = scenario.step
     result = step_response(trace.t_s, np.degrees(trace.true_rad[:, 0]), p.hip_from_deg, p.hip_to_deg, p.step_time_s)
     result["max_abs_torque_nm"] = float(np.max(np.abs(trace.applied_nm[:, 0])))
-    return result
+    return result, trace
 
 
-def step_test(scenario: Scenario, names=COMPARED) -> dict:
-    """The Fig. 4 test: hip 5° → 37°, every controller, same scenario and seed."""
+def step_test(scenario: Scenario, names=COMPARED) -> tuple[dict, dict]:
+    """The Fig. 4 test: hip 5° → 37°, every controller, same scenario and seed.
+    Returns the JSON document and the traces."""
     s = scenario.with_section(run=dataclasses.replace(scenario.run, reference="step"))
     names = list(names)
     results = _parallel(_step_one, itertools.repeat(s), names)
-    return {"scenario": scenario.source, "step": dataclasses.asdict(s.step),
-            "controllers": dict(zip(names, results))}
+    return ({"scenario": scenario.source, "step": dataclasses.asdict(s.step),
+             "controllers": {n: r for n, (r, _) in zip(names, results)}},
+            {n: t for n, (_, t) in zip(names, results)})
 
 
 def _sweep_one(scenario: Scenario, name: str, seed: int, percent: float) -> dict:

@@ -51,3 +51,20 @@ def add_scenario_option(parser) -> None:
 def add_json_option(parser, what: str = "the results") -> None:
     """``--json OUT``, the same on every subcommand."""
     parser.add_argument("--json", metavar="OUT", help=f"write {what} as JSON (layout: docs/cli.md)")
+
+
+def add_record_options(parser, default_out: str) -> None:
+    """``--out DIR``, ``--no-rerun`` and ``--plot`` of the commands that record runs."""
+    parser.add_argument("--out", default=default_out, metavar="DIR", help=f"output directory (default {default_out})")
+    parser.add_argument("--no-rerun", action="store_true", help="do not write the Rerun recording")
+    parser.add_argument("--plot", action="store_true", help="also draw PNG figures into --out")
+
+
+def output_dir(path: str) -> "Path":
+    """``path`` created; a path that cannot be created is a one-line user error."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UserError(f"--out {path}: cannot create: {err.strerror}") from None
+    return out

@@ -12,6 +12,7 @@ import json
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,7 @@ from model.metrics import classify_run, run_metrics
 from model.reference import build_reference
 from tools.closed_loop import control_steps
 from tools.errors import RunError, UserError
+from tools.run_overview import write_overview
 
 LOG_NAME = "bus.log"
 
@@ -56,9 +58,13 @@ def _last_line(path: Path) -> str:
 
 
 def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, realtime: bool = False,
-             progress=None, budget_s: float | None = None) -> dict:
-    """Run the scenario over the bus; return the result document (also written to ``out``)."""
+             progress=None, budget_s: float | None = None, rerun: bool = True) -> dict:
+    """Run the scenario over the bus; return the result document (also written to ``out``).
+    With ``rerun`` both processes record into ``out/*.rrd`` under one recording id."""
     out.mkdir(parents=True, exist_ok=True)
+    recording_id = uuid.uuid4().hex
+    for old in out.glob("*.rrd"):
+        old.unlink()
     name = scenario.controller.name
     child = ["--out", str(out)] + (["--scenario", str(Path(scenario_path).resolve())] if scenario_path else [])
     fw_extra = ["--realtime"] if realtime else []
@@ -80,6 +86,8 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         procs = {}
         try:
             for role, module, extra in (("plant", "plant.main", []), ("firmware", "firmware.main", fw_extra)):
+                if rerun:
+                    extra = [*extra, "--rrd", str(out / f"{role}.rrd"), "--recording-id", recording_id]
                 err = open(out / f"{role}.stderr.txt", "w")
                 stack.callback(err.close)
                 procs[role] = subprocess.Popen([sys.executable, "-m", module, *child, *bus_args, *extra],
@@ -107,6 +115,10 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         raise KeyboardInterrupt
     result = analyse(scenario, out, config)
     result["exit_codes"] = {"plant": status["plant"], "firmware": status["firmware"]}
+    result["recording"] = {"id": recording_id, "files": []} if rerun else None
+    if rerun:
+        write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))
+        result["recording"]["files"] = sorted(p.name for p in out.glob("*.rrd"))
     (out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
     (out / "summary.txt").write_text(summary_text(result) + "\n")
     if status["firmware"] != 0:

@@ -1,0 +1,65 @@
+"""The default layout of a run in the Rerun viewer."""
+from __future__ import annotations
+
+import rerun.blueprint as rrb
+
+JOINT_PATHS = ("hip", "knee")
+
+
+def joint_view(joint: str, root: str = "") -> rrb.Vertical:
+    base = f"{root}/{joint}" if root else f"/{joint}"
+    return rrb.Vertical(
+        rrb.TimeSeriesView(origin=f"{base}/angle", name=f"{joint}: angle (deg)"),
+        rrb.TimeSeriesView(origin=f"{base}/error", name=f"{joint}: tracking error (deg)"),
+        rrb.TimeSeriesView(origin=f"{base}/torque", name=f"{joint}: motor torque (N·m)"),
+        rrb.TimeSeriesView(origin=f"{base}/disturbance", name=f"{joint}: human torque vs ESO estimate (N·m)"),
+        name=joint,
+    )
+
+
+def run_blueprint() -> rrb.Blueprint:
+    """One column per joint, the leg, timing, states and events."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            joint_view("hip"),
+            joint_view("knee"),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="/leg", name="leg (sagittal)"),
+                rrb.TimeSeriesView(origin="/timing", name="timing (µs) and deadline misses"),
+                rrb.TimeSeriesView(origin="/bus", name="bus: frames/s and load (%)"),
+                rrb.StateTimelineView(origin="/state", name="controller and drive states"),
+                rrb.TextLogView(origin="/events", name="events"),
+                name="run",
+            ),
+        ),
+        collapse_panels=True,
+    )
+
+
+def comparison_blueprint(controllers: list[str]) -> rrb.Blueprint:
+    """One tab per controller, each laid out like a run (for compare and step)."""
+    return rrb.Blueprint(rrb.Tabs(*[rrb.Horizontal(joint_view("hip", f"/{c}"), joint_view("knee", f"/{c}"),
+                                                   rrb.Spatial2DView(origin=f"/{c}/leg", name="leg"), name=c)
+                                    for c in controllers]), collapse_panels=True)
+
+
+#: series name and colour by the last part of an entity path
+STYLE = {
+    "reference": ("reference", 0x9E9E9EFF), "measured": ("measured", 0x1E88E5FF), "true": ("true (plant)", 0x43A047FF),
+    "estimated": ("estimated (observer)", 0xFB8C00FF), "commanded": ("commanded", 0x8E24AAFF),
+    "saturated": ("sent (limited)", 0x1E88E5FF), "applied": ("applied (drive)", 0x43A047FF),
+    "human": ("human torque (true)", 0x43A047FF), "eso_estimate": ("ESO estimate, −M̂·d̂", 0xFB8C00FF),
+}
+
+
+def apply_styles(rec, paths) -> None:
+    """Name and colour every series whose last path part has a style."""
+    for path in paths:
+        style = STYLE.get(path.rsplit("/", 1)[-1])
+        if style:
+            rec.style(path, *style)
+
+
+CONTROLLER_STATES = ["BOOT", "ENABLING", "RUNNING", "SAFE_STOP", "DONE"]
+DRIVE_STATES = ["not ready to switch on", "switch on disabled", "ready to switch on", "switched on",
+                "operation enabled", "quick stop active", "fault reaction active", "fault"]

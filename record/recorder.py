@@ -1,0 +1,111 @@
+"""Rerun recordings of a run: the one door to ``rerun-sdk`` (``../shared/reference/rerun-0.41.md``).
+
+Signals are buffered in memory and sent in batches with ``send_columns`` (every
+``flush_every`` cycles and at close), never one ``log`` call per scalar per cycle; state changes
+and events are rare and logged as they happen. Timelines: ``cycle`` (sequence k), ``sim_time``
+(duration, s) and, in real-time runs, ``wall`` (timestamp). Every process of a run writes its own
+file with the run's recording id, so the viewer shows them as one recording.
+"""
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+
+APP_ID = "exohil"
+
+
+class RunRecorder:
+    def __init__(self, path: str | Path, recording_id: str, blueprint=None, flush_every: int = 100,
+                 wall_time: bool = False):
+        self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+        rr.set_log_time_enabled(False, recording=self.rec)
+        self.rec.save(str(path), default_blueprint=blueprint)
+        self.flush_every, self.wall_time = flush_every, wall_time
+        self._scalars: dict[str, list] = defaultdict(list)    # path -> [(k, t, wall, value)]
+        self._pending = 0
+        self._states: dict[str, str] = {}
+        self.closed = False
+
+    # -- set-up ------------------------------------------------------------------------
+    def style(self, path: str, name: str, color: int | None = None) -> None:
+        """A series' display name and colour (static)."""
+        kwargs = {"names": [name]}
+        if color is not None:
+            kwargs["colors"] = [color]
+        self.rec.log(path, rr.SeriesLines(**kwargs), static=True)
+
+    def states(self, path: str, values: list[str], colors: list[int] | None = None) -> None:
+        """The values a state lane takes, with their colours (static)."""
+        kwargs = {"values": values, "labels": values}
+        if colors:
+            kwargs["colors"] = colors
+        self.rec.log(path, rr.StateConfiguration(**kwargs), static=True)
+
+    def document(self, path: str, text: str) -> None:
+        self.rec.log(path, rr.TextDocument(text, media_type="text/markdown"), static=True)
+
+    # -- per cycle ---------------------------------------------------------------------
+    def scalars(self, k: int, t_s: float, values: dict[str, float]) -> None:
+        """Buffer one cycle's scalars (path -> value)."""
+        wall = time.time() if self.wall_time else 0.0
+        for path, value in values.items():
+            self._scalars[path].append((k, t_s, wall, float(value)))
+        self._pending += 1
+        if self._pending >= self.flush_every:
+            self.flush()
+
+    def _set_time(self, k: int, t_s: float) -> None:
+        self.rec.set_time("cycle", sequence=k)
+        self.rec.set_time("sim_time", duration=t_s)
+        if self.wall_time:
+            self.rec.set_time("wall", timestamp=time.time())
+
+    def state(self, k: int, t_s: float, path: str, value: str) -> None:
+        """A state-timeline transition (logged only when the value changes)."""
+        if self._states.get(path) == value:
+            return
+        self._states[path] = value
+        self._set_time(k, t_s)
+        self.rec.log(path, rr.StateChange(state=value))
+
+    def event(self, k: int, t_s: float, text: str, level: str = "INFO", path: str = "events") -> None:
+        self._set_time(k, t_s)
+        self.rec.log(path, rr.TextLog(text, level=level))
+
+    def log_at(self, k: int, t_s: float, path: str, archetype) -> None:
+        """Any archetype at one cycle (for the few things that are not scalars)."""
+        self._set_time(k, t_s)
+        self.rec.log(path, archetype)
+
+    # -- batches -----------------------------------------------------------------------
+    def flush(self) -> None:
+        for path, rows in self._scalars.items():
+            if not rows:
+                continue
+            a = np.array(rows)
+            indexes = [rr.TimeColumn("cycle", sequence=a[:, 0].astype(np.int64)),
+                       rr.TimeColumn("sim_time", duration=a[:, 1])]
+            if self.wall_time:
+                indexes.append(rr.TimeColumn("wall", timestamp=a[:, 2]))
+            self.rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=a[:, 3]))
+            rows.clear()
+        self._pending = 0
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.flush()
+        self.rec.flush()
+        self.rec.disconnect()
+        self.closed = True
+
+
+class NullRecorder:
+    """``--no-rerun``: the same calls, nothing recorded."""
+
+    def __getattr__(self, name):
+        return lambda *args, **kwargs: None

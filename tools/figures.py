@@ -1,0 +1,89 @@
+"""Static figures (matplotlib, PNG): the paper's Figs 4–7 and a bar chart of Table 2, as measured."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def step_figure(traces: dict, path: Path) -> Path:
+    """Fig. 4: the hip step and each controller's response."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
+    first = next(iter(traces.values()))
+    ax.plot(first.t_s, np.degrees(first.reference_rad[:, 0]), "k-", lw=2, label="reference")
+    for name, tr in traces.items():
+        ax.plot(tr.t_s, np.degrees(tr.true_rad[:, 0]), lw=1.2, label=name)
+    ax.set(xlabel="time (s)", ylabel="hip flexion (deg)", title="Hip step 5° → 37° (paper Fig. 4), as measured")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def tracking_figures(traces: dict, out: Path) -> list[Path]:
+    """Figs 5 and 6 (hip, knee tracking of every controller) and Fig. 7 (control torques)."""
+    plt = _plt()
+    paths = []
+    for i, (joint, fig_no) in enumerate((("hip", 5), ("knee", 6))):
+        fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), dpi=110, sharex=True,
+                                          gridspec_kw={"height_ratios": [2, 1]})
+        first = next(iter(traces.values()))
+        top.plot(first.t_s, np.degrees(first.reference_rad[:, i]), "k-", lw=2, label="reference")
+        for name, tr in traces.items():
+            top.plot(tr.t_s, np.degrees(tr.true_rad[:, i]), lw=1, label=name)
+            bottom.plot(tr.t_s, np.degrees(tr.reference_rad[:, i] - tr.true_rad[:, i]), lw=0.8, label=name)
+        top.set(ylabel=f"{joint} flexion (deg)", title=f"{joint.capitalize()} tracking (paper Fig. {fig_no}), as measured")
+        bottom.set(xlabel="time (s)", ylabel="error (deg)")
+        for a in (top, bottom):
+            a.grid(alpha=0.3)
+        top.legend(fontsize=7, ncol=4)
+        fig.tight_layout()
+        p = out / f"fig{fig_no}_{joint}_tracking.png"
+        fig.savefig(p)
+        plt.close(fig)
+        paths.append(p)
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), dpi=110, sharex=True)
+    for i, (joint, ax) in enumerate(zip(("hip", "knee"), axes)):
+        for name, tr in traces.items():
+            ax.plot(tr.t_s, tr.applied_nm[:, i], lw=0.8, label=name)
+        ax.set(ylabel=f"{joint} torque (N·m)")
+        ax.grid(alpha=0.3)
+    axes[0].set_title("Motor torques (paper Fig. 7 shows its scheme only), as measured")
+    axes[1].set_xlabel("time (s)")
+    axes[0].legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    p = out / "fig7_torques.png"
+    fig.savefig(p)
+    plt.close(fig)
+    return paths + [p]
+
+
+def table2_figure(controllers: dict, path: Path) -> Path:
+    """Bar chart of Me, μ, σ per joint and controller (Table 2 layout)."""
+    plt = _plt()
+    names = list(controllers)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
+    width = 0.27
+    for ax, joint in zip(axes, ("hip", "knee")):
+        x = np.arange(len(names))
+        for n, (key, label) in enumerate((("Me_deg", "Me"), ("mu_deg", "μ"), ("sigma_deg", "σ"))):
+            ax.bar(x + (n - 1) * width, [controllers[c][joint][key] for c in names], width, label=label)
+        ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
+        ax.set(title=f"{joint}: tracking error (deg)", yscale="log")
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=8)
+    fig.suptitle("Table 2 as measured on the default scenario (log scale)")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
