@@ -25,7 +25,7 @@ class RunRecorder:
         rr.set_log_time_enabled(False, recording=self.rec)
         self.rec.save(str(path), default_blueprint=blueprint)
         self.flush_every, self.wall_time = flush_every, wall_time
-        self._scalars: dict[str, list] = defaultdict(list)    # path -> [(k, t, wall, value)]
+        self._rows: dict[tuple, list] = defaultdict(list)     # paths -> [(k, t, wall, *values)]
         self._pending = 0
         self._states: dict[str, str] = {}
         self.closed = False
@@ -50,10 +50,10 @@ class RunRecorder:
 
     # -- per cycle ---------------------------------------------------------------------
     def scalars(self, k: int, t_s: float, values: dict[str, float]) -> None:
-        """Buffer one cycle's scalars (path -> value)."""
+        """Buffer one cycle's scalars (path -> value): one row per call, split into columns
+        only when the batch is sent."""
         wall = time.time() if self.wall_time else 0.0
-        for path, value in values.items():
-            self._scalars[path].append((k, t_s, wall, float(value)))
+        self._rows[tuple(values)].append((k, t_s, wall, *values.values()))
         self._pending += 1
         if self._pending >= self.flush_every:
             self.flush()
@@ -83,15 +83,16 @@ class RunRecorder:
 
     # -- batches -----------------------------------------------------------------------
     def flush(self) -> None:
-        for path, rows in self._scalars.items():
+        for paths, rows in self._rows.items():
             if not rows:
                 continue
-            a = np.array(rows)
+            a = np.array(rows, dtype=float)
             indexes = [rr.TimeColumn("cycle", sequence=a[:, 0].astype(np.int64)),
                        rr.TimeColumn("sim_time", duration=a[:, 1])]
             if self.wall_time:
                 indexes.append(rr.TimeColumn("wall", timestamp=a[:, 2]))
-            self.rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=a[:, 3]))
+            for i, path in enumerate(paths):
+                self.rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=a[:, 3 + i]))
             rows.clear()
         self._pending = 0
 

@@ -13,6 +13,9 @@ from tools.output import add_json_option, add_scenario_option, write_json
 from tools.scenario_file import load_scenario
 
 
+FIRMWARE_SIGNALS = 22      # what firmware/main.py records per cycle for an ESO controller
+
+
 def add_subparser(sub) -> None:
     p = sub.add_parser("bench", help="median µs per controller step (scalar firmware code vs numpy arrays)")
     add_scenario_option(p)
@@ -45,6 +48,14 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
                              scenario.actuators.limits_nm)
         c.reset(measured)
         rows[f"{name} (numpy)"] = time_steps(lambda k: c.step(k, measured), steps, repeats)
+    import tempfile
+    from record.recorder import RunRecorder
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = RunRecorder(f"{tmp}/bench.rrd", "bench")
+        names = [f"/signal/{i}" for i in range(FIRMWARE_SIGNALS)]
+        rows[f"recording ({FIRMWARE_SIGNALS} scalars, batched)"] = time_steps(
+            lambda k: rec.scalars(k, k * 0.01, {n: 0.5 for n in names}), steps, repeats)
+        rec.close()
     plant, _ = build_plant(scenario)
     rows["plant step (RK4, one Ts)"] = time_steps(
         lambda k: plant.step(0.0, 0.0, scenario.run.ts_s, scenario.run.substeps), steps // 5, repeats)
