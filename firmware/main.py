@@ -197,14 +197,16 @@ class FirmwareNode:
                 "sync_jitter_trace_us": [round(x) for x in realtime_jitter_us]}
 
 
-def record_cycle(rec, node: FirmwareNode, k: int, reference_rad) -> None:
-    """The firmware's internals of cycle k into the recording (buffered, sent in batches)."""
+def record_cycle(rec, node: FirmwareNode, k: int, reference) -> None:
+    """The firmware's internals of cycle k into the recording (buffered, sent in batches).
+    ``reference`` is ((hip, knee) rad, (hip, knee) rad/s) of cycle k."""
     t = k * node.s.run.ts_s
     d = node.controller.diagnostics()
+    (ref_h, ref_k), (rate_h, rate_k) = reference
     values = {"/timing/compute_us": node.compute_us[-1] if node.compute_us else 0.0,
               "/timing/deadline_misses": float(node.deadline_misses),
-              "/hip/angle/reference": math.degrees(reference_rad[0]),
-              "/knee/angle/reference": math.degrees(reference_rad[1])}
+              "/hip/angle/reference": math.degrees(ref_h), "/knee/angle/reference": math.degrees(ref_k),
+              "/hip/velocity/reference": math.degrees(rate_h), "/knee/velocity/reference": math.degrees(rate_k)}
     if node.latency_us:
         values["/timing/feedback_latency_us"] = node.latency_us[-1]
     if node.last_measurement:
@@ -355,7 +357,7 @@ def main(argv=None) -> int:
     node = FirmwareNode(scenario, controller, Codec(), bus.send)
     cycles = int(round(build_reference(scenario).duration_s / scenario.run.ts_s))
     reference = build_reference(scenario)
-    reference_rad = [reference.sample(k * scenario.run.ts_s)[0] for k in range(cycles)]
+    reference_rad = [reference.sample(k * scenario.run.ts_s)[:2] for k in range(cycles)]
     recorder = NullRecorder()
     if args.rrd:
         from record.blueprint import CONTROLLER_STATES, apply_styles
@@ -363,7 +365,8 @@ def main(argv=None) -> int:
         recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, wall_time=args.realtime)
         recorder.states("/state/controller", CONTROLLER_STATES)
         apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
-            ("angle", "reference"), ("angle", "measured"), ("angle", "estimated"), ("torque", "commanded"),
+            ("angle", "reference"), ("velocity", "reference"), ("angle", "measured"), ("angle", "estimated"),
+            ("velocity", "estimated"), ("torque", "commanded"),
             ("torque", "saturated"), ("disturbance", "eso_estimate"))])
         recorder.state(0, 0.0, "/state/controller", "BOOT")
     loop = Loop(node, bus, scenario, args.realtime, recorder, reference_rad)

@@ -10,6 +10,7 @@ def joint_view(joint: str, root: str = "") -> rrb.Vertical:
     base = f"{root}/{joint}" if root else f"/{joint}"
     return rrb.Vertical(
         rrb.TimeSeriesView(origin=f"{base}/angle", name=f"{joint}: angle (deg)"),
+        rrb.TimeSeriesView(origin=f"{base}/velocity", name=f"{joint}: rate (deg/s)"),
         rrb.TimeSeriesView(origin=f"{base}/error", name=f"{joint}: tracking error (deg)"),
         rrb.TimeSeriesView(origin=f"{base}/torque", name=f"{joint}: motor torque (N·m)"),
         rrb.TimeSeriesView(origin=f"{base}/disturbance", name=f"{joint}: human torque vs ESO estimate (N·m)"),

@@ -12,7 +12,8 @@ from tools.closed_loop import make_controller, run_closed_loop
 from tools.comparison_record import record_traces
 
 RUN_ENTITIES = [f"/{j}/{kind}" for j in ("hip", "knee") for kind in (
-    "angle/reference", "angle/measured", "angle/true", "angle/estimated", "velocity/estimated", "velocity/true",
+    "angle/reference", "angle/measured", "angle/true", "angle/estimated", "velocity/reference",
+    "velocity/estimated", "velocity/true",
     "error", "torque/commanded", "torque/saturated", "torque/applied", "disturbance/human",
     "disturbance/eso_estimate")] + [
     "/timing/compute_us", "/timing/feedback_latency_us", "/timing/deadline_misses", "/bus/frames_per_s",
