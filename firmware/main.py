@@ -67,6 +67,7 @@ class FirmwareNode:
         self.last_measurement = None
         self.last_command = (0.0, 0.0)
         self.saturation = 0
+        self.was_saturated = 0          # for the recording's saturation-onset events
 
     # -- frames in ---------------------------------------------------------------------
     def on_frame(self, frame, now: float) -> None:
@@ -224,10 +225,10 @@ def record_cycle(rec, node: FirmwareNode, k: int, reference) -> None:
         values["/hip/disturbance/eso_estimate"], values["/knee/disturbance/eso_estimate"] = tau
     rec.scalars(k, t, values)
     rec.state(k, t, "/state/controller", node.state)
-    if node.saturation and not getattr(node, "_was_saturated", 0):
+    if node.saturation and not node.was_saturated:
         joints = [j for i, j in enumerate(("hip", "knee")) if node.saturation & (1 << i)]
         rec.event(k, t, f"saturation: {', '.join(joints)} torque at its limit", "WARN")
-    node._was_saturated = node.saturation
+    node.was_saturated = node.saturation
     if node.rows and not node.rows[-1][1]:
         rec.event(k, t, f"deadline miss: feedback incomplete ({node.deadline_misses} so far)", "WARN")
 

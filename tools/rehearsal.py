@@ -108,9 +108,10 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         except KeyboardInterrupt:
             status["interrupted"] = True
         finally:
-            _stop(procs["plant"]) if "plant" in procs else None
-            if status["plant"] is None and "plant" in procs:
-                status["plant"] = procs["plant"].returncode
+            if "plant" in procs:
+                _stop(procs["plant"])
+                if status["plant"] is None:
+                    status["plant"] = procs["plant"].returncode
     if status["interrupted"]:
         raise KeyboardInterrupt
     result = analyse(scenario, out, config)
