@@ -15,6 +15,7 @@ from bus.connect import BusConfig
 from bus.embedded import EmbeddedBus
 from dbc.cia402 import DriveState, state_from_statusword
 from firmware.supervisor import Fault
+from record.reader import read_entities
 from design.gains_builder import compute_gains
 from tools.closed_loop import run_closed_loop, trace_metrics
 from tools.rehearsal import rehearse
@@ -247,3 +248,23 @@ def test_a_failing_firmware_ends_the_run_with_exit_1_and_a_reason(tmp_path, caps
     err = capsys.readouterr().err
     assert err.startswith("error: firmware process exited with code 3: hip_angle_limit") and err.count("\n") == 1
     assert (out / "bus.log").stat().st_size > 0                         # the log was flushed
+
+
+def test_realtime_mode_reports_cycle_and_jitter_statistics(tmp_path):
+    # this VM stalls now and then (docs/bus.md); the scenario tolerates missed cycles so the
+    # test checks the statistics, not the machine
+    path = tmp_path / "rt.toml"
+    path.write_text("[gait]\ncycles = 1\n[supervisor]\nmissed_cycles_to_safe = 1000\n")
+    scenario = load_scenario(path)
+    out = tmp_path / "rt"
+    started = time.monotonic()
+    rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, realtime=True)
+    wall = time.monotonic() - started
+    fw = json.loads((out / "firmware.json").read_text())
+    assert fw["realtime"] and fw["cycles"] == 200
+    assert wall > 200 * 0.01                                            # it ran on the wall clock
+    jitter = fw["sync_jitter_us"]
+    assert set(jitter) == {"median", "p99", "max"} and jitter["median"] < 5000   # Ts = 10 000 µs
+    assert fw["deadline_misses"] <= 200
+    e = read_entities(out / "firmware.rrd")
+    assert len(e["/timing/sync_jitter_us"]["cycle"]) >= 190
