@@ -254,7 +254,8 @@ def test_realtime_mode_reports_cycle_and_jitter_statistics(tmp_path):
     # this VM stalls now and then (docs/bus.md); the scenario tolerates missed cycles so the
     # test checks the statistics, not the machine
     path = tmp_path / "rt.toml"
-    path.write_text("[gait]\ncycles = 1\n[supervisor]\nmissed_cycles_to_safe = 1000\n")
+    path.write_text("[gait]\ncycles = 1\n[supervisor]\nmissed_cycles_to_safe = 1000\n"
+                    "drive_heartbeat_timeout_s = 10.0\n[drives]\ncontroller_timeout_s = 10.0\n")
     scenario = load_scenario(path)
     out = tmp_path / "rt"
     started = time.monotonic()
