@@ -33,11 +33,12 @@ class ControllerSpec:
 PAPER_MPC = dict(discretisation="euler", observer_form="predictor", use_delta_d=False,
                  compensate_disturbance=False, feedforward=False)
 
-# Tuned values: `exohil tune` on the default scenario, 2026-12-12 (docs/paper-notes.md, "Tuning").
+# Tuned values: `exohil tune` on the default scenario, 2026-12-12, 20 training draws
+# (docs/paper-notes.md, "Tuning").
 # mpc_fd met no constraint set (it chatters under 0.01° of encoder noise); its value is the
 # procedure's documented fallback.
 TUNED = {
-    "pid": dict(bandwidth_rad_s=12.6),
+    "pid": dict(bandwidth_rad_s=10.0),
     "fuzzy_pid": dict(bandwidth_rad_s=12.6),
     "mpc_fd": dict(q_hip=1.78e-3, q_knee=1.78e-3),
     "mpc_observer": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=15.8),

@@ -2,8 +2,8 @@
 
 1. Tuning runs use a scenario of their own: the default gait, 2 cycles, with a human-torque
    seed (101) and encoder noise (0.01°, seed 13) that the evaluation (seed 7, no noise) does not
-   use; on nine plants: nominal, every mass and inertia × 0.8 and × 1.2, and six draws of every
-   leg parameter in ±20 % with seeds 500–505 (``exohil sweep`` evaluates on seeds 1000 on).
+   use; on 23 plants: nominal, every mass and inertia × 0.8 and × 1.2, and 20 draws of every
+   leg parameter in ±20 % with seeds 500–519 (``exohil sweep`` evaluates on seeds 1000 on).
 2. One grid per controller over its main knobs, the same grid for shared knobs:
    PID/fuzzy PID: bandwidth ω_c; MPC: the move weight q (R = 1, so q is the Q/R ratio); and,
    for observer-based MPC, the observer bandwidth ω_o.
@@ -13,7 +13,7 @@
    input-gain range β of ±20 % inertia (``design.stability``). (Over the far wider range that
    ±20 % draws of every parameter produce, β in about [0.34, 3.1], only designs with ω_o of a
    few rad/s are stable, at a large loss of tracking; the random training plants stand in.)
-4. The admissible candidate with the lowest mean (μ_hip + μ_knee) over the nine plants wins.
+4. The admissible candidate with the lowest mean (μ_hip + μ_knee) over the 23 plants wins.
    If no candidate is admissible, the best one whose only fault is chattering is taken and the
    result says so (``best_admissible: false``): the controller cannot meet the constraints.
 """
@@ -44,7 +44,7 @@ BANDWIDTHS_RAD_S = _log_grid(4.0, 40.0, 10)            # 4 … 40 rad/s, 10 per 
 MOVE_WEIGHTS = _log_grid(1e-5, 1e-2, 4)                # 1e-5 … 1e-2, 4 per decade
 OBSERVER_BANDWIDTHS_RAD_S = _log_grid(5.0, 100.0, 6)   # 5 … 100 rad/s, 6 per decade
 INERTIA_FACTORS = (1.0, 0.8, 1.2)
-TRAINING_DRAW_SEEDS = tuple(range(500, 506))
+TRAINING_DRAW_SEEDS = tuple(range(500, 520))
 TRAINING_DRAW_PERCENT = 20.0
 TUNING_HUMAN_SEED = 101
 TUNING_NOISE_DEG = 0.01
@@ -53,7 +53,7 @@ INERTIAL = ("thigh_mass_kg", "shank_mass_kg", "thigh_inertia_kg_m2", "shank_iner
 
 
 def tuning_scenarios(base: Scenario) -> list[Scenario]:
-    """The nine plants of step 1."""
+    """The 23 plants of step 1."""
     s = base.with_section(
         run=dataclasses.replace(base.run, reference="gait"),
         gait=dataclasses.replace(base.gait, cycles=2),
