@@ -251,21 +251,24 @@ def test_a_failing_firmware_ends_the_run_with_exit_1_and_a_reason(tmp_path, caps
 
 
 def test_realtime_mode_reports_cycle_and_jitter_statistics(tmp_path):
-    # this VM stalls now and then (docs/bus.md); the scenario tolerates missed cycles so the
-    # test checks the statistics, not the machine
+    # this VM stalls now and then, and under load missed cycles degrade the control until the
+    # supervisor stops it (docs/bus.md): the scenario disables those stops so that the test
+    # checks the statistics, not the machine
     path = tmp_path / "rt.toml"
     path.write_text("[gait]\ncycles = 1\n[supervisor]\nmissed_cycles_to_safe = 1000\n"
-                    "drive_heartbeat_timeout_s = 10.0\n[drives]\ncontroller_timeout_s = 10.0\n")
+                    "drive_heartbeat_timeout_s = 10.0\nhip_min_deg = -180.0\nhip_max_deg = 180.0\n"
+                    "knee_min_deg = -180.0\nknee_max_deg = 180.0\n[drives]\ncontroller_timeout_s = 10.0\n")
     scenario = load_scenario(path)
     out = tmp_path / "rt"
     started = time.monotonic()
     rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, realtime=True)
     wall = time.monotonic() - started
     fw = json.loads((out / "firmware.json").read_text())
-    assert fw["realtime"] and fw["cycles"] == 200
+    summary = {k: v for k, v in fw.items() if k != "sync_jitter_trace_us"}
+    assert fw["realtime"] and fw["cycles"] == 200, summary
     assert wall > 200 * 0.01                                            # it ran on the wall clock
     jitter = fw["sync_jitter_us"]
-    assert set(jitter) == {"median", "p99", "max"} and jitter["median"] < 5000   # Ts = 10 000 µs
+    assert set(jitter) == {"median", "p99", "max"} and jitter["median"] < 5000, summary   # Ts = 10 000 µs
     assert fw["deadline_misses"] <= 200
     e = read_entities(out / "firmware.rrd")
     assert len(e["/timing/sync_jitter_us"]["cycle"]) >= 190
