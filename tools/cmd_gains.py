@@ -17,6 +17,7 @@ def add_subparser(sub) -> None:
     add_scenario_option(p)
     p.add_argument("--controller", metavar="NAME", help="controller (default: the scenario's)")
     p.add_argument("--out", required=True, metavar="FILE", help="gains file to write (JSON)")
+    p.add_argument("--header", metavar="FILE", help="also write the fixed-point gains as a C header")
     p.set_defaults(run=run)
 
 
@@ -52,12 +53,23 @@ def run(args) -> int:
     if worst >= 1.0:
         raise UserError(f"refused: the implemented closed loop is unstable (rho = {worst:.4f} >= 1); "
                         f"no gains file written")
-    try:
-        Path(args.out).write_text(gains.to_json())
-    except OSError as err:
-        raise UserError(f"--out {args.out}: cannot write: {err.strerror}") from None
+    header = None
+    if args.header:
+        from design.fixed_gains import c_header
+        from firmware.qformats import FormatError
+        try:
+            header = c_header(gains)
+        except FormatError as err:
+            raise UserError(f"refused for fixed point: {err}") from None
+    for option, path, text in (("--out", args.out, gains.to_json()), ("--header", args.header, header)):
+        if path is None:
+            continue
+        try:
+            Path(path).write_text(text)
+        except OSError as err:
+            raise UserError(f"{option} {path}: cannot write: {err.strerror}") from None
     for label in gains.stability["beta_ranges"]:
         if worst_rho(gains.stability, label) >= 1.0:
             print(f"warning: rho reaches {worst_rho(gains.stability, label):.4f} within the beta range {label}")
-    print(f"wrote {args.out}")
+    print(f"wrote {args.out}" + (f" and {args.header}" if args.header else ""))
     return 0
