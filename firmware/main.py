@@ -356,8 +356,8 @@ def main(argv=None) -> int:
     log.info("bus %s, scenario %s, controller %s, %s", config.describe(), scenario.source, name,
              "real time" if args.realtime else "lock-step")
     node = FirmwareNode(scenario, controller, Codec(), bus.send)
-    cycles = int(round(build_reference(scenario).duration_s / scenario.run.ts_s))
     reference = build_reference(scenario)
+    cycles = int(round(reference.duration_s / scenario.run.ts_s))
     reference_rad = [reference.sample(k * scenario.run.ts_s)[:2] for k in range(cycles)]
     recorder = NullRecorder()
     if args.rrd:

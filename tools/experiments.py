@@ -103,10 +103,7 @@ def step_response(t_s: np.ndarray, y_deg: np.ndarray, start_deg: float, target_d
 
 
 def _step_one(scenario: Scenario, name: str) -> dict:
-    gains = None
-    if CONTROLLERS[name].needs_gains:
-        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s, with_stability=False)
-    trace = run_closed_loop(scenario, make_controller(scenario, name, gains))
+    _, trace = run_one(scenario, name, with_trace=True)
     p = scenario.step
     result = step_response(trace.t_s, np.degrees(trace.true_rad[:, 0]), p.hip_from_deg, p.hip_to_deg, p.step_time_s)
     result["max_abs_torque_nm"] = float(np.max(np.abs(trace.applied_nm[:, 0])))
