@@ -62,6 +62,7 @@ class FirmwareNode:
         self.consecutive_misses = 0
         self.rows: list[tuple] = []
         self.compute_us: list[float] = []
+        self.max_compute_us = 0.0
         self.latency_us: list[float] = []
         self.counter = 0
         self.last_measurement = None
@@ -124,7 +125,7 @@ class FirmwareNode:
             "DiagSaturation": self.saturation, "DiagDeadlineMisses": min(self.deadline_misses, 65535),
             "DiagBadFrames": min(self.codec.ignored_total, 65535)}))
         self.send(self.codec.encode("DIAG_Timing", {
-            "DiagLastCycle": min(round(last), 65535), "DiagMaxCycle": min(round(max(self.compute_us, default=0)), 65535),
+            "DiagLastCycle": min(round(last), 65535), "DiagMaxCycle": min(round(self.max_compute_us), 65535),
             "DiagFeedbackLatency": min(round(self.latency_us[-1] if self.latency_us else 0), 65535),
             "DiagTimingCounter": k % 256}))
         clip = lambda x: max(-327.68, min(327.67, round(float(x), 2)))
@@ -172,6 +173,7 @@ class FirmwareNode:
             limits = self.s.actuators.limits_nm
             self.saturation = sum(1 << i for i, c in enumerate(command) if abs(c) >= limits[i] - 1e-9)
         self.compute_us.append(1e6 * (time.perf_counter() - t0))      # supervisor + control law
+        self.max_compute_us = max(self.max_compute_us, self.compute_us[-1])
         self.send_commands({j: next_controlword(DriveState.OPERATION_ENABLED, 0) for j in JOINTS}, self.last_command)
         d = self.controller.diagnostics()
         self.rows.append((k, fresh, *(self.last_measurement or (math.nan, math.nan)), *self.last_command,
