@@ -107,6 +107,25 @@ class NmtState(enum.IntEnum):
     PRE_OPERATIONAL = 0x7F
 
 
-EMCY_NO_ERROR = 0x0000
-EMCY_HEARTBEAT = 0x8130          # CiA 301: life guard or heartbeat error
+class EmcyCode(enum.IntEnum):
+    """CiA 301 emergency error codes the drives send."""
+    NO_ERROR = 0x0000
+    HEARTBEAT_ERROR = 0x8130          # life guard or heartbeat error
+    FOLLOWING_ERROR = 0x8611
+    TORQUE_LIMIT = 0x5530
+    INTERNAL_SOFTWARE = 0x6100
+
+
+class ControllerState(enum.IntEnum):
+    """The firmware's state, reported in DIAG_Status."""
+    BOOT = 0
+    ENABLING = 1
+    RUNNING = 2
+    SAFE_STOP = 3
+    DONE = 4
+
+
+def value_table(enum_cls) -> dict[int, str]:
+    """An enum as a DBC value table (value -> name)."""
+    return {int(m): m.name for m in enum_cls}
 JOINTS = {"Hip": 1, "Knee": 2}   # DBC joint name -> node-ID

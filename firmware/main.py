@@ -27,7 +27,7 @@ import numpy as np
 from bus.codec import Codec
 from bus.connect import BusConfigError, add_bus_arguments, open_bus, resolve
 from bus.units import counts_to_rad, torque_to_permille
-from dbc.cia402 import JOINTS, DriveState, NmtCommand, NmtState, state_from_statusword
+from dbc.cia402 import JOINTS, ControllerState, DriveState, NmtCommand, NmtState, state_from_statusword
 from firmware.cia402_master import SAFE_STOP, SHUTDOWN, next_controlword
 from firmware.decoupling import disturbance_torque
 from firmware.gains import GainsError, load_gains
@@ -37,7 +37,6 @@ from model.reference import build_reference
 from record.recorder import NullRecorder
 
 log = logging.getLogger("exohil.firmware")
-STATE_CODE = {"BOOT": 0, "ENABLING": 1, "RUNNING": 2, "SAFE_STOP": 3, "DONE": 4}
 EXIT_SAFE_STOP = 3
 
 
@@ -121,7 +120,7 @@ class FirmwareNode:
         d = self.controller.diagnostics()
         last = self.compute_us[-1] if self.compute_us else 0.0
         self.send(self.codec.encode("DIAG_Status", {
-            "DiagState": STATE_CODE[self.state], "DiagCounter": self.counter, "DiagFaultBits": int(self.faults),
+            "DiagState": int(ControllerState[self.state]), "DiagCounter": self.counter, "DiagFaultBits": int(self.faults),
             "DiagSaturation": self.saturation, "DiagDeadlineMisses": min(self.deadline_misses, 65535),
             "DiagBadFrames": min(self.codec.ignored_total, 65535)}))
         self.send(self.codec.encode("DIAG_Timing", {
@@ -363,10 +362,10 @@ def main(argv=None) -> int:
     reference_rad = [reference.sample(k * scenario.run.ts_s)[:2] for k in range(cycles)]
     recorder = NullRecorder()
     if args.rrd:
-        from record.blueprint import CONTROLLER_STATES, apply_styles
+        from record.blueprint import apply_styles
         from record.recorder import RunRecorder
         recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, wall_time=args.realtime)
-        recorder.states("/state/controller", CONTROLLER_STATES)
+        recorder.states("/state/controller", [s.name for s in ControllerState])
         apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
             ("angle", "reference"), ("velocity", "reference"), ("angle", "measured"), ("angle", "estimated"),
             ("velocity", "estimated"), ("torque", "commanded"),

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dbc.cia402 import (CW_FAULT_RESET, EMCY_HEARTBEAT, EMCY_NO_ERROR, Command, DriveState, NmtCommand, NmtState,
+from dbc.cia402 import (CW_FAULT_RESET, Command, DriveState, EmcyCode, NmtCommand, NmtState,
                         command_from_controlword, statusword)
 from model.fields import check_ranges, param
 
@@ -47,7 +47,7 @@ class Drive:
         """Power-on / NMT reset: boot-up, pre-operational, switch on disabled, no torque."""
         self.nmt = NmtState.PRE_OPERATIONAL
         self.state = DriveState.SWITCH_ON_DISABLED      # not-ready passes on its own at boot
-        self.fault_code = EMCY_NO_ERROR
+        self.fault_code = EmcyCode.NO_ERROR
         self._last_cw = 0
         self.target_nm = 0.0
 
@@ -80,7 +80,7 @@ class Drive:
         s, cmd = self.state, command_from_controlword(cw)
         if s == DriveState.FAULT:
             if rising_reset:
-                self.state, self.fault_code = DriveState.SWITCH_ON_DISABLED, EMCY_NO_ERROR
+                self.state, self.fault_code = DriveState.SWITCH_ON_DISABLED, EmcyCode.NO_ERROR
             return
         if cmd == Command.DISABLE_VOLTAGE:
             self.state = DriveState.SWITCH_ON_DISABLED
@@ -105,7 +105,7 @@ class Drive:
     def heartbeat_lost(self) -> bool:
         """The controller's heartbeat stopped: fault an enabled drive (CiA 301 0x8130)."""
         if self.state in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCHED_ON):
-            return self.fault(EMCY_HEARTBEAT)
+            return self.fault(EmcyCode.HEARTBEAT_ERROR)
         return False
 
     def statusword(self) -> int:

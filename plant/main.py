@@ -23,7 +23,7 @@ import numpy as np
 from bus.codec import Codec
 from bus.connect import BusConfigError, add_bus_arguments, open_bus, resolve
 from bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
-from dbc.cia402 import JOINTS, NmtState
+from dbc.cia402 import JOINTS, DriveState, NmtState
 from plant.drive import Drive
 from plant.setup import build_plant
 from record.recorder import NullRecorder
@@ -161,11 +161,11 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
     recorder = NullRecorder()
     if args.rrd:
-        from record.blueprint import DRIVE_STATES, apply_styles
+        from record.blueprint import apply_styles
         from record.recorder import RunRecorder
         recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex)
         for j in JOINTS:
-            recorder.states(f"/state/drive_{j.lower()}", DRIVE_STATES)
+            recorder.states(f"/state/drive_{j.lower()}", [s.value for s in DriveState])
         apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
             ("angle", "true"), ("torque", "applied"), ("disturbance", "human"))])
     node = PlantNode(scenario, Codec(), bus.send, recorder)

@@ -59,8 +59,3 @@ def apply_styles(rec, paths) -> None:
         style = STYLE.get(path.rsplit("/", 1)[-1])
         if style:
             rec.style(path, *style)
-
-
-CONTROLLER_STATES = ["BOOT", "ENABLING", "RUNNING", "SAFE_STOP", "DONE"]
-DRIVE_STATES = ["not ready to switch on", "switch on disabled", "ready to switch on", "switched on",
-                "operation enabled", "quick stop active", "fault reaction active", "fault"]

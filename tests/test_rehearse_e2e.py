@@ -13,7 +13,7 @@ import pytest
 from bus.codec import Codec
 from bus.connect import BusConfig
 from bus.embedded import EmbeddedBus
-from dbc.cia402 import DriveState, state_from_statusword
+from dbc.cia402 import ControllerState, DriveState, state_from_statusword
 from firmware.supervisor import Fault
 from record.reader import read_entities
 from design.gains_builder import compute_gains
@@ -127,7 +127,7 @@ class Rig:
 
     def wait_running(self, seconds: float = 30.0) -> None:
         for name, v in self.frames(seconds):
-            if name == "DIAG_Status" and v["DiagState"] == 2:
+            if name == "DIAG_Status" and v["DiagState"] == ControllerState.RUNNING:
                 return
         raise AssertionError("the firmware never reached RUNNING")
 
@@ -157,7 +157,7 @@ def test_killing_the_plant_puts_the_firmware_in_its_safe_state_within_3_cycles(r
     for name, v in rig.frames(15.0):
         if name == "SYNC":
             syncs_after_kill += 1
-        if name == "DIAG_Status" and v["DiagState"] == 3:
+        if name == "DIAG_Status" and v["DiagState"] == ControllerState.SAFE_STOP:
             safe = v
             break
     assert safe, "no SAFE_STOP diagnostics after the plant died"

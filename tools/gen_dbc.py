@@ -17,20 +17,19 @@ import cantools
 from cantools.database.can import Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
+from dbc.cia402 import ControllerState, Controlword, EmcyCode, NmtCommand, NmtState, value_table
+
 DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "exohil.dbc"
 DRIVES = {"Hip": 1, "Knee": 2}
 CONTROLLER_NODE = 0x10
 CYCLE_MS = 10          # the paper's Ts
 HEARTBEAT_MS = 100
 
-CONTROLWORD = {0x0000: "DISABLE_VOLTAGE", 0x0002: "QUICK_STOP", 0x0006: "SHUTDOWN", 0x0007: "SWITCH_ON",
-               0x000F: "ENABLE_OPERATION", 0x0080: "FAULT_RESET"}
-NMT_COMMAND = {0x01: "START", 0x02: "STOP", 0x80: "ENTER_PRE_OPERATIONAL", 0x81: "RESET_NODE",
-               0x82: "RESET_COMMUNICATION"}
-NMT_STATE = {0x00: "BOOT_UP", 0x04: "STOPPED", 0x05: "OPERATIONAL", 0x7F: "PRE_OPERATIONAL"}
-EMCY_CODE = {0x0000: "NO_ERROR", 0x8130: "HEARTBEAT_ERROR", 0x8611: "FOLLOWING_ERROR",
-             0x5530: "TORQUE_LIMIT", 0x6100: "INTERNAL_SOFTWARE"}
-CONTROLLER_STATE = {0: "BOOT", 1: "ENABLING", 2: "RUNNING", 3: "SAFE_STOP", 4: "DONE"}
+CONTROLWORD = value_table(Controlword)
+NMT_COMMAND = value_table(NmtCommand)
+NMT_STATE = value_table(NmtState)
+EMCY_CODE = value_table(EmcyCode)
+CONTROLLER_STATE = value_table(ControllerState)
 
 
 def sig(name, start, length, *, signed=False, scale=1, offset=0, lo, hi, unit, comment, choices=None,
