@@ -10,7 +10,7 @@ import numpy as np
 
 from bus.codec import Codec
 from bus.load import frame_bits
-from bus.recorder import read_log
+from bus.recorder import SYNC_ID, read_log
 from model.reference import build_reference
 from record.blueprint import run_blueprint
 from record.leg_figure import log_leg
@@ -23,7 +23,7 @@ def per_cycle_traffic(log_path: Path, bitrate: int) -> tuple[np.ndarray, np.ndar
     """Frames and nominal bits on the bus in each control period (between two SYNCs)."""
     frames, bits = [0], [0]
     for msg in read_log(log_path):
-        if msg.arbitration_id == 0x080 and not msg.is_extended_id:
+        if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
             frames.append(0)
             bits.append(0)
         frames[-1] += 1
@@ -38,16 +38,18 @@ def write_overview(scenario, out: Path, recording_id: str, bitrate: int, summary
     plant = np.load(out / "plant_trace.npz") if (out / "plant_trace.npz").exists() else None
     fw = np.load(out / "firmware_trace.npz") if (out / "firmware_trace.npz").exists() else None
     ref = build_reference(scenario)
+    cycles = max(len(plant["k"]) if plant is not None else 0, len(fw["k"]) if fw is not None else 0)
+    reference = [ref.sample(k * ts)[0] for k in range(cycles)]        # joint angles (rad) per cycle
     if plant is not None:
         for k, true in zip(plant["k"], plant["true_rad"]):
-            r = ref.sample(k * ts)[0]
+            r = reference[k]
             rec.scalars(int(k), k * ts, {"/hip/error": math.degrees(r[0] - true[0]),
                                          "/knee/error": math.degrees(r[1] - true[1])})
     if fw is not None:
         leg = scenario.leg
         for k, measured in zip(fw["k"], fw["measured_rad"]):
             if np.all(np.isfinite(measured)):
-                log_leg(rec, int(k), k * ts, leg.thigh_length_m, leg.shank_length_m, measured, ref.sample(k * ts)[0])
+                log_leg(rec, int(k), k * ts, leg.thigh_length_m, leg.shank_length_m, measured, reference[k])
     if (out / "bus.log").exists():
         frames, bits = per_cycle_traffic(out / "bus.log", bitrate)
         cycles = len(plant["k"]) if plant is not None else len(frames)
