@@ -2,10 +2,11 @@
 
 *Implemented loop.* The plant of one decoupled joint is the exact ZOH discretisation of
 ÿ = β·v (β the input-gain error that an inertia mismatch causes through M⁻¹M̂; β = 1 nominal).
-The controller is the firmware's own :class:`firmware.joint_law.JointLaw` run with the reference
-at zero and saturation inactive: it is linear, so its closed-loop matrix is obtained exactly by
-stepping it from unit states. The state holds the plant [y, ẏ] and every memory of the law:
-observer [z1, z2, z3], previous estimates [x1, x2, d̂] for the increments, y(k−1) and v(k−1).
+The controller is the firmware's own joint statements (:class:`firmware.joint_law.JointLaw`,
+float64) run with the reference at zero and saturation inactive: it is linear, so its
+closed-loop matrix is obtained exactly by stepping it from unit states. The state holds the
+plant [y, ẏ] and every memory of the law (its program's state: observer [z1, z2, z3] or
+y(k−1), previous [x1, x2, d̂] for the increments, u(k−1)).
 
 *Paper, eq. (22).* A_l = [[Ã − B̃K(H_x + H_I C), 0], [L̃C − B̃_eK(H_x + H_I C), Ã_e − L̃C_e]]
 (written K_mpc·B̃ in the paper; only B̃·K_mpc has matching dimensions). It assumes the MPC acts on
@@ -25,7 +26,7 @@ from firmware.gains import ControllerGains, JointGains
 from firmware.joint_law import JointLaw
 from model.leg_dynamics import mass_matrix
 
-STATE = ("y", "y_rate", "z1", "z2", "z3", "x1_prev", "x2_prev", "d_prev", "y_prev", "u_prev")
+PLANT_STATE = ("y", "y_rate")
 #: β range of a ±20 % error of the whole inertia: M⁻¹M̂ between 1/1.2 and 1/0.8
 INERTIA_20PCT = (1 / 1.2, 1 / 0.8)
 
@@ -50,37 +51,32 @@ def input_gain_range(nominal, true_legs, postures) -> tuple[float, float]:
 
 
 def _law(gains: ControllerGains, joint: JointGains) -> JointLaw:
-    p = gains.params
-    return JointLaw(joint, gains.ts_s, p.observer, p.observer_form, p.use_delta_d, p.compensate_disturbance)
+    return JointLaw(joint, gains.ts_s, gains.params)
 
 
-def active_states(gains: ControllerGains) -> list[int]:
-    """Indices of STATE that are modes of the loop: finite differences use no observer, and the
-    plain observer's disturbance state is never excited (it stays 0 from reset)."""
-    unused = {"fd": {"z1", "z2", "z3"}, "plain": {"z3"}}.get(gains.params.observer, set())
-    return [i for i, name in enumerate(STATE) if name not in unused]
+def loop_states(gains: ControllerGains) -> list[str]:
+    """The loop's state: the plant's [y, ẏ], then the law's memories (what its program keeps)."""
+    return [*PLANT_STATE, *_law(gains, gains.hip).state_names]
 
 
 def implemented_matrix(gains: ControllerGains, joint: JointGains, beta: float = 1.0) -> np.ndarray:
-    """Closed-loop matrix of plant + :class:`JointLaw` over :func:`active_states`, built by
+    """Closed-loop matrix of plant + :class:`JointLaw` over :func:`loop_states`, built by
     probing the law."""
     a_p, b_p, _, _ = joint_model(gains.ts_s, "zoh", b0=beta)
     law = _law(gains, joint)
     zeros = [0.0] * gains.params.horizon_np
-    active = active_states(gains)
+    names = law.state_names
     cols = []
-    for i in active:
-        x = np.zeros(len(STATE))
+    for i in range(len(PLANT_STATE) + len(names)):
+        x = np.zeros(len(PLANT_STATE) + len(names))
         x[i] = 1.0
-        law.reset(0.0)
-        law.z1, law.z2, law.z3, law.x1_prev, law.x2_prev, law.d_prev, law.y_prev, law.u_prev = x[2:]
+        law.set_state(dict(zip(names, x[2:])))
         y = x[0]
         v = law.command(y, zeros)
         law.applied(v, y)
         plant = a_p @ x[:2] + b_p[:, 0] * v
-        new = [plant[0], plant[1], law.z1, law.z2, law.z3, law.x1_prev, law.x2_prev, law.d_prev,
-               law.y_prev, law.u_prev]
-        cols.append([new[j] for j in active])
+        after = law.state()
+        cols.append([plant[0], plant[1], *(after[n] for n in names)])
     return np.array(cols).T
 
 

@@ -53,7 +53,14 @@ SIGNALS = {f.name: f for f in (
     QFormat("rate", "rad/s", 23, "estimated rates, Δx2: ±256 rad/s, far above the gait's ≈ 6 rad/s"),
     QFormat("acceleration", "rad/s^2", 18, "disturbance estimate d̂, virtual control v, u, Δu, a_ff: ±8192 "
                                           "covers the observer's start-up peaking"),
-    QFormat("torque", "N·m", 24, "motor torques: ±128 N·m over the ±50 / ±25 N·m limits"),
+    QFormat("torque", "N·m", 24, "motor and generalised torques, gravity/Coriolis terms: ±128 N·m over the "
+                                 "±50 / ±25 N·m limits"),
+    QFormat("trig", "-", 30, "sin and cos from the lookup table: ±2 holds ±1 exactly"),
+    QFormat("rate_sq", "rad^2/s^2", 16, "squared rates of the Coriolis terms: ±32 768, rates up to 181 rad/s"),
+    QFormat("coupling", "kg·m^2", 29, "b·cos(θ−φ), b·sin(θ−φ) of the nominal mass matrix: ±4 kg·m²"),
+    QFormat("inv_det", "1/(kg·m^2)^2", 27, "1/det M̂ = −γ of eq. (1), from its lookup table: 2.1–6.5 on the "
+                                            "nominal leg; ±16"),
+    QFormat("adjugate_torque", "kg·m^2·N·m", 20, "adj(M̂)·τ of the anti-windup inverse: ±2048"),
 )}
 
 CONSTANTS = {f.name: f for f in (
@@ -67,11 +74,23 @@ CONSTANTS = {f.name: f for f in (
     QFormat("k_x2", "1/s", 22, "K_mpc·H_x on Δx2: ≤ 270 1/s"),
     QFormat("k_y", "1/s^2", 18, "K_mpc·H_I on y: ≤ 7 030 1/s²"),
     QFormat("k_d", "-", 30, "K_mpc·H_d on Δd̂: ≤ 1"),
+    QFormat("leg_inertia", "kg·m^2", 29, "a, b, c of the nominal mass matrix: ±4 kg·m² (Table 1 leg: 1.40, 0.56, 0.34)"),
+    QFormat("gravity_moment", "N·m", 24, "(m1 l_c1 + m2 l1)·g and m2 l_c2·g: ±128 N·m (Table 1 leg: 35.8, 14.0)"),
+    QFormat("inv_b0", "-", 27, "1/b0 of the design input gain: ±16 (b0 ≥ 0.1)"),
+    QFormat("inv_ts", "1/s", 22, "1/Ts of the finite-difference rate: ±512 (Ts ≥ 2 ms)"),
+    QFormat("torque_limit", "N·m", 24, "torque limits and the rate limit per period: ±128 N·m"),
 )}
 
-#: which format the operand of each gain product has (for the accumulator check)
-OPERAND = {"k_ref": "angle", "k_x1": "angle", "k_x2": "rate", "k_y": "angle", "k_d": "acceleration"}
+#: the accumulation rule of every statement of the fixed-point program (``firmware/arith/``):
+#: products exact in int64 (int32 × int32 < 2^62); a single term is rounded straight to the
+#: target; in a sum where a term has more fraction bits than the target, every term is rounded to the target's format plus this many guard bits, the terms are
+#: summed in int64 and the sum is rounded to the target and saturated to int32
+GUARD_BITS = 8
 
-#: the MPC sum Σ k·x: each product exact in int64 (int32 × int32 < 2^62), rounded to this many
-#: fraction bits (the acceleration format plus 8 guard bits), and summed in int64
-ACCUMULATOR_FRAC = SIGNALS["acceleration"].frac + 8
+
+def lookup(name: str) -> QFormat:
+    """The format ``name`` from either table; a one-line error for an unknown name."""
+    fmt = SIGNALS.get(name) or CONSTANTS.get(name)
+    if fmt is None:
+        raise FormatError(f"unknown Q format {name!r}: expected one of {', '.join([*SIGNALS, *CONSTANTS])}")
+    return fmt

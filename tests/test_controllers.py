@@ -54,15 +54,9 @@ def test_without_anti_windup_the_incremental_law_runs_away(scenario):
     from firmware import observer_mpc
     s, good = tight_step(scenario, "eso_mpc_paper")
 
-    class NoAntiWindup(observer_mpc.ObserverMpc):
-        def step(self, k, measured):
-            limits, self.limits = self.limits, (1e9, 1e9)       # the law never sees the clamp
-            out = super().step(k, measured)
-            self.limits = limits
-            return max(-limits[0], min(limits[0], out[0])), max(-limits[1], min(limits[1], out[1]))
     p = s.controller.params_for("eso_mpc_paper")
-    bad_ctrl = NoAntiWindup(compute_gains("eso_mpc_paper", p, 0.01, with_stability=False), s.leg,
-                            build_reference(s), 0.01, s.actuators.limits_nm)
+    bad_ctrl = observer_mpc.ObserverMpc(compute_gains("eso_mpc_paper", p, 0.01, with_stability=False), s.leg,
+                                        build_reference(s), 0.01, s.actuators.limits_nm, anti_windup=False)
     bad = run_closed_loop(s, bad_ctrl)
     good_err = np.mean(np.abs(np.degrees(good.error_rad[-200:, 0])))
     bad_err = np.mean(np.abs(np.degrees(bad.error_rad[-200:, 0])))

@@ -17,7 +17,7 @@ def run_observer(form, method, disturbance, omega=30.0, steps=400, ts=0.01):
     p = dataclasses.replace(CONTROLLERS["eso_mpc"].default_params(), observer_form=form, discretisation=method,
                             omega_o_rad_s=omega, compensate_disturbance=False)
     g = compute_gains("eso_mpc", p, ts, with_stability=False)
-    law = JointLaw(g.hip, ts, "eso", form, False, False)
+    law = JointLaw(g.hip, ts, p)
     a, b, _, _ = joint_model(ts, "zoh")
     x = np.array([0.3, 0.0])
     law.reset(x[0])
@@ -58,7 +58,7 @@ def test_eso_tracks_a_sinusoidal_disturbance_as_theory_predicts(form):
 def test_plain_observer_never_estimates_a_disturbance():
     p = CONTROLLERS["mpc_observer"].default_params()
     g = compute_gains("mpc_observer", p, 0.01, with_stability=False)
-    law = JointLaw(g.hip, 0.01, "plain", p.observer_form, False, False)
+    law = JointLaw(g.hip, 0.01, p)
     law.reset(0.1)
     for k in range(50):
         law.command(0.1 + 0.01 * k, [0.0] * 5)

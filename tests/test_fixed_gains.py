@@ -6,13 +6,19 @@ from pathlib import Path
 
 import pytest
 
-from design.fixed_gains import accumulator_bound, c_header, check, quantise
+from design.fixed_gains import c_header, check, quantise
 from design.gains_builder import compute_gains
 from firmware.qformats import CONSTANTS, SIGNALS, FormatError, QFormat
 from firmware.registry import CONTROLLERS
+from firmware.step_program import controller_program
+from model.leg_params import LegParams
 from tools.cli import main
 
 MPC = [n for n, s in CONTROLLERS.items() if s.needs_gains]
+
+
+def program_of(g):
+    return controller_program(g, LegParams(), 0.01, (50.0, 25.0))
 
 
 def test_formats_round_to_nearest_and_refuse_out_of_range():
@@ -26,8 +32,9 @@ def test_formats_round_to_nearest_and_refuse_out_of_range():
 @pytest.mark.parametrize("name", MPC)
 def test_default_designs_fit_their_formats_within_half_an_lsb(name):
     g = compute_gains(name, CONTROLLERS[name].default_params(), 0.01, with_stability=False)
-    rows = check(g)
-    assert len(rows) == 2 * (9 + 3 + 3 + 5 + 4)
+    rows = check(program_of(g))
+    names = {r["name"] for r in rows}
+    assert {f"{j}_{c}" for j in ("hip", "knee") for c in ("l1", "l2", "l3", "k_x1", "k_y", "phi_01")} <= names
     for r in rows:
         assert abs(r["error"]) <= 0.5 * 2.0 ** -r["frac"] + 1e-15, r
 
@@ -37,22 +44,14 @@ def test_a_design_outside_the_formats_is_refused_naming_the_constant():
     p = dataclasses.replace(CONTROLLERS["eso_mpc_paper"].default_params(), omega_o_rad_s=125.0)
     g = compute_gains("eso_mpc_paper", p, 0.01, with_stability=False)
     with pytest.raises(FormatError, match=r"^hip_l3: l3 = .* does not fit Q17"):
-        quantise(g)
-
-
-def test_accumulator_bound_is_computed_at_the_accumulator_scale():
-    rows = [{"name": "hip_k_x1", "format": "k_x1", "frac": 16, "raw": 2 ** 20},
-            {"name": "hip_k_x2", "format": "k_x2", "frac": 22, "raw": 2 ** 10}]
-    angle, rate = SIGNALS["angle"].frac, SIGNALS["rate"].frac
-    expected = (2 ** 20 * 2 ** 31 >> (16 + angle - 26)) + (2 ** 10 * 2 ** 31 >> (22 + rate - 26))
-    assert accumulator_bound(rows)[0] == expected
+        quantise(program_of(g))
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
 def test_the_header_compiles_and_holds_every_constant(tmp_path):
     g = compute_gains("eso_mpc", CONTROLLERS["eso_mpc"].default_params(), 0.01, with_stability=False)
     header = tmp_path / "gains.h"
-    header.write_text(c_header(g))
+    header.write_text(c_header(g, program_of(g)))
     source = tmp_path / "use.c"
     source.write_text('#include "gains.h"\nint main(void) { return (int)(hip_k_x1 > 0 && knee_l3 > 0 ? 0 : 1); }\n')
     exe = tmp_path / "use"
@@ -60,7 +59,7 @@ def test_the_header_compiles_and_holds_every_constant(tmp_path):
                    cwd=tmp_path, timeout=60)
     assert subprocess.run([str(exe)], timeout=10).returncode == 0
     text = header.read_text()
-    for r in check(g):
+    for r in check(program_of(g)):
         assert f"static const int32_t {r['name']} = {r['raw']};" in text
     assert "EXOHIL_GAINS_CONFIG_HASH" in text and "omega_o_rad_s = 15.8" in text
 

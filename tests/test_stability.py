@@ -6,7 +6,7 @@ import pytest
 
 from design.discretize import joint_model
 from design.gains_builder import compute_gains
-from design.stability import implemented_matrix, paper_matrix, spectral_radius, STATE, active_states
+from design.stability import implemented_matrix, loop_states, paper_matrix, spectral_radius
 from firmware.joint_law import JointLaw
 from firmware.registry import CONTROLLERS
 from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
@@ -20,7 +20,7 @@ def gains_for(name, **changes):
 def simulate_linear_loop(gains, beta, steps=300, x0=0.01):
     """The joint law against an exact ZOH double integrator with input gain β, from an offset."""
     p = gains.params
-    law = JointLaw(gains.hip, 0.01, p.observer, p.observer_form, p.use_delta_d, p.compensate_disturbance)
+    law = JointLaw(gains.hip, 0.01, p)
     a, b, _, _ = joint_model(0.01, "zoh", b0=beta)
     x = np.array([x0, 0.0])
     law.reset(0.0)
@@ -37,11 +37,9 @@ def simulate_linear_loop(gains, beta, steps=300, x0=0.01):
 def test_probed_matrix_predicts_the_simulated_loop(name):
     g = gains_for(name)
     m = implemented_matrix(g, g.hip, 1.0)
-    idx = active_states(g)
-    state = np.zeros(len(STATE))
-    state[STATE.index("y")] = 0.01
-    state[STATE.index("x1_prev")] = 0.0
-    v = state[idx]
+    names = loop_states(g)
+    v = np.zeros(len(names))
+    v[names.index("y")] = 0.01
     predicted = []
     for _ in range(50):
         v = m @ v

@@ -17,7 +17,9 @@ def add_subparser(sub) -> None:
     add_scenario_option(p)
     p.add_argument("--controller", metavar="NAME", help="controller (default: the scenario's)")
     p.add_argument("--out", required=True, metavar="FILE", help="gains file to write (JSON)")
-    p.add_argument("--header", metavar="FILE", help="also write the fixed-point gains as a C header")
+    p.add_argument("--header", metavar="FILE", help="also write the fixed-point constants as a C header")
+    p.add_argument("--c-source", metavar="FILE", help="also write the fixed-point controller step as C "
+                                                     "(generated from firmware/step_program.py)")
     p.set_defaults(run=run)
 
 
@@ -53,15 +55,20 @@ def run(args) -> int:
     if worst >= 1.0:
         raise UserError(f"refused: the implemented closed loop is unstable (rho = {worst:.4f} >= 1); "
                         f"no gains file written")
-    header = None
-    if args.header:
+    header = source = None
+    if args.header or args.c_source:
         from design.fixed_gains import c_header
+        from firmware.arith.emit_c import c_source
         from firmware.qformats import FormatError
+        from firmware.step_program import controller_program
+        program = controller_program(gains, scenario.leg, scenario.run.ts_s, scenario.actuators.limits_nm)
         try:
-            header = c_header(gains)
+            header = c_header(gains, program)
+            source = c_source(program)
         except FormatError as err:
             raise UserError(f"refused for fixed point: {err}") from None
-    for option, path, text in (("--out", args.out, gains.to_json()), ("--header", args.header, header)):
+    for option, path, text in (("--out", args.out, gains.to_json()), ("--header", args.header, header),
+                               ("--c-source", args.c_source, source)):
         if path is None:
             continue
         try:
@@ -71,5 +78,5 @@ def run(args) -> int:
     for label in gains.stability["beta_ranges"]:
         if worst_rho(gains.stability, label) >= 1.0:
             print(f"warning: rho reaches {worst_rho(gains.stability, label):.4f} within the beta range {label}")
-    print(f"wrote {args.out}" + (f" and {args.header}" if args.header else ""))
+    print("wrote " + ", ".join(p for p in (args.out, args.header, args.c_source) if p))
     return 0

@@ -1,0 +1,56 @@
+"""Running a compiled program: values in and out of its arithmetic, state and counters.
+
+In ``float`` mode values pass through as floats. In ``fixed`` mode a value enters its Q format
+rounded to nearest and saturated to int32 (the boundary of the firmware: encoder angles and
+table entries become Q words), and leaves it as raw · LSB.
+"""
+from __future__ import annotations
+
+from firmware.arith.emit_python import compile_step
+from firmware.arith.program import INT32_MAX, INT32_MIN, Program
+from firmware.qformats import QFormat
+
+
+class CompiledProgram:
+    def __init__(self, program: Program, arith: str):
+        self.program, self.arith = program, arith
+        self.fixed = arith == "fixed"
+        self.step = compile_step(program, arith)
+        self.counter_names = program.counters()
+        self.counters = [0] * len(self.counter_names)
+        self.boundary_saturations = 0         # inputs outside their format, saturated on the way in
+        self.state_index = {n: i for i, (n, _, _) in enumerate(program.state)}
+        self.state = [0.0] * len(program.state)
+
+    def to_machine(self, value: float, fmt: QFormat):
+        if not self.fixed:
+            return value
+        raw = round(value * (1 << fmt.frac))
+        if not INT32_MIN <= raw <= INT32_MAX:
+            self.boundary_saturations += 1
+            raw = INT32_MAX if raw > INT32_MAX else INT32_MIN
+        return raw
+
+    def from_machine(self, raw, fmt: QFormat) -> float:
+        return raw * fmt.lsb if self.fixed else raw
+
+    def set_state(self, values: dict[str, float]) -> None:
+        """Every state variable from ``values`` (missing ones 0), converted; counters cleared."""
+        self.state = [self.to_machine(values.get(n, 0.0), f) for n, f, _ in self.program.state]
+        self.counters = [0] * len(self.counter_names)
+
+    def state_values(self) -> dict[str, float]:
+        return {n: self.from_machine(v, f) for (n, f, _), v in zip(self.program.state, self.state)}
+
+    def run(self, inputs: tuple) -> tuple:
+        return self.step(self.state, self.counters, inputs)
+
+    def saturations(self) -> dict[str, int]:
+        """Sticky saturation counts by signal (non-zero only), inputs included."""
+        out = {n: c for n, c in zip(self.counter_names, self.counters) if c}
+        if self.boundary_saturations:
+            out["inputs"] = self.boundary_saturations
+        return out
+
+    def total_saturations(self) -> int:
+        return sum(self.counters) + self.boundary_saturations
