@@ -65,14 +65,21 @@ CONTROLLERS: dict[str, ControllerSpec] = {
                               "gravity/Coriolis feed-forward, step prefilter", True),
 }
 
+#: the controllers that run in both arithmetic modes (float64 and the integer model)
+FIXED_POINT = tuple(n for n, s in CONTROLLERS.items() if s.needs_gains)
+
 #: the controllers of ``exohil compare``, in the order of the table
 COMPARED = ("pid", "fuzzy_pid", "mpc_fd", "mpc_observer", "eso_mpc_paper", "eso_mpc")
 
 
 def build_controller(name: str, params, nominal, reference, ts_s: float, limits_nm: tuple[float, float],
-                     gains=None):
+                     gains=None, arith: str = "float"):
     """A ready controller ``name``; ``gains`` (a :class:`firmware.gains.ControllerGains`) is
-    required for the observer + MPC controllers."""
+    required for the observer + MPC controllers, which run in ``arith`` ("float" or "fixed",
+    the bit-accurate integer model); the others are float only."""
+    if arith != "float" and not CONTROLLERS[name].needs_gains:
+        raise ValueError(f"--arith {arith}: controller {name!r} runs in float only "
+                         f"(fixed point covers {', '.join(FIXED_POINT)})")
     if name == "ct_pd":
         return ComputedTorquePD(params, nominal, reference, ts_s, limits_nm)
     if name in ("pid", "fuzzy_pid"):
@@ -80,4 +87,4 @@ def build_controller(name: str, params, nominal, reference, ts_s: float, limits_
     if gains is None:
         raise ValueError(f"controller {name!r} needs a gains file (exohil gains)")
     gains.check_matches(name, ts_s, params)
-    return ObserverMpc(gains, nominal, reference, ts_s, limits_nm)
+    return ObserverMpc(gains, nominal, reference, ts_s, limits_nm, arith)

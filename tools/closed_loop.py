@@ -30,15 +30,16 @@ def control_steps(scenario: Scenario) -> int:
     return int(round(build_reference(scenario).duration_s / scenario.run.ts_s))
 
 
-def make_controller(scenario: Scenario, name: str | None = None, gains=None):
-    """Controller ``name`` (default: the scenario's). Observer + MPC controllers run on
-    ``gains``; when none are given they are computed here, offline, as ``exohil gains`` would."""
+def make_controller(scenario: Scenario, name: str | None = None, gains=None, arith: str = "float"):
+    """Controller ``name`` (default: the scenario's) in arithmetic ``arith``. Observer + MPC
+    controllers run on ``gains``; when none are given they are computed here, offline, as
+    ``exohil gains`` would."""
     name = name or scenario.controller.name
     params = scenario.controller.params_for(name)
     if gains is None and CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, params, scenario.run.ts_s, with_stability=False)
     return build_controller(name, params, scenario.leg, build_reference(scenario), scenario.run.ts_s,
-                            scenario.actuators.limits_nm, gains)
+                            scenario.actuators.limits_nm, gains, arith)
 
 
 @dataclass

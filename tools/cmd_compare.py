@@ -1,7 +1,7 @@
 """``exohil compare``: every controller on one scenario and seed, in the layout of Table 2."""
 from __future__ import annotations
 
-from tools.experiments import compare
+from tools.experiments import FIXED_MU_TOLERANCE_PCT, compare
 from tools.output import add_json_option, add_record_options, add_scenario_option, output_dir, table2, write_json
 from tools.scenario_file import load_scenario
 
@@ -17,11 +17,19 @@ def add_subparser(sub) -> None:
 def format_comparison(result: dict) -> str:
     c = result["controllers"]
     lines = [f"scenario {result['scenario']}", table2(c), "",
-             f"{'controller':<16}| verdict    | with {c[next(iter(c))]['noise_check']['noise_std_deg']}° encoder noise"]
+             f"{'controller':<20}| verdict    | with {c[next(iter(c))]['noise_check']['noise_std_deg']}° encoder noise"]
     for name, m in c.items():
         n = m["noise_check"]
-        lines.append(f"{name:<16}| {m['verdict']:<10} | {n['verdict']:<10} mu hip {n['hip_mu_deg']:.4f} "
+        lines.append(f"{name:<20}| {m['verdict']:<10} | {n['verdict']:<10} mu hip {n['hip_mu_deg']:.4f} "
                      f"knee {n['knee_mu_deg']:.4f}")
+    if result.get("fixed_vs_float"):
+        lines.append("")
+        lines.append(f"fixed point (integer model) vs float: targets mu within {FIXED_MU_TOLERANCE_PCT:g} %, "
+                     f"no saturation")
+        for name, r in result["fixed_vs_float"].items():
+            d = r["mu_change_pct"]
+            lines.append(f"  {name:<16} mu hip {d['hip']:+.4f} %  knee {d['knee']:+.4f} %   saturations "
+                         f"{r['saturations']}   {'met' if r['targets_met'] else 'NOT met'}")
     for x, rows in result["improvement_pct"].items():
         lines.append("")
         lines.append(f"improvement of mu by {x} over each baseline (%, positive = {x} better):")

@@ -22,21 +22,48 @@ from tools.beta_ranges import beta_ranges
 
 PAPER_CONTROLLERS = ("eso_mpc_paper", "eso_mpc")
 BASELINES = ("pid", "fuzzy_pid", "mpc_fd", "mpc_observer")
+#: controllers ``compare`` also runs as the fixed-point integer model, next to float
+FIXED_ROWS = PAPER_CONTROLLERS
+#: targets of the fixed-point rows: μ within this % of float, no saturation
+FIXED_MU_TOLERANCE_PCT = 1.0
 
 
-def run_one(scenario: Scenario, name: str, with_trace: bool = False):
-    """Metrics, verdict and (for MPC) stability of controller ``name`` on ``scenario``
-    (and the trace, with ``with_trace``)."""
+def fixed_row(name: str) -> str:
+    return f"{name}:fixed"
+
+
+def run_one(scenario: Scenario, name: str, with_trace: bool = False, arith: str = "float"):
+    """Metrics, verdict and (for MPC) stability of controller ``name`` on ``scenario`` in
+    arithmetic ``arith`` (and the trace, with ``with_trace``); in fixed point also the sticky
+    saturation counts by signal."""
     gains = None
     if CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
                               beta_ranges=beta_ranges(scenario))
-    trace = run_closed_loop(scenario, make_controller(scenario, name, gains))
+    controller = make_controller(scenario, name, gains, arith)
+    trace = run_closed_loop(scenario, controller)
     m = trace_metrics(trace, scenario)
-    out = {**m, "verdict": classify_run(m)}
+    out = {**m, "verdict": classify_run(m), "arith": arith}
     if gains is not None:
         out["stability"] = gains.stability
+    if arith == "fixed":
+        out["saturations"] = controller.run.saturations()
     return (out, trace) if with_trace else out
+
+
+def fixed_vs_float(controllers: dict) -> dict:
+    """Per fixed-point row: μ change against its float row (%), saturations, and whether both
+    targets are met (μ within ``FIXED_MU_TOLERANCE_PCT`` %, zero saturations)."""
+    out = {}
+    for name in FIXED_ROWS:
+        fx, fl = controllers.get(fixed_row(name)), controllers.get(name)
+        if fx is None or fl is None:
+            continue
+        diff = {j: 100.0 * (fx[j]["mu_deg"] - fl[j]["mu_deg"]) / fl[j]["mu_deg"] for j in ("hip", "knee")}
+        total = sum(fx["saturations"].values())
+        out[name] = {"mu_change_pct": diff, "saturations": total,
+                     "targets_met": total == 0 and all(abs(v) <= FIXED_MU_TOLERANCE_PCT for v in diff.values())}
+    return out
 
 
 def with_noise(scenario: Scenario, noise_deg: float = TUNING_NOISE_DEG) -> Scenario:
@@ -64,17 +91,19 @@ def improvement_pct(controllers: dict) -> dict:
 def compare(scenario: Scenario, names=COMPARED) -> tuple[dict, dict]:
     """Every controller on the same scenario and seed, plus its verdict under encoder noise.
     Returns the JSON document and the traces (name -> Trace)."""
-    names = list(names)
-    clean_and_traces = _parallel(run_one, itertools.repeat(scenario), names, itertools.repeat(True))
+    jobs = [(n, "float") for n in names] + [(n, "fixed") for n in FIXED_ROWS if n in names]
+    labels = [n if a == "float" else fixed_row(n) for n, a in jobs]
+    names_, ariths = [n for n, _ in jobs], [a for _, a in jobs]
+    clean_and_traces = _parallel(run_one, itertools.repeat(scenario), names_, itertools.repeat(True), ariths)
     clean = [c for c, _ in clean_and_traces]
-    traces = {n: t for n, (_, t) in zip(names, clean_and_traces)}
-    noisy = _parallel(run_one, itertools.repeat(with_noise(scenario)), names)
+    traces = {n: t for n, (_, t) in zip(labels, clean_and_traces)}
+    noisy = _parallel(run_one, itertools.repeat(with_noise(scenario)), names_, itertools.repeat(False), ariths)
     controllers = {}
-    for name, c, n in zip(names, clean, noisy):
-        controllers[name] = {**c, "noise_check": {"noise_std_deg": TUNING_NOISE_DEG, "verdict": n["verdict"],
-                                                  "hip_mu_deg": n["hip"]["mu_deg"], "knee_mu_deg": n["knee"]["mu_deg"]}}
+    for label, c, n in zip(labels, clean, noisy):
+        controllers[label] = {**c, "noise_check": {"noise_std_deg": TUNING_NOISE_DEG, "verdict": n["verdict"],
+                                                   "hip_mu_deg": n["hip"]["mu_deg"], "knee_mu_deg": n["knee"]["mu_deg"]}}
     return ({"scenario": scenario.source, "ts_s": scenario.run.ts_s, "controllers": controllers,
-             "improvement_pct": improvement_pct(controllers)}, traces)
+             "improvement_pct": improvement_pct(controllers), "fixed_vs_float": fixed_vs_float(controllers)}, traces)
 
 
 def step_response(t_s: np.ndarray, y_deg: np.ndarray, start_deg: float, target_deg: float, step_time_s: float,
