@@ -125,6 +125,16 @@ class ControllerState(enum.IntEnum):
     DONE = 4
 
 
+class ArithMode(enum.IntEnum):
+    """The firmware's arithmetic, reported in DIAG_Arith."""
+    FLOAT = 0
+    FIXED = 1
+
+
+#: DIAG_Arith's "no signal has saturated"
+NO_SATURATED_SIGNAL = 255
+
+
 def value_table(enum_cls) -> dict[int, str]:
     """An enum as a DBC value table (value -> name)."""
     return {int(m): m.name for m in enum_cls}

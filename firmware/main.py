@@ -27,11 +27,13 @@ import numpy as np
 from bus.codec import Codec
 from bus.connect import BusConfigError, add_bus_arguments, open_bus, resolve
 from bus.units import counts_to_rad, torque_to_permille
-from dbc.cia402 import JOINTS, ControllerState, DriveState, NmtCommand, NmtState, state_from_statusword
+from dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
+                       state_from_statusword)
 from firmware.cia402_master import SAFE_STOP, SHUTDOWN, next_controlword
 from firmware.decoupling import disturbance_torque
 from firmware.gains import GainsError, load_gains
-from firmware.registry import CONTROLLERS, build_controller
+from firmware.registry import CONTROLLERS, FIXED_POINT, build_controller
+from firmware.observer_mpc import ARITH_MODES
 from firmware.supervisor import Fault, angle_faults, describe
 from model.reference import build_reference
 from record.recorder import NullRecorder
@@ -131,6 +133,7 @@ class FirmwareNode:
         self.send(self.codec.encode("DIAG_Disturbance", {
             "DiagDHatHip": clip(d.get("d_hat_theta", 0.0)), "DiagDHatKnee": clip(d.get("d_hat_phi", 0.0)),
             "DiagCycle": k}))
+        self.send(self.codec.encode("DIAG_Arith", arith_diagnostics(self.controller)))
 
     # -- the control cycle -----------------------------------------------------------------
     def cycle(self, k: int, now: float) -> bool:
@@ -197,6 +200,26 @@ class FirmwareNode:
                 "late_feedback_frames": self.late_frames, "ignored_frames": dict(self.codec.ignored), "compute_us": stats(self.compute_us),
                 "feedback_latency_us": stats(self.latency_us), "sync_jitter_us": stats(realtime_jitter_us),
                 "sync_jitter_trace_us": [round(x) for x in realtime_jitter_us]}
+
+
+def arith_diagnostics(controller) -> dict:
+    """DIAG_Arith's signals: the arithmetic and the sticky saturation counters (float: none)."""
+    run = getattr(controller, "run", None)
+    if run is None or not run.fixed:
+        return {"DiagArithMode": int(ArithMode.FLOAT), "DiagArithSignals": 0,
+                "DiagArithFirst": NO_SATURATED_SIGNAL, "DiagArithSaturations": 0}
+    first = run.first_saturated()
+    return {"DiagArithMode": int(ArithMode.FIXED), "DiagArithSignals": min(len(run.saturations()), 255),
+            "DiagArithFirst": NO_SATURATED_SIGNAL if first is None else min(first, NO_SATURATED_SIGNAL - 1),
+            "DiagArithSaturations": min(run.total_saturations(), 2 ** 32 - 1)}
+
+
+def arith_summary(controller) -> dict:
+    """The arithmetic and, in fixed point, the saturation counts by signal (for firmware.json)."""
+    run = getattr(controller, "run", None)
+    if run is None or not run.fixed:
+        return {"mode": "float"}
+    return {"mode": "fixed", "saturations": run.saturations(), "counters": run.counter_table()}
 
 
 def record_cycle(rec, node: FirmwareNode, k: int, reference) -> None:
@@ -331,6 +354,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write firmware_trace.npz and firmware.json here")
     p.add_argument("--realtime", action="store_true", help="SYNC every Ts by the wall clock (default: lock-step)")
     p.add_argument("--rrd", metavar="FILE", help="record the firmware's internals to this Rerun file")
+    p.add_argument("--arith", choices=ARITH_MODES, default="float",
+                   help="arithmetic of the observer + MPC law: float64 or the bit-accurate fixed-point "
+                        "integer model (default float)")
     p.add_argument("--recording-id", help="Rerun recording id shared with the plant's file (default: new)")
     add_bus_arguments(p)
     return p
@@ -346,15 +372,18 @@ def main(argv=None) -> int:
         gains = load_gains(args.gains) if args.gains else None
         if gains is None and CONTROLLERS[name].needs_gains:
             raise GainsError(f"controller {name!r} runs on a gains file: pass --gains FILE (exohil gains)")
+        if args.arith != "float" and not CONTROLLERS[name].needs_gains:
+            raise GainsError(f"--arith {args.arith}: controller {name!r} runs in float only "
+                             f"(fixed point covers {', '.join(FIXED_POINT)})")
         controller = build_controller(name, scenario.controller.params_for(name), scenario.leg,
                                       build_reference(scenario), scenario.run.ts_s, scenario.actuators.limits_nm,
-                                      gains)
+                                      gains, args.arith)
         config = resolve(args.interface, args.channel, args.bitrate)
         bus = open_bus(config)
     except (ScenarioError, GainsError, BusConfigError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    log.info("bus %s, scenario %s, controller %s, %s", config.describe(), scenario.source, name,
+    log.info("bus %s, scenario %s, controller %s (%s), %s", config.describe(), scenario.source, name, args.arith,
              "real time" if args.realtime else "lock-step")
     node = FirmwareNode(scenario, controller, Codec(), bus.send)
     reference = build_reference(scenario)
@@ -387,6 +416,7 @@ def main(argv=None) -> int:
             np.savez(out / "firmware_trace.npz", **node.trace())
             (out / "firmware.json").write_text(json.dumps({"exit_code": code, "controller": name,
                                                            "realtime": args.realtime,
+                                                           "arith": arith_summary(controller),
                                                            **node.summary(loop.jitter_us)}, indent=2))
         recorder.close()
         bus.shutdown()

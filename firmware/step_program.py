@@ -187,23 +187,67 @@ class InverseDeterminant:
 
     def __call__(self, q_knee_rad: float) -> float:
         cos = math.cos(q_knee_rad)
-        return 1.0 / (self.a * self.c - self.b * self.b * cos * cos)      # −γ, eq. (1)
+        return -1.0 / (self.b * self.b * cos * cos - self.a * self.c)      # −γ, eq. (1)
 
 
-def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: tuple[float, float],
-                       anti_windup: bool = True) -> Program:
-    """The whole step of an observer + MPC controller; inputs the measured joint angles
-    (hip flexion, knee flexion; rad) and the reference inputs of each joint; outputs the motor
-    torques (N·m) and the estimates."""
-    p = gains.params
-    o = Options.of(p)
-    b = Builder(gains.controller)
+def leg_constants(b: Builder, nominal) -> None:
+    """The nominal leg: a, b, c of M̂ and the gravity moments (``model/leg_dynamics.py``), and
+    the tables of sin, cos and 1/det M̂ (functions of an angle)."""
     a, bb, c = inertia_terms(nominal)
     g1, g2 = gravity_terms(nominal)
     for name, value in (("a", a), ("b", bb), ("c", c)):
         b.const(name, "leg_inertia", value)
     b.const("g1", "gravity_moment", g1)
     b.const("g2", "gravity_moment", g2)
+    b.table("sin", "trig", sin_table, "sin(x)")
+    b.table("cos", "trig", cos_table, "cos(x)")
+    b.table("inv_det", "inv_det", InverseDeterminant(a, bb, c), "1/det M̂ = −γ of eq. (1)")
+
+
+def decouple(b: Builder, rel: str, v1: str, v2: str) -> tuple[str, str, str]:
+    """Generalised torques (τ1, τ2) in N·m for the virtual accelerations v (rad/s²), u = M̂(q)·v
+    with M̂12 = b·cos(θ − φ) (``rel`` = θ − φ); returns (τ1, τ2, M̂12)."""
+    b.let("cos_rel", "trig", f"cos({rel})")
+    m12 = b.let("m12", "coupling", "b*cos_rel")
+    tau1 = b.let("tau1", "torque", f"a*{v1} + m12*{v2}", "eq. (3)")
+    tau2 = b.let("tau2", "torque", f"m12*{v1} + c*{v2}", "eq. (3)")
+    return tau1, tau2, m12
+
+
+def recouple(b: Builder, rel: str, m12: str, tau1: str, tau2: str, v1: str, v2: str) -> None:
+    """The virtual accelerations ``v1``, ``v2`` (rad/s²) that generalised torques give:
+    v = γ·D·τ = M̂⁻¹·τ, with −γ = 1/det M̂ from its table and −D the adjugate of M̂ (eq. (2))."""
+    b.let("inv_det_m", "inv_det", f"inv_det({rel})")
+    b.let("adj1", "adjugate_torque", f"c*{tau1} - {m12}*{tau2}", "eq. (2)")
+    b.let("adj2", "adjugate_torque", f"a*{tau2} - {m12}*{tau1}", "eq. (2)")
+    b.let(v1, "acceleration", "inv_det_m*adj1", "eq. (1)")
+    b.let(v2, "acceleration", "inv_det_m*adj2", "eq. (1)")
+
+
+def bias(b: Builder, theta: str, phi: str, rel: str, theta_rate: str, phi_rate: str) -> tuple[str, str]:
+    """The nominal Coriolis/centrifugal plus gravity torques (h1, h2) in N·m of the Lagrange
+    equations (``model.leg_dynamics.bias_torques``, restated in the program's arithmetic)."""
+    b.let("sin_rel", "trig", f"sin({rel})")
+    b.let("sin_theta", "trig", f"sin({theta})")
+    b.let("sin_phi", "trig", f"sin({phi})")
+    b.let("b_sin", "coupling", "b*sin_rel")
+    b.let("w1_sq", "rate_sq", f"{theta_rate}*{theta_rate}")
+    b.let("w2_sq", "rate_sq", f"{phi_rate}*{phi_rate}")
+    h1 = b.let("h1", "torque", "b_sin*w2_sq + g1*sin_theta")
+    h2 = b.let("h2", "torque", "-b_sin*w1_sq + g2*sin_phi")
+    return h1, h2
+
+
+def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: tuple[float, float],
+                       anti_windup: bool = True) -> Program:
+    """The whole step of an observer + MPC controller; inputs the measured joint angles
+    (hip flexion, knee flexion; rad) and the reference inputs of each joint; outputs the motor
+    torques (N·m) and the estimates. ``anti_windup=False`` lets the law continue from its own
+    command instead of the clamped torque (for the test that shows why it is needed)."""
+    p = gains.params
+    o = Options.of(p)
+    b = Builder(gains.controller)
+    leg_constants(b, nominal)
     for j, limit in zip(JOINTS, limits_nm):
         b.const(f"{j}_limit", "torque_limit", limit)
         b.const(f"{j}_limit_neg", "torque_limit", -limit)
@@ -212,9 +256,6 @@ def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: 
         b.const("rate_step_neg", "torque_limit", -p.torque_rate_limit_nm)
     for j, jg in zip(JOINTS, (gains.hip, gains.knee)):
         joint_constants(b, f"{j}_", jg, ts_s)
-    b.table("sin", "trig", sin_table, "sin(x)")
-    b.table("cos", "trig", cos_table, "cos(x)")
-    b.table("inv_det", "inv_det", InverseDeterminant(a, bb, c), "1/det M̂ = −γ of eq. (1)")
 
     b.input("y_hip", "angle")                   # measured hip flexion = θ
     b.input("y_knee", "angle")                  # measured knee flexion = θ − φ
@@ -232,24 +273,14 @@ def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: 
     rel = "y_knee"                                            # θ − φ
     hip = joint_command(b, "hip_", theta, o)
     knee = joint_command(b, "knee_", phi, o)
-    cs = b.let("cos_rel", "trig", f"cos({rel})")
-    m12 = b.let("m12", "coupling", "b*cos_rel")              # M̂12 = b·cos(θ − φ)
-    tau1 = b.let("tau1", "torque", f"a*{hip['v']} + m12*{knee['v']}", "eq. (3)")
-    tau2 = b.let("tau2", "torque", f"m12*{hip['v']} + c*{knee['v']}", "eq. (3)")
+    tau1, tau2, m12 = decouple(b, rel, hip["v"], knee["v"])
     if p.feedforward:                                         # nominal Coriolis + gravity torques
-        b.let("sin_rel", "trig", f"sin({rel})")
-        b.let("sin_theta", "trig", f"sin({theta})")
-        b.let("sin_phi", "trig", f"sin({phi})")
-        b.let("b_sin", "coupling", "b*sin_rel")
-        b.let("w1_sq", "rate_sq", f"{hip['e2']}*{hip['e2']}")
-        b.let("w2_sq", "rate_sq", f"{knee['e2']}*{knee['e2']}")
-        h1 = b.let("h1", "torque", "b_sin*w2_sq + g1*sin_theta")
-        h2 = b.let("h2", "torque", "-b_sin*w1_sq + g2*sin_phi")
+        h1, h2 = bias(b, theta, phi, rel, hip["e2"], knee["e2"])
         t1 = b.let("tau1_ff", "torque", f"{tau1} + {h1}")
         t2 = b.let("tau2_ff", "torque", f"{tau2} + {h2}")
     else:
         t1, t2 = tau1, tau2
-    b.let("hip_cmd", "torque", f"{t1} + {t2}")               # T_h = τ1 + τ2
+    b.let("hip_cmd", "torque", f"{t1} + {t2}")               # T_h = τ1 + τ2 (model.leg_dynamics)
     b.let("knee_cmd", "torque", f"-{t2}")                    # T_k = −τ2
     for j in JOINTS:
         cmd = f"{j}_cmd"
@@ -264,13 +295,10 @@ def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: 
     va_knee = b.let("knee_va", "acceleration", knee["v"])
     if anti_windup:
         with b.when("hip_out != hip_cmd or knee_out != knee_cmd"):    # v the clamped torques give
+            # τ1 = T_h + T_k, τ2 = −T_k (model.leg_dynamics), less the feed-forward
             r1 = b.let("tau1_applied", "torque", "hip_out + knee_out" + (" - h1" if p.feedforward else ""))
             r2 = b.let("tau2_applied", "torque", "-knee_out" + (" - h2" if p.feedforward else ""))
-            b.let("inv_det_m", "inv_det", f"inv_det({rel})")
-            b.let("adj1", "adjugate_torque", f"c*{r1} - m12*{r2}")
-            b.let("adj2", "adjugate_torque", f"a*{r2} - m12*{r1}")
-            b.let("hip_va", "acceleration", "inv_det_m*adj1", "eq. (1)-(2): v = γ·D·τ = M̂⁻¹·τ")
-            b.let("knee_va", "acceleration", "inv_det_m*adj2", "eq. (1)-(2)")
+            recouple(b, rel, m12, r1, r2, va_hip, va_knee)
     joint_applied(b, "hip_", theta, va_hip, hip, o)
     joint_applied(b, "knee_", phi, va_knee, knee, o)
     estimates = {f"{label}_{role}": n[key] for label, n in (("theta", hip), ("phi", knee))

@@ -5,6 +5,7 @@ import pytest
 
 from firmware.registry import COMPARED
 from tools import tuning
+from tools.experiments import FIXED_ROWS, fixed_row
 from tools.cli import main
 
 JOINT_KEYS = {"Me_deg", "mu_deg", "sigma_deg"}
@@ -19,7 +20,7 @@ def test_compare_writes_table2_json(one_cycle, tmp_path, capsys):
     out = tmp_path / "c.json"
     assert main(["compare", "--scenario", one_cycle, "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert set(doc["controllers"]) == set(COMPARED)
+    assert set(doc["controllers"]) == set(COMPARED) | {fixed_row(n) for n in FIXED_ROWS}
     for name, c in doc["controllers"].items():
         assert JOINT_KEYS <= set(c["hip"]) and JOINT_KEYS <= set(c["knee"])
         assert c["verdict"] in ("ok", "chattering", "unstable")
@@ -27,8 +28,13 @@ def test_compare_writes_table2_json(one_cycle, tmp_path, capsys):
     ratio = doc["improvement_pct"]["eso_mpc"]["pid"]["hip"]
     mu = {n: doc["controllers"][n]["hip"]["mu_deg"] for n in ("pid", "eso_mpc")}
     assert ratio == pytest.approx(100 * (mu["pid"] - mu["eso_mpc"]) / mu["pid"])
+    for name in FIXED_ROWS:                  # the integer model next to float, same metrics
+        fx, fl = doc["controllers"][fixed_row(name)], doc["controllers"][name]
+        change = doc["fixed_vs_float"][name]["mu_change_pct"]["knee"]
+        assert change == pytest.approx(100 * (fx["knee"]["mu_deg"] - fl["knee"]["mu_deg"]) / fl["knee"]["mu_deg"])
+        assert doc["fixed_vs_float"][name]["saturations"] == sum(fx["saturations"].values())
     text = capsys.readouterr().out
-    assert "eso_mpc_paper" in text and "improvement of mu" in text
+    assert "eso_mpc_paper" in text and "improvement of mu" in text and "fixed point (integer model)" in text
 
 
 def test_step_writes_its_json(one_cycle, tmp_path):

@@ -17,7 +17,8 @@ import cantools
 from cantools.database.can import Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
-from dbc.cia402 import ControllerState, Controlword, EmcyCode, NmtCommand, NmtState, value_table
+from dbc.cia402 import (NO_SATURATED_SIGNAL, ArithMode, ControllerState, Controlword, EmcyCode, NmtCommand,
+                       NmtState, value_table)
 
 DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "exohil.dbc"
 DRIVES = {"Hip": 1, "Knee": 2}
@@ -114,6 +115,17 @@ def controller_messages() -> list[Message]:
                 comment="ESO total-disturbance estimate, shank (paper's phi)"),
             sig("DiagCycle", 32, 32, lo=0, hi=4294967295, unit="", comment="control period index k"),
         ], senders=["Controller"], cycle_time=CYCLE_MS, comment="controller diagnostics: ESO estimates"),
+        Message(0x480 + n, "DIAG_Arith", 8, [
+            sig("DiagArithMode", 0, 2, lo=0, hi=3, unit="", choices=value_table(ArithMode),
+                comment="arithmetic of the control law: float64 or the fixed-point integer model"),
+            sig("DiagArithSignals", 8, 8, lo=0, hi=255, unit="",
+                comment="signals whose sticky saturation counter is non-zero"),
+            sig("DiagArithFirst", 16, 8, lo=0, hi=255, unit="",
+                comment=f"counter index of the first signal in program order that saturated "
+                        f"({NO_SATURATED_SIGNAL} = none; names: exohil fixed-check)"),
+            sig("DiagArithSaturations", 32, 32, lo=0, hi=4294967295, unit="",
+                comment="sum of the sticky saturation counters since start"),
+        ], senders=["Controller"], cycle_time=CYCLE_MS, comment="controller diagnostics: fixed-point saturations"),
     ]
 
 

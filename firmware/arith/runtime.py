@@ -54,3 +54,14 @@ class CompiledProgram:
 
     def total_saturations(self) -> int:
         return sum(self.counters) + self.boundary_saturations
+
+    def counter_table(self) -> list[str]:
+        """Names of the counters in index order; the last, "inputs", counts saturations at the
+        boundary (inputs outside their format)."""
+        return [*self.counter_names, "inputs"]
+
+    def first_saturated(self) -> int | None:
+        """Index into :meth:`counter_table` of the first counter in program order that is
+        non-zero, or None."""
+        counts = [*self.counters, self.boundary_saturations]
+        return next((i for i, c in enumerate(counts) if c), None)
