@@ -13,11 +13,11 @@ import pytest
 from bus.codec import Codec
 from bus.connect import BusConfig
 from bus.embedded import EmbeddedBus
-from dbc.cia402 import ControllerState, DriveState, state_from_statusword
+from dbc.cia402 import NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, state_from_statusword
 from firmware.supervisor import Fault
 from record.reader import read_entities
 from design.gains_builder import compute_gains
-from tools.closed_loop import run_closed_loop, trace_metrics
+from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from tools.rehearsal import rehearse
 from tools.scenario_file import load_scenario
 
@@ -55,6 +55,31 @@ def test_lockstep_run_equals_the_in_process_run(lockstep_run):
         assert abs(bus_mu[j]["mu_deg"] - ref_mu[j]["mu_deg"]) < 0.005
     fw = json.loads((out / "firmware.json").read_text())
     assert fw["state"] == "DONE" and fw["deadline_misses"] == 0
+
+
+@pytest.fixture(scope="module")
+def fixed_lockstep_run(tmp_path_factory):
+    """The same rehearsal with the firmware process running the fixed-point integer model."""
+    out = tmp_path_factory.mktemp("rehearse_fixed")
+    path = out / "one.toml"
+    path.write_text("[gait]\ncycles = 1\n")
+    scenario = load_scenario(path)
+    result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, rerun=False, arith="fixed")
+    return scenario, out, result
+
+
+def test_fixed_point_firmware_on_the_bus_equals_the_in_process_integer_model(fixed_lockstep_run):
+    scenario, out, result = fixed_lockstep_run
+    plant = np.load(out / "plant_trace.npz")
+    same = run_closed_loop(scenario, make_controller(scenario, arith="fixed"), permille_torque=True)
+    assert len(plant["k"]) == len(same.t_s) == 200
+    assert np.max(np.abs(plant["true_rad"] - same.true_rad)) < 1e-12
+    fw = json.loads((out / "firmware.json").read_text())
+    assert fw["arith"]["mode"] == "fixed" and fw["arith"]["saturations"] == {}
+    last = result["bus"]["last_diag_arith"]                      # what DIAG_Arith said on the wire
+    assert last["DiagArithMode"] == ArithMode.FIXED and last["DiagArithSaturations"] == 0
+    assert last["DiagArithFirst"] == NO_SATURATED_SIGNAL
+    assert "arithmetic: fixed point" in (out / "summary.txt").read_text()
 
 
 def test_every_logged_frame_decodes_and_cantools_reads_the_log(lockstep_run):

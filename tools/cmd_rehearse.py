@@ -6,7 +6,7 @@ from pathlib import Path
 from bus.connect import BusConfigError, add_bus_arguments, resolve
 from tools.closed_loop import control_steps
 from tools.errors import UserError
-from tools.output import add_scenario_option, progress_bar
+from tools.output import add_arith_option, add_scenario_option, checked_arith, progress_bar
 from tools.rehearsal import rehearse, summary_text
 from tools.scenario_file import load_scenario
 
@@ -16,6 +16,7 @@ def add_subparser(sub) -> None:
     add_scenario_option(p)
     add_bus_arguments(p)
     p.add_argument("--realtime", action="store_true", help="SYNC every Ts by the wall clock (default: lock-step)")
+    add_arith_option(p)
     p.add_argument("--no-rerun", action="store_true", help="do not record the run for the Rerun viewer")
     p.add_argument("--out", default="out/rehearse", metavar="DIR",
                    help="run directory: bus.log, metrics.json, summary.txt, traces (default out/rehearse)")
@@ -35,7 +36,8 @@ def run(args) -> int:
         raise UserError(f"--out {args.out}: cannot create: {err.strerror}") from None
     print(f"bus: {'embedded python-can-remote server on 127.0.0.1' if config.is_embedded else config.describe()}")
     result = rehearse(scenario, args.scenario, config, out, args.realtime,
-                      progress_bar(control_steps(scenario), "rehearse"), rerun=not args.no_rerun)
+                      progress_bar(control_steps(scenario), "rehearse"), rerun=not args.no_rerun,
+                      arith=checked_arith(args.arith, scenario))
     print(summary_text(result))
     print(f"wrote {out}/metrics.json, {out}/summary.txt, {out}/bus.log")
     if result.get("recording"):

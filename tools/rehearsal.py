@@ -58,16 +58,17 @@ def _last_line(path: Path) -> str:
 
 
 def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, realtime: bool = False,
-             progress=None, budget_s: float | None = None, rerun: bool = True) -> dict:
-    """Run the scenario over the bus; return the result document (also written to ``out``).
-    With ``rerun`` both processes record into ``out/*.rrd`` under one recording id."""
+             progress=None, budget_s: float | None = None, rerun: bool = True, arith: str = "float") -> dict:
+    """Run the scenario over the bus with the firmware in arithmetic ``arith``; return the
+    result document (also written to ``out``). With ``rerun`` both processes record into
+    ``out/*.rrd`` under one recording id."""
     out.mkdir(parents=True, exist_ok=True)
     recording_id = uuid.uuid4().hex
     for old in out.glob("*.rrd"):
         old.unlink()
     name = scenario.controller.name
     child = ["--out", str(out)] + (["--scenario", str(Path(scenario_path).resolve())] if scenario_path else [])
-    fw_extra = ["--realtime"] if realtime else []
+    fw_extra = (["--realtime"] if realtime else []) + ["--arith", arith]
     if CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s)
         if max(gains.stability[j]["rho_implemented"] for j in ("hip", "knee")) >= 1.0:
@@ -137,17 +138,21 @@ def bus_statistics(out: Path, bitrate: int, simulated_s: float) -> dict:
     simulated time it covers (lock-step runs faster than real time: the wall-clock rate is
     reported apart)."""
     codec = Codec()
-    frames, per_message = [], {}
+    frames, per_message, last_arith = [], {}, None
     for msg in read_log(out / LOG_NAME):
         frames.append((msg.timestamp, msg.arbitration_id, len(msg.data)))
         decoded = codec.decode(msg)
         key = decoded[0] if decoded else "(not in the DBC)"
         per_message[key] = per_message.get(key, 0) + 1
+        if key == "DIAG_Arith":
+            last_arith = decoded[1]
     wall = load_from_log(frames, bitrate)
     return {"log": LOG_NAME, "frames": len(frames), "frames_per_message": dict(sorted(per_message.items())),
             "undecodable_frames": codec.ignored_total,
             "from_log": {k: v for k, v in load_from_log(frames, bitrate, simulated_s).items() if k != "frames_by_id"},
             "from_dbc": load_from_dbc(codec.db, bitrate),
+            "last_diag_arith": {k: (v if isinstance(v, (int, float)) else str(v)) for k, v in last_arith.items()}
+            if last_arith else None,
             "wall_frames_per_s": wall["frames_per_s"], "wall_duration_s": wall["duration_s"]}
 
 
@@ -191,6 +196,13 @@ def summary_text(result: dict) -> str:
             lines.append(f"SYNC jitter: median {j['median']:.0f} µs, p99 {j['p99']:.0f} µs, max {j['max']:.0f} µs")
         if fw.get("faults"):
             lines.append(f"faults: {fw['faults']}")
+        arith = fw.get("arith", {})
+        if arith.get("mode") == "fixed":
+            sat = arith.get("saturations", {})
+            lines.append(f"arithmetic: fixed point (integer model), {sum(sat.values())} saturations"
+                         + (f" ({', '.join(f'{n} {c}' for n, c in sat.items())})" if sat else ""))
+        elif arith:
+            lines.append("arithmetic: float64")
     b = result.get("bus", {})
     if "frames" in b:
         lg = b["from_log"]

@@ -106,7 +106,10 @@ class _Emitter:
         for n, (fmt, value) in p.constants.items():
             if n in used:
                 out.append(f"static const int32_t K_{n} = {p.raw_constant(n)};  /* {value:.9g} in Q{fmt.frac} */")
+        called = {s.call[0] for s in walk(p.body) if isinstance(s, Assign) and s.call}
         for n, table in p.tables.items():
+            if n not in called:
+                continue
             vals = table_values(table.func, table.fmt.frac)
             out.append(f"/* {table.why}, Q{table.fmt.frac}, {ENTRIES} entries per turn + 1 */")
             out.append(f"static const int32_t T_{n}[{len(vals)}] = {{")

@@ -1,0 +1,131 @@
+"""The fixed-point controller: the generated C against the Python integer model on golden
+vectors, the integer model against float, and the float program against model/leg_dynamics."""
+import dataclasses
+import random
+import shutil
+
+import pytest
+
+from design.gains_builder import compute_gains
+from firmware.joint_law import JointLaw
+from firmware.registry import CONTROLLERS, FIXED_POINT
+from firmware.step_program import controller_program
+from model.leg_dynamics import bias_torques, mass_matrix, motor_from_generalized
+from model.leg_params import LegParams
+from tools.cli import main
+from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from tools.fixed_check import M4_FLAGS, build_host_step, cross_compile, nominal_vectors, random_vectors, replay
+
+NEEDS_GCC = pytest.mark.skipif(shutil.which("gcc") is None, reason="no host C compiler (scripts/setup.sh installs gcc)")
+NEEDS_ARM = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="gcc-arm-none-eabi not installed")
+
+VARIANTS = {name: {} for name in FIXED_POINT}
+VARIANTS["eso_mpc, rate limit + reference feed-forward"] = dict(torque_rate_limit_nm=2.0, reference_feedforward=True)
+VARIANTS["eso_mpc_paper, current form + compensation"] = dict(observer_form="current", compensate_disturbance=True)
+
+
+def program_for(label):
+    name = label.split(",")[0]
+    params = dataclasses.replace(CONTROLLERS[name].default_params(), **VARIANTS[label])
+    gains = compute_gains(name, params, 0.01, with_stability=False)
+    return controller_program(gains, LegParams(), 0.01, (50.0, 25.0))
+
+
+@NEEDS_GCC
+@pytest.mark.parametrize("name", ["eso_mpc", "eso_mpc_paper"])
+def test_generated_c_is_bit_exact_on_the_nominal_gait(short_gait, tmp_path, name):
+    program, initial, inputs = nominal_vectors(short_gait, name)
+    result = replay(program, build_host_step(program, tmp_path), initial, inputs)
+    assert result["steps"] == 400 and result["first_mismatch"] is None, result
+
+
+@NEEDS_GCC
+@pytest.mark.parametrize("label", list(VARIANTS))
+def test_generated_c_is_bit_exact_on_a_saturation_heavy_random_run(tmp_path, label):
+    program = program_for(label)
+    state = [random.Random(7).randint(-2 ** 31, 2 ** 31 - 1) for _ in program.state]
+    result = replay(program, build_host_step(program, tmp_path), state, random_vectors(program, 3000, seed=11))
+    assert result["first_mismatch"] is None, result
+    assert result["saturations"] > 1000 and result["saturated_signals"] >= 8, result
+
+
+def test_the_integer_model_tracks_like_float_without_saturating(short_gait):
+    runs = {}
+    for arith in ("float", "fixed"):
+        controller = make_controller(short_gait, "eso_mpc", arith=arith)
+        runs[arith] = (trace_metrics(run_closed_loop(short_gait, controller), short_gait), controller)
+    (fl, _), (fx, fixed) = runs["float"], runs["fixed"]
+    for j in ("hip", "knee"):
+        assert abs(fx[j]["mu_deg"] - fl[j]["mu_deg"]) <= 0.01 * fl[j]["mu_deg"]
+        assert fx[j]["mu_deg"] != fl[j]["mu_deg"]              # it is a different arithmetic
+    assert fixed.run.saturations() == {}
+
+
+def test_the_counters_see_saturation_of_a_design_too_fast_for_its_formats():
+    # an observer far too fast for its Q formats: l3 still fits, but d̂ leaves ±8192 rad/s²
+    params = dataclasses.replace(CONTROLLERS["eso_mpc"].default_params(), omega_o_rad_s=100.0)
+    gains = compute_gains("eso_mpc", params, 0.01, with_stability=False)
+    controller = make_controller_for(gains, LegParams(), "fixed")
+    controller.reset((0.5, 0.0))
+    for k in range(50):
+        controller.step(k, (0.5 + (0.3 if k % 2 else -0.3), 0.0))    # a chattering encoder
+    sat = controller.run.saturations()
+    assert sat and controller.diagnostics()["arith_saturations"] == sum(sat.values())
+
+
+def test_the_float_program_computes_the_model_equations():
+    # one step from a random state: the torques must be M̂·v + h of model/leg_dynamics, mapped to
+    # the motors, with v from the joint statements alone
+    name = "eso_mpc"
+    params = CONTROLLERS[name].default_params()
+    gains = compute_gains(name, params, 0.01, with_stability=False)
+    leg = LegParams()
+    ctrl = make_controller_for(gains, leg)
+    rng = random.Random(5)
+    state = {n: rng.uniform(-0.5, 0.5) for n, _, _ in ctrl.program.state}
+    ctrl.run.set_state(state)
+    y_hip, y_knee = 0.4, 0.9
+    theta, phi = y_hip, y_hip - y_knee
+    refs = ctrl.rows[3]
+    out = dict(zip(ctrl.program.outputs, ctrl.run.run((y_hip, y_knee) + refs)))
+    v, rates = [], []
+    for j, y, r in (("hip", theta, refs[:5]), ("knee", phi, refs[5:])):
+        law = JointLaw(getattr(gains, j), 0.01, params)
+        law.set_state({n[len(j) + 1:]: x for n, x in state.items() if n.startswith(j + "_")})
+        v.append(law.command(y, r))
+        rates.append(law.estimate()[1])
+    m11, m12, m22 = mass_matrix(leg, theta, phi)
+    h1, h2 = bias_torques(leg, theta, rates[0], phi, rates[1])
+    hip, knee = motor_from_generalized(m11 * v[0] + m12 * v[1] + h1, m12 * v[0] + m22 * v[1] + h2)
+    assert out["hip_cmd"] == pytest.approx(hip, rel=1e-12) and out["knee_cmd"] == pytest.approx(knee, rel=1e-12)
+
+
+def make_controller_for(gains, leg, arith="float"):
+    from firmware.observer_mpc import ObserverMpc
+    from model.reference import build_reference
+    from tools.scenario_file import load_scenario
+    return ObserverMpc(gains, leg, build_reference(load_scenario()), 0.01, (50.0, 25.0), arith)
+
+
+@NEEDS_ARM
+def test_cortex_m4_build_calls_no_soft_helper_and_m0_would(tmp_path):
+    program = program_for("eso_mpc")
+    m4 = cross_compile(program, tmp_path / "m4")
+    assert m4["soft_helpers"] == [] and 1000 < m4["text_bytes"] < 64 * 1024
+    m0 = cross_compile(program, tmp_path / "m0", flags=["-mcpu=cortex-m0", "-mthumb"])
+    assert "__aeabi_lmul" in m0["soft_helpers"]        # the check sees a soft 64-bit multiply
+    assert M4_FLAGS[0] == "-mcpu=cortex-m4"
+
+
+@NEEDS_GCC
+def test_fixed_check_command_reports_bit_exact(tmp_path, capsys):
+    assert main(["fixed-check", "--random-steps", "500", "--out", str(tmp_path), "--json", str(tmp_path / "r.json")]) == 0
+    text = capsys.readouterr().out
+    assert text.count("bit-exact") == 2
+    assert (tmp_path / "golden_vectors.json").exists() and (tmp_path / "eso_mpc_step.c").exists()
+
+
+def test_fixed_check_refuses_a_float_only_controller_in_one_line(capsys):
+    assert main(["fixed-check", "--controller", "pid"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --controller pid: expected a controller with a fixed-point form") and err.count("\n") == 1

@@ -1,0 +1,146 @@
+"""The generated C step against the Python integer model, and its cross-compiled footprint.
+
+* :func:`build_host_step` compiles ``emit_c.c_source(program)`` with the host C compiler into a
+  shared library and loads it with ctypes;
+* golden vectors: :func:`nominal_vectors` records the inputs of an in-process fixed-point run of
+  a scenario, :func:`random_vectors` draws saturation-heavy inputs over the whole int32 range;
+* :func:`replay` runs both models on the same vectors and compares state, counters and outputs
+  after every step;
+* :func:`cross_compile` builds the C for Cortex-M4 (``arm-none-eabi-gcc``, where installed),
+  reports its size and every undefined symbol (a soft 64-bit multiply or floating-point helper
+  would show up there).
+"""
+from __future__ import annotations
+
+import ctypes
+import random
+import shutil
+import subprocess
+from pathlib import Path
+
+from firmware.arith.emit_c import c_source
+from firmware.arith.emit_python import compile_step
+from firmware.arith.program import INT32_MAX, INT32_MIN, Program
+
+CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
+M4_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=soft", "-ffunction-sections"]
+#: helpers that mean the C did not compile to inline integer instructions
+SOFT_HELPER_PREFIXES = ("__aeabi_l", "__aeabi_f", "__aeabi_d", "__aeabi_i2", "__aeabi_ui2", "__mul", "__div",
+                        "__ashl", "__ashr", "__lshr", "__float", "__fix", "__add", "__sub")
+
+
+class CompilerError(RuntimeError):
+    """The C compiler is missing or refused the generated source (one line)."""
+
+
+def _first_error(stderr: str) -> str:
+    lines = stderr.strip().splitlines() or ["(no message)"]
+    return next((l for l in lines if "error" in l), lines[0])
+
+
+class CStep:
+    """The compiled ``exohil_step`` with the same calling convention as the Python model."""
+
+    def __init__(self, library: Path, program: Program):
+        self.lib = ctypes.CDLL(str(library))
+        self.lib.exohil_step.restype = None
+        self.n_state, self.n_in = len(program.state), len(program.inputs)
+        self.n_out, self.n_counters = len(program.outputs), len(program.counters())
+
+    def __call__(self, state: list, counters: list, inputs) -> tuple:
+        s = (ctypes.c_int32 * self.n_state)(*state)
+        c = (ctypes.c_uint32 * self.n_counters)(*counters)
+        o = (ctypes.c_int32 * self.n_out)()
+        self.lib.exohil_step(s, c, (ctypes.c_int32 * self.n_in)(*inputs), o)
+        state[:], counters[:] = list(s), list(c)
+        return tuple(o)
+
+
+def build_host_step(program: Program, workdir: Path, compiler: str = "gcc") -> CStep:
+    """Generate, compile (``compiler`` with ``CFLAGS``, -Werror) and load the C step."""
+    if shutil.which(compiler) is None:
+        raise CompilerError(f"C compiler {compiler!r} not found (bash scripts/setup.sh installs gcc)")
+    workdir.mkdir(parents=True, exist_ok=True)
+    source = workdir / f"{program.name}_step.c"
+    source.write_text(c_source(program))
+    library = workdir / f"lib{program.name}_step.so"
+    done = subprocess.run([compiler, *CFLAGS, "-shared", "-fPIC", "-o", str(library), str(source)],
+                          capture_output=True, text=True, timeout=120)
+    if done.returncode != 0:
+        raise CompilerError(f"{compiler} refused {source}: {_first_error(done.stderr)}")
+    return CStep(library, program)
+
+
+def nominal_vectors(scenario, name: str | None = None) -> tuple[Program, list[int], list[tuple]]:
+    """(program, initial state, inputs of every step) of an in-process fixed-point run of
+    ``scenario``'s controller (or ``name``)."""
+    from tools.closed_loop import make_controller, run_closed_loop
+    controller = make_controller(scenario, name, arith="fixed")
+    run = controller.run
+    inputs, initial = [], []
+    step = run.step
+
+    def recording_step(state, counters, values):
+        if not inputs:
+            initial.extend(state)
+        inputs.append(values)
+        return step(state, counters, values)
+    run.step = recording_step
+    run_closed_loop(scenario, controller)
+    return controller.program, initial, inputs
+
+
+def random_vectors(program: Program, steps: int, seed: int) -> list[tuple]:
+    """Inputs drawn from the whole int32 range a third of the time, else from ±1/8 of it:
+    saturation-heavy, every signal is driven to its limits."""
+    rng = random.Random(seed)
+    n = len(program.inputs)
+    return [tuple(rng.randint(INT32_MIN, INT32_MAX) if rng.random() < 0.3 else rng.randint(-2 ** 28, 2 ** 28)
+                  for _ in range(n)) for _ in range(steps)]
+
+
+def replay(program: Program, c_step: CStep, initial_state: list[int], inputs: list[tuple]) -> dict:
+    """Both models from ``initial_state`` over ``inputs``: steps, the first step where state,
+    counters or outputs differ (None if never), and the saturations counted."""
+    py_step = compile_step(program, "fixed")
+    names = program.counters()
+    s_py, s_c = list(initial_state), list(initial_state)
+    c_py, c_c = [0] * len(names), [0] * len(names)
+    first = None
+    for k, values in enumerate(inputs):
+        out_py, out_c = py_step(s_py, c_py, values), c_step(s_c, c_c, values)
+        if first is None and (out_py != out_c or s_py != s_c or c_py != c_c):
+            first = {"step": k, "state": [n for (n, _, _), a, b in zip(program.state, s_py, s_c) if a != b],
+                     "counters": [n for n, a, b in zip(names, c_py, c_c) if a != b],
+                     "outputs": [n for n, a, b in zip(program.outputs, out_py, out_c) if a != b]}
+    return {"steps": len(inputs), "first_mismatch": first, "saturations": sum(c_py),
+            "saturated_signals": sum(1 for c in c_py if c), "signals_with_counter": len(names)}
+
+
+def cross_compile(program: Program, workdir: Path, compiler: str = "arm-none-eabi-gcc",
+                  flags: list[str] = M4_FLAGS) -> dict | None:
+    """Object of the C step for ``flags`` (default Cortex-M4): section sizes (bytes) and
+    undefined symbols; None when the cross compiler is not installed."""
+    if shutil.which(compiler) is None:
+        return None
+    workdir.mkdir(parents=True, exist_ok=True)
+    source = workdir / f"{program.name}_step.c"
+    source.write_text(c_source(program))
+    obj = workdir / f"{program.name}_step_m4.o"
+    done = subprocess.run([compiler, *CFLAGS, *flags, "-c", str(source), "-o", str(obj)],
+                          capture_output=True, text=True, timeout=120)
+    if done.returncode != 0:
+        raise CompilerError(f"{compiler} refused {source}: {_first_error(done.stderr)}")
+    prefix = compiler[:-len("gcc")]
+    sizes = {}
+    for line in subprocess.run([prefix + "size", "-A", str(obj)], capture_output=True, text=True,
+                               timeout=60).stdout.splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and parts[0].startswith(".") and parts[1].isdigit():
+            key = ".text" if parts[0].startswith(".text") else parts[0]
+            sizes[key] = sizes.get(key, 0) + int(parts[1])
+    undefined = [l.split()[-1] for l in subprocess.run([prefix + "nm", "-u", str(obj)], capture_output=True,
+                                                       text=True, timeout=60).stdout.splitlines() if l.strip()]
+    return {"compiler": compiler, "flags": list(flags), "text_bytes": sizes.get(".text", 0),
+            "rodata_bytes": sizes.get(".rodata", 0), "undefined_symbols": undefined,
+            "soft_helpers": [u for u in undefined if u.startswith(SOFT_HELPER_PREFIXES)]}
