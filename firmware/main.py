@@ -34,6 +34,7 @@ from firmware.decoupling import disturbance_torque
 from firmware.gains import GainsError, load_gains
 from firmware.registry import CONTROLLERS, FIXED_POINT, build_controller
 from firmware.observer_mpc import ARITH_MODES
+from firmware.qformats import FormatError
 from firmware.supervisor import Fault, angle_faults, describe
 from model.reference import build_reference
 from record.recorder import NullRecorder
@@ -380,7 +381,7 @@ def main(argv=None) -> int:
                                       gains, args.arith)
         config = resolve(args.interface, args.channel, args.bitrate)
         bus = open_bus(config)
-    except (ScenarioError, GainsError, BusConfigError) as err:
+    except (ScenarioError, GainsError, BusConfigError, FormatError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     log.info("bus %s, scenario %s, controller %s (%s), %s", config.describe(), scenario.source, name, args.arith,

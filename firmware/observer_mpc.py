@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from firmware.arith.runtime import CompiledProgram
 from firmware.gains import ControllerGains
-from firmware.qformats import SIGNALS
+from firmware.qformats import SIGNALS, FormatError
 from firmware.reference_table import midpoint_accelerations, rates, reference_table
 from firmware.step_program import JOINTS, controller_program
 from model.leg_dynamics import absolute_from_joint
@@ -30,7 +30,10 @@ class ObserverMpc:
         p = gains.params
         self.ref_ff = p.reference_feedforward
         self.program = controller_program(gains, nominal, ts_s, limits_nm, anti_windup)
-        self.run = CompiledProgram(self.program, arith)
+        try:
+            self.run = CompiledProgram(self.program, arith)
+        except FormatError as err:
+            raise FormatError(f"--arith fixed refused for {gains.controller}: {err}") from None
         theta, phi = reference_table(reference, ts_s, p.horizon_np, p.prefilter_s)
         self.theta_ref, self.phi_ref = theta, phi
         m = self.run.to_machine

@@ -129,3 +129,20 @@ def test_fixed_check_refuses_a_float_only_controller_in_one_line(capsys):
     assert main(["fixed-check", "--controller", "pid"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: --controller pid: expected a controller with a fixed-point form") and err.count("\n") == 1
+
+
+def test_a_design_that_does_not_fit_is_refused_for_fixed_point_in_one_line(write_toml, capsys):
+    # the paper's ESO at ω_o = 125 rad/s: l3 = ω_o³·Ts = 19 531 1/s² leaves its Q17 format
+    path = write_toml('[gait]\ncycles = 1\n[controller]\nname = "eso_mpc_paper"\n'
+                      '[controller.eso_mpc_paper]\nomega_o_rad_s = 125.0\n')
+    assert main(["simulate", "--scenario", str(path), "--arith", "fixed"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --arith fixed refused for eso_mpc_paper: hip_l3: l3 = 19531.2") and err.count("\n") == 1
+    assert main(["simulate", "--scenario", str(path)]) == 0          # float takes the same design
+
+
+def test_float_only_controllers_refuse_fixed_point_in_one_line(write_toml, capsys):
+    path = write_toml('[gait]\ncycles = 1\n[controller]\nname = "pid"\n')
+    assert main(["simulate", "--scenario", str(path), "--arith", "fixed"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --arith fixed: controller 'pid' runs in float only") and err.count("\n") == 1

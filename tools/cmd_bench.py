@@ -5,7 +5,8 @@ import statistics
 import time
 
 from design.gains_builder import compute_gains
-from firmware.registry import COMPARED, CONTROLLERS
+from firmware.observer_mpc import ANGLE
+from firmware.registry import COMPARED, CONTROLLERS, FIXED_POINT
 from tools.closed_loop import build_plant, build_reference, make_controller
 from tools.numpy_law import NumpyObserverMpc
 from tools.errors import UserError
@@ -17,7 +18,7 @@ FIRMWARE_SIGNALS = 22      # what firmware/main.py records per cycle for an ESO 
 
 
 def add_subparser(sub) -> None:
-    p = sub.add_parser("bench", help="median µs per controller step (scalar firmware code vs numpy arrays)")
+    p = sub.add_parser("bench", help="median µs per controller step: float64 vs fixed point, scalar vs numpy")
     add_scenario_option(p)
     p.add_argument("--repeats", type=int, default=7, help="timed repeats of 500 steps each (default 7)")
     add_json_option(p, "the figures")
@@ -42,6 +43,15 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
         c = make_controller(scenario, name)
         c.reset(measured)
         rows[name] = time_steps(lambda k: c.step(k, measured), steps, repeats)
+    for name in FIXED_POINT:                        # the integer model, same controller and inputs
+        c = make_controller(scenario, name, arith="fixed")
+        c.reset(measured)
+        rows[f"{name} (fixed)"] = time_steps(lambda k: c.step(k, measured), steps, repeats)
+    for arith in ("float", "fixed"):                # the generated step alone, no conversions
+        c = make_controller(scenario, "eso_mpc", arith=arith)
+        c.reset(measured)
+        inputs = (c.run.to_machine(measured[0], ANGLE), c.run.to_machine(measured[1], ANGLE)) + c.rows[0]
+        rows[f"eso_mpc step program ({arith})"] = time_steps(lambda k: c.run.run(inputs), steps, repeats)
     for name in ("eso_mpc_paper", "eso_mpc"):
         gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s, with_stability=False)
         c = NumpyObserverMpc(gains, scenario.leg, build_reference(scenario), scenario.run.ts_s,
@@ -69,10 +79,12 @@ def run(args) -> int:
     ts_us = result["ts_s"] * 1e6
     print(f"µs per call, median of {args.repeats} runs (min … max); control period {ts_us:g} µs")
     for name, r in result["rows"].items():
-        print(f"  {name:<28}{r['median_us']:9.2f}   ({r['min_us']:.2f} … {r['max_us']:.2f})")
+        print(f"  {name:<36}{r['median_us']:9.2f}   ({r['min_us']:.2f} … {r['max_us']:.2f})")
+    rows = result["rows"]
     for name in ("eso_mpc_paper", "eso_mpc"):
-        ratio = result["rows"][f"{name} (numpy)"]["median_us"] / result["rows"][name]["median_us"]
-        print(f"  numpy / scalar for {name}: {ratio:.1f}×")
+        print(f"  numpy / scalar for {name}: {rows[f'{name} (numpy)']['median_us'] / rows[name]['median_us']:.1f}×")
+    for name in FIXED_POINT:
+        print(f"  fixed / float for {name}: {rows[f'{name} (fixed)']['median_us'] / rows[name]['median_us']:.1f}×")
     if args.json:
         write_json(args.json, result)
     return 0

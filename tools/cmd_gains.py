@@ -1,7 +1,14 @@
 """``exohil gains``: compute an observer + MPC controller's gains offline, check them, write them."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
+
+from design.fixed_gains import c_header, check
+from firmware.arith.emit_c import c_source
+from firmware.arith.program import worst_sums
+from firmware.qformats import FormatError
+from firmware.step_program import controller_program
 
 from design.gains_builder import compute_gains
 from design.stability import worst_rho
@@ -55,18 +62,22 @@ def run(args) -> int:
     if worst >= 1.0:
         raise UserError(f"refused: the implemented closed loop is unstable (rho = {worst:.4f} >= 1); "
                         f"no gains file written")
-    header = source = None
-    if args.header or args.c_source:
-        from design.fixed_gains import c_header
-        from firmware.arith.emit_c import c_source
-        from firmware.qformats import FormatError
-        from firmware.step_program import controller_program
-        program = controller_program(gains, scenario.leg, scenario.run.ts_s, scenario.actuators.limits_nm)
-        try:
-            header = c_header(gains, program)
-            source = c_source(program)
-        except FormatError as err:
+    program = controller_program(gains, scenario.leg, scenario.run.ts_s, scenario.actuators.limits_nm)
+    try:
+        rows = check(program)
+    except FormatError as err:
+        if args.header or args.c_source:
             raise UserError(f"refused for fixed point: {err}") from None
+        rows = None
+        print(f"fixed point: does not fit ({err}); the float firmware can run these gains, --arith fixed cannot")
+    header = source = None
+    if rows is not None:
+        worst = max(worst_sums(program).values())
+        lsb = max(abs(r["error"]) * 2 ** r["frac"] for r in rows)
+        print(f"fixed point: {len(rows)} constants fit their Q formats (largest quantisation error {lsb:.2f} LSB), "
+              f"largest int64 sum < 2^{math.log2(worst):.1f}")
+        if args.header or args.c_source:
+            header, source = c_header(gains, program), c_source(program)
     for option, path, text in (("--out", args.out, gains.to_json()), ("--header", args.header, header),
                                ("--c-source", args.c_source, source)):
         if path is None:

@@ -23,7 +23,9 @@ from bus.embedded import EmbeddedBus
 from bus.load import load_from_dbc, load_from_log
 from bus.recorder import BusRecorder, read_log
 from design.gains_builder import compute_gains
+from firmware.arith.program import check_int64
 from firmware.registry import CONTROLLERS
+from firmware.step_program import controller_program
 from model.metrics import classify_run, run_metrics
 from model.reference import build_reference
 from tools.closed_loop import control_steps
@@ -73,6 +75,8 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s)
         if max(gains.stability[j]["rho_implemented"] for j in ("hip", "knee")) >= 1.0:
             raise UserError(f"refused: controller {name}'s implemented loop is unstable (exohil gains shows why)")
+        if arith == "fixed":                 # refuse here, in one line, what the firmware would refuse
+            check_int64(controller_program(gains, scenario.leg, scenario.run.ts_s, scenario.actuators.limits_nm))
         (out / "gains.json").write_text(gains.to_json())
         fw_extra += ["--gains", str(out / "gains.json")]
     cycles = control_steps(scenario)
