@@ -71,6 +71,9 @@ class FirmwareNode:
         self.last_command = (0.0, 0.0)
         self.saturation = 0
         self.was_saturated = 0          # for the recording's saturation-onset events
+        self.arith_signals_seen = 0     # for the recording's fixed-point saturation events
+        cycle_ms = codec.db.get_message_by_name("DIAG_Arith").cycle_time
+        self.arith_every = max(1, round(cycle_ms / (1000 * scenario.run.ts_s)))
 
     # -- frames in ---------------------------------------------------------------------
     def on_frame(self, frame, now: float) -> None:
@@ -118,7 +121,9 @@ class FirmwareNode:
         state = NmtState.OPERATIONAL if self.state in ("RUNNING", "ENABLING") else NmtState.PRE_OPERATIONAL
         self.send(self.codec.encode("HB_Controller", {"NmtState_Controller": int(state)}))
 
-    def send_diagnostics(self, k: int) -> None:
+    def send_diagnostics(self, k: int, final: bool = False) -> None:
+        """DIAG_Status, DIAG_Timing, DIAG_Disturbance every period; DIAG_Arith (sticky
+        counters) at its slower DBC cycle time, and always when the loop stops."""
         self.counter = (self.counter + 1) % 16
         d = self.controller.diagnostics()
         last = self.compute_us[-1] if self.compute_us else 0.0
@@ -134,7 +139,8 @@ class FirmwareNode:
         self.send(self.codec.encode("DIAG_Disturbance", {
             "DiagDHatHip": clip(d.get("d_hat_theta", 0.0)), "DiagDHatKnee": clip(d.get("d_hat_phi", 0.0)),
             "DiagCycle": k}))
-        self.send(self.codec.encode("DIAG_Arith", arith_diagnostics(self.controller)))
+        if final or k % self.arith_every == 0:
+            self.send(self.codec.encode("DIAG_Arith", arith_diagnostics(self.controller)))
 
     # -- the control cycle -----------------------------------------------------------------
     def cycle(self, k: int, now: float) -> bool:
@@ -166,7 +172,7 @@ class FirmwareNode:
         if self.faults:
             self.state = "SAFE_STOP"
             self.send_commands({j: SAFE_STOP for j in JOINTS}, (0.0, 0.0))
-            self.send_diagnostics(k)
+            self.send_diagnostics(k, final=True)
             return False
         if fresh:
             if k == 0:
@@ -248,6 +254,13 @@ def record_cycle(rec, node: FirmwareNode, k: int, reference) -> None:
         values["/knee/velocity/estimated"] = math.degrees(d["theta_rate_hat"] - d["phi_rate_hat"])
         tau = disturbance_torque(node.s.leg, d["theta_hat"], d["phi_hat"], d["d_hat_theta"], d["d_hat_phi"])
         values["/hip/disturbance/eso_estimate"], values["/knee/disturbance/eso_estimate"] = tau
+    if "arith_saturations" in d:
+        values["/diagnostics/arith_saturations"] = d["arith_saturations"]
+        saturated = node.controller.run.saturations()
+        if len(saturated) > node.arith_signals_seen:          # a signal saturates for the first time
+            rec.event(k, t, f"fixed point: saturation of {', '.join(saturated)} "
+                            f"({int(d['arith_saturations'])} so far)", "WARN")
+            node.arith_signals_seen = len(saturated)
     rec.scalars(k, t, values)
     rec.state(k, t, "/state/controller", node.state)
     if node.saturation and not node.was_saturated:
@@ -344,7 +357,7 @@ class Loop:
         node.state = "DONE"
         self.rec.state(cycles - 1, (cycles - 1) * ts, "/state/controller", "DONE")
         node.send_commands({j: SHUTDOWN for j in JOINTS}, (0.0, 0.0))
-        node.send_diagnostics(cycles)
+        node.send_diagnostics(cycles, final=True)
         return 0 if not self.stop else 130
 
 

@@ -28,6 +28,7 @@ def run_blueprint() -> rrb.Blueprint:
                 rrb.Spatial2DView(origin="/leg", name="leg (sagittal)"),
                 rrb.TimeSeriesView(origin="/timing", name="timing (µs) and deadline misses"),
                 rrb.TimeSeriesView(origin="/bus", name="bus: frames/s and load (%)"),
+                rrb.TimeSeriesView(origin="/diagnostics", name="fixed-point saturations (sticky total)"),
                 rrb.StateTimelineView(origin="/state", name="controller and drive states"),
                 rrb.TextLogView(origin="/events", name="events"),
                 name="run",

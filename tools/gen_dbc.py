@@ -25,6 +25,7 @@ DRIVES = {"Hip": 1, "Knee": 2}
 CONTROLLER_NODE = 0x10
 CYCLE_MS = 10          # the paper's Ts
 HEARTBEAT_MS = 100
+SLOW_DIAG_MS = 100     # sticky counters: no need to spend bus time on them every period
 
 CONTROLWORD = value_table(Controlword)
 NMT_COMMAND = value_table(NmtCommand)
@@ -125,7 +126,8 @@ def controller_messages() -> list[Message]:
                         f"({NO_SATURATED_SIGNAL} = none; names: exohil fixed-check)"),
             sig("DiagArithSaturations", 32, 32, lo=0, hi=4294967295, unit="",
                 comment="sum of the sticky saturation counters since start"),
-        ], senders=["Controller"], cycle_time=CYCLE_MS, comment="controller diagnostics: fixed-point saturations"),
+        ], senders=["Controller"], cycle_time=SLOW_DIAG_MS,
+            comment="controller diagnostics: fixed-point saturations (every 10th period and on stopping)"),
     ]
 
 
