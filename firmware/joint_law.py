@@ -12,7 +12,7 @@ from firmware.arith.runtime import CompiledProgram
 from firmware.gains import JointGains
 from firmware.mpc_params import MpcParams
 from firmware.qformats import SIGNALS
-from firmware.step_program import _carried, joint_programs
+from firmware.step_program import Options, carried_values, joint_programs
 
 ANGLE, RATE, ACC = SIGNALS["angle"], SIGNALS["rate"], SIGNALS["acceleration"]
 
@@ -25,7 +25,7 @@ class JointLaw:
         self._applied = CompiledProgram(applied, arith)
         self._applied.state = self._command.state      # one state, two calls
         self.state_names = [n for n, _, _ in command.state]
-        self._carry_keys = [k for k, _ in _carried(_options(params), keys=True)]
+        self._carry_keys = [k for k, _ in carried_values(Options.of(params), keys=True)]
         self._carry = ()
         self._estimate = (0.0, 0.0, 0.0)
 
@@ -73,7 +73,3 @@ class JointLaw:
         self._applied.run((m(y, ANGLE), m(v_applied, ACC)) + self._carry)
         self._command.state = self._applied.state
 
-
-def _options(params):
-    from firmware.step_program import Options
-    return Options.of(params)

@@ -321,7 +321,7 @@ def joint_programs(joint: JointGains, params: MpcParams, ts_s: float) -> tuple[P
             joint_inputs(b, "", o)
         else:
             b.input("va", "acceleration")
-            carried = _carried(o)
+            carried = carried_values(o)
             for name, fmt in carried:
                 b.input(name, fmt)
         joint_state(b, "", o)
@@ -329,9 +329,9 @@ def joint_programs(joint: JointGains, params: MpcParams, ts_s: float) -> tuple[P
             n = joint_command(b, "", "y", o)
             roles = {role: n[key] for role, key in (("hat", "e1"), ("rate_hat", "e2"), ("d_hat", "e3"))
                      if n[key] is not None}
-            b.output(n["v"], *[n[k] for k, _ in _carried(o, keys=True)], **roles)
+            b.output(n["v"], *[n[k] for k, _ in carried_values(o, keys=True)], **roles)
         else:
-            n = {k: name for (k, _), (name, _) in zip(_carried(o, keys=True), carried)}
+            n = {k: name for (k, _), (name, _) in zip(carried_values(o, keys=True), carried)}
             n.setdefault("e3", None)
             if o.has_observer and not o.current:
                 n["e1"], n["e2"], n["e3"] = predictor_estimates("", o)
@@ -341,7 +341,7 @@ def joint_programs(joint: JointGains, params: MpcParams, ts_s: float) -> tuple[P
     return progs[0], progs[1]
 
 
-def _carried(o: Options, keys: bool = False) -> list[tuple[str, str]]:
+def carried_values(o: Options, keys: bool = False) -> list[tuple[str, str]]:
     """Values command hands to applied: (key, format) with keys=True, else (input name, format)."""
     out = []
     if o.has_observer:

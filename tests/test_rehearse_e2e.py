@@ -28,15 +28,19 @@ ROOT = Path(__file__).resolve().parents[1]
 KILLED_CLIENT = pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
 
 
-@pytest.fixture(scope="module")
-def lockstep_run(tmp_path_factory):
-    """One lock-step rehearsal of one gait cycle (200 periods), shared by the checks below."""
-    out = tmp_path_factory.mktemp("rehearse")
+def one_cycle_rehearsal(out, **options):
+    """A lock-step rehearsal of one gait cycle (200 periods) on the embedded bus."""
     path = out / "one.toml"
     path.write_text("[gait]\ncycles = 1\n")
     scenario = load_scenario(path)
-    result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out)
+    result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, **options)
     return scenario, out, result
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory):
+    """One lock-step rehearsal, shared by the checks below."""
+    return one_cycle_rehearsal(tmp_path_factory.mktemp("rehearse"))
 
 
 def test_lockstep_run_equals_the_in_process_run(lockstep_run):
@@ -60,12 +64,7 @@ def test_lockstep_run_equals_the_in_process_run(lockstep_run):
 @pytest.fixture(scope="module")
 def fixed_lockstep_run(tmp_path_factory):
     """The same rehearsal with the firmware process running the fixed-point integer model."""
-    out = tmp_path_factory.mktemp("rehearse_fixed")
-    path = out / "one.toml"
-    path.write_text("[gait]\ncycles = 1\n")
-    scenario = load_scenario(path)
-    result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, rerun=False, arith="fixed")
-    return scenario, out, result
+    return one_cycle_rehearsal(tmp_path_factory.mktemp("rehearse_fixed"), rerun=False, arith="fixed")
 
 
 def test_fixed_point_firmware_on_the_bus_equals_the_in_process_integer_model(fixed_lockstep_run):

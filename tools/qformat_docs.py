@@ -36,9 +36,10 @@ could reach 2^63 is refused.
 
 
 def _table(formats) -> list[str]:
-    rows = ["| name | unit | format | LSB | range | why |", "|---|---|---|---|---|---|"]
+    rows = ["| name | unit | word | format | LSB | range | why |", "|---|---|---|---|---|---|---|"]
     for f in formats.values():
-        rows.append(f"| `{f.name}` | {f.unit} | Q{f.frac} | {f.lsb:.3g} | [{f.min_value:g}, {f.max_value:.6g}] | {f.why} |")
+        rows.append(f"| `{f.name}` | {f.unit} | int{f.word} | Q{f.frac} | {f.lsb:.3g} | "
+                    f"[{f.min_value:g}, {f.max_value:.6g}] | {f.why} |")
     return rows
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import hashlib
 
-from firmware.arith.program import (Assign, Program, accumulator_frac, check_int64, needs_saturation,
+from firmware.arith.program import (Assign, Program, accumulator_frac, check_int64, needs_saturation, signed_sum,
                                     term_frac, walk)
 from firmware.arith.tables import (ENTRIES, FRACTION_SHIFT, INDEX_BITS, PHASE_GAIN, PHASE_SHIFT,
                                    table_values)
@@ -69,10 +69,7 @@ class _Emitter:
                 self.lines.append(f"{pad}{s.target} = lut(T_{fname}, {a[0]});")
             return
         fa = accumulator_frac(s, self.fmts)
-        expr = ""
-        for i, t in enumerate(s.terms):
-            op = ("-" if t.sign < 0 else "") if i == 0 else (" - " if t.sign < 0 else " + ")
-            expr += op + self.term(t, fa)
+        expr = signed_sum(s.terms, lambda t: self.term(t, fa))
         if fa > s.fmt.frac:
             expr = f"rnd({expr}, {fa - s.fmt.frac})"
         if needs_saturation(s, self.p):

@@ -7,7 +7,7 @@ source is kept on the function as ``step.source`` for inspection.
 """
 from __future__ import annotations
 
-from firmware.arith.program import (INT32_MAX, INT32_MIN, Assign, Program, accumulator_frac, check_int64,
+from firmware.arith.program import (INT32_MAX, INT32_MIN, Assign, Program, accumulator_frac, check_int64, signed_sum,
                                     needs_saturation, term_frac)
 from firmware.arith.tables import FRACTION_SHIFT, INDEX_BITS, PHASE_GAIN, PHASE_SHIFT, table_values
 
@@ -50,10 +50,7 @@ class _Emitter:
         if s.call is not None:
             return self.call(s, pad)
         fa = accumulator_frac(s, self.fmts) if self.mode == "fixed" else None
-        expr = ""
-        for i, t in enumerate(s.terms):
-            op = ("-" if t.sign < 0 else "") if i == 0 else (" - " if t.sign < 0 else " + ")
-            expr += op + self.term(t, fa)
+        expr = signed_sum(s.terms, lambda t: self.term(t, fa))
         if fa is not None and fa > s.fmt.frac:
             g = fa - s.fmt.frac
             expr = f"(({expr}) + {1 << (g - 1)}) >> {g}"

@@ -63,11 +63,16 @@ class Assign:
         """The statement's right-hand side after normalisation."""
         if self.call is not None:
             return f"{self.call[0]}({', '.join(self.call[1])})"
-        out = ""
-        for i, t in enumerate(self.terms):
-            op = ("-" if t.sign < 0 else "") if i == 0 else (" - " if t.sign < 0 else " + ")
-            out += op + "*".join(t.factors)
-        return out
+        return signed_sum(self.terms, lambda t: "*".join(t.factors))
+
+
+def signed_sum(terms, render) -> str:
+    """``render(term)`` of each term joined with the terms' signs: 'a - b + c'."""
+    out = ""
+    for i, t in enumerate(terms):
+        op = ("-" if t.sign < 0 else "") if i == 0 else (" - " if t.sign < 0 else " + ")
+        out += op + render(t)
+    return out
 
 
 @dataclass(frozen=True)
