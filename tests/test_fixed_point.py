@@ -1,8 +1,12 @@
 """The fixed-point controller: the generated C against the Python integer model on golden
 vectors, the integer model against float, and the float program against model/leg_dynamics."""
 import dataclasses
+import json
 import random
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -16,6 +20,7 @@ from tools.cli import main
 from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from tools.fixed_check import M4_FLAGS, build_host_step, cross_compile, nominal_vectors, random_vectors, replay
 
+ROOT = Path(__file__).resolve().parents[1]
 NEEDS_GCC = pytest.mark.skipif(shutil.which("gcc") is None, reason="no host C compiler (scripts/setup.sh installs gcc)")
 NEEDS_ARM = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="gcc-arm-none-eabi not installed")
 
@@ -47,6 +52,28 @@ def test_generated_c_is_bit_exact_on_a_saturation_heavy_random_run(tmp_path, lab
     result = replay(program, build_host_step(program, tmp_path), state, random_vectors(program, 3000, seed=11))
     assert result["first_mismatch"] is None, result
     assert result["saturations"] > 1000 and result["saturated_signals"] >= 8, result
+
+
+UBSAN_REPLAY = """
+import json, sys
+from pathlib import Path
+from tests.test_fixed_point import program_for
+from tools.fixed_check import build_host_step, random_vectors, replay
+program = program_for(sys.argv[1])
+c_step = build_host_step(program, Path(sys.argv[2]), sanitize=True)
+print(json.dumps(replay(program, c_step, [0] * len(program.state), random_vectors(program, 3000, seed=12))))
+"""
+
+
+@NEEDS_GCC
+@pytest.mark.parametrize("label", ["eso_mpc", "eso_mpc, rate limit + reference feed-forward"])
+def test_the_c_step_has_no_undefined_behaviour_when_everything_saturates(tmp_path, label):
+    # UBSan aborts the process on signed overflow or a bad shift: run the replay in a child
+    done = subprocess.run([sys.executable, "-c", UBSAN_REPLAY, label, str(tmp_path)], capture_output=True,
+                          text=True, timeout=120, cwd=ROOT)
+    assert done.returncode == 0 and "runtime error" not in done.stderr, done.stderr[-2000:]
+    result = json.loads(done.stdout)
+    assert result["first_mismatch"] is None and result["saturations"] > 1000
 
 
 def test_the_integer_model_tracks_like_float_without_saturating(short_gait):

@@ -23,6 +23,8 @@ from firmware.arith.emit_python import compile_step
 from firmware.arith.program import INT32_MAX, INT32_MIN, Program
 
 CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
+#: undefined behaviour (signed overflow, shifts out of range) aborts the process that loads it
+SANITIZE = ["-fsanitize=undefined", "-fno-sanitize-recover=all"]
 M4_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=soft", "-ffunction-sections"]
 #: helpers that mean the C did not compile to inline integer instructions
 SOFT_HELPER_PREFIXES = ("__aeabi_l", "__aeabi_f", "__aeabi_d", "__aeabi_i2", "__aeabi_ui2", "__mul", "__div",
@@ -56,15 +58,17 @@ class CStep:
         return tuple(o)
 
 
-def build_host_step(program: Program, workdir: Path, compiler: str = "gcc") -> CStep:
-    """Generate, compile (``compiler`` with ``CFLAGS``, -Werror) and load the C step."""
+def build_host_step(program: Program, workdir: Path, compiler: str = "gcc", sanitize: bool = False) -> CStep:
+    """Generate, compile (``compiler`` with ``CFLAGS``, -Werror; with ``sanitize`` also
+    UBSan, which aborts on undefined behaviour) and load the C step."""
     if shutil.which(compiler) is None:
         raise CompilerError(f"C compiler {compiler!r} not found (bash scripts/setup.sh installs gcc)")
     workdir.mkdir(parents=True, exist_ok=True)
     source = workdir / f"{program.name}_step.c"
     source.write_text(c_source(program))
     library = workdir / f"lib{program.name}_step.so"
-    done = subprocess.run([compiler, *CFLAGS, "-shared", "-fPIC", "-o", str(library), str(source)],
+    flags = CFLAGS + (SANITIZE if sanitize else [])
+    done = subprocess.run([compiler, *flags, "-shared", "-fPIC", "-o", str(library), str(source)],
                           capture_output=True, text=True, timeout=120)
     if done.returncode != 0:
         raise CompilerError(f"{compiler} refused {source}: {_first_error(done.stderr)}")
