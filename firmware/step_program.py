@@ -171,14 +171,6 @@ def joint_applied(b: Builder, j: str, y: str, va: str, n: dict[str, str], o: Opt
         b.next_state(f"{j}z{i + 1}", b.let(f"{j}z{i + 1}_next", fmt, _sum(terms), eq))
 
 
-def sin_table(x: float) -> float:
-    return math.sin(x)
-
-
-def cos_table(x: float) -> float:
-    return math.cos(x)
-
-
 class InverseDeterminant:
     """1/det M̂(q_knee) = 1/(a·c − b²·cos²(θ − φ)) = −γ of eq. (1), a periodic function of q_knee."""
 
@@ -199,8 +191,8 @@ def leg_constants(b: Builder, nominal) -> None:
         b.const(name, "leg_inertia", value)
     b.const("g1", "gravity_moment", g1)
     b.const("g2", "gravity_moment", g2)
-    b.table("sin", "trig", sin_table, "sin(x)")
-    b.table("cos", "trig", cos_table, "cos(x)")
+    b.table("sin", "trig", math.sin, "sin(x)")
+    b.table("cos", "trig", math.cos, "cos(x)")
     b.table("inv_det", "inv_det", InverseDeterminant(a, bb, c), "1/det M̂ = −γ of eq. (1)")
 
 
