@@ -18,6 +18,7 @@ from model.leg_dynamics import bias_torques, mass_matrix, motor_from_generalized
 from model.leg_params import LegParams
 from tools.cli import main
 from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from firmware.arith.emit_python import compile_step
 from tools.fixed_check import M4_FLAGS, build_host_step, cross_compile, nominal_vectors, random_vectors, replay
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -173,3 +174,24 @@ def test_float_only_controllers_refuse_fixed_point_in_one_line(write_toml, capsy
     assert main(["simulate", "--scenario", str(path), "--arith", "fixed"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: --arith fixed: controller 'pid' runs in float only") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("name", ["eso_mpc", "eso_mpc_paper"])
+def test_on_identical_inputs_the_integer_model_stays_below_one_permille_of_torque(short_gait, name):
+    # the arithmetic's own error, without the closed loop's encoder-count flips: every torque of
+    # the integer model within the drives' 1 ‰ command step of the float model's
+    program, initial, inputs = nominal_vectors(short_gait, name)
+    fmts = program.formats()
+    fixed, floating = compile_step(program, "fixed"), compile_step(program, "float")
+    s_fixed = list(initial)
+    s_float = [raw * f.lsb for (_, f, _), raw in zip(program.state, initial)]
+    counters = [0] * len(program.counters())
+    permille = (short_gait.drives.hip_rated_torque_nm / 1000, short_gait.drives.knee_rated_torque_nm / 1000)
+    worst = [0.0, 0.0]
+    for values in inputs:
+        a = fixed(s_fixed, counters, values)
+        b = floating(s_float, [], tuple(v * f.lsb for v, (_, f) in zip(values, program.inputs)))
+        for i in range(2):
+            worst[i] = max(worst[i], abs(a[i] * fmts[program.outputs[i]].lsb - b[i]))
+    assert worst[0] < permille[0] and worst[1] < permille[1], worst
+    assert worst[0] > 0.0                                   # the two arithmetics do differ

@@ -49,7 +49,13 @@ def run(args) -> int:
         from tools.comparison_record import record_traces
         print(f"recording: {record_traces(out / 'compare.rrd', scenario, traces)} (exohil view {out})")
     if args.plot:
-        from tools.figures import table2_figure, tracking_figures
-        paths = tracking_figures(traces, out) + [table2_figure(result["controllers"], out / "table2.png")]
+        from tools.experiments import FIXED_ROWS, fixed_row
+        from tools.figures import fixed_vs_float_figure, table2_figure, tracking_figures
+        fixed = {fixed_row(n) for n in FIXED_ROWS}
+        paper = {n: t for n, t in traces.items() if n not in fixed}          # the paper's figures: float runs
+        paths = tracking_figures(paper, out) + [
+            table2_figure({n: m for n, m in result["controllers"].items() if n not in fixed}, out / "table2.png"),
+            fixed_vs_float_figure(traces, {n: fixed_row(n) for n in FIXED_ROWS if fixed_row(n) in traces},
+                                  out / "fixed_vs_float.png")]
         print("figures: " + ", ".join(str(p) for p in paths))
     return 0

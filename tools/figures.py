@@ -87,3 +87,26 @@ def table2_figure(controllers: dict, path: Path) -> Path:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def fixed_vs_float_figure(traces: dict, pairs: dict[str, str], path: Path) -> Path:
+    """The fixed-point runs against their float runs: applied-torque and joint-angle
+    differences over time (``pairs``: float name -> fixed-point name)."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), dpi=110, sharex=True)
+    for float_name, fixed_name in pairs.items():
+        a, b = traces[float_name], traces[fixed_name]
+        for i, joint in enumerate(("hip", "knee")):
+            axes[0].plot(a.t_s, b.applied_nm[:, i] - a.applied_nm[:, i], lw=0.8, label=f"{float_name} {joint}")
+            axes[1].plot(a.t_s, 1e3 * np.degrees(b.true_rad[:, i] - a.true_rad[:, i]), lw=0.8,
+                         label=f"{float_name} {joint}")
+    axes[0].set(ylabel="torque, fixed − float (N·m)",
+                title="Fixed-point integer model against float64, same scenario and seed")
+    axes[1].set(xlabel="time (s)", ylabel="joint angle, fixed − float (mdeg)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
