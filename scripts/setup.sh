@@ -1,14 +1,27 @@
 #!/usr/bin/env bash
 # Sets up a fresh clone: .venv with the project and its test tools, and a C compiler for the
-# fixed-point header test (Debian's gcc, installed when missing and apt is usable).
+# tests that compile the generated fixed-point C (Debian's gcc, installed when missing and apt is
+# usable). With --cross also Debian's gcc-arm-none-eabi (about 2.5 GB) for the Cortex-M4 check.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+cross=0
+for arg in "$@"; do
+    case "$arg" in
+        --cross) cross=1 ;;
+        *) echo "setup: unknown option $arg (expected --cross)" >&2; exit 2 ;;
+    esac
+done
 python3 -m venv .venv
 .venv/bin/pip install -q -e '.[dev]'
-if ! command -v gcc >/dev/null 2>&1; then
+need=()
+command -v gcc >/dev/null 2>&1 || need+=(gcc)
+if [ "$cross" = 1 ] && ! command -v arm-none-eabi-gcc >/dev/null 2>&1; then
+    need+=(gcc-arm-none-eabi)
+fi
+if [ "${#need[@]}" -gt 0 ]; then
     if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
-        apt-get update -qq && apt-get install -y -qq gcc >/dev/null
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need[@]}" >/dev/null
     else
-        echo "setup: no C compiler and no root apt-get: the C header test will be skipped" >&2
+        echo "setup: cannot install ${need[*]} (needs root and apt-get): the tests that compile C will be skipped" >&2
     fi
 fi
