@@ -79,3 +79,14 @@ def test_fixed_point_docs_are_generated_from_the_table():
     from tools.qformat_docs import render
     assert (Path(__file__).resolve().parents[1] / "docs" / "fixed-point.md").read_text() == render()
     assert set(CONSTANTS) >= {"l1", "l2", "l3", "k_ref"}
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
+def test_gains_writes_the_c_step_that_compiles(tmp_path, capsys):
+    out = tmp_path / "step.c"
+    assert main(["gains", "--controller", "eso_mpc", "--out", str(tmp_path / "g.json"), "--c-source", str(out)]) == 0
+    assert "fixed point: " in capsys.readouterr().out
+    text = out.read_text()
+    assert "void exohil_step(int32_t *state, uint32_t *counters, const int32_t *in, int32_t *out)" in text
+    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-c", str(out), "-o",
+                    str(tmp_path / "step.o")], check=True, timeout=60)
