@@ -19,9 +19,9 @@ from dataclasses import dataclass
 from firmware.decoupling import generalized_from_virtual
 from firmware.fuzzy import infer
 from firmware.reference_table import reference_table
-from firmware.saturation import clamp
 from model.fields import check_ranges, param
 from model.leg_dynamics import absolute_from_joint, motor_from_generalized
+from model.limits import clamp
 
 
 @dataclass(frozen=True)
