@@ -76,7 +76,9 @@ class _Emitter:
             expr = f"sat32({expr}, &counters[{self.counter[s.target]}])"
         else:
             expr = f"(int32_t)({expr})"
-        self.lines.append(f"{pad}{s.target} = {expr};" + (f"  /* {s.eq} */" if s.eq else ""))
+        note = f"{s.target} = {s.text()}, Q{s.fmt.frac}" + (f"; {s.eq}" if s.eq else "")
+        self.lines.append(f"{pad}/* {note} */")
+        self.lines.append(f"{pad}{s.target} = {expr};")
 
     def block(self, body, pad: str) -> None:
         for s in body:
