@@ -53,7 +53,7 @@ def run(args) -> int:
         report = {"controller": name,
                   "nominal": replay(program, c_step, initial, nominal),
                   "random": {**replay(program, c_step, [0] * len(program.state), randoms), "seed": args.seed},
-                  "cortex_m4": arm, "counters": program.counters()}
+                  "cortex_m4": arm, "counters": [*program.counters(), "inputs"]}
         if args.out:
             (work / "golden_vectors.json").write_text(json.dumps({
                 "controller": name, "inputs": [n for n, _ in program.inputs],
@@ -71,6 +71,7 @@ def run(args) -> int:
         helpers = ", ".join(arm["soft_helpers"]) or "none"
         print(f"  Cortex-M4 ({' '.join(arm['flags'])}): code {arm['text_bytes']} B, tables {arm['rodata_bytes']} B, "
               f"undefined symbols: {', '.join(arm['undefined_symbols']) or 'none'}; soft 64-bit/float helpers: {helpers}")
+    print("  DIAG_Arith counter indices: " + ", ".join(f"{i} {n}" for i, n in enumerate(report["counters"])))
     if args.json:
         write_json(args.json, report)
     if n["first_mismatch"] or r["first_mismatch"]:

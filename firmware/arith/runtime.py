@@ -56,8 +56,8 @@ class CompiledProgram:
         return sum(self.counters) + self.boundary_saturations
 
     def counter_table(self) -> list[str]:
-        """Names of the counters in index order; the last, "inputs", counts saturations at the
-        boundary (inputs outside their format)."""
+        """Names of the counters in index order (DIAG_Arith's DiagArithFirst indexes it); the
+        last, "inputs", counts saturations at the boundary (inputs outside their format)."""
         return [*self.counter_names, "inputs"]
 
     def first_saturated(self) -> int | None:
