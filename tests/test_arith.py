@@ -41,6 +41,16 @@ def test_the_language_refuses_what_it_cannot_narrow_in_one_line(expr, why):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize("name", ["C", "int", "if", "_x", "K_gain", "state"])
+def test_names_the_generated_code_needs_are_refused(name):
+    b = Builder("n")
+    b.input("x", "angle")
+    with pytest.raises(ProgramError, match="expected an identifier that is not a Python or C keyword"):
+        b.let(name, "angle", "x")
+    with pytest.raises(ProgramError, match="expected an identifier"):
+        b.input(name, "angle")
+
+
 def test_state_is_given_a_next_value_not_assigned():
     b = Builder("s")
     b.input("x", "angle")

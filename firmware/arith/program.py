@@ -29,6 +29,7 @@ exactly 0 are dropped, a constant factor of exactly 1 is dropped from its produc
 from __future__ import annotations
 
 import ast
+import keyword
 import math
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -145,6 +146,13 @@ def walk(body):
 
 PRIMITIVES = {"clamp": 3}
 
+#: names the generated code uses itself (Python and C), and C's keywords: refused as signal names
+RESERVED = frozenset({"S", "C", "I", "step", "state", "counters", "in", "out", "rnd", "sat32", "lut",
+                      "auto", "break", "case", "char", "const", "continue", "default", "do", "double",
+                      "else", "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long",
+                      "register", "restrict", "return", "short", "signed", "sizeof", "static", "struct",
+                      "switch", "typedef", "union", "unsigned", "void", "volatile", "while"})
+
 
 class Builder:
     """Collects a :class:`Program`; every statement is parsed and checked as it is added."""
@@ -205,6 +213,7 @@ class Builder:
             raise ProgramError(f"{target} = {expr}: cannot assign to an input or a constant")
         if target in self._known and self._known[target].frac != q.frac:
             raise ProgramError(f"{target}: declared Q{self._known[target].frac}, assigned Q{q.frac}")
+        _check_name(target)
         try:
             tree = ast.parse(expr, mode="eval").body
         except SyntaxError:
@@ -239,8 +248,7 @@ class Builder:
 
     # parsing ------------------------------------------------------------------------------
     def _declare(self, name: str, fmt: QFormat) -> None:
-        if not name.isidentifier() or name.startswith("_"):
-            raise ProgramError(f"{name!r}: expected an identifier not starting with '_'")
+        _check_name(name)
         if name in self._known:
             raise ProgramError(f"{name}: declared twice")
         self._known[name] = fmt
@@ -321,6 +329,13 @@ class Builder:
                 raise ProgramError(f"when {cond}: expected 'a != b or c != d'")
             pairs.append((self._name(p.left, "when", cond), self._name(p.comparators[0], "when", cond)))
         return tuple(pairs)
+
+
+def _check_name(name: str) -> None:
+    if (not name.isidentifier() or name.startswith("_") or keyword.iskeyword(name) or name in RESERVED
+            or name.startswith(("K_", "T_"))):
+        raise ProgramError(f"{name!r}: expected an identifier that is not a Python or C keyword, not one of the "
+                           f"generated code's own names and not starting with '_', 'K_' or 'T_'")
 
 
 # integer semantics, shared by the Python and C emitters ---------------------------------------
