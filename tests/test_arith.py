@@ -51,6 +51,19 @@ def test_names_the_generated_code_needs_are_refused(name):
         b.input(name, "angle")
 
 
+def test_a_name_first_assigned_in_a_when_block_is_not_defined_after_it():
+    b = Builder("w")
+    b.input("x", "angle")
+    b.input("y", "angle")
+    b.let("kept", "angle", "x")
+    with b.when("x != y"):
+        b.let("kept", "angle", "y")         # reassigning an outer name is what the block is for
+        b.let("inner", "angle", "x - y")
+    b.let("after", "angle", "kept")
+    with pytest.raises(ProgramError, match="'inner' is not defined before use"):
+        b.let("bad", "angle", "inner")
+
+
 def test_state_is_given_a_next_value_not_assigned():
     b = Builder("s")
     b.input("x", "angle")

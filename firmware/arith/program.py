@@ -231,14 +231,18 @@ class Builder:
 
     @contextmanager
     def when(self, cond: str):
-        """Statements that run only if ``cond`` (``a != b or c != d``) holds."""
+        """Statements that run only if ``cond`` (``a != b or c != d``) holds. A name first
+        assigned inside the block is not defined after it (it may not have run)."""
         pairs = self._condition(cond)
         body: list = []
+        before = set(self._known)
         self._blocks.append(body)
         try:
             yield
         finally:
             self._blocks.pop()
+            for name in set(self._known) - before:
+                del self._known[name]
         self._blocks[-1].append(When(pairs, tuple(body), cond))
 
     def build(self) -> Program:
