@@ -19,11 +19,14 @@ from model.leg_params import LegParams
 from tools.cli import main
 from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from firmware.arith.emit_python import compile_step
-from tools.fixed_check import M4_FLAGS, build_host_step, cross_compile, nominal_vectors, random_vectors, replay
+from tools.fixed_check import (M4_FLAGS, build_host_step, cross_compile, nominal_vectors, random_vectors, replay,
+                               run_on_cortex_m4, step_hashes)
 
 ROOT = Path(__file__).resolve().parents[1]
 NEEDS_GCC = pytest.mark.skipif(shutil.which("gcc") is None, reason="no host C compiler (scripts/setup.sh installs gcc)")
 NEEDS_ARM = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="gcc-arm-none-eabi not installed")
+NEEDS_M4 = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None,
+                              reason="needs gcc-arm-none-eabi and qemu-system-arm (bash scripts/setup.sh --cross)")
 
 VARIANTS = {name: {} for name in FIXED_POINT}
 VARIANTS["eso_mpc, rate limit + reference feed-forward"] = dict(torque_rate_limit_nm=2.0, reference_feedforward=True)
@@ -145,11 +148,25 @@ def test_cortex_m4_build_calls_no_soft_helper_and_m0_would(tmp_path):
     assert M4_FLAGS[0] == "-mcpu=cortex-m4"
 
 
+@NEEDS_M4
+def test_on_an_emulated_cortex_m4_the_c_step_is_bit_exact(short_gait, tmp_path):
+    program, initial, inputs = nominal_vectors(short_gait, "eso_mpc")
+    run = run_on_cortex_m4(program, initial, inputs, tmp_path / "nominal")
+    assert run["steps_run"] == 400 and run["first_mismatch_step"] is None, run
+    randoms = random_vectors(program, 2000, seed=13)
+    run = run_on_cortex_m4(program, [0] * len(program.state), randoms, tmp_path / "random")
+    assert run["steps_run"] == 2000 and run["first_mismatch_step"] is None, run
+    # the comparison can fail: the board's hashes against the model started one LSB elsewhere
+    other = [1] + [0] * (len(program.state) - 1)
+    assert step_hashes(program, other, randoms)[0] != run["hashes"][0]
+
+
 @NEEDS_GCC
 def test_fixed_check_command_reports_bit_exact(tmp_path, capsys):
     assert main(["fixed-check", "--random-steps", "500", "--out", str(tmp_path), "--json", str(tmp_path / "r.json")]) == 0
     text = capsys.readouterr().out
-    assert text.count("bit-exact") == 2
+    on_m4 = shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")
+    assert text.count("bit-exact") == (4 if on_m4 else 2) and "DIFFERS" not in text
     assert (tmp_path / "golden_vectors.json").exists() and (tmp_path / "eso_mpc_step.c").exists()
 
 

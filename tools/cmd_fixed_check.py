@@ -8,9 +8,14 @@ from pathlib import Path
 
 from firmware.registry import FIXED_POINT
 from tools.errors import RunError, UserError
-from tools.fixed_check import CompilerError, build_host_step, cross_compile, nominal_vectors, random_vectors, replay
+from tools.fixed_check import (CompilerError, build_host_step, cross_compile, nominal_vectors, random_vectors, replay,
+                               run_on_cortex_m4)
 from tools.output import add_json_option, add_scenario_option, write_json
 from tools.scenario_file import load_scenario
+
+
+#: random steps also run on the emulated Cortex-M4 (they are compiled into its image)
+M4_RANDOM_STEPS = 5000
 
 
 def add_subparser(sub) -> None:
@@ -50,10 +55,20 @@ def run(args) -> int:
         except CompilerError as err:
             raise UserError(str(err)) from None
         randoms = random_vectors(program, args.random_steps, args.seed)
+        zero = [0] * len(program.state)
+        try:
+            on_m4 = {"nominal": run_on_cortex_m4(program, initial, nominal, work / "m4_nominal"),
+                     "random": run_on_cortex_m4(program, zero, randoms[:M4_RANDOM_STEPS], work / "m4_random")}
+        except CompilerError as err:
+            raise UserError(str(err)) from None
+        for run in on_m4.values():
+            if run:
+                run.pop("hashes")
         report = {"controller": name,
                   "nominal": replay(program, c_step, initial, nominal),
-                  "random": {**replay(program, c_step, [0] * len(program.state), randoms), "seed": args.seed},
-                  "cortex_m4": arm, "counters": [*program.counters(), "inputs"]}
+                  "random": {**replay(program, c_step, zero, randoms), "seed": args.seed},
+                  "cortex_m4": arm, "cortex_m4_run": on_m4 if on_m4["nominal"] else None,
+                  "counters": [*program.counters(), "inputs"]}
         if args.out:
             (work / "golden_vectors.json").write_text(json.dumps({
                 "controller": name, "inputs": [n for n, _ in program.inputs],
@@ -71,10 +86,18 @@ def run(args) -> int:
         helpers = ", ".join(arm["soft_helpers"]) or "none"
         print(f"  Cortex-M4 ({' '.join(arm['flags'])}): code {arm['text_bytes']} B, tables {arm['rodata_bytes']} B, "
               f"undefined symbols: {', '.join(arm['undefined_symbols']) or 'none'}; soft 64-bit/float helpers: {helpers}")
+    runs = report["cortex_m4_run"]
+    if runs is None:
+        print("  Cortex-M4 run: needs arm-none-eabi-gcc and qemu-system-arm (bash scripts/setup.sh --cross); skipped")
+    else:
+        for label, run in runs.items():
+            verdict = "bit-exact" if run["first_mismatch_step"] is None else f"DIFFERS from step {run['first_mismatch_step']}"
+            print(f"  on {run['machine']}, {label} ({run['steps_run']} of {run['steps']} steps): {verdict}")
     print("  DIAG_Arith counter indices: " + ", ".join(f"{i} {n}" for i, n in enumerate(report["counters"])))
     if args.json:
         write_json(args.json, report)
-    if n["first_mismatch"] or r["first_mismatch"]:
+    if n["first_mismatch"] or r["first_mismatch"] or (runs and any(
+            x["first_mismatch_step"] is not None for x in runs.values())):
         raise RunError("the C step and the Python integer model differ")
     if arm and arm["soft_helpers"]:
         raise RunError(f"the Cortex-M4 build calls soft helpers: {', '.join(arm['soft_helpers'])}")
