@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from firmware.registry import COMPARED
+from firmware.registry import COMPARED, FIXED_POINT
 from tools import tuning
 from tools.experiments import FIXED_ROWS, fixed_row
 from tools.cli import main
@@ -65,6 +65,15 @@ def test_sweep_counts_draws(one_cycle, tmp_path):
     for r in doc["controllers"].values():
         assert r["draws"] == 2 and len(r["runs"]) == 2
         assert r["unstable"] + r["chattering"] <= 2
+
+
+def test_sweep_in_fixed_point_counts_the_draws_that_saturate(one_cycle, tmp_path):
+    out = tmp_path / "w.json"
+    assert main(["sweep", "--draws", "1", "--arith", "fixed", "--scenario", one_cycle, "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["arith"] == "fixed" and set(doc["controllers"]) == set(FIXED_POINT)
+    for r in doc["controllers"].values():
+        assert r["saturating_draws"] == sum(run["saturations"] > 0 for run in r["runs"])
 
 
 def test_sweep_rejects_bad_draws(capsys):

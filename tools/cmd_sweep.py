@@ -1,7 +1,7 @@
 """``exohil sweep``: seeded ±20 % parameter draws; mean and worst μ, unstable and chattering counts."""
 from __future__ import annotations
 
-from firmware.registry import COMPARED
+from firmware.registry import COMPARED, FIXED_POINT
 from tools.errors import UserError
 from tools.experiments import sweep
 from tools.output import add_json_option, add_scenario_option, progress_bar, write_json
@@ -12,6 +12,9 @@ def add_subparser(sub) -> None:
     p = sub.add_parser("sweep", help="robustness over seeded random parameter draws")
     p.add_argument("--draws", type=int, default=20, metavar="N", help="number of draws (default 20)")
     p.add_argument("--percent", type=float, default=20.0, help="draw every leg parameter in ±PERCENT %% (default 20)")
+    p.add_argument("--arith", choices=("float", "fixed"), default="float",
+                   help="fixed: the controllers with a fixed-point form as the integer model, with the draws "
+                        "in which a signal saturated (default float)")
     add_scenario_option(p)
     add_json_option(p, "every draw's result")
     p.set_defaults(run=run)
@@ -23,14 +26,18 @@ def run(args) -> int:
     if not 0 <= args.percent <= 90:
         raise UserError(f"--percent: expected a number in [0, 90], got {args.percent:g}")
     scenario = load_scenario(args.scenario)
-    result = sweep(scenario, args.draws, args.percent,
-                   progress=progress_bar(args.draws * len(COMPARED), "sweep"))
-    print(f"{args.draws} draws of every leg parameter in ±{args.percent:g} % (seeds {result['first_seed']}…)")
+    names = COMPARED if args.arith == "float" else FIXED_POINT
+    result = sweep(scenario, args.draws, args.percent, names,
+                   progress=progress_bar(args.draws * len(names), "sweep"), arith=args.arith)
+    print(f"{args.draws} draws of every leg parameter in ±{args.percent:g} % (seeds {result['first_seed']}…), "
+          f"{args.arith}")
+    fixed = args.arith == "fixed"
     print(f"{'controller':<16}{'hip mu mean':>12}{'worst':>9}{'knee mu mean':>14}{'worst':>9}"
-          f"{'unstable':>10}{'chattering':>12}")
+          f"{'unstable':>10}{'chattering':>12}" + (f"{'saturating':>12}" if fixed else ""))
     for name, r in result["controllers"].items():
         print(f"{name:<16}{r['hip_mu_mean_deg']:>12.4f}{r['hip_mu_worst_deg']:>9.4f}{r['knee_mu_mean_deg']:>14.4f}"
-              f"{r['knee_mu_worst_deg']:>9.4f}{r['unstable']:>10d}{r['chattering']:>12d}")
+              f"{r['knee_mu_worst_deg']:>9.4f}{r['unstable']:>10d}{r['chattering']:>12d}"
+              + (f"{r['saturating_draws']:>12d}" if fixed else ""))
     if args.json:
         write_json(args.json, result)
     return 0

@@ -10,7 +10,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from firmware.registry import COMPARED, CONTROLLERS
+from firmware.registry import COMPARED, CONTROLLERS, FIXED_POINT
 from model.metrics import classify_run
 from plant.mismatch import MismatchParams
 from plant.sensors import SensorParams
@@ -150,20 +150,25 @@ def step_test(scenario: Scenario, names=COMPARED) -> tuple[dict, dict]:
             {n: t for n, (_, t) in zip(names, results)})
 
 
-def _sweep_one(scenario: Scenario, name: str, seed: int, percent: float) -> dict:
+def _sweep_one(scenario: Scenario, name: str, seed: int, percent: float, arith: str = "float") -> dict:
     s = scenario.with_section(mismatch=MismatchParams(percent=percent, seed=seed))
-    m = run_one(s, name)
-    return {"seed": seed, "verdict": m["verdict"], "hip_mu_deg": m["hip"]["mu_deg"], "knee_mu_deg": m["knee"]["mu_deg"]}
+    m = run_one(s, name, arith=arith)
+    row = {"seed": seed, "verdict": m["verdict"], "hip_mu_deg": m["hip"]["mu_deg"], "knee_mu_deg": m["knee"]["mu_deg"]}
+    if arith == "fixed":
+        row["saturations"] = sum(m["saturations"].values())
+    return row
 
 
-def sweep(scenario: Scenario, draws: int, percent: float = 20.0, names=COMPARED, first_seed: int = 1000,
-          progress=None) -> dict:
-    """``draws`` seeded ±``percent`` % parameter draws for every controller."""
+def sweep(scenario: Scenario, draws: int, percent: float = 20.0, names=None, first_seed: int = 1000,
+          progress=None, arith: str = "float") -> dict:
+    """``draws`` seeded ±``percent`` % parameter draws for every controller (in fixed point:
+    every controller that has a fixed-point form, with its saturation count per draw)."""
+    names = names or (COMPARED if arith == "float" else FIXED_POINT)
     jobs = [(name, first_seed + i) for name in names for i in range(draws)]
     results = []
     with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
         futures = pool.map(_sweep_one, itertools.repeat(scenario), [j[0] for j in jobs], [j[1] for j in jobs],
-                           itertools.repeat(percent))
+                           itertools.repeat(percent), itertools.repeat(arith))
         for i, r in enumerate(futures):
             results.append(r)
             if progress:
@@ -179,5 +184,8 @@ def sweep(scenario: Scenario, draws: int, percent: float = 20.0, names=COMPARED,
             values = [r[f"{j}_mu_deg"] for r in finite]
             summary[f"{j}_mu_mean_deg"] = float(np.mean(values)) if values else math.nan
             summary[f"{j}_mu_worst_deg"] = float(np.max(values)) if values else math.nan
+        if arith == "fixed":
+            summary["saturating_draws"] = sum(r["saturations"] > 0 for r in rows)
         out[name] = {**summary, "runs": rows}
-    return {"scenario": scenario.source, "percent": percent, "first_seed": first_seed, "controllers": out}
+    return {"scenario": scenario.source, "percent": percent, "first_seed": first_seed, "arith": arith,
+            "controllers": out}
