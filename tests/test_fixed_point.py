@@ -170,6 +170,14 @@ def test_fixed_check_command_reports_bit_exact(tmp_path, capsys):
     assert (tmp_path / "golden_vectors.json").exists() and (tmp_path / "eso_mpc_step.c").exists()
 
 
+def test_fixed_check_refuses_an_unusable_out_dir_in_one_line(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert main(["fixed-check", "--out", str(blocker / "sub"), "--random-steps", "10"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: --out {blocker / 'sub'}: cannot create") and err.count("\n") == 1
+
+
 def test_fixed_check_refuses_a_float_only_controller_in_one_line(capsys):
     assert main(["fixed-check", "--controller", "pid"]) == 2
     err = capsys.readouterr().err

@@ -46,6 +46,11 @@ def run(args) -> int:
                         f"{', '.join(FIXED_POINT)}")
     if not 1 <= args.random_steps <= 10_000_000:
         raise UserError(f"--random-steps: expected an integer in [1, 10000000], got {args.random_steps}")
+    if args.out:
+        try:
+            Path(args.out).mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise UserError(f"--out {args.out}: cannot create: {err.strerror}") from None
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.out) if args.out else Path(tmp)
         program, initial, nominal = nominal_vectors(scenario, name)
