@@ -11,7 +11,6 @@ The defaults of the six compared controllers come from the tuning procedure of
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
 
 from firmware.computed_torque import ComputedTorqueParams, ComputedTorquePD
 from firmware.mpc_params import MpcParams

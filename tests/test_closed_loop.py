@@ -1,7 +1,6 @@
 import dataclasses
 
 import numpy as np
-import pytest
 
 from tools.closed_loop import make_controller, reference_torque_demand_nm, run_closed_loop, trace_metrics
 

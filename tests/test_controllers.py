@@ -7,7 +7,7 @@ import pytest
 
 from design.gains_builder import compute_gains
 from firmware import fuzzy
-from firmware.gains import ControllerGains, GainsError, load_gains
+from firmware.gains import GainsError, load_gains
 from firmware.registry import COMPARED, CONTROLLERS
 from firmware.reference_table import shape_steps
 from plant.sensors import ActuatorParams

@@ -8,7 +8,7 @@ import pytest
 
 from design.fixed_gains import c_header, check, quantise
 from design.gains_builder import compute_gains
-from firmware.qformats import CONSTANTS, SIGNALS, FormatError, QFormat
+from firmware.qformats import CONSTANTS, FormatError, QFormat
 from firmware.registry import CONTROLLERS
 from firmware.step_program import controller_program
 from model.leg_params import LegParams

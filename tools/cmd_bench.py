@@ -6,7 +6,7 @@ import time
 
 from design.gains_builder import compute_gains
 from firmware.observer_mpc import ANGLE
-from firmware.registry import COMPARED, CONTROLLERS, FIXED_POINT
+from firmware.registry import COMPARED, FIXED_POINT
 from tools.closed_loop import build_plant, build_reference, make_controller
 from tools.numpy_law import NumpyObserverMpc
 from tools.errors import UserError

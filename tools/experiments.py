@@ -14,7 +14,7 @@ from firmware.registry import COMPARED, CONTROLLERS, FIXED_POINT
 from model.metrics import classify_run
 from plant.mismatch import MismatchParams
 from plant.sensors import SensorParams
-from tools.closed_loop import build_reference, make_controller, run_closed_loop, trace_metrics
+from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from tools.scenario_file import Scenario
 from tools.tuning import TUNING_NOISE_DEG
 from design.gains_builder import compute_gains

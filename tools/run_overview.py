@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 
-from bus.codec import Codec
 from bus.load import frame_bits
 from bus.recorder import SYNC_ID, read_log
 from model.reference import build_reference
