@@ -71,14 +71,23 @@ FIXED_POINT = tuple(n for n, s in CONTROLLERS.items() if s.needs_gains)
 COMPARED = ("pid", "fuzzy_pid", "mpc_fd", "mpc_observer", "eso_mpc_paper", "eso_mpc")
 
 
+class ArithError(ValueError):
+    """An arithmetic the controller has no form for (one line)."""
+
+
+def check_arith(name: str, arith: str) -> None:
+    """Refuse fixed point for a controller that runs in float only."""
+    if arith != "float" and name not in FIXED_POINT:
+        raise ArithError(f"--arith {arith}: controller {name!r} runs in float only "
+                         f"(fixed point covers {', '.join(FIXED_POINT)})")
+
+
 def build_controller(name: str, params, nominal, reference, ts_s: float, limits_nm: tuple[float, float],
                      gains=None, arith: str = "float"):
     """A ready controller ``name``; ``gains`` (a :class:`firmware.gains.ControllerGains`) is
     required for the observer + MPC controllers, which run in ``arith`` ("float" or "fixed",
     the bit-accurate integer model); the others are float only."""
-    if arith != "float" and not CONTROLLERS[name].needs_gains:
-        raise ValueError(f"--arith {arith}: controller {name!r} runs in float only "
-                         f"(fixed point covers {', '.join(FIXED_POINT)})")
+    check_arith(name, arith)
     if name == "ct_pd":
         return ComputedTorquePD(params, nominal, reference, ts_s, limits_nm)
     if name in ("pid", "fuzzy_pid"):

@@ -9,6 +9,7 @@ import sys
 from tools.errors import RunError, UserError
 from firmware.gains import GainsError
 from firmware.qformats import FormatError
+from firmware.registry import ArithError
 from tools.scenario_file import ScenarioError
 
 SUBCOMMANDS = ("tools.cmd_rehearse", "tools.cmd_processes", "tools.cmd_simulate", "tools.cmd_compare", "tools.cmd_step", "tools.cmd_sweep",
@@ -29,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (UserError, ScenarioError, GainsError, FormatError) as err:
+    except (UserError, ScenarioError, GainsError, FormatError, ArithError) as err:
         if args.debug:
             raise
         print(f"error: {err}", file=sys.stderr)

@@ -4,9 +4,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from bus.connect import BusConfigError, add_bus_arguments, resolve
+from firmware.registry import check_arith
 from tools.closed_loop import control_steps
 from tools.errors import UserError
-from tools.output import add_arith_option, add_scenario_option, checked_arith, progress_bar
+from tools.output import add_arith_option, add_scenario_option, progress_bar
 from tools.rehearsal import rehearse, summary_text
 from tools.scenario_file import load_scenario
 
@@ -25,6 +26,7 @@ def add_subparser(sub) -> None:
 
 def run(args) -> int:
     scenario = load_scenario(args.scenario)
+    check_arith(scenario.controller.name, args.arith)
     try:
         config = resolve(args.interface, args.channel, args.bitrate)
     except BusConfigError as err:
@@ -37,7 +39,7 @@ def run(args) -> int:
     print(f"bus: {'embedded python-can-remote server on 127.0.0.1' if config.is_embedded else config.describe()}")
     result = rehearse(scenario, args.scenario, config, out, args.realtime,
                       progress_bar(control_steps(scenario), "rehearse"), rerun=not args.no_rerun,
-                      arith=checked_arith(args.arith, scenario))
+                      arith=args.arith)
     print(summary_text(result))
     print(f"wrote {out}/metrics.json, {out}/summary.txt, {out}/bus.log")
     if result.get("recording"):

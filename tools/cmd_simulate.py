@@ -1,9 +1,9 @@
 """``exohil simulate``: one scenario, one controller, in process (no bus)."""
 from __future__ import annotations
 
+from firmware.registry import check_arith
 from tools.closed_loop import control_steps, make_controller, run_closed_loop, trace_metrics
-from tools.output import (add_arith_option, add_json_option, add_scenario_option, checked_arith, progress_bar, table2,
-                          write_json)
+from tools.output import add_arith_option, add_json_option, add_scenario_option, progress_bar, table2, write_json
 from tools.scenario_file import load_scenario
 
 
@@ -36,7 +36,8 @@ def simulate(scenario, arith: str = "float") -> dict:
 
 def run(args) -> int:
     scenario = load_scenario(args.scenario)
-    result = simulate(scenario, checked_arith(args.arith, scenario))
+    check_arith(scenario.controller.name, args.arith)
+    result = simulate(scenario, args.arith)
     print(f"scenario {result['scenario']}, controller {result['controller']} ({result['arith']}), "
           f"{result['steps']} cycles of {1000 * result['ts_s']:g} ms")
     print(table2({result["controller"]: result["metrics"]}))

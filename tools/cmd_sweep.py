@@ -4,7 +4,7 @@ from __future__ import annotations
 from firmware.registry import COMPARED, FIXED_POINT
 from tools.errors import UserError
 from tools.experiments import sweep
-from tools.output import add_json_option, add_scenario_option, progress_bar, write_json
+from tools.output import add_arith_option, add_json_option, add_scenario_option, progress_bar, write_json
 from tools.scenario_file import load_scenario
 
 
@@ -12,8 +12,7 @@ def add_subparser(sub) -> None:
     p = sub.add_parser("sweep", help="robustness over seeded random parameter draws")
     p.add_argument("--draws", type=int, default=20, metavar="N", help="number of draws (default 20)")
     p.add_argument("--percent", type=float, default=20.0, help="draw every leg parameter in ±PERCENT %% (default 20)")
-    p.add_argument("--arith", choices=("float", "fixed"), default="float",
-                   help="fixed: the controllers with a fixed-point form as the integer model, with the draws "
+    add_arith_option(p, "fixed: the controllers with a fixed-point form as the integer model, with the draws "
                         "in which a signal saturated (default float)")
     add_scenario_option(p)
     add_json_option(p, "every draw's result")

@@ -28,21 +28,10 @@ def table2(rows: dict[str, dict]) -> str:
     return "\n".join(lines) + "\n(degrees; Me = max |e| eq. 23, mu = mean |e| eq. 24, sigma eq. 25)"
 
 
-def add_arith_option(p) -> None:
-    p.add_argument("--arith", choices=("float", "fixed"), default="float",
-                   help="arithmetic of the observer + MPC law: float64 or the bit-accurate fixed-point integer "
-                        "model (default float)")
-
-
-def checked_arith(arith: str, scenario) -> str:
-    """``arith``, refused in one line for a controller that has no fixed-point form."""
-    from firmware.registry import FIXED_POINT
-    name = scenario.controller.name
-    if arith != "float" and name not in FIXED_POINT:
-        from tools.errors import UserError
-        raise UserError(f"--arith {arith}: controller {name!r} runs in float only "
-                        f"(fixed point covers {', '.join(FIXED_POINT)})")
-    return arith
+def add_arith_option(p, help: str = "arithmetic of the observer + MPC law: float64 or the bit-accurate "
+                                      "fixed-point integer model (default float)") -> None:
+    from firmware.observer_mpc import ARITH_MODES
+    p.add_argument("--arith", choices=ARITH_MODES, default="float", help=help)
 
 
 def progress_bar(total: int, description: str):
