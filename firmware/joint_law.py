@@ -19,11 +19,10 @@ ANGLE, RATE, ACC = SIGNALS["angle"], SIGNALS["rate"], SIGNALS["acceleration"]
 
 class JointLaw:
     def __init__(self, gains: JointGains, ts_s: float, params: MpcParams, arith: str = "float"):
-        self.params = params
         command, applied = joint_programs(gains, params, ts_s)
         self._command = CompiledProgram(command, arith)
         self._applied = CompiledProgram(applied, arith)
-        self._applied.state = self._command.state      # one state, two calls
+        self._applied.state = self._command.state      # one state list, two calls (updated in place)
         self.state_names = [n for n, _, _ in command.state]
         self._carry_keys = [k for k, _ in carried_values(Options.of(params), keys=True)]
         self._carry = ()
@@ -36,7 +35,6 @@ class JointLaw:
 
     def set_state(self, values: dict[str, float]) -> None:
         self._command.set_state(values)
-        self._applied.state = self._command.state
 
     def state(self) -> dict[str, float]:
         return self._command.state_values()
@@ -54,22 +52,13 @@ class JointLaw:
         return self._run_command((m(y, ANGLE), m(r, ANGLE), m(r_rate, RATE), m(a_ff, ACC)))
 
     def _run_command(self, inputs) -> float:
-        prog = self._command.program
         out = self._command.run(inputs)
-        f, fmts = self._command.from_machine, prog.formats()
-        named = dict(zip(prog.outputs, out))
-        est = []
-        for key in ("e1", "e2", "e3"):
-            name = {"e1": prog.roles.get("hat"), "e2": prog.roles.get("rate_hat"),
-                    "e3": prog.roles.get("d_hat")}[key]
-            est.append(f(named[name], fmts[name]) if name else 0.0)
-        self._estimate = tuple(est)
+        values, roles = self._command.output_values(out), self._command.program.roles
+        self._estimate = tuple(values[roles[r]] if r in roles else 0.0 for r in ("hat", "rate_hat", "d_hat"))
         self._carry = tuple(out[1:1 + len(self._carry_keys)])
-        self._y = inputs[0]
-        return f(out[0], ACC)
+        return values[self._command.program.outputs[0]]
 
     def applied(self, v_applied: float, y: float) -> None:
         m = self._applied.to_machine
         self._applied.run((m(y, ANGLE), m(v_applied, ACC)) + self._carry)
-        self._command.state = self._applied.state
 

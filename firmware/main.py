@@ -32,7 +32,7 @@ from dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, ArithMode, ControllerState,
 from firmware.cia402_master import SAFE_STOP, SHUTDOWN, next_controlword
 from firmware.decoupling import disturbance_torque
 from firmware.gains import GainsError, load_gains
-from firmware.registry import CONTROLLERS, FIXED_POINT, build_controller
+from firmware.registry import CONTROLLERS, ArithError, build_controller
 from firmware.observer_mpc import ARITH_MODES
 from firmware.qformats import FormatError
 from firmware.supervisor import Fault, angle_faults, describe
@@ -72,6 +72,7 @@ class FirmwareNode:
         self.saturation = 0
         self.was_saturated = 0          # for the recording's saturation-onset events
         self.arith_signals_seen = 0     # for the recording's fixed-point saturation events
+        self.arith_total_seen = 0.0
         cycle_ms = codec.db.get_message_by_name("DIAG_Arith").cycle_time
         self.arith_every = max(1, round(cycle_ms / (1000 * scenario.run.ts_s)))
 
@@ -256,11 +257,13 @@ def record_cycle(rec, node: FirmwareNode, k: int, reference) -> None:
         values["/hip/disturbance/eso_estimate"], values["/knee/disturbance/eso_estimate"] = tau
     if "arith_saturations" in d:
         values["/diagnostics/arith_saturations"] = d["arith_saturations"]
-        saturated = node.controller.run.saturations()
-        if len(saturated) > node.arith_signals_seen:          # a signal saturates for the first time
-            rec.event(k, t, f"fixed point: saturation of {', '.join(saturated)} "
-                            f"({int(d['arith_saturations'])} so far)", "WARN")
-            node.arith_signals_seen = len(saturated)
+        if d["arith_saturations"] > node.arith_total_seen:     # only then can a new signal have saturated
+            node.arith_total_seen = d["arith_saturations"]
+            saturated = node.controller.run.saturations()
+            if len(saturated) > node.arith_signals_seen:      # a signal saturates for the first time
+                rec.event(k, t, f"fixed point: saturation of {', '.join(saturated)} "
+                                f"({int(d['arith_saturations'])} so far)", "WARN")
+                node.arith_signals_seen = len(saturated)
     rec.scalars(k, t, values)
     rec.state(k, t, "/state/controller", node.state)
     if node.saturation and not node.was_saturated:
@@ -386,15 +389,12 @@ def main(argv=None) -> int:
         gains = load_gains(args.gains) if args.gains else None
         if gains is None and CONTROLLERS[name].needs_gains:
             raise GainsError(f"controller {name!r} runs on a gains file: pass --gains FILE (exohil gains)")
-        if args.arith != "float" and not CONTROLLERS[name].needs_gains:
-            raise GainsError(f"--arith {args.arith}: controller {name!r} runs in float only "
-                             f"(fixed point covers {', '.join(FIXED_POINT)})")
         controller = build_controller(name, scenario.controller.params_for(name), scenario.leg,
                                       build_reference(scenario), scenario.run.ts_s, scenario.actuators.limits_nm,
                                       gains, args.arith)
         config = resolve(args.interface, args.channel, args.bitrate)
         bus = open_bus(config)
-    except (ScenarioError, GainsError, BusConfigError, FormatError) as err:
+    except (ScenarioError, GainsError, BusConfigError, FormatError, ArithError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     log.info("bus %s, scenario %s, controller %s (%s), %s", config.describe(), scenario.source, name, args.arith,

@@ -16,7 +16,8 @@ from model.leg_dynamics import absolute_from_joint
 
 ANGLE, RATE, ACC, TORQUE = (SIGNALS[n] for n in ("angle", "rate", "acceleration", "torque"))
 ARITH_MODES = ("float", "fixed")
-DIAGNOSTIC_ROLES = ("theta_hat", "theta_rate_hat", "theta_d_hat", "phi_hat", "phi_rate_hat", "phi_d_hat")
+#: what diagnostics() reports of the program's estimates (0 for those a variant does not have)
+DIAGNOSTIC_ROLES = ("theta_hat", "theta_rate_hat", "d_hat_theta", "phi_hat", "phi_rate_hat", "d_hat_phi")
 
 
 class ObserverMpc:
@@ -25,8 +26,6 @@ class ObserverMpc:
         if arith not in ARITH_MODES:
             raise ValueError(f"arith: expected one of {', '.join(ARITH_MODES)}, got {arith!r}")
         self.name = gains.controller
-        self.arith = arith
-        self.gains, self.ts = gains, ts_s
         p = gains.params
         self.ref_ff = p.reference_feedforward
         self.program = controller_program(gains, nominal, ts_s, limits_nm, anti_windup)
@@ -35,7 +34,7 @@ class ObserverMpc:
         except FormatError as err:
             raise FormatError(f"--arith fixed refused for {gains.controller}: {err}") from None
         theta, phi = reference_table(reference, ts_s, p.horizon_np, p.prefilter_s)
-        self.theta_ref, self.phi_ref = theta, phi
+        self.r0 = (theta[0], phi[0]) if self.ref_ff else (0.0, 0.0)   # the error regulated from k = 0
         m = self.run.to_machine
         if self.ref_ff:
             per_joint = [[(m(r[k], ANGLE), m(v[k], RATE), m(a[k], ACC)) for k in range(len(r))]
@@ -46,40 +45,37 @@ class ObserverMpc:
             n = p.horizon_np
             qt, qp = [m(x, ANGLE) for x in theta], [m(x, ANGLE) for x in phi]
             self.rows = [tuple(qt[k + 1:k + 1 + n]) + tuple(qp[k + 1:k + 1 + n]) for k in range(len(theta) - n)]
-        self._out = None
+        self._out = self._diag = None
 
     def reset(self, measured_joint_rad):
         theta, phi = absolute_from_joint(*measured_joint_rad)
-        r0 = (self.theta_ref[0], self.phi_ref[0]) if self.ref_ff else (0.0, 0.0)
         start = {}
-        for j, y0, r in zip(JOINTS, (theta, phi), r0):
+        for j, y0, r in zip(JOINTS, (theta, phi), self.r0):
             start.update({f"{j}_z1": y0, f"{j}_y_prev": y0, f"{j}_x1_prev": y0 - r})
         self.run.set_state(start)
-        self._out = None
+        self._out = self._diag = None
 
     def step(self, k, measured_joint_rad):
         m = self.run.to_machine
         inputs = (m(measured_joint_rad[0], ANGLE), m(measured_joint_rad[1], ANGLE)) + self.rows[k]
         out = self.run.run(inputs)
-        self._out = out
+        self._out, self._diag = out, None
         f = self.run.from_machine
         return f(out[0], TORQUE), f(out[1], TORQUE)
 
     def diagnostics(self):
         """Estimates (rad, rad/s, rad/s²), unclamped torques (N·m), whether the torque limit
-        acted and, in fixed point, the total of the sticky saturation counters."""
+        acted and, in fixed point, the total of the sticky saturation counters (computed once
+        per step)."""
         if self._out is None:
             return {}
-        f = self.run.from_machine
-        values = dict(zip(self.program.outputs, self._out))
-        fmts = self.program.formats()
-        d = {role: 0.0 for role in DIAGNOSTIC_ROLES}
-        for role, name in self.program.roles.items():
-            d[role] = f(values[name], fmts[name])
-        d["d_hat_theta"], d["d_hat_phi"] = d.pop("theta_d_hat"), d.pop("phi_d_hat")
-        d["hip_unclamped_nm"] = f(values["hip_cmd"], TORQUE)
-        d["knee_unclamped_nm"] = f(values["knee_cmd"], TORQUE)
-        d["saturated"] = float(values["hip_out"] != values["hip_cmd"] or values["knee_out"] != values["knee_cmd"])
-        if self.run.fixed:
-            d["arith_saturations"] = float(self.run.total_saturations())
-        return d
+        if self._diag is None:
+            values = self.run.output_values(self._out)
+            d = {role: 0.0 for role in DIAGNOSTIC_ROLES}
+            d.update({role: values[name] for role, name in self.program.roles.items()})
+            d["hip_unclamped_nm"], d["knee_unclamped_nm"] = values["hip_cmd"], values["knee_cmd"]
+            d["saturated"] = float(values["hip_out"] != values["hip_cmd"] or values["knee_out"] != values["knee_cmd"])
+            if self.run.fixed:
+                d["arith_saturations"] = float(self.run.total_saturations())
+            self._diag = d
+        return self._diag

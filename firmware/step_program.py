@@ -293,8 +293,9 @@ def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: 
             recouple(b, rel, m12, r1, r2, va_hip, va_knee)
     joint_applied(b, "hip_", theta, va_hip, hip, o)
     joint_applied(b, "knee_", phi, va_knee, knee, o)
-    estimates = {f"{label}_{role}": n[key] for label, n in (("theta", hip), ("phi", knee))
-                 for role, key in (("hat", "e1"), ("rate_hat", "e2"), ("d_hat", "e3")) if n[key] is not None}
+    estimates = {role: n[key] for label, n in (("theta", hip), ("phi", knee))
+                 for role, key in ((f"{label}_hat", "e1"), (f"{label}_rate_hat", "e2"), (f"d_hat_{label}", "e3"))
+                 if n[key] is not None}
     b.output("hip_out", "knee_out", "hip_cmd", "knee_cmd", **estimates)
     return b.build()
 

@@ -13,14 +13,15 @@ from firmware.qformats import QFormat
 
 class CompiledProgram:
     def __init__(self, program: Program, arith: str):
-        self.program, self.arith = program, arith
+        self.program = program
         self.fixed = arith == "fixed"
         self.step = compile_step(program, arith)
         self.counter_names = program.counters()
         self.counters = [0] * len(self.counter_names)
         self.boundary_saturations = 0         # inputs outside their format, saturated on the way in
-        self.state_index = {n: i for i, (n, _, _) in enumerate(program.state)}
         self.state = [0.0] * len(program.state)
+        fmts = program.formats()
+        self._output_lsb = [fmts[n].lsb if self.fixed else 1.0 for n in program.outputs]
 
     def to_machine(self, value: float, fmt: QFormat):
         if not self.fixed:
@@ -35,8 +36,9 @@ class CompiledProgram:
         return raw * fmt.lsb if self.fixed else raw
 
     def set_state(self, values: dict[str, float]) -> None:
-        """Every state variable from ``values`` (missing ones 0), converted; counters cleared."""
-        self.state = [self.to_machine(values.get(n, 0.0), f) for n, f, _ in self.program.state]
+        """Every state variable from ``values`` (missing ones 0), converted, in place (the list
+        may be shared); counters cleared."""
+        self.state[:] = [self.to_machine(values.get(n, 0.0), f) for n, f, _ in self.program.state]
         self.counters = [0] * len(self.counter_names)
 
     def state_values(self) -> dict[str, float]:
@@ -44,6 +46,10 @@ class CompiledProgram:
 
     def run(self, inputs: tuple) -> tuple:
         return self.step(self.state, self.counters, inputs)
+
+    def output_values(self, outputs: tuple) -> dict[str, float]:
+        """The outputs of a step by name, in their units."""
+        return {n: raw * lsb for n, raw, lsb in zip(self.program.outputs, outputs, self._output_lsb)}
 
     def saturations(self) -> dict[str, int]:
         """Sticky saturation counts by signal (non-zero only), inputs included."""
