@@ -58,7 +58,7 @@ def _program_rows() -> list[str]:
             continue
         acc = "" if s.call else f"Q{accumulator_frac(s, fmts)}"
         bound = f"2^{math.log2(worst[s.target]):.1f}" if s.target in worst else ""
-        counter = "yes" if needs_saturation(s, program) else ""
+        counter = "yes" if needs_saturation(s, fmts) else ""
         rows.append(f"| `{s.target}` | {s.fmt.name} Q{s.fmt.frac} | `{s.text()}` | {acc} | {bound} | {counter} | {s.eq} |")
     return rows
 

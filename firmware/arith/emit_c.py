@@ -72,7 +72,7 @@ class _Emitter:
         expr = signed_sum(s.terms, lambda t: self.term(t, fa))
         if fa > s.fmt.frac:
             expr = f"rnd({expr}, {fa - s.fmt.frac})"
-        if needs_saturation(s, self.p):
+        if needs_saturation(s, self.fmts):
             expr = f"sat32({expr}, &counters[{self.counter[s.target]}])"
         else:
             expr = f"(int32_t)({expr})"

@@ -55,7 +55,7 @@ class _Emitter:
             g = fa - s.fmt.frac
             expr = f"(({expr}) + {1 << (g - 1)}) >> {g}"
         self.lines.append(f"{pad}{s.target} = {expr}" + (f"    # {s.eq}" if s.eq else ""))
-        if self.mode == "fixed" and needs_saturation(s, self.p):
+        if self.mode == "fixed" and needs_saturation(s, self.fmts):
             self.lines.append(f"{pad}if not {INT32_MIN} <= {s.target} <= {INT32_MAX}: "
                               f"{s.target} = _sat({s.target}, C, {self.counter[s.target]})")
 

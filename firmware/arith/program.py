@@ -134,7 +134,8 @@ class Program:
 
     def counters(self) -> list[str]:
         """Targets with a saturation counter, in counter order."""
-        return [s.target for s in walk(self.body) if isinstance(s, Assign) and needs_saturation(s, self)]
+        fmts = self.formats()
+        return [s.target for s in walk(self.body) if isinstance(s, Assign) and needs_saturation(s, fmts)]
 
 
 def walk(body):
@@ -355,11 +356,11 @@ def accumulator_frac(stmt: Assign, fmts: dict[str, QFormat]) -> int:
     return stmt.fmt.frac
 
 
-def needs_saturation(stmt: Assign, program: Program) -> bool:
-    """False only where the result provably fits: a call, or a plain copy of a same-format name."""
+def needs_saturation(stmt: Assign, fmts: dict[str, QFormat]) -> bool:
+    """False only where the result provably fits: a call, or a plain copy of a same-format name
+    (``fmts``: :meth:`Program.formats`)."""
     if stmt.call is not None:
         return False
-    fmts = program.formats()
     return not (len(stmt.terms) == 1 and stmt.terms[0].sign > 0 and len(stmt.terms[0].factors) == 1
                 and term_frac(stmt.terms[0], fmts) == stmt.fmt.frac)
 
