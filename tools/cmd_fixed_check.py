@@ -54,14 +54,11 @@ def run(args) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.out) if args.out else Path(tmp)
         program, initial, nominal = nominal_vectors(scenario, name)
-        try:
-            c_step = build_host_step(program, work)
-            arm = cross_compile(program, work)
-        except CompilerError as err:
-            raise UserError(str(err)) from None
         randoms = random_vectors(program, args.random_steps, args.seed)
         zero = [0] * len(program.state)
         try:
+            c_step = build_host_step(program, work)
+            arm = cross_compile(program, work)
             on_m4 = {"nominal": run_on_cortex_m4(program, initial, nominal, work / "m4_nominal"),
                      "random": run_on_cortex_m4(program, zero, randoms[:M4_RANDOM_STEPS], work / "m4_random")}
         except CompilerError as err:

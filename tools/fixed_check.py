@@ -58,14 +58,20 @@ class CStep:
         return tuple(o)
 
 
+def write_source(program: Program, workdir: Path) -> Path:
+    """The generated C step in ``workdir`` (created if needed)."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    source = workdir / f"{program.name}_step.c"
+    source.write_text(c_source(program))
+    return source
+
+
 def build_host_step(program: Program, workdir: Path, compiler: str = "gcc", sanitize: bool = False) -> CStep:
     """Generate, compile (``compiler`` with ``CFLAGS``, -Werror; with ``sanitize`` also
     UBSan, which aborts on undefined behaviour) and load the C step."""
     if shutil.which(compiler) is None:
         raise CompilerError(f"C compiler {compiler!r} not found (bash scripts/setup.sh installs gcc)")
-    workdir.mkdir(parents=True, exist_ok=True)
-    source = workdir / f"{program.name}_step.c"
-    source.write_text(c_source(program))
+    source = write_source(program, workdir)
     library = workdir / f"lib{program.name}_step.so"
     flags = CFLAGS + (SANITIZE if sanitize else [])
     done = subprocess.run([compiler, *flags, "-shared", "-fPIC", "-o", str(library), str(source)],
@@ -127,9 +133,7 @@ def cross_compile(program: Program, workdir: Path, compiler: str = "arm-none-eab
     undefined symbols; None when the cross compiler is not installed."""
     if shutil.which(compiler) is None:
         return None
-    workdir.mkdir(parents=True, exist_ok=True)
-    source = workdir / f"{program.name}_step.c"
-    source.write_text(c_source(program))
+    source = write_source(program, workdir)
     obj = workdir / f"{program.name}_step_m4.o"
     done = subprocess.run([compiler, *CFLAGS, *flags, "-c", str(source), "-o", str(obj)],
                           capture_output=True, text=True, timeout=120)
@@ -220,8 +224,7 @@ def run_on_cortex_m4(program: Program, initial_state: list[int], inputs: list[tu
     or QEMU is not installed."""
     if shutil.which(compiler) is None or shutil.which(QEMU) is None:
         return None
-    workdir.mkdir(parents=True, exist_ok=True)
-    (workdir / "step.c").write_text(c_source(program))
+    source = write_source(program, workdir)
     (workdir / "harness.c").write_text(HARNESS.format(
         prime=FNV_PRIME, offset=FNV_OFFSET, ns=len(program.state), ni=len(program.inputs),
         no=len(program.outputs), nc=len(program.counters()), steps=len(inputs),
@@ -231,7 +234,7 @@ def run_on_cortex_m4(program: Program, initial_state: list[int], inputs: list[tu
     elf = workdir / "golden_m4.elf"
     done = subprocess.run([compiler, *CFLAGS, *M4_FLAGS, "-ffreestanding", "-nostdlib", "-nostartfiles",
                            "-T", str(workdir / "m4.ld"), "-Wl,-e,reset", str(workdir / "harness.c"),
-                           str(workdir / "step.c"), "-o", str(elf)], capture_output=True, text=True, timeout=300)
+                           str(source), "-o", str(elf)], capture_output=True, text=True, timeout=300)
     if done.returncode != 0:
         raise CompilerError(f"{compiler} refused the Cortex-M4 harness: {_first_error(done.stderr)}")
     run = subprocess.run([QEMU, "-M", QEMU_MACHINE, "-nographic", "-monitor", "none", "-serial", "none",
