@@ -20,7 +20,7 @@ from functools import lru_cache
 
 from firmware.arith.emit_python import compile_step
 from firmware.arith.program import Builder
-from firmware.step_program import decouple, leg_constants, recouple
+from firmware.step_program import coupling, decouple, leg_constants, recouple
 from model.leg_params import LegParams
 
 
@@ -38,9 +38,7 @@ def _programs(p: LegParams):
     for name, fmt in (("theta", "angle"), ("phi", "angle"), ("tau1", "torque"), ("tau2", "torque")):
         inverse.input(name, fmt)
     inverse.let("rel", "angle", "theta - phi")
-    inverse.let("cos_rel", "trig", "cos(rel)")
-    inverse.let("m12", "coupling", "b*cos_rel")
-    recouple(inverse, "rel", "m12", "tau1", "tau2", "v1", "v2")
+    recouple(inverse, "rel", coupling(inverse, "rel"), "tau1", "tau2", "v1", "v2")
     inverse.output("v1", "v2")
     return compile_step(forward.build(), "float"), compile_step(inverse.build(), "float")
 

@@ -196,11 +196,16 @@ def leg_constants(b: Builder, nominal) -> None:
     b.table("inv_det", "inv_det", InverseDeterminant(a, bb, c), "1/det M̂ = −γ of eq. (1)")
 
 
+def coupling(b: Builder, rel: str) -> str:
+    """M̂12 = b·cos(θ − φ) (kg·m²) of the nominal mass matrix, ``rel`` = θ − φ."""
+    b.let("cos_rel", "trig", f"cos({rel})")
+    return b.let("m12", "coupling", "b*cos_rel")
+
+
 def decouple(b: Builder, rel: str, v1: str, v2: str) -> tuple[str, str, str]:
     """Generalised torques (τ1, τ2) in N·m for the virtual accelerations v (rad/s²), u = M̂(q)·v
-    with M̂12 = b·cos(θ − φ) (``rel`` = θ − φ); returns (τ1, τ2, M̂12)."""
-    b.let("cos_rel", "trig", f"cos({rel})")
-    m12 = b.let("m12", "coupling", "b*cos_rel")
+    (``rel`` = θ − φ); returns (τ1, τ2, M̂12)."""
+    m12 = coupling(b, rel)
     tau1 = b.let("tau1", "torque", f"a*{v1} + m12*{v2}", "eq. (3)")
     tau2 = b.let("tau2", "torque", f"m12*{v1} + c*{v2}", "eq. (3)")
     return tau1, tau2, m12
