@@ -93,11 +93,11 @@ def compare(scenario: Scenario, names=COMPARED) -> tuple[dict, dict]:
     Returns the JSON document and the traces (name -> Trace)."""
     jobs = [(n, "float") for n in names] + [(n, "fixed") for n in FIXED_ROWS if n in names]
     labels = [n if a == "float" else fixed_row(n) for n, a in jobs]
-    names_, ariths = [n for n, _ in jobs], [a for _, a in jobs]
-    clean_and_traces = _parallel(run_one, itertools.repeat(scenario), names_, itertools.repeat(True), ariths)
+    job_names, ariths = zip(*jobs)
+    clean_and_traces = _parallel(run_one, itertools.repeat(scenario), job_names, itertools.repeat(True), ariths)
     clean = [c for c, _ in clean_and_traces]
     traces = {n: t for n, (_, t) in zip(labels, clean_and_traces)}
-    noisy = _parallel(run_one, itertools.repeat(with_noise(scenario)), names_, itertools.repeat(False), ariths)
+    noisy = _parallel(run_one, itertools.repeat(with_noise(scenario)), job_names, itertools.repeat(False), ariths)
     controllers = {}
     for label, c, n in zip(labels, clean, noisy):
         controllers[label] = {**c, "noise_check": {"noise_std_deg": TUNING_NOISE_DEG, "verdict": n["verdict"],
