@@ -8,7 +8,6 @@ import pytest
 
 from firmware.arith.emit_python import compile_step, python_source
 from firmware.arith.program import INT32_MAX, Builder, ProgramError, check_int64
-from firmware.arith.tables import lookup_int, table_values
 from firmware.qformats import GUARD_BITS, SIGNALS, FormatError
 
 
@@ -124,11 +123,17 @@ def test_constants_that_do_not_fit_and_sums_that_could_leave_int64_are_refused()
 
 
 def test_the_lookup_tables_follow_sin_within_the_interpolation_bound():
-    values = table_values(math.sin, 30)
+    # through the integer model's own table code (the same the C does, checked bit-exact)
+    b = Builder("sin")
+    b.input("x", "angle")
+    b.table("sin", "trig", math.sin, "sin(x)")
+    b.let("s", "trig", "sin(x)")
+    b.output("s")
+    step = compile_step(b.build(), "fixed")
     worst = 0.0
     for i in range(4001):
         x = -8.0 + 16.0 * i / 4000 * 0.999
-        raw = lookup_int(values, round(x * 2 ** 28))
+        (raw,) = step([], [], (round(x * 2 ** 28),))
         worst = max(worst, abs(raw / 2 ** 30 - math.sin(x)))
     assert worst < (2 * math.pi / 1024) ** 2 / 8 + 1e-8
     assert worst > 1e-7                               # the bound is near what is reached

@@ -7,7 +7,8 @@ value = T[i] + ((T[i+1] − T[i]) · f + 2^15) >> 16,  i = phase >> (32 − INDE
 f = (phase >> (32 − INDEX_BITS − 16)) & 0xFFFF
 
 With 1024 entries per turn the interpolation error is at most (2π/1024)²/8 · max|f''|
-(4.7e-6 for sin and cos). The float model evaluates the exact function instead.
+(4.7e-6 for sin and cos). The emitters (``emit_python``, ``emit_c``) render exactly this; the
+float model evaluates the exact function instead.
 """
 from __future__ import annotations
 
@@ -27,10 +28,3 @@ def table_values(func, frac: int) -> list[int]:
     values = [round(func(2 * math.pi * i / ENTRIES) * 2 ** frac) for i in range(ENTRIES)]
     return values + values[:1]
 
-
-def lookup_int(values: list[int], x: int) -> int:
-    """The integer model's table lookup (the emitters inline exactly this)."""
-    phase = ((x * PHASE_GAIN) >> PHASE_SHIFT) & 0xFFFFFFFF
-    i = phase >> (32 - INDEX_BITS)
-    t0 = values[i]
-    return t0 + (((values[i + 1] - t0) * ((phase >> FRACTION_SHIFT) & 0xFFFF) + 32768) >> 16)
