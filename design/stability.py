@@ -17,6 +17,7 @@ through the loop, nor the Euler model's error, nor β.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -51,7 +52,14 @@ def input_gain_range(nominal, true_legs, postures) -> tuple[float, float]:
 
 
 def _law(gains: ControllerGains, joint: JointGains) -> JointLaw:
-    return JointLaw(joint, gains.ts_s, gains.params)
+    return _compiled_law(joint, gains.ts_s, gains.params)
+
+
+@lru_cache(maxsize=8)
+def _compiled_law(joint: JointGains, ts_s: float, params) -> JointLaw:
+    """One compiled law per design: a stability report probes it at many β, and every probe
+    sets its whole state first, so the same object serves them all."""
+    return JointLaw(joint, ts_s, params)
 
 
 def loop_states(gains: ControllerGains) -> list[str]:
