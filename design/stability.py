@@ -1,7 +1,9 @@
 """Closed-loop stability of one joint: the loop as implemented versus the paper's eq. (22).
 
 *Implemented loop.* The plant of one decoupled joint is the exact ZOH discretisation of
-ÿ = β·v (β the input-gain error that an inertia mismatch causes through M⁻¹M̂; β = 1 nominal).
+ÿ = β·v (β the input-gain error that an inertia mismatch causes through M⁻¹M̂; β = 1 nominal)
+with the drives' input delay (``gains.timing["plant_delay_s"]``: Ts under ``next_sync``, the
+command computed at k acting over [k+1, k+2); then the loop state also holds v(k−1)).
 The controller is the firmware's own joint statements (:class:`firmware.joint_law.JointLaw`,
 float64) run with the reference at zero and saturation inactive: it is linear, so its
 closed-loop matrix is obtained exactly by stepping it from unit states. The state holds the
@@ -21,7 +23,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from design.discretize import extended_model, joint_model
+from design.discretize import delayed_joint_model, extended_model, joint_model
 from design.mpc_gain import prediction_matrices
 from firmware.gains import ControllerGains, JointGains
 from firmware.joint_law import JointLaw
@@ -62,29 +64,41 @@ def _compiled_law(joint: JointGains, ts_s: float, params) -> JointLaw:
     return JointLaw(joint, ts_s, params)
 
 
+def plant_delay_s(gains: ControllerGains) -> float:
+    """The input delay of the drives the gains were designed to run with (s)."""
+    return float(gains.timing.get("plant_delay_s", 0.0))
+
+
+def plant_states(gains: ControllerGains) -> list[str]:
+    return [*PLANT_STATE, "v_in_force"] if plant_delay_s(gains) > 0 else list(PLANT_STATE)
+
+
 def loop_states(gains: ControllerGains) -> list[str]:
-    """The loop's state: the plant's [y, ẏ], then the law's memories (what its program keeps)."""
-    return [*PLANT_STATE, *_law(gains, gains.hip).state_names]
+    """The loop's state: the plant's [y, ẏ] (and the delayed input v(k−1) when the drives
+    delay it), then the law's memories (what its program keeps)."""
+    return [*plant_states(gains), *_law(gains, gains.hip).state_names]
 
 
 def implemented_matrix(gains: ControllerGains, joint: JointGains, beta: float = 1.0) -> np.ndarray:
     """Closed-loop matrix of plant + :class:`JointLaw` over :func:`loop_states`, built by
     probing the law."""
-    a_p, b_p, _, _ = joint_model(gains.ts_s, "zoh", b0=beta)
+    a_p, b_now, b_late, _, _ = delayed_joint_model(gains.ts_s, "zoh", beta, plant_delay_s(gains))
     law = _law(gains, joint)
     zeros = [0.0] * gains.params.horizon_np
     names = law.state_names
+    n_plant = len(plant_states(gains))
     cols = []
-    for i in range(len(PLANT_STATE) + len(names)):
-        x = np.zeros(len(PLANT_STATE) + len(names))
+    for i in range(n_plant + len(names)):
+        x = np.zeros(n_plant + len(names))
         x[i] = 1.0
-        law.set_state(dict(zip(names, x[2:])))
+        law.set_state(dict(zip(names, x[n_plant:])))
         y = x[0]
         v = law.command(y, zeros)
         law.applied(v, y)
-        plant = a_p @ x[:2] + b_p[:, 0] * v
+        v_late = x[2] if n_plant > 2 else 0.0
+        plant = a_p @ x[:2] + b_now[:, 0] * v + b_late[:, 0] * v_late
         after = law.state()
-        cols.append([plant[0], plant[1], *(after[n] for n in names)])
+        cols.append([plant[0], plant[1], *([v] if n_plant > 2 else []), *(after[n] for n in names)])
     return np.array(cols).T
 
 
@@ -93,7 +107,9 @@ def spectral_radius(m: np.ndarray) -> float:
 
 
 def paper_matrix(gains: ControllerGains, joint: JointGains) -> np.ndarray:
-    """A_l of eq. (22) (5×5) from the design model, K_mpc and the observer gain."""
+    """A_l of eq. (22) (5×5) from the design model, K_mpc and the observer gain. Eq. (22) has
+    no input delay: for a delay-aware design it is formed from the undelayed model, as the
+    paper would, and only shows what the paper's test would conclude."""
     p = gains.params
     a, b, e, c = joint_model(gains.ts_s, p.discretisation, p.input_gain)
     h = prediction_matrices(a, b, e, c, p.horizon_np, p.horizon_nc)

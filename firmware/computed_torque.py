@@ -39,8 +39,11 @@ class ComputedTorquePD:
     def reset(self, measured_joint_rad):
         self._q_prev = absolute_from_joint(*measured_joint_rad)
         self._qd = [0.0, 0.0]
+        self._last = (0.0, 0.0)
 
     def step(self, k, measured_joint_rad):
+        if measured_joint_rad is None:           # a missing sample: hold the last command
+            return self._last
         q = absolute_from_joint(*measured_joint_rad)
         for i in range(2):
             raw = (q[i] - self._q_prev[i]) / self.ts_s
@@ -52,7 +55,8 @@ class ComputedTorquePD:
         acc = [rqdd[i] + kd * (rqd[i] - self._qd[i]) + kp * (rq[i] - q[i]) for i in range(2)]
         tau1, tau2 = inverse_dynamics(self.nominal, q[0], self._qd[0], q[1], self._qd[1], acc[0], acc[1])
         hip, knee = motor_from_generalized(tau1, tau2)
-        return clamp(hip, self.limits_nm[0]), clamp(knee, self.limits_nm[1])
+        self._last = (clamp(hip, self.limits_nm[0]), clamp(knee, self.limits_nm[1]))
+        return self._last
 
     def diagnostics(self):
         return self._diag

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from firmware.mpc_params import MpcParams
 
-FORMAT = "exohil-gains/1"
+FORMAT = "exohil-gains/2"
 
 
 class GainsError(ValueError):
@@ -26,7 +26,10 @@ class JointGains:
 
     phi (3×3) and gamma (3) are the observer's Ã_e, B̃_e (eq. (11)); obs_gain (3) its L̃ or L_c;
     k_ref (Np) is K_mpc of eq. (18); k_x (2) = K_mpc·H_x, k_y = K_mpc·H_I, k_d = K_mpc·H_d;
-    b0 the input gain they were designed for.
+    b0 the input gain they were designed for. A delay-aware design (input delay τ > 0) adds
+    gamma_late (3), B̃_e1 of the input of the last period, and k_u = K_mpc·H_x on Δv(k−1),
+    the delayed-input state of the augmented model (``design/discretize.py``); both are 0
+    otherwise.
     """
     phi: tuple
     gamma: tuple
@@ -36,6 +39,13 @@ class JointGains:
     k_y: float
     k_d: float
     b0: float = 1.0
+    gamma_late: tuple = (0.0, 0.0, 0.0)
+    k_u: float = 0.0
+
+    @property
+    def delayed(self) -> bool:
+        """Designed for an input delay: the law keeps the last input and its increment."""
+        return any(self.gamma_late) or self.k_u != 0.0
 
 
 @dataclass(frozen=True)
@@ -46,10 +56,11 @@ class ControllerGains:
     hip: JointGains
     knee: JointGains
     stability: dict
+    timing: dict = dataclasses.field(default_factory=dict)   # drive timing and the design's input delay
 
     def to_json(self) -> str:
         doc = {"format": FORMAT, "controller": self.controller, "ts_s": self.ts_s,
-               "params": dataclasses.asdict(self.params),
+               "timing": self.timing, "params": dataclasses.asdict(self.params),
                "hip": dataclasses.asdict(self.hip), "knee": dataclasses.asdict(self.knee),
                "stability": self.stability}
         return json.dumps(doc, indent=2) + "\n"
@@ -63,18 +74,23 @@ class ControllerGains:
             joints = {j: JointGains(**{k: tuple(v) if isinstance(v, list) else v for k, v in doc[j].items()})
                       for j in ("hip", "knee")}
             return cls(doc["controller"], float(doc["ts_s"]), MpcParams(**doc["params"]),
-                       joints["hip"], joints["knee"], doc.get("stability", {}))
+                       joints["hip"], joints["knee"], doc.get("stability", {}), dict(doc["timing"]))
         except GainsError:
             raise
         except (KeyError, TypeError, ValueError) as err:
             raise GainsError(f"{source}: not a valid gains file ({err})") from None
 
-    def check_matches(self, controller: str, ts_s: float, params: MpcParams, source: str = "gains") -> None:
-        """Refuse gains made for another controller, Ts or parameters."""
+    def check_matches(self, controller: str, ts_s: float, params: MpcParams, source: str = "gains",
+                      rpdo_apply: str | None = None) -> None:
+        """Refuse gains made for another controller, Ts, parameters or drive timing."""
         if self.controller != controller:
             raise GainsError(f"{source}: made for controller {self.controller!r}, the scenario runs {controller!r}")
         if abs(self.ts_s - ts_s) > 1e-12:
             raise GainsError(f"{source}: made for Ts = {self.ts_s} s, the scenario has Ts = {ts_s} s")
+        made_for = self.timing.get("rpdo_apply")
+        if rpdo_apply is not None and made_for != rpdo_apply:
+            raise GainsError(f"{source}: designed for drive timing rpdo_apply = {made_for!r}, the scenario's "
+                             f"[drives] rpdo_apply is {rpdo_apply!r} (run exohil gains for it)")
         if self.params != params:
             diff = [f.name for f in dataclasses.fields(params) if getattr(params, f.name) != getattr(self.params, f.name)]
             raise GainsError(f"{source}: made with other [controller.{controller}] parameters: {', '.join(diff)}")

@@ -24,7 +24,7 @@ class JointLaw:
         self._applied = CompiledProgram(applied, arith)
         self._applied.state = self._command.state      # one state list, two calls (updated in place)
         self.state_names = [n for n, _, _ in command.state]
-        self._carry_keys = [k for k, _ in carried_values(Options.of(params), keys=True)]
+        self._carry_keys = [k for k, _ in carried_values(Options.of(params, gains), keys=True)]
         self._carry = ()
         self._estimate = (0.0, 0.0, 0.0)
 

@@ -6,8 +6,11 @@ read both statuswords, send each drive the next controlword of the CiA 402 seque
 report Operation enabled (that SYNC is k = 0). Run: per cycle SYNC → both TPDO1 (the n-th TPDO1 of a drive answers the n-th SYNC; one
 that comes after its SYNC's window is dropped as late) → ``cycle`` →
 both RPDO1 and the diagnostics. Lock-step by default (the next SYNC follows the commands);
-``--realtime``: SYNC every Ts by the wall clock. Faults lead to the safe state (zero torque,
-quick stop) and exit code 3. Writes ``OUT/firmware_trace.npz`` and ``OUT/firmware.json``.
+``--realtime``: SYNC every Ts by the wall clock. A cycle without feedback still steps the law,
+on its own prediction (``ObserverMpc.step(k, None)``). Faults lead to the safe state (zero
+torque, quick stop) and exit code 3. After the last cycle, the orderly end: zero torque while
+enabled, CiA 402 Shutdown, NMT enter pre-operational to each drive, then the heartbeat stops.
+Writes ``OUT/firmware_trace.npz`` and ``OUT/firmware.json``.
 """
 from __future__ import annotations
 
@@ -68,6 +71,7 @@ class FirmwareNode:
         self.latency_us: list[float] = []
         self.counter = 0
         self.last_measurement = None
+        self.started = False                      # the controller was reset at its first sample
         self.last_command = (0.0, 0.0)
         self.saturation = 0
         self.was_saturated = 0          # for the recording's saturation-onset events
@@ -175,10 +179,11 @@ class FirmwareNode:
             self.send_commands({j: SAFE_STOP for j in JOINTS}, (0.0, 0.0))
             self.send_diagnostics(k, final=True)
             return False
-        if fresh:
-            if k == 0:
-                self.controller.reset(self.last_measurement)
-            command = self.controller.step(k, self.last_measurement)
+        if fresh and not self.started:
+            self.controller.reset(self.last_measurement)
+            self.started = True
+        if self.started:       # a missing sample: the law advances on its own prediction
+            command = self.controller.step(k, self.last_measurement if fresh else None)
             self.last_command = command
             limits = self.s.actuators.limits_nm
             self.saturation = sum(1 << i for i, c in enumerate(command) if abs(c) >= limits[i] - 1e-9)
@@ -359,9 +364,26 @@ class Loop:
         self.sync_and_wait(None)      # closing SYNC: the plant integrates the last period
         node.state = "DONE"
         self.rec.state(cycles - 1, (cycles - 1) * ts, "/state/controller", "DONE")
-        node.send_commands({j: SHUTDOWN for j in JOINTS}, (0.0, 0.0))
+        self.orderly_end()
         node.send_diagnostics(cycles, final=True)
         return 0 if not self.stop else 130
+
+    def orderly_end(self) -> None:
+        """Release the drives in order, each step taking effect at a SYNC (synchronous RPDOs):
+        zero torque while still enabled, then CiA 402 Shutdown (to Ready to switch on), then
+        NMT enter pre-operational to each drive; the heartbeat stops when the process ends."""
+        node = self.node
+        enable = next_controlword(DriveState.OPERATION_ENABLED, 0)
+        for words in ({j: enable for j in JOINTS}, {j: SHUTDOWN for j in JOINTS}):
+            node.send_commands(words, (0.0, 0.0))
+            self.sync_and_wait(None)
+        states = node.drive_states()
+        if any(s == DriveState.OPERATION_ENABLED for s in states.values()):
+            log.warning("a drive is still enabled after Shutdown: %s", states)
+        for j, node_id in JOINTS.items():
+            node.send(node.codec.encode("NMT", {"NmtCommand": int(NmtCommand.ENTER_PRE_OPERATIONAL),
+                                                "NmtNodeId": node_id}))
+        node.send_heartbeat()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -391,7 +413,8 @@ def main(argv=None) -> int:
             raise GainsError(f"controller {name!r} runs on a gains file: pass --gains FILE (exohil gains)")
         controller = build_controller(name, scenario.controller.params_for(name), scenario.leg,
                                       build_reference(scenario), scenario.run.ts_s, scenario.actuators.limits_nm,
-                                      gains, args.arith)
+                                      gains, args.arith, scenario.drives.rpdo_apply,
+                                      scenario.run.start_blend_s)
         config = resolve(args.interface, args.channel, args.bitrate)
         bus = open_bus(config)
     except (ScenarioError, GainsError, BusConfigError, FormatError, ArithError) as err:

@@ -40,6 +40,9 @@ class MpcParams:
                                          "paper)")
     reference_feedforward: bool = param(False, doc="feed the reference acceleration forward and let the MPC "
                                                    "regulate the error to the reference (beyond the paper)")
+    delay_aware: bool = param(True, doc="design for the drives' RPDO timing ([drives] rpdo_apply): the MPC "
+                                        "predicts with the delayed input as a state and the observer is driven "
+                                        "by the input in force (beyond the paper)")
     prefilter_s: float = param(0.0, doc="duration of the minimum-jerk shaping of reference steps (s), 0 = off",
                                lo=0, hi=5)
     torque_rate_limit_nm: float = param(0.0, doc="largest motor-torque change per control period (N·m), "

@@ -4,13 +4,21 @@
 
 Per control period: measured joint angles → the program's inputs (with the reference values it
 needs at k) → one call of the compiled step → motor torques (N·m) and estimates.
+
+A missing sample (``step(k, None)``): the step runs on the measurement it predicted for k
+(the observer's ŷ(k|k−1), or the finite-difference extrapolation), so the innovation is zero,
+the observer and the MPC advance one period on prediction only and the command continues
+smoothly; the next real sample re-joins without a kick (``docs/bus.md``, "Missed cycles").
+
+Start (``reset``): the reference table starts at the measured pose and joins the planned one
+by a minimum-jerk blend of ``start_blend_s`` (``firmware/reference_table.py``).
 """
 from __future__ import annotations
 
 from firmware.arith.runtime import CompiledProgram
 from firmware.gains import ControllerGains
 from firmware.qformats import SIGNALS, FormatError
-from firmware.reference_table import midpoint_accelerations, rates, reference_table
+from firmware.reference_table import blend_from, midpoint_accelerations, rates, reference_table
 from firmware.step_program import JOINTS, controller_program
 from model.leg_dynamics import absolute_from_joint
 
@@ -22,7 +30,7 @@ DIAGNOSTIC_ROLES = ("theta_hat", "theta_rate_hat", "d_hat_theta", "phi_hat", "ph
 
 class ObserverMpc:
     def __init__(self, gains: ControllerGains, nominal, reference, ts_s: float, limits_nm,
-                 arith: str = "float", anti_windup: bool = True):
+                 arith: str = "float", anti_windup: bool = True, start_blend_s: float = 0.0):
         if arith not in ARITH_MODES:
             raise ValueError(f"arith: expected one of {', '.join(ARITH_MODES)}, got {arith!r}")
         self.name = gains.controller
@@ -33,7 +41,17 @@ class ObserverMpc:
             self.run = CompiledProgram(self.program, arith)
         except FormatError as err:
             raise FormatError(f"--arith fixed refused for {gains.controller}: {err}") from None
-        theta, phi = reference_table(reference, ts_s, p.horizon_np, p.prefilter_s)
+        self.ts_s, self.horizon, self.start_blend_s = ts_s, p.horizon_np, start_blend_s
+        outputs = self.program.outputs
+        self._pred_index = (outputs.index(self.program.roles["pred_y_hip"]),
+                            outputs.index(self.program.roles["pred_y_knee"]))
+        self.plan = reference_table(reference, ts_s, p.horizon_np, p.prefilter_s)
+        self._set_reference(*self.plan)
+        self._out = self._diag = self._predicted = None
+
+    def _set_reference(self, theta, phi) -> None:
+        """The program's reference inputs for every k from the tables (rad)."""
+        ts_s = self.ts_s
         self.r0 = (theta[0], phi[0]) if self.ref_ff else (0.0, 0.0)   # the error regulated from k = 0
         m = self.run.to_machine
         if self.ref_ff:
@@ -42,24 +60,32 @@ class ObserverMpc:
                                          (phi, rates(phi, ts_s), midpoint_accelerations(phi, ts_s)))]
             self.rows = [h + k for h, k in zip(*per_joint)]
         else:                                                   # X_r(k+1 .. k+Np), eq. (16)
-            n = p.horizon_np
+            n = self.horizon
             qt, qp = [m(x, ANGLE) for x in theta], [m(x, ANGLE) for x in phi]
             self.rows = [tuple(qt[k + 1:k + 1 + n]) + tuple(qp[k + 1:k + 1 + n]) for k in range(len(theta) - n)]
-        self._out = self._diag = None
 
     def reset(self, measured_joint_rad):
         theta, phi = absolute_from_joint(*measured_joint_rad)
+        if self.start_blend_s > 0:
+            self._set_reference(blend_from(self.plan[0], theta, self.ts_s, self.start_blend_s),
+                                blend_from(self.plan[1], phi, self.ts_s, self.start_blend_s))
         start = {}
         for j, y0, r in zip(JOINTS, (theta, phi), self.r0):
             start.update({f"{j}_z1": y0, f"{j}_y_prev": y0, f"{j}_x1_prev": y0 - r})
         self.run.set_state(start)
-        self._out = self._diag = None
+        self._out = self._diag = self._predicted = None
 
     def step(self, k, measured_joint_rad):
-        m = self.run.to_machine
-        inputs = (m(measured_joint_rad[0], ANGLE), m(measured_joint_rad[1], ANGLE)) + self.rows[k]
-        out = self.run.run(inputs)
+        """Torques (N·m) for period k from the measured joint angles (rad), or, with ``None``
+        (a missing sample), from the angles the last step predicted."""
+        if measured_joint_rad is None:
+            y = self._predicted
+        else:
+            m = self.run.to_machine
+            y = (m(measured_joint_rad[0], ANGLE), m(measured_joint_rad[1], ANGLE))
+        out = self.run.run(y + self.rows[k])
         self._out, self._diag = out, None
+        self._predicted = (out[self._pred_index[0]], out[self._pred_index[1]])
         f = self.run.from_machine
         return f(out[0], TORQUE), f(out[1], TORQUE)
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from firmware.decoupling import generalized_from_virtual
 from firmware.fuzzy import infer
-from firmware.reference_table import reference_table
+from firmware.reference_table import blend_from, reference_table
 from model.fields import check_ranges, param
 from model.leg_dynamics import absolute_from_joint, motor_from_generalized
 from model.limits import clamp
@@ -43,7 +43,7 @@ class PidParams:
 
 
 class PidController:
-    def __init__(self, params: PidParams, nominal, reference, ts_s, limits_nm, name="pid"):
+    def __init__(self, params: PidParams, nominal, reference, ts_s, limits_nm, name="pid", start_blend_s=0.0):
         self.name = name
         self.p, self.nominal, self.ts, self.limits = params, nominal, ts_s, limits_nm
         w = params.bandwidth_rad_s
@@ -51,15 +51,23 @@ class PidController:
         self.alpha = 1.0 - math.exp(-2 * math.pi * params.derivative_filter_hz * ts_s)
         self.e_scale = 3.0 / math.radians(params.fuzzy_error_scale_deg)
         self.ec_scale = 3.0 / math.radians(params.fuzzy_rate_scale_deg_s)
-        self.table = reference_table(reference, ts_s, 0)
+        self.plan = self.table = reference_table(reference, ts_s, 0)
+        self.start_blend_s = start_blend_s
         self._diag = {}
+        self._last = (0.0, 0.0)
 
     def reset(self, measured_joint_rad):
+        """Start at the measured pose (the reference blends into the plan) with no memory."""
+        if self.start_blend_s > 0:
+            y = absolute_from_joint(*measured_joint_rad)
+            self.table = tuple(blend_from(self.plan[j], y[j], self.ts, self.start_blend_s) for j in range(2))
         self.integral = [0.0, 0.0]
         self.e_prev = None
         self.e_rate = [0.0, 0.0]
 
     def step(self, k, measured_joint_rad):
+        if measured_joint_rad is None:           # a missing sample: hold the last command
+            return self._last
         y = absolute_from_joint(*measured_joint_rad)
         e = (self.table[0][k] - y[0], self.table[1][k] - y[1])
         if self.e_prev is None:
@@ -84,6 +92,7 @@ class PidController:
             self.integral = trial
         self._diag = {"hip_unclamped_nm": hip, "knee_unclamped_nm": knee,
                       "saturated": float(hip_c != hip or knee_c != knee)}
+        self._last = (hip_c, knee_c)
         return hip_c, knee_c
 
     def diagnostics(self):

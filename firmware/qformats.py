@@ -74,6 +74,7 @@ CONSTANTS = {f.name: f for f in (
     QFormat("k_x2", "1/s", 22, "K_mpc·H_x on Δx2: ≤ 270 1/s"),
     QFormat("k_y", "1/s^2", 18, "K_mpc·H_I on y: ≤ 7 030 1/s²"),
     QFormat("k_d", "-", 30, "K_mpc·H_d on Δd̂: ≤ 1"),
+    QFormat("k_u", "-", 28, "K_mpc·H_x on Δu(k−1) of a delay-aware design: ±8"),
     QFormat("leg_inertia", "kg·m^2", 29, "a, b, c of the nominal mass matrix: ±4 kg·m² (Table 1 leg: 1.40, 0.56, 0.34)"),
     QFormat("gravity_moment", "N·m", 24, "(m1 l_c1 + m2 l1)·g and m2 l_c2·g: ±128 N·m (Table 1 leg: 35.8, 14.0)"),
     QFormat("inv_b0", "-", 27, "1/b0 of the design input gain: ±16 (b0 ≥ 0.1)"),

@@ -5,13 +5,30 @@ rad for every control period of the run plus the prediction horizon, computed on
 Step shaping ("prefilter"): an increment faster than ``JUMP_RATE_RAD_S`` is a step; it is
 replaced by a minimum-jerk transition s(x) = 10x³ − 15x⁴ + 6x⁵ over ``prefilter_s`` starting at
 the step, so the closed-form MPC is not asked for an instantaneous 32° move. Smooth references
-(the gait) are left untouched.
+(the gait) are left untouched. The same transition blends the table from the measured start
+pose into the plan (``blend_from``).
 """
 from __future__ import annotations
 
 from model.leg_dynamics import absolute_from_joint
 
 JUMP_RATE_RAD_S = 20.0   # faster than any gait the scenario accepts (period >= 0.5 s)
+
+
+def min_jerk(x: float) -> float:
+    """s(x) = 10x³ − 15x⁴ + 6x⁵: 0 → 1 over x in [0, 1] with zero rate and acceleration at both ends."""
+    return 10 * x ** 3 - 15 * x ** 4 + 6 * x ** 5
+
+
+def blend_from(values: list[float], start: float, ts_s: float, duration_s: float) -> list[float]:
+    """``values`` starting at ``start`` instead: the offset start − values[0] fades out by a
+    minimum-jerk transition over ``duration_s`` (the start from the actual pose)."""
+    m = int(round(duration_s / ts_s))
+    offset = start - values[0]
+    out = list(values)
+    for k in range(min(m, len(values))):
+        out[k] += offset * (1.0 - min_jerk(k / m))
+    return out
 
 
 def shape_steps(values: list[float], ts_s: float, duration_s: float) -> list[float]:
@@ -25,7 +42,7 @@ def shape_steps(values: list[float], ts_s: float, duration_s: float) -> list[flo
         if abs(jump) > JUMP_RATE_RAD_S * ts_s:
             for i in range(min(m, len(values) - k)):
                 x = i / m
-                out[k + i] -= jump * (1.0 - (10 * x ** 3 - 15 * x ** 4 + 6 * x ** 5))
+                out[k + i] -= jump * (1.0 - min_jerk(x))
     return out
 
 

@@ -30,7 +30,7 @@ class ControllerSpec:
 
 
 PAPER_MPC = dict(discretisation="euler", observer_form="predictor", use_delta_d=False,
-                 compensate_disturbance=False, feedforward=False)
+                 compensate_disturbance=False, feedforward=False, delay_aware=False)
 
 # Tuned values: `exohil tune` on the default scenario, 2026-12-12, 20 training draws
 # (docs/paper-notes.md, "Tuning").
@@ -83,16 +83,19 @@ def check_arith(name: str, arith: str) -> None:
 
 
 def build_controller(name: str, params, nominal, reference, ts_s: float, limits_nm: tuple[float, float],
-                     gains=None, arith: str = "float"):
+                     gains=None, arith: str = "float", rpdo_apply: str | None = None, start_blend_s: float = 0.0):
     """A ready controller ``name``; ``gains`` (a :class:`firmware.gains.ControllerGains`) is
     required for the observer + MPC controllers, which run in ``arith`` ("float" or "fixed",
-    the bit-accurate integer model); the others are float only."""
+    the bit-accurate integer model); the others are float only. Gains designed for another drive
+    timing than ``rpdo_apply`` (the scenario's ``[drives] rpdo_apply``) are refused. The
+    reference starts at the pose measured at reset and blends into the plan over
+    ``start_blend_s`` (the computed-torque demo follows the plan directly)."""
     check_arith(name, arith)
     if name == "ct_pd":
         return ComputedTorquePD(params, nominal, reference, ts_s, limits_nm)
     if name in ("pid", "fuzzy_pid"):
-        return PidController(params, nominal, reference, ts_s, limits_nm, name=name)
+        return PidController(params, nominal, reference, ts_s, limits_nm, name=name, start_blend_s=start_blend_s)
     if gains is None:
         raise ValueError(f"controller {name!r} needs a gains file (exohil gains)")
-    gains.check_matches(name, ts_s, params)
-    return ObserverMpc(gains, nominal, reference, ts_s, limits_nm, arith)
+    gains.check_matches(name, ts_s, params, rpdo_apply=rpdo_apply)
+    return ObserverMpc(gains, nominal, reference, ts_s, limits_nm, arith, start_blend_s=start_blend_s)

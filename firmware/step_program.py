@@ -35,11 +35,12 @@ class Options:
     compensate: bool
     reference_ff: bool
     horizon_np: int
+    delayed: bool = False      # designed for an input delay (the drives' RPDO timing)
 
     @classmethod
-    def of(cls, p: MpcParams) -> "Options":
+    def of(cls, p: MpcParams, joint: JointGains) -> "Options":
         return cls(p.observer, p.observer_form == "current", p.use_delta_d, p.compensate_disturbance,
-                   p.reference_feedforward, p.horizon_np)
+                   p.reference_feedforward, p.horizon_np, joint.delayed)
 
     @property
     def has_observer(self) -> bool:
@@ -52,7 +53,11 @@ def joint_constants(b: Builder, j: str, g: JointGains, ts_s: float) -> None:
         for k in range(3):
             b.const(f"{j}phi_{i}{k}", "phi", g.phi[3 * i + k])
         b.const(f"{j}gamma_{i}", "gamma", g.gamma[i])
+        if g.delayed:
+            b.const(f"{j}gamma_late_{i}", "gamma", g.gamma_late[i])
         b.const(f"{j}l{i + 1}", f"l{i + 1}", g.obs_gain[i])
+    if g.delayed:
+        b.const(f"{j}k_u", "k_u", g.k_u)
     for i, v in enumerate(g.k_ref):
         b.const(f"{j}k_ref_{i}", "k_ref", v)
     b.const(f"{j}k_x1", "k_x1", g.k_x[0])
@@ -88,6 +93,9 @@ def joint_state(b: Builder, j: str, o: Options) -> None:
     if o.use_delta_d and o.observer == "eso":
         b.state(f"{j}d_prev", "acceleration")
     b.state(f"{j}u_prev", "acceleration")        # MPC output of the last step as applied
+    if o.delayed:                                # the input still to act, and its increment
+        b.state(f"{j}va_prev", "acceleration")   # v(k−1) as applied: in force over [k, k+1)
+        b.state(f"{j}du_prev", "acceleration")   # Δu(k−1), the delayed-input state of the MPC
 
 
 def joint_command(b: Builder, j: str, y: str, o: Options) -> dict[str, str]:
@@ -98,6 +106,7 @@ def joint_command(b: Builder, j: str, y: str, o: Options) -> dict[str, str]:
         b.let(f"{j}dy", "angle", f"{y} - {j}y_prev")
         e1, e2, e3 = y, b.let(f"{j}e2", "rate", f"{j}inv_ts*{j}dy"), None
         b.next_state(f"{j}y_prev", y)
+        n["y_pred"] = b.let(f"{j}y_pred", "angle", f"{y} + {j}dy")    # y(k+1) extrapolated
     else:
         innov = b.let(f"{j}innov", "angle", f"{y} - {j}z1")
         n["innov"] = innov
@@ -124,7 +133,10 @@ def joint_command(b: Builder, j: str, y: str, o: Options) -> dict[str, str]:
         dd = b.let(f"{j}dd", "acceleration", f"{e3} - {j}d_prev", "eq. (12)")
         b.next_state(f"{j}d_prev", e3)
         terms.append(f"-{j}k_d*{dd}")
-    du = b.let(f"{j}du", "acceleration", _sum(terms), "eq. (17)-(18)")
+    if o.delayed:                               # augmented model [Δx, Δu(k−1)], design/discretize.py
+        terms.append(f"-{j}k_u*{j}du_prev")
+    du = b.let(f"{j}du", "acceleration", _sum(terms),
+               "eq. (17)-(18), delay-aware" if o.delayed else "eq. (17)-(18)")
     u = b.let(f"{j}u", "acceleration", f"{j}u_prev + {du}", "eq. (18)")
     v_terms = [u]
     if o.reference_ff:                          # reference acceleration, in input units
@@ -158,6 +170,9 @@ def joint_applied(b: Builder, j: str, y: str, va: str, n: dict[str, str], o: Opt
         terms.append(f"{j}inv_b0*{n['e3']}")
     u_next = va if len(terms) == 1 else b.let(f"{j}u_applied", "acceleration", _sum(terms))
     b.next_state(f"{j}u_prev", u_next)
+    if o.delayed:
+        b.next_state(f"{j}du_prev", b.let(f"{j}du_applied", "acceleration", f"{u_next} - {j}u_prev"))
+        b.next_state(f"{j}va_prev", va)
     if not o.has_observer:
         return
     # current form: Ã_e·x̂(k) + B̃_e·v; predictor, eq. (11): Ã_e·z + B̃_e·v + L̃·(y − z1)
@@ -165,10 +180,13 @@ def joint_applied(b: Builder, j: str, y: str, va: str, n: dict[str, str], o: Opt
     for i, fmt in enumerate(("angle", "rate", "acceleration")[:3 if o.observer == "eso" else 2]):
         terms = [f"{j}phi_{i}{k}*{s}" for k, s in enumerate(src) if s is not None]
         terms.append(f"{j}gamma_{i}*{va}")
+        if o.delayed:                           # driven by the input in force, v(k−1) for a part
+            terms.append(f"{j}gamma_late_{i}*{j}va_prev")
         if not o.current:
             terms.append(f"{j}l{i + 1}*{n['innov']}")
         eq = "eq. (11)" if not o.current else "eq. (11), current form"
         b.next_state(f"{j}z{i + 1}", b.let(f"{j}z{i + 1}_next", fmt, _sum(terms), eq))
+    n["y_pred"] = f"{j}z1_next"                 # the observer's prediction of y(k+1)
 
 
 class InverseDeterminant:
@@ -242,7 +260,7 @@ def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: 
     torques (N·m) and the estimates. ``anti_windup=False`` lets the law continue from its own
     command instead of the clamped torque (for the test that shows why it is needed)."""
     p = gains.params
-    o = Options.of(p)
+    o = Options.of(p, gains.hip)
     b = Builder(gains.controller)
     leg_constants(b, nominal)
     for j, limit in zip(JOINTS, limits_nm):
@@ -298,10 +316,14 @@ def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: 
             recouple(b, rel, m12, r1, r2, va_hip, va_knee)
     joint_applied(b, "hip_", theta, va_hip, hip, o)
     joint_applied(b, "knee_", phi, va_knee, knee, o)
+    # the measurement the next step expects (hip flexion θ, knee flexion θ − φ): what the
+    # firmware feeds it when a sample is missing, so the law advances on prediction only
+    b.let("pred_y_knee", "angle", f"{hip['y_pred']} - {knee['y_pred']}")
     estimates = {role: n[key] for label, n in (("theta", hip), ("phi", knee))
                  for role, key in ((f"{label}_hat", "e1"), (f"{label}_rate_hat", "e2"), (f"d_hat_{label}", "e3"))
                  if n[key] is not None}
-    b.output("hip_out", "knee_out", "hip_cmd", "knee_cmd", **estimates)
+    b.output("hip_out", "knee_out", "hip_cmd", "knee_cmd", pred_y_hip=hip["y_pred"], pred_y_knee="pred_y_knee",
+             **estimates)
     return b.build()
 
 
@@ -309,7 +331,7 @@ def joint_programs(joint: JointGains, params: MpcParams, ts_s: float) -> tuple[P
     """One joint's law as two programs, for the observer and stability analyses: ``command``
     (inputs y and the references; outputs v and the estimates) and ``applied`` (inputs y, the
     applied v and what command carried over)."""
-    o = Options.of(params)
+    o = Options.of(params, joint)
     progs = []
     for stage in ("command", "applied"):
         b = Builder(f"joint_{stage}")

@@ -10,7 +10,9 @@ from dataclasses import dataclass
 
 from dbc.cia402 import (CW_FAULT_RESET, Command, DriveState, EmcyCode, NmtCommand, NmtState,
                         command_from_controlword, statusword)
+from model.drive_timing import RPDO_MODES, DriveTiming
 from model.fields import check_ranges, param
+from model.limits import clamp
 
 
 @dataclass(frozen=True)
@@ -21,9 +23,13 @@ class DriveParams:
     knee_rated_torque_nm: float = param(12.5, doc="knee drive's rated torque = 1000 ‰ (N·m); C053A figures "
                                                   "not published, half the ±25 N·m limit", lo=0, lo_open=True,
                                         hi=1000)
-    torque_applied: str = param("receipt", doc="when a drive applies a new target torque: on receipt of the "
-                                               "RPDO (matches the paper's zero-order hold) or at the next SYNC",
-                                choices=("receipt", "sync"))
+    rpdo_apply: str = param("next_sync", doc="when a drive applies RPDO1 (controlword, target torque): at the "
+                                             "next SYNC (CiA 301 synchronous RPDO, the AKD in cyclic synchronous "
+                                             "torque mode), on receipt (asynchronous RPDO), or ideal (the paper's "
+                                             "zero-delay hold; comparison only)", choices=RPDO_MODES)
+    rpdo_latency_s: float = param(0.0005, doc="on_receipt: arrival of RPDO1 after its SYNC, where the lock-step "
+                                              "period is split (s); about the bus time of SYNC + 2 TPDO1 + 2 RPDO1 "
+                                              "at 1 Mbit/s", lo=0, hi=0.1)
     heartbeat_period_s: float = param(0.1, doc="drive heartbeat producer time 1017h (s, wall clock)",
                                       lo=0.01, hi=10)
     controller_timeout_s: float = param(0.5, doc="heartbeat consumer time 1016h: no controller heartbeat "
@@ -31,6 +37,10 @@ class DriveParams:
 
     def __post_init__(self):
         check_ranges(self)
+
+    @property
+    def timing(self) -> DriveTiming:
+        return DriveTiming(self.rpdo_apply, self.rpdo_latency_s)
 
     @property
     def rated_nm(self) -> tuple[float, float]:
@@ -103,8 +113,12 @@ class Drive:
         return True
 
     def heartbeat_lost(self) -> bool:
-        """The controller's heartbeat stopped: fault an enabled drive (CiA 301 0x8130)."""
-        if self.state in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCHED_ON):
+        """The controller's heartbeat stopped (CiA 301 heartbeat event, 0x8130). A drive left
+        NMT-operational faults in every CiA 402 state, as a strict drive does; one the master
+        sent to pre-operational (or stopped) with its power stage off has been released in
+        order and does not."""
+        powered = self.state in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCHED_ON)
+        if self.nmt == NmtState.OPERATIONAL or powered:
             return self.fault(EmcyCode.HEARTBEAT_ERROR)
         return False
 
@@ -115,8 +129,12 @@ class Drive:
     def set_target(self, torque_nm: float) -> None:
         self.target_nm = torque_nm
 
-    def torque_nm(self) -> float:
-        """Torque the motor produces now (N·m): the target, clamped, in Operation enabled only."""
+    def output_nm(self, target_nm: float) -> float:
+        """Torque the motor produces for ``target_nm`` (N·m): clamped, in Operation enabled only."""
         if self.state != DriveState.OPERATION_ENABLED:
             return 0.0
-        return max(-self.peak_torque_nm, min(self.peak_torque_nm, self.target_nm))
+        return clamp(target_nm, self.peak_torque_nm)
+
+    def torque_nm(self) -> float:
+        """Torque the motor produces now for the target in force (N·m)."""
+        return self.output_nm(self.target_nm)

@@ -24,7 +24,9 @@ from bus.codec import Codec
 from bus.connect import BusConfigError, add_bus_arguments, open_bus, resolve
 from bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
 from dbc.cia402 import JOINTS, DriveState, NmtState
+from model.drive_timing import TorqueSchedule, substeps_for
 from plant.drive import Drive
+from plant.end_sequence import EndSequence
 from plant.setup import build_plant
 from record.recorder import NullRecorder
 
@@ -32,7 +34,13 @@ log = logging.getLogger("exohil.plant")
 
 
 class PlantNode:
-    """Frame handling of the two drives and the leg (no I/O of its own: ``send`` is injected)."""
+    """Frame handling of the two drives and the leg (no I/O of its own: ``send`` is injected).
+
+    RPDO timing (``[drives] rpdo_apply``, ``model/drive_timing.py``): with ``next_sync`` the
+    controlword and the target torque of an RPDO1 are latched and take effect at the next SYNC;
+    otherwise the controlword acts on receipt and the torque per :class:`TorqueSchedule`. At
+    each SYNC: integrate the period that ended with the torques that were in force, apply the
+    latched RPDOs, then sample TPDO1/TPDO2 (position, statusword, the torque now in force)."""
 
     def __init__(self, scenario, codec: Codec, send, recorder=None):
         self.s, self.codec, self.send = scenario, codec, send
@@ -41,7 +49,11 @@ class PlantNode:
         limits = scenario.actuators.limits_nm
         self.drives = {j: Drive(n, limits[i]) for i, (j, n) in enumerate(JOINTS.items())}
         self.rated = dict(zip(JOINTS, scenario.drives.rated_nm))
-        self.pending = {j: 0.0 for j in JOINTS}
+        self.timing = scenario.drives.timing
+        self.targets = {j: 0.0 for j in JOINTS}          # the last target torque received (N·m)
+        self.schedule = TorqueSchedule(self.timing)
+        self.latched_cw: dict[str, int] = {}             # next_sync: controlwords acting at the next SYNC
+        self.end = EndSequence(JOINTS)
         self.k = -1                        # -1: held at the initial pose
         self.rows: list[tuple] = []
         self.last_controller_hb = None
@@ -55,7 +67,10 @@ class PlantNode:
         name, v = decoded
         if name == "NMT":
             for j, d in self.drives.items():
-                if d.nmt_command(int(v["NmtCommand"]), int(v["NmtNodeId"])):
+                command, node = int(v["NmtCommand"]), int(v["NmtNodeId"])
+                if node in (0, d.node_id):
+                    self.end.nmt(j, command, d)
+                if d.nmt_command(command, node):
                     self.send_heartbeat(j, NmtState.BOOT_UP)
         elif name == "SYNC":
             self.on_sync()
@@ -66,31 +81,44 @@ class PlantNode:
             d = self.drives[j]
             if not d.pdo_active:
                 return
-            d.controlword(int(v[f"Controlword_{j}"]))
-            torque = permille_to_torque(v[f"TargetTorque_{j}"], self.rated[j])
-            if self.s.drives.torque_applied == "receipt":
-                d.set_target(torque)
+            cw = int(v[f"Controlword_{j}"])
+            if self.timing.mode == "next_sync":
+                self.latched_cw[j] = cw
             else:
-                self.pending[j] = torque
+                self.apply_controlword(j, cw)
+            self.targets[j] = permille_to_torque(v[f"TargetTorque_{j}"], self.rated[j])
+            self.schedule.received(tuple(self.targets.values()))
+
+    def apply_controlword(self, j: str, cw: int) -> None:
+        d = self.drives[j]
+        d.controlword(cw)
+        self.end.state(j, d)
 
     def on_sync(self) -> None:
-        if self.s.drives.torque_applied == "sync":
-            for j, d in self.drives.items():
-                d.set_target(self.pending[j])
-        running = all(d.state.name == "OPERATION_ENABLED" for d in self.drives.values())
-        if self.k >= 0:      # integrate [k, k+1] with the torques in force, record row k
-            hip, knee = self.drives["Hip"].torque_nm(), self.drives["Knee"].torque_nm()
+        segments = self.schedule.period(self.s.run.ts_s)      # the period that just ended
+        ts = self.s.run.ts_s
+        if self.k >= 0:      # integrate [k, k+1] with the torques that were in force, record row k
+            hip, knee = (d.output_nm(t) for d, t in zip(self.drives.values(), segments[-1][1]))
             human = self.plant.human(self.plant.t_s)
             self.rows.append((self.k, *self.plant.joint_angles_rad(), hip, knee, *human))
             self.record(hip, knee, human)
-            self.plant.step(hip, knee, self.s.run.ts_s, self.s.run.substeps)
+            for dt, (t_hip, t_knee) in segments:
+                self.plant.step(self.drives["Hip"].output_nm(t_hip), self.drives["Knee"].output_nm(t_knee), dt,
+                                substeps_for(dt, ts, self.s.run.substeps))
             self.k += 1
-        elif running:
+        for j, cw in self.latched_cw.items():                   # synchronous RPDOs act now
+            self.apply_controlword(j, cw)
+        self.latched_cw = {}
+        for j, d in self.drives.items():
+            d.set_target(self.schedule.in_force[list(JOINTS).index(j)])
+            self.end.torque(j, d)
+        running = all(d.state.name == "OPERATION_ENABLED" for d in self.drives.values())
+        if self.k < 0 and running:
             self.k = 0
             self.rec.event(0, 0.0, "plant: both drives enabled, the leg is released")
         at = max(self.k, 0)
         for j, d in self.drives.items():
-            self.rec.state(at, at * self.s.run.ts_s, f"/state/drive_{j.lower()}", d.state.value)
+            self.rec.state(at, at * ts, f"/state/drive_{j.lower()}", d.state.value)
         true = self.plant.joint_angles_rad()
         counts = self.encoders.counts(*true) if self.k >= 0 else self.encoders.quantise(*true)
         rates = (self.plant.state[1], self.plant.state[1] - self.plant.state[3])
@@ -122,6 +150,7 @@ class PlantNode:
             return
         for j, d in self.drives.items():
             if d.heartbeat_lost():
+                self.end.fault(j)
                 self.emcy_sent += 1
                 at = max(self.k, 0)
                 self.rec.event(at, at * self.s.run.ts_s, f"EMCY {j}: 0x{d.fault_code:04X} controller heartbeat lost",
@@ -194,7 +223,8 @@ def main(argv=None) -> int:
             out = Path(args.out)
             np.savez(out / "plant_trace.npz", **node.trace())
             (out / "plant.json").write_text(json.dumps({"cycles": len(node.rows), "ignored_frames": dict(node.codec.ignored),
-                                                        "emcy_sent": node.emcy_sent}))
+                                                        "emcy_sent": node.emcy_sent, "timing": node.timing.to_dict(),
+                                                        "end_sequence": node.end.report()}, indent=2))
         recorder.close()
         bus.shutdown()
     return code

@@ -20,16 +20,29 @@ BOUNDS = {"pid": (2.0, 4.0), "fuzzy_pid": (2.0, 4.0), "mpc_fd": (0.5, 1.0), "mpc
           "eso_mpc_paper": (2.0, 4.0), "eso_mpc": (0.5, 1.5)}
 
 
+#: under next_sync (the drives' one-period delay) at Ts = 10 ms no move weight stabilises the
+#: finite-difference MPC, delay-aware or not (design/stability.py; docs/paper-notes.md)
+DIVERGES_UNDER_NEXT_SYNC = {"mpc_fd"}
+
+
+@pytest.mark.parametrize("timing", ["ideal", "next_sync"])
 @pytest.mark.parametrize("name", COMPARED)
-def test_each_controller_tracks_the_default_gait(short_gait, name):
-    m = trace_metrics(run_closed_loop(short_gait, make_controller(short_gait, name)), short_gait)
+def test_each_controller_tracks_the_default_gait(short_gait, name, timing):
+    s = short_gait.with_section(drives=dataclasses.replace(short_gait.drives, rpdo_apply=timing))
+    m = trace_metrics(run_closed_loop(s, make_controller(s, name)), s)
     hip, knee = BOUNDS[name]
+    if timing == "next_sync" and name in DIVERGES_UNDER_NEXT_SYNC:
+        assert not m["hip"]["mu_deg"] < 2 * hip, m                     # far off its bound, or NaN
+        return
     assert m["hip"]["mu_deg"] < hip and m["knee"]["mu_deg"] < knee, m
     assert m["hip"]["at_limit_pct"] < 5.0
 
 
 def tight_step(scenario, name):
-    """The Fig. 4 step with a hip limit that the move saturates but the end point does not need."""
+    """The Fig. 4 step with a hip limit that the move saturates but the end point does not need,
+    under the paper's zero-delay timing: what anti-windup alone does. (Under next_sync the same
+    unshaped, saturated step does not recover: docs/paper-notes.md, "Drive timing".)"""
+    scenario = scenario.with_section(drives=dataclasses.replace(scenario.drives, rpdo_apply="ideal"))
     s = scenario.with_section(run=dataclasses.replace(scenario.run, reference="step"),
                               step=dataclasses.replace(scenario.step, duration_s=5.0),
                               actuators=ActuatorParams(hip_torque_limit_nm=40.0, knee_torque_limit_nm=25.0),
@@ -96,7 +109,7 @@ def test_gains_file_round_trip_and_refusals(tmp_path):
 def test_a_controller_from_a_gains_file_runs_like_one_from_memory(short_gait, tmp_path):
     p = short_gait.controller.params_for("eso_mpc")
     path = tmp_path / "g.json"
-    path.write_text(compute_gains("eso_mpc", p, 0.01).to_json())
+    path.write_text(compute_gains("eso_mpc", p, 0.01, timing=short_gait.drives.timing).to_json())
     a = run_closed_loop(short_gait, make_controller(short_gait, "eso_mpc", load_gains(path)))
     b = run_closed_loop(short_gait, make_controller(short_gait, "eso_mpc"))
     assert np.array_equal(a.applied_nm, b.applied_nm)
@@ -105,10 +118,11 @@ def test_a_controller_from_a_gains_file_runs_like_one_from_memory(short_gait, tm
 @pytest.mark.parametrize("name", ["eso_mpc_paper", "eso_mpc"])
 def test_numpy_benchmark_variant_computes_the_same_law(short_gait, name):
     p = short_gait.controller.params_for(name)
-    g = compute_gains(name, p, 0.01, with_stability=False)
+    g = compute_gains(name, p, 0.01, with_stability=False, timing=short_gait.drives.timing)
     ref = build_reference(short_gait)
     a = run_closed_loop(short_gait, make_controller(short_gait, name, g))
-    b = run_closed_loop(short_gait, NumpyObserverMpc(g, short_gait.leg, ref, 0.01, short_gait.actuators.limits_nm))
+    b = run_closed_loop(short_gait, NumpyObserverMpc(g, short_gait.leg, ref, 0.01, short_gait.actuators.limits_nm,
+                                                     short_gait.run.start_blend_s))
     assert np.max(np.abs(a.applied_nm - b.applied_nm)) < 1e-6
 
 

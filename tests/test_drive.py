@@ -53,12 +53,23 @@ def test_quick_stop_zeroes_torque_and_fault_needs_a_reset_edge():
     assert d.state == DriveState.SWITCH_ON_DISABLED
 
 
-def test_heartbeat_loss_faults_an_enabled_drive_only():
+def test_heartbeat_loss_faults_an_operational_drive_in_any_state_but_not_one_released_to_pre_operational():
+    d = operational()                                # NMT operational, switch on disabled
+    assert d.heartbeat_lost() and d.state == DriveState.FAULT and d.fault_code == 0x8130
     d = operational()
-    assert not d.heartbeat_lost()
     for cw in (6, 7, 15):
         d.controlword(cw)
-    assert d.heartbeat_lost() and d.state == DriveState.FAULT and d.fault_code == 0x8130
+    assert d.heartbeat_lost() and d.state == DriveState.FAULT
+    released = operational()
+    for cw in (6, 7, 15, 6):                         # enabled, then Shutdown
+        released.controlword(cw)
+    released.nmt_command(NmtCommand.ENTER_PRE_OPERATIONAL, 0)
+    assert not released.heartbeat_lost() and released.state == DriveState.READY_TO_SWITCH_ON
+    enabled_in_pre_op = operational()
+    for cw in (6, 7, 15):
+        enabled_in_pre_op.controlword(cw)
+    enabled_in_pre_op.nmt_command(NmtCommand.ENTER_PRE_OPERATIONAL, 0)
+    assert enabled_in_pre_op.heartbeat_lost()         # a powered stage faults in any NMT state
 
 
 def test_nmt_states_and_addressing():

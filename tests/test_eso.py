@@ -5,37 +5,40 @@ import math
 import numpy as np
 import pytest
 
-from design.discretize import joint_model
+from design.discretize import delayed_joint_model
 from design.gains_builder import compute_gains
 from firmware.joint_law import JointLaw
 from firmware.registry import CONTROLLERS
+from model.drive_timing import DriveTiming
 
 
-def run_observer(form, method, disturbance, omega=30.0, steps=400, ts=0.01):
-    """Drive an exact ZOH double integrator with a known d(t) and arbitrary inputs; return the
-    disturbance estimates the law forms (rad/s²)."""
+def run_observer(form, method, disturbance, omega=30.0, steps=400, ts=0.01, timing="next_sync"):
+    """Drive an exact ZOH double integrator, with the drives' input delay, by a known d(t) and
+    arbitrary inputs; return the disturbance estimates the law forms (rad/s²)."""
     p = dataclasses.replace(CONTROLLERS["eso_mpc"].default_params(), observer_form=form, discretisation=method,
                             omega_o_rad_s=omega, compensate_disturbance=False)
-    g = compute_gains("eso_mpc", p, ts, with_stability=False)
+    g = compute_gains("eso_mpc", p, ts, with_stability=False, timing=DriveTiming(timing))
     law = JointLaw(g.hip, ts, p)
-    a, b, _, _ = joint_model(ts, "zoh")
+    a, b_now, b_late, e, _ = delayed_joint_model(ts, "zoh", 1.0, g.timing["plant_delay_s"])
     x = np.array([0.3, 0.0])
     law.reset(x[0])
-    est = []
+    est, v_before = [], 0.0
     for k in range(steps):
         y = x[0]
         law.command(y, [0.0] * 5)                 # forms the estimate used at step k
         est.append(law.estimate()[2])
         v = 2.0 * math.sin(3.0 * k * ts)          # whatever the plant is driven with
         law.applied(v, y)
-        x = a @ x + b[:, 0] * (v + disturbance(k * ts))
+        x = a @ x + b_now[:, 0] * v + b_late[:, 0] * v_before + e[:, 0] * disturbance(k * ts)
+        v_before = v
     return np.array(est)
 
 
+@pytest.mark.parametrize("timing", ["ideal", "next_sync"])
 @pytest.mark.parametrize("form", ["predictor", "current"])
 @pytest.mark.parametrize("method", ["euler", "zoh"])
-def test_eso_converges_to_a_constant_disturbance(form, method):
-    est = run_observer(form, method, lambda t: 5.0)
+def test_eso_converges_to_a_constant_disturbance(form, method, timing):
+    est = run_observer(form, method, lambda t: 5.0, timing=timing)
     assert est[-100:] == pytest.approx(5.0, abs=0.05 if method == "euler" else 1e-6)
 
 

@@ -48,11 +48,14 @@ def test_lockstep_run_equals_the_in_process_run(lockstep_run):
     plant = np.load(out / "plant_trace.npz")
     same_wire = run_closed_loop(scenario, permille_torque=True)      # ‰ torque, as the drives apply it
     float_torque = run_closed_loop(scenario)
-    assert len(plant["k"]) == len(same_wire.t_s) == 200
+    assert scenario.drives.rpdo_apply == "next_sync"                 # the rig's default: CiA 301 sync RPDO
+    assert len(same_wire.t_s) == 200
+    assert len(plant["k"]) >= 200                                    # + the periods of the orderly end
+    true_rad = plant["true_rad"][:200]
     # identical arithmetic: the same numbers, to float rounding
-    assert np.max(np.abs(plant["true_rad"] - same_wire.true_rad)) < 1e-12
+    assert np.max(np.abs(true_rad - same_wire.true_rad)) == 0.0
     # against float torque: the ‰ quantisation (1 ‰ = 0.025 N·m hip, 0.0125 N·m knee) is all that differs
-    assert np.max(np.abs(plant["true_rad"] - float_torque.true_rad)) < np.radians(0.05)
+    assert np.max(np.abs(true_rad - float_torque.true_rad)) < np.radians(0.05)
     bus_mu = result["controllers"]["eso_mpc"]
     ref_mu = trace_metrics(float_torque, scenario)
     for j in ("hip", "knee"):
@@ -71,8 +74,8 @@ def test_fixed_point_firmware_on_the_bus_equals_the_in_process_integer_model(fix
     scenario, out, result = fixed_lockstep_run
     plant = np.load(out / "plant_trace.npz")
     same = run_closed_loop(scenario, make_controller(scenario, arith="fixed"), permille_torque=True)
-    assert len(plant["k"]) == len(same.t_s) == 200
-    assert np.max(np.abs(plant["true_rad"] - same.true_rad)) < 1e-12
+    assert len(same.t_s) == 200 <= len(plant["k"])
+    assert np.max(np.abs(plant["true_rad"][:200] - same.true_rad)) == 0.0
     fw = json.loads((out / "firmware.json").read_text())
     assert fw["arith"]["mode"] == "fixed" and fw["arith"]["saturations"] == {}
     last = result["bus"]["last_diag_arith"]                      # what DIAG_Arith said on the wire
@@ -125,7 +128,8 @@ class Rig:
         self.scenario = out / "long.toml"
         self.scenario.write_text(f"[gait]\ncycles = {cycles}\n")
         s = load_scenario(self.scenario)
-        (out / "gains.json").write_text(compute_gains("eso_mpc", s.controller.params_for("eso_mpc"), 0.01).to_json())
+        (out / "gains.json").write_text(compute_gains("eso_mpc", s.controller.params_for("eso_mpc"), 0.01,
+                                                       timing=s.drives.timing).to_json())
         self.bus_server = EmbeddedBus().__enter__()
         self.client = can.Bus(interface="remote", channel=self.bus_server.url, ignore_config=True)
         self.codec = Codec()

@@ -4,38 +4,42 @@ import dataclasses
 import numpy as np
 import pytest
 
-from design.discretize import joint_model
+from design.discretize import delayed_joint_model
 from design.gains_builder import compute_gains
 from design.stability import implemented_matrix, loop_states, paper_matrix, spectral_radius
 from firmware.joint_law import JointLaw
 from firmware.registry import CONTROLLERS
+from model.drive_timing import DriveTiming
 from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 
 
-def gains_for(name, **changes):
+def gains_for(name, timing="next_sync", **changes):
     p = dataclasses.replace(CONTROLLERS[name].default_params(), **changes)
-    return compute_gains(name, p, 0.01)
+    return compute_gains(name, p, 0.01, timing=DriveTiming(timing))
 
 
 def simulate_linear_loop(gains, beta, steps=300, x0=0.01):
-    """The joint law against an exact ZOH double integrator with input gain β, from an offset."""
+    """The joint law against an exact ZOH double integrator with input gain β and the drives'
+    input delay of the gains' timing, from an offset."""
     p = gains.params
     law = JointLaw(gains.hip, 0.01, p)
-    a, b, _, _ = joint_model(0.01, "zoh", b0=beta)
+    a, b_now, b_late, _, _ = delayed_joint_model(0.01, "zoh", beta, gains.timing["plant_delay_s"])
     x = np.array([x0, 0.0])
     law.reset(0.0)
-    peak = []
+    peak, v_before = [], 0.0
     for _ in range(steps):
         v = law.command(x[0], [0.0] * p.horizon_np)
         law.applied(v, x[0])
-        x = a @ x + b[:, 0] * v
+        x = a @ x + b_now[:, 0] * v + b_late[:, 0] * v_before
+        v_before = v
         peak.append(abs(x[0]))
     return np.array(peak)
 
 
+@pytest.mark.parametrize("timing", ["ideal", "next_sync"])
 @pytest.mark.parametrize("name", ["mpc_fd", "mpc_observer", "eso_mpc_paper", "eso_mpc"])
-def test_probed_matrix_predicts_the_simulated_loop(name):
-    g = gains_for(name)
+def test_probed_matrix_predicts_the_simulated_loop(name, timing):
+    g = gains_for(name, timing)
     m = implemented_matrix(g, g.hip, 1.0)
     names = loop_states(g)
     v = np.zeros(len(names))

@@ -40,7 +40,7 @@ def row(scenario, changes: dict) -> dict:
     s = scenario.with_section(controller=dataclasses.replace(scenario.controller, name="eso_mpc_paper",
                                                              params={"eso_mpc_paper": params}))
     clean, noisy = run_one(s, "eso_mpc_paper"), run_one(with_noise(s), "eso_mpc_paper")
-    st = compute_gains("eso_mpc_paper", params, s.run.ts_s).stability
+    st = compute_gains("eso_mpc_paper", params, s.run.ts_s, timing=s.drives.timing).stability
     return {"hip": clean["hip"]["mu_deg"], "knee": clean["knee"]["mu_deg"], "verdict": clean["verdict"],
             "noisy": noisy["verdict"], "rho": st["hip"]["rho_implemented"], "rho22": st["hip"]["rho_eq22"]}
 

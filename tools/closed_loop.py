@@ -4,7 +4,9 @@ random draw is seeded from it); it is the reference the two-process runs over CA
 against.
 
 Timing per control period k (t = k·Ts): read the encoders → controller step → the drives clamp
-the torque → the plant integrates [k·Ts, (k+1)·Ts) under that torque (zero-order hold).
+the torque → the plant integrates [k·Ts, (k+1)·Ts) under the torques in force, which the drives'
+RPDO timing decides (``[drives] rpdo_apply``, ``model/drive_timing.py``: with ``next_sync`` the
+torque computed at k acts over [k+1, k+2)), exactly as the plant process does.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import numpy as np
 from bus.units import permille_to_torque, torque_to_permille
 from design.gains_builder import compute_gains
 from firmware.registry import CONTROLLERS, build_controller
+from model.drive_timing import TorqueSchedule, substeps_for
 from model.leg_dynamics import inverse_dynamics, motor_from_generalized, absolute_from_joint
 from model.limits import clamp
 from model.metrics import run_metrics
@@ -37,9 +40,11 @@ def make_controller(scenario: Scenario, name: str | None = None, gains=None, ari
     name = name or scenario.controller.name
     params = scenario.controller.params_for(name)
     if gains is None and CONTROLLERS[name].needs_gains:
-        gains = compute_gains(name, params, scenario.run.ts_s, with_stability=False)
+        gains = compute_gains(name, params, scenario.run.ts_s, with_stability=False,
+                              timing=scenario.drives.timing)
     return build_controller(name, params, scenario.leg, build_reference(scenario), scenario.run.ts_s,
-                            scenario.actuators.limits_nm, gains, arith)
+                            scenario.actuators.limits_nm, gains, arith, scenario.drives.rpdo_apply,
+                            scenario.run.start_blend_s)
 
 
 @dataclass
@@ -75,6 +80,7 @@ def run_closed_loop(scenario: Scenario, controller=None,
     plant, encoders = build_plant(scenario)
     ts, n = scenario.run.ts_s, control_steps(scenario)
     limits = scenario.actuators.limits_nm
+    schedule = TorqueSchedule(scenario.drives.timing)
     arrays = {k: np.zeros((n, 2)) for k in ("reference", "true", "measured", "command", "applied", "human")}
     diag: dict[str, np.ndarray] = {}
     diverged_at = None
@@ -89,7 +95,9 @@ def run_closed_loop(scenario: Scenario, controller=None,
             if permille_torque:
                 wire = tuple(permille_to_torque(torque_to_permille(c, r), r)
                              for c, r in zip(command, scenario.drives.rated_nm))
-            applied = (clamp(wire[0], limits[0]), clamp(wire[1], limits[1]))
+            schedule.received(wire)
+            segments = schedule.period(ts)
+            applied = tuple(clamp(t, lim) for t, lim in zip(segments[-1][1], limits))
             arrays["reference"][k] = reference.sample(k * ts)[0]
             arrays["true"][k] = plant.joint_angles_rad()
             arrays["measured"][k] = measured
@@ -98,7 +106,9 @@ def run_closed_loop(scenario: Scenario, controller=None,
             arrays["human"][k] = plant.human(plant.t_s)
             for key, value in controller.diagnostics().items():
                 diag.setdefault(key, np.zeros(n))[k] = value
-            plant.step(applied[0], applied[1], ts, scenario.run.substeps)
+            for dt, (t_hip, t_knee) in segments:
+                plant.step(clamp(t_hip, limits[0]), clamp(t_knee, limits[1]), dt,
+                           substeps_for(dt, ts, scenario.run.substeps))
             if not all(math.isfinite(v) and abs(v) < DIVERGED_STATE for v in plant.state):
                 raise OverflowError("plant state left the numeric range")
         except (OverflowError, ValueError, ZeroDivisionError):

@@ -53,9 +53,10 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
         inputs = (c.run.to_machine(measured[0], ANGLE), c.run.to_machine(measured[1], ANGLE)) + c.rows[0]
         rows[f"eso_mpc step program ({arith})"] = time_steps(lambda k: c.run.run(inputs), steps, repeats)
     for name in ("eso_mpc_paper", "eso_mpc"):
-        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s, with_stability=False)
+        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s, with_stability=False,
+                              timing=scenario.drives.timing)
         c = NumpyObserverMpc(gains, scenario.leg, build_reference(scenario), scenario.run.ts_s,
-                             scenario.actuators.limits_nm)
+                             scenario.actuators.limits_nm, scenario.run.start_blend_s)
         c.reset(measured)
         rows[f"{name} (numpy)"] = time_steps(lambda k: c.step(k, measured), steps, repeats)
     import tempfile

@@ -55,8 +55,11 @@ def run(args) -> int:
         gained = [n for n, s in CONTROLLERS.items() if s.needs_gains]
         raise UserError(f"--controller {name}: expected a controller that runs on gains, one of {', '.join(gained)}")
     gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
-                          beta_ranges=beta_ranges(scenario))
-    print(f"{name}: Ts = {1000 * gains.ts_s:g} ms, Np = {gains.params.horizon_np}, Nc = {gains.params.horizon_nc}")
+                          beta_ranges=beta_ranges(scenario), timing=scenario.drives.timing)
+    t = gains.timing
+    print(f"{name}: Ts = {1000 * gains.ts_s:g} ms, Np = {gains.params.horizon_np}, Nc = {gains.params.horizon_nc}; "
+          f"drives {t['rpdo_apply']} (input delay {1000 * t['plant_delay_s']:g} ms), designed for "
+          f"{1000 * t['design_delay_s']:g} ms")
     print(format_stability(gains.stability))
     worst = max(gains.stability[j]["rho_implemented"] for j in ("hip", "knee"))
     if worst >= 1.0:

@@ -39,7 +39,7 @@ def run_one(scenario: Scenario, name: str, with_trace: bool = False, arith: str 
     gains = None
     if CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
-                              beta_ranges=beta_ranges(scenario))
+                              beta_ranges=beta_ranges(scenario), timing=scenario.drives.timing)
     controller = make_controller(scenario, name, gains, arith)
     trace = run_closed_loop(scenario, controller)
     m = trace_metrics(trace, scenario)

@@ -72,7 +72,8 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     child = ["--out", str(out)] + (["--scenario", str(Path(scenario_path).resolve())] if scenario_path else [])
     fw_extra = (["--realtime"] if realtime else []) + ["--arith", arith]
     if CONTROLLERS[name].needs_gains:
-        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s)
+        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
+                              timing=scenario.drives.timing)
         if max(gains.stability[j]["rho_implemented"] for j in ("hip", "knee")) >= 1.0:
             raise UserError(f"refused: controller {name}'s implemented loop is unstable (exohil gains shows why)")
         if arith == "fixed":                 # refuse here, in one line, what the firmware would refuse

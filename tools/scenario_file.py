@@ -22,6 +22,7 @@ from plant.human import HumanTorqueParams
 from plant.leg import FrictionParams
 from plant.mismatch import FACTOR_META, MismatchParams
 from plant.sensors import ActuatorParams, SensorParams
+from plant.setup import StartPose
 
 DEFAULT_SCENARIO = "default.toml"
 
@@ -37,8 +38,9 @@ class RunParams:
                           lo=1, hi=1000)
     reference: str = param("gait", doc="reference trajectory: the normative gait or the Fig. 4 hip step",
                            choices=("gait", "step"))
-    initial_hip_offset_deg: float = param(0.0, doc="initial hip angle minus reference (deg)", lo=-30, hi=30)
-    initial_knee_offset_deg: float = param(0.0, doc="initial knee angle minus reference (deg)", lo=-30, hi=30)
+    start_blend_s: float = param(1.0, doc="the firmware's reference starts at the measured pose and joins the "
+                                          "planned one by a minimum-jerk blend of this length (s); 0 = off",
+                                 lo=0, hi=10)
 
     def __post_init__(self):
         check_ranges(self)
@@ -68,6 +70,7 @@ class Scenario:
     friction: FrictionParams = FrictionParams()
     human: HumanTorqueParams = HumanTorqueParams()
     mismatch: MismatchParams = MismatchParams()
+    plant: StartPose = StartPose()
     sensors: SensorParams = SensorParams()
     actuators: ActuatorParams = ActuatorParams()
     drives: DriveParams = DriveParams()
@@ -80,7 +83,7 @@ class Scenario:
 #: plain sections: TOML table name -> parameter dataclass
 SECTIONS: dict[str, type] = {
     "run": RunParams, "gait": GaitParams, "step": StepParams, "leg": LegParams,
-    "friction": FrictionParams, "human": HumanTorqueParams, "sensors": SensorParams,
+    "friction": FrictionParams, "plant": StartPose, "human": HumanTorqueParams, "sensors": SensorParams,
     "actuators": ActuatorParams, "drives": DriveParams, "supervisor": SupervisorLimits,
 }
 

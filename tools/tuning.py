@@ -85,7 +85,8 @@ def evaluate(name: str, overrides: dict, plants: list[Scenario]) -> dict:
               "verdicts": []}
     gains = None
     if CONTROLLERS[name].needs_gains:
-        gains = compute_gains(name, params, plants[0].run.ts_s, beta_ranges=beta_ranges(plants[0]))
+        gains = compute_gains(name, params, plants[0].run.ts_s, beta_ranges=beta_ranges(plants[0]),
+                              timing=plants[0].drives.timing)
         worst = worst_rho(gains.stability, "inertia_20pct")
         result["rho_worst"] = worst
         if worst >= 1.0:
