@@ -186,7 +186,10 @@ def joint_applied(b: Builder, j: str, y: str, va: str, n: dict[str, str], o: Opt
             terms.append(f"{j}l{i + 1}*{n['innov']}")
         eq = "eq. (11)" if not o.current else "eq. (11), current form"
         b.next_state(f"{j}z{i + 1}", b.let(f"{j}z{i + 1}_next", fmt, _sum(terms), eq))
-    n["y_pred"] = f"{j}z1_next"                 # the observer's prediction of y(k+1)
+    # the measurement expected at k+1: the observer's prediction plus this period's innovation
+    # (innovations of a slowly varying disturbance error are correlated: holding it keeps the
+    # correction, and so the command, on its course through a missing sample)
+    n["y_pred"] = b.let(f"{j}y_pred", "angle", f"{j}z1_next + {n['innov']}")
 
 
 class InverseDeterminant:

@@ -5,7 +5,7 @@ import pytest
 
 from firmware.registry import COMPARED, FIXED_POINT
 from tools import tuning
-from tools.experiments import FIXED_ROWS, fixed_row
+from tools.experiments import FIXED_ROWS, fixed_row, timing_row
 from tools.cli import main
 
 JOINT_KEYS = {"Me_deg", "mu_deg", "sigma_deg"}
@@ -20,7 +20,11 @@ def test_compare_writes_table2_json(one_cycle, tmp_path, capsys):
     out = tmp_path / "c.json"
     assert main(["compare", "--scenario", one_cycle, "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert set(doc["controllers"]) == set(COMPARED) | {fixed_row(n) for n in FIXED_ROWS}
+    assert doc["rpdo_apply"] == "next_sync"
+    assert set(doc["controllers"]) == (set(COMPARED) | {fixed_row(n) for n in FIXED_ROWS}
+                                       | {timing_row(n, "ideal") for n in COMPARED})
+    ideal = doc["controllers"][timing_row("eso_mpc", "ideal")]["hip"]["mu_deg"]
+    assert ideal != doc["controllers"]["eso_mpc"]["hip"]["mu_deg"]      # the drive timing shows
     for name, c in doc["controllers"].items():
         assert JOINT_KEYS <= set(c["hip"]) and JOINT_KEYS <= set(c["knee"])
         assert c["verdict"] in ("ok", "chattering", "unstable")
@@ -34,7 +38,7 @@ def test_compare_writes_table2_json(one_cycle, tmp_path, capsys):
         assert change == pytest.approx(100 * (fx["knee"]["mu_deg"] - fl["knee"]["mu_deg"]) / fl["knee"]["mu_deg"])
         assert doc["fixed_vs_float"][name]["saturations"] == sum(fx["saturations"].values())
     text = capsys.readouterr().out
-    assert "eso_mpc_paper" in text and "improvement of mu" in text and "fixed point (integer model)" in text
+    assert "eso_mpc@ideal" in text and "eso_mpc_paper" in text and "improvement of mu" in text and "fixed point (integer model)" in text
 
 
 def test_step_writes_its_json(one_cycle, tmp_path):

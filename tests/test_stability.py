@@ -62,10 +62,18 @@ def test_a_design_eq22_calls_stable_is_flagged_and_diverges():
 
 
 def test_the_tuned_default_design_is_stable_and_converges():
-    g = gains_for("eso_mpc")
+    g = gains_for("eso_mpc", "ideal")
     assert g.stability["hip"]["rho_implemented"] < 1.0
     assert g.stability["hip"]["rho_worst_inertia_20pct"] < 1.0
     assert simulate_linear_loop(g, 1.0)[-1] < 1e-6
+    # under next_sync at Ts = 10 ms the delay-aware design is stable at β = 1 and converges, but
+    # the delay narrows its stable β interval to about [0.55, 1.07], inside ±20 % inertia's
+    # [0.83, 1.25] only in part (docs/paper-notes.md, "Drive timing": Ts = 2 ms covers it)
+    g = gains_for("eso_mpc", "next_sync")
+    assert g.stability["hip"]["rho_implemented"] < 1.0
+    assert simulate_linear_loop(g, 1.0)[-1] < 1e-6
+    lo, hi = g.stability["hip"]["stable_beta_interval"]
+    assert lo < 0.83 and 1.0 < hi < 1.25 < g.stability["hip"]["beta_worst_inertia_20pct"] + 1e-9
 
 
 def test_high_observer_bandwidth_breaks_the_papers_one_sample_late_loop():

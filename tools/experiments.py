@@ -88,21 +88,35 @@ def improvement_pct(controllers: dict) -> dict:
     return out
 
 
+def timing_row(name: str, mode: str) -> str:
+    return f"{name}@{mode}"
+
+
+def with_timing(scenario: Scenario, mode: str) -> Scenario:
+    return scenario.with_section(drives=dataclasses.replace(scenario.drives, rpdo_apply=mode))
+
+
 def compare(scenario: Scenario, names=COMPARED) -> tuple[dict, dict]:
-    """Every controller on the same scenario and seed, plus its verdict under encoder noise.
+    """Every controller on the same scenario and seed, plus its verdict under encoder noise;
+    unless the scenario's drives already are ``ideal``, every controller also under the paper's
+    zero-delay timing (rows ``name@ideal``), so the cost of the real drive timing shows.
     Returns the JSON document and the traces (name -> Trace)."""
-    jobs = [(n, "float") for n in names] + [(n, "fixed") for n in FIXED_ROWS if n in names]
-    labels = [n if a == "float" else fixed_row(n) for n, a in jobs]
-    job_names, ariths = zip(*jobs)
-    clean_and_traces = _parallel(run_one, itertools.repeat(scenario), job_names, itertools.repeat(True), ariths)
+    jobs = [(n, "float", scenario) for n in names] + [(n, "fixed", scenario) for n in FIXED_ROWS if n in names]
+    labels = [n if a == "float" else fixed_row(n) for n, a, _ in jobs]
+    if scenario.drives.rpdo_apply != "ideal":
+        jobs += [(n, "float", with_timing(scenario, "ideal")) for n in names]
+        labels += [timing_row(n, "ideal") for n in names]
+    job_names, ariths, scenarios = zip(*jobs)
+    clean_and_traces = _parallel(run_one, scenarios, job_names, itertools.repeat(True), ariths)
     clean = [c for c, _ in clean_and_traces]
     traces = {n: t for n, (_, t) in zip(labels, clean_and_traces)}
-    noisy = _parallel(run_one, itertools.repeat(with_noise(scenario)), job_names, itertools.repeat(False), ariths)
+    noisy = _parallel(run_one, [with_noise(s) for s in scenarios], job_names, itertools.repeat(False), ariths)
     controllers = {}
     for label, c, n in zip(labels, clean, noisy):
         controllers[label] = {**c, "noise_check": {"noise_std_deg": TUNING_NOISE_DEG, "verdict": n["verdict"],
                                                    "hip_mu_deg": n["hip"]["mu_deg"], "knee_mu_deg": n["knee"]["mu_deg"]}}
-    return ({"scenario": scenario.source, "ts_s": scenario.run.ts_s, "controllers": controllers,
+    return ({"scenario": scenario.source, "ts_s": scenario.run.ts_s, "rpdo_apply": scenario.drives.rpdo_apply,
+             "controllers": controllers,
              "improvement_pct": improvement_pct(controllers), "fixed_vs_float": fixed_vs_float(controllers)}, traces)
 
 

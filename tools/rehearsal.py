@@ -60,10 +60,13 @@ def _last_line(path: Path) -> str:
 
 
 def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, realtime: bool = False,
-             progress=None, budget_s: float | None = None, rerun: bool = True, arith: str = "float") -> dict:
+             progress=None, budget_s: float | None = None, rerun: bool = True, arith: str = "float",
+             linger_s: float = 0.0) -> dict:
     """Run the scenario over the bus with the firmware in arithmetic ``arith``; return the
     result document (also written to ``out``). With ``rerun`` both processes record into
-    ``out/*.rrd`` under one recording id."""
+    ``out/*.rrd`` under one recording id. ``linger_s``: keep the plant running this long after
+    the firmware ended (e.g. past the drives' heartbeat consumer time, to see that they do not
+    fault after an orderly end)."""
     out.mkdir(parents=True, exist_ok=True)
     recording_id = uuid.uuid4().hex
     for old in out.glob("*.rrd"):
@@ -109,6 +112,7 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
                     progress(min(max(recorder.syncs - 1, 0), cycles), cycles)
                 time.sleep(0.05)
             status["firmware"] = procs["firmware"].returncode
+            time.sleep(linger_s)
             if progress:
                 progress(cycles, cycles)
         except KeyboardInterrupt:
@@ -122,6 +126,9 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         raise KeyboardInterrupt
     result = analyse(scenario, out, config)
     result["exit_codes"] = {"plant": status["plant"], "firmware": status["firmware"]}
+    plant_file = out / "plant.json"
+    if plant_file.exists():
+        result["plant"] = {**result.get("plant", {}), **json.loads(plant_file.read_text())}
     result["recording"] = {"id": recording_id, "files": []} if rerun else None
     if rerun:
         write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))
