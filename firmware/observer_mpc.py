@@ -5,10 +5,11 @@
 Per control period: measured joint angles → the program's inputs (with the reference values it
 needs at k) → one call of the compiled step → motor torques (N·m) and estimates.
 
-A missing sample (``step(k, None)``): the step runs on the measurement it predicted for k
-(the observer's ŷ(k|k−1), or the finite-difference extrapolation), so the innovation is zero,
-the observer and the MPC advance one period on prediction only and the command continues
-smoothly; the next real sample re-joins without a kick (``docs/bus.md``, "Missed cycles").
+A missing sample (``step(k, None)``): the step runs on the measurement the last step
+predicted for k (the observer's ŷ(k|k−1) plus the last innovation, or the finite-difference
+extrapolation), so the observer and the MPC advance one period on prediction only, keeping the
+last correction, and the command continues smoothly; the next real sample re-joins without a
+kick (``docs/bus.md``, "Missed cycles").
 
 Start (``reset``): the reference table starts at the measured pose and joins the planned one
 by a minimum-jerk blend of ``start_blend_s`` (``firmware/reference_table.py``).

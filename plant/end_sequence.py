@@ -23,13 +23,10 @@ class EndSequence:
         """At each SYNC: the target in force while the drive is enabled."""
         if drive.state == DriveState.OPERATION_ENABLED:
             self._enabled_target[joint] = drive.target_nm
-        self._note_state(joint, drive)
+        self.state(joint, drive)
 
     def state(self, joint: str, drive) -> None:
-        """After a controlword was applied."""
-        self._note_state(joint, drive)
-
-    def _note_state(self, joint: str, drive) -> None:
+        """After a controlword was applied (and at each SYNC): note a way out of Operation enabled."""
         before, now = self._last_state[joint], drive.state
         self._last_state[joint] = now
         if before == DriveState.OPERATION_ENABLED and now in DISABLED:
@@ -53,8 +50,8 @@ class EndSequence:
         except ValueError:
             return False
         rest = ev[i + 1:]
-        released = [e for e in rest if e in ("pre-operational while disabled", "stopped while disabled")]
-        return bool(released) and "fault" not in rest[rest.index(released[0]):]
+        released = any(e in ("pre-operational while disabled", "stopped while disabled") for e in rest)
+        return released and "fault" not in rest
 
     def report(self) -> dict:
         return {j: {"events": ev, "orderly": self.orderly(j)} for j, ev in self.events.items()}

@@ -98,19 +98,20 @@ class PlantNode:
         segments = self.schedule.period(self.s.run.ts_s)      # the period that just ended
         ts = self.s.run.ts_s
         if self.k >= 0:      # integrate [k, k+1] with the torques that were in force, record row k
-            hip, knee = (d.output_nm(t) for d, t in zip(self.drives.values(), segments[-1][1]))
+            hip_drive, knee_drive = self.drives.values()
+            pieces = [(dt, hip_drive.output_nm(t_hip), knee_drive.output_nm(t_knee)) for dt, (t_hip, t_knee) in segments]
+            _, hip, knee = pieces[-1]
             human = self.plant.human(self.plant.t_s)
             self.rows.append((self.k, *self.plant.joint_angles_rad(), hip, knee, *human))
             self.record(hip, knee, human)
-            for dt, (t_hip, t_knee) in segments:
-                self.plant.step(self.drives["Hip"].output_nm(t_hip), self.drives["Knee"].output_nm(t_knee), dt,
-                                substeps_for(dt, ts, self.s.run.substeps))
+            for dt, t_hip, t_knee in pieces:
+                self.plant.step(t_hip, t_knee, dt, substeps_for(dt, ts, self.s.run.substeps))
             self.k += 1
         for j, cw in self.latched_cw.items():                   # synchronous RPDOs act now
             self.apply_controlword(j, cw)
         self.latched_cw = {}
-        for j, d in self.drives.items():
-            d.set_target(self.schedule.in_force[list(JOINTS).index(j)])
+        for (j, d), target in zip(self.drives.items(), self.schedule.in_force):
+            d.set_target(target)
             self.end.torque(j, d)
         running = all(d.state.name == "OPERATION_ENABLED" for d in self.drives.values())
         if self.k < 0 and running:

@@ -86,3 +86,4 @@ def test_the_run_ends_with_zero_torque_shutdown_and_pre_operational_and_no_drive
     end = result["plant"]["end_sequence"]
     assert all(end[j]["orderly"] for j in ("Hip", "Knee")), end
     assert result["plant"]["emcy_sent"] == 0
+    assert result["plant"]["cycles"] == 200 < result["plant"]["recorded_cycles"]   # metrics over the run only

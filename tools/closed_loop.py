@@ -96,8 +96,9 @@ def run_closed_loop(scenario: Scenario, controller=None,
                 wire = tuple(permille_to_torque(torque_to_permille(c, r), r)
                              for c, r in zip(command, scenario.drives.rated_nm))
             schedule.received(wire)
-            segments = schedule.period(ts)
-            applied = tuple(clamp(t, lim) for t, lim in zip(segments[-1][1], limits))
+            pieces = [(dt, clamp(t_hip, limits[0]), clamp(t_knee, limits[1]))
+                      for dt, (t_hip, t_knee) in schedule.period(ts)]
+            applied = pieces[-1][1:]
             arrays["reference"][k] = reference.sample(k * ts)[0]
             arrays["true"][k] = plant.joint_angles_rad()
             arrays["measured"][k] = measured
@@ -106,9 +107,8 @@ def run_closed_loop(scenario: Scenario, controller=None,
             arrays["human"][k] = plant.human(plant.t_s)
             for key, value in controller.diagnostics().items():
                 diag.setdefault(key, np.zeros(n))[k] = value
-            for dt, (t_hip, t_knee) in segments:
-                plant.step(clamp(t_hip, limits[0]), clamp(t_knee, limits[1]), dt,
-                           substeps_for(dt, ts, scenario.run.substeps))
+            for dt, t_hip, t_knee in pieces:
+                plant.step(t_hip, t_knee, dt, substeps_for(dt, ts, scenario.run.substeps))
             if not all(math.isfinite(v) and abs(v) < DIVERGED_STATE for v in plant.state):
                 raise OverflowError("plant state left the numeric range")
         except (OverflowError, ValueError, ZeroDivisionError):

@@ -126,9 +126,6 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         raise KeyboardInterrupt
     result = analyse(scenario, out, config)
     result["exit_codes"] = {"plant": status["plant"], "firmware": status["firmware"]}
-    plant_file = out / "plant.json"
-    if plant_file.exists():
-        result["plant"] = {**result.get("plant", {}), **json.loads(plant_file.read_text())}
     result["recording"] = {"id": recording_id, "files": []} if rerun else None
     if rerun:
         write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))
@@ -174,6 +171,10 @@ def analyse(scenario, out: Path, config: BusConfig) -> dict:
     doc = {"scenario": scenario.source, "ts_s": scenario.run.ts_s, "bus": {"interface": config.describe()}}
     fw_file = out / "firmware.json"
     doc["firmware"] = json.loads(fw_file.read_text()) if fw_file.exists() else {}
+    plant_file = out / "plant.json"
+    plant_doc = json.loads(plant_file.read_text()) if plant_file.exists() else {}
+    if "cycles" in plant_doc:              # rows the plant recorded, the orderly end included
+        plant_doc["recorded_cycles"] = plant_doc.pop("cycles")
     trace_file = out / "plant_trace.npz"
     if trace_file.exists():
         t = np.load(trace_file)
@@ -185,7 +186,7 @@ def analyse(scenario, out: Path, config: BusConfig) -> dict:
             m = run_metrics(reference[:cycles] - t["true_rad"][:cycles], t["applied_nm"][:cycles],
                             scenario.actuators.limits_nm, ts_s=scenario.run.ts_s)
             doc["controllers"] = {name: {**m, "verdict": classify_run(m)}}
-        doc["plant"] = {"cycles": int(cycles)}
+        doc["plant"] = {**plant_doc, "cycles": int(cycles)}
     bitrate = config.bitrate or DEFAULT_BITRATE
     simulated_s = doc.get("plant", {}).get("cycles", 0) * scenario.run.ts_s or None
     doc["bus"].update(bus_statistics(out, bitrate, simulated_s) if (out / LOG_NAME).exists() else {})
