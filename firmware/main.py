@@ -303,6 +303,13 @@ class Loop:
             if frame is not None:
                 self.node.on_frame(frame, time.monotonic())
 
+    def heartbeat_now(self) -> None:
+        """Send the heartbeat at once (our NMT state changed) and restart its period. The drives'
+        heartbeat consumers start monitoring at the first heartbeat they receive (CiA 301), so
+        one must reach them before they are operational."""
+        self.node.send_heartbeat()
+        self.next_hb = time.monotonic() + self.s.supervisor.heartbeat_period_s
+
     def sync_and_wait(self, scheduled: float | None) -> float:
         if scheduled is not None:
             while time.monotonic() < scheduled:
@@ -326,6 +333,7 @@ class Loop:
             return 1
         node.send(node.codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}))
         node.state = "ENABLING"
+        self.heartbeat_now()     # a drive that came up after our last heartbeat arms its consumer now
         while True:
             if self.stop or time.monotonic() > deadline:
                 log.error("drives not in Operation enabled within %g s: %s", sup.boot_timeout_s, node.drive_states())

@@ -227,6 +227,28 @@ def test_killing_the_firmware_disables_the_drives_after_their_heartbeat_timeout(
 
 
 @KILLED_CLIENT
+def test_drives_that_boot_after_the_first_heartbeat_still_watch_the_firmware(rig):
+    # a slow heartbeat (2 s) so that the firmware's first one goes out before the plant is on
+    # the bus and the next one comes only after RUNNING: the heartbeat sent at NMT start arms them
+    rig.scenario.write_text("[gait]\ncycles = 30\n[supervisor]\nheartbeat_period_s = 2.0\n"
+                            "[drives]\ncontroller_timeout_s = 2.5\n")
+    rig.start("firmware")
+    assert any(name == "HB_Controller" for name, _ in rig.frames(30.0)), "no heartbeat from the firmware"
+    rig.start("plant")
+    rig.wait_running()
+    rig.procs["firmware"].send_signal(signal.SIGKILL)
+    killed = time.monotonic()
+    emcy = {}
+    for name, v in rig.frames(10.0):
+        if name.startswith("EMCY_"):
+            emcy[name] = time.monotonic() - killed
+        if len(emcy) == 2:
+            break
+    assert set(emcy) == {"EMCY_Hip", "EMCY_Knee"}
+    assert all(after < 6.0 for after in emcy.values())
+
+
+@KILLED_CLIENT
 def test_bad_frames_are_counted_and_ignored(rig):
     rig.start("plant")
     rig.start("firmware")

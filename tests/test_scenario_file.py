@@ -33,6 +33,8 @@ def test_default_scenario_loads(scenario):
     ("[leg]\nthigh_com_m = 0.5\n", "run.toml: [leg] thigh_com_m: expected <= thigh_length_m (0.394), got 0.5"),
     ("[step]\nstep_time_s = 9\n", "run.toml: [step] step_time_s: expected < duration_s"),
     ("[gait\n", "run.toml: not valid TOML"),
+    ("[supervisor]\nheartbeat_period_s = 0.5\n",
+     "run.toml: [supervisor] heartbeat_period_s = 0.5: expected less than [drives] controller_timeout_s = 0.5"),
 ])
 def test_bad_scenarios_give_one_line_errors(write_toml, text, message):
     with pytest.raises(ScenarioError) as info:

@@ -157,7 +157,18 @@ def parse_scenario(data: dict, source: str) -> Scenario:
                                defaults=CONTROLLERS[name].defaults)
                   for name in CONTROLLERS if isinstance(table, dict) and name in table}
         parts["controller"] = dataclasses.replace(base, params=params)
-    return Scenario(source=source, **parts)
+    scenario = Scenario(source=source, **parts)
+    check_consistent(scenario)
+    return scenario
+
+
+def check_consistent(s: Scenario) -> None:
+    """Rules that span sections. CiA 301: a heartbeat consumer time (1016h) shorter than the
+    producer's period (1017h) faults the drives between two good heartbeats."""
+    period, consumer = s.supervisor.heartbeat_period_s, s.drives.controller_timeout_s
+    if not period < consumer:
+        raise ScenarioError(f"{s.source}: [supervisor] heartbeat_period_s = {period:g}: expected less than "
+                            f"[drives] controller_timeout_s = {consumer:g} (the drives' heartbeat consumer time)")
 
 
 def load_scenario(path: str | Path | None = None) -> Scenario:
