@@ -1,8 +1,9 @@
 """The DBC codec: the one place that turns signal dictionaries into CAN frames and back, through
 cantools and ``dbc/exohil.dbc`` (loaded once, ``strict=True``). No hand-packed bytes anywhere.
 
-Frames that the DBC does not know, or whose length differs from the DBC's, are counted and
-ignored (``decode`` returns ``None``), never fatal.
+Error frames, remote (RTR) frames, extended-ID frames, frames that the DBC does not know, and
+frames whose length differs from the DBC's are counted by kind and ignored (``decode`` returns
+``None``), never fatal. The flags are checked before the ID, so an RTR on 0x080 is not a SYNC.
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ class Codec:
         self.db = database or load_database()
         self._by_id = {m.frame_id: m for m in self.db.messages}
         self._by_name = {m.name: m for m in self.db.messages}
-        self.ignored = Counter()          # "unknown_id" / "wrong_dlc" -> count
+        self.ignored = Counter()          # "error_frame" / "rtr" / "extended_id" / "unknown_id" / "wrong_dlc" -> count
 
     def message(self, name: str):
         return self._by_name[name]
@@ -40,8 +41,17 @@ class Codec:
     def decode(self, frame: can.Message) -> tuple[str, dict] | None:
         """(message name, {signal: value}) or ``None`` for an unknown ID or a wrong DLC (counted).
         Choice signals decode to their numeric value."""
+        if frame.is_error_frame:
+            self.ignored["error_frame"] += 1
+            return None
+        if frame.is_remote_frame:             # RTR: no data; never decoded as the data frame of its ID
+            self.ignored["rtr"] += 1
+            return None
+        if frame.is_extended_id:
+            self.ignored["extended_id"] += 1
+            return None
         m = self._by_id.get(frame.arbitration_id)
-        if m is None or frame.is_extended_id:
+        if m is None:
             self.ignored["unknown_id"] += 1
             return None
         if len(frame.data) != m.length:

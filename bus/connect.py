@@ -77,3 +77,23 @@ def open_bus(config: BusConfig, **kwargs) -> can.BusABC:
         return can.Bus(**options)
     except (can.CanError, OSError, ValueError, ImportError) as err:
         raise BusConfigError(f"cannot open {config.interface} {config.channel}: {err}") from None
+
+
+def bus_errors() -> tuple[type[BaseException], ...]:
+    """What a lost bus raises: python-can's ``CanError``, ``OSError`` (a socket gone) and the
+    remote interface's ``WebsocketClosed`` (not an ``OSError``)."""
+    errors: tuple[type[BaseException], ...] = (can.CanError, OSError)
+    try:
+        from can_remote.websocket import WebsocketClosed
+    except ImportError:                 # python-can-remote is not installed: not in use
+        return errors
+    return (*errors, WebsocketClosed)
+
+
+def shutdown_quietly(bus) -> str | None:
+    """``bus.shutdown()`` that does not raise again for a bus already lost; the error text if any."""
+    try:
+        bus.shutdown()
+    except Exception as err:            # noqa: BLE001 - any interface's error on a dead bus
+        return f"{type(err).__name__}: {err}"
+    return None

@@ -110,10 +110,20 @@ class NmtState(enum.IntEnum):
 class EmcyCode(enum.IntEnum):
     """CiA 301 emergency error codes the drives send."""
     NO_ERROR = 0x0000
+    OVER_CURRENT = 0x2310             # continuous over-current (output side)
+    COMMUNICATION = 0x8100            # communication, generic: left NMT operational while powered
     HEARTBEAT_ERROR = 0x8130          # life guard or heartbeat error
     FOLLOWING_ERROR = 0x8611
     TORQUE_LIMIT = 0x5530
     INTERNAL_SOFTWARE = 0x6100
+
+
+SYNC_COUNTER_OVERFLOW = 240     # 1019h synchronous counter overflow value (CiA 301: 2..240)
+
+
+def next_sync_counter(counter: int) -> int:
+    """The SYNC counter after ``counter`` (1 … 1019h, then 1 again; 0 = none sent yet)."""
+    return counter % SYNC_COUNTER_OVERFLOW + 1
 
 
 class ControllerState(enum.IntEnum):
@@ -123,6 +133,8 @@ class ControllerState(enum.IntEnum):
     RUNNING = 2
     SAFE_STOP = 3
     DONE = 4
+    STOPPED = 5          # ended from outside (SIGINT, SIGTERM): drives released in order
+    BUS_LOST = 6         # the bus went away; nothing more could be sent
 
 
 class ArithMode(enum.IntEnum):

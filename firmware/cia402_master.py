@@ -28,3 +28,4 @@ def next_controlword(state: DriveState | None, last: int) -> int:
 
 SAFE_STOP = Controlword.QUICK_STOP
 SHUTDOWN = Controlword.SHUTDOWN
+DISABLE = Controlword.DISABLE_VOLTAGE     # from quick stop active or fault: to switch on disabled

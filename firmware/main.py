@@ -28,22 +28,27 @@ from pathlib import Path
 import numpy as np
 
 from bus.codec import Codec
-from bus.connect import BusConfigError, add_bus_arguments, open_bus, resolve
+from bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from bus.units import counts_to_rad, torque_to_permille
 from dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
-                       state_from_statusword)
-from firmware.cia402_master import SAFE_STOP, SHUTDOWN, next_controlword
+                       next_sync_counter, state_from_statusword)
+from firmware.cia402_master import DISABLE, SAFE_STOP, SHUTDOWN, next_controlword
 from firmware.decoupling import disturbance_torque
 from firmware.gains import GainsError, load_gains
 from firmware.registry import CONTROLLERS, ArithError, build_controller
 from firmware.observer_mpc import ARITH_MODES
 from firmware.qformats import FormatError
-from firmware.supervisor import Fault, angle_faults, describe
+from firmware.supervisor import Fault, angle_faults, describe, plausible_step, torque_matches
 from model.reference import build_reference
 from record.recorder import NullRecorder
 
 log = logging.getLogger("exohil.firmware")
 EXIT_SAFE_STOP = 3
+EXIT_BUS_LOST = 4
+EXIT_STOPPED = 130
+ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
+           "BUS_LOST": "bus lost", "RUNNING": "ended while running", "ENABLING": "ended while enabling",
+           "BOOT": "ended before the drives booted"}
 
 
 class FirmwareNode:
@@ -58,8 +63,19 @@ class FirmwareNode:
         self.rx_count = {j: 0 for j in JOINTS}    # TPDO1 received per drive: the n-th answers the n-th SYNC
         self.late_frames = 0
         self.drive_hb = {j: None for j in JOINTS}
+        self.drive_nmt = {j: None for j in JOINTS}
         self.booted = set()
         self.emcy = Fault.NONE
+        self.alarms = Fault.NONE                  # faults seen in frames; they end the feedback wait
+        self.surplus_frames = 0
+        self.window_surplus = False               # this SYNC window had a surplus TPDO1
+        self.surplus_windows = 0                  # consecutive windows with a surplus TPDO1
+        self.rejected_samples = 0                 # implausible position samples, counted as missed
+        self.implausible_run = 0
+        self.mismatch_run = 0
+        self.sent_permille = {j: 0 for j in JOINTS}     # the command of the last cycle (in force now)
+        self.accepted_at = -1                     # cycle of the last accepted position sample
+        self.sync_counter = 0
         self.last_cw = {j: 0 for j in JOINTS}
         self.state = "BOOT"
         self.faults = Fault.NONE
@@ -71,6 +87,8 @@ class FirmwareNode:
         self.latency_us: list[float] = []
         self.counter = 0
         self.last_measurement = None
+        self.last_sample_fresh = False
+        self.safe_since = None                    # cycle of the safe state's first quick stop
         self.started = False                      # the controller was reset at its first sample
         self.last_command = (0.0, 0.0)
         self.saturation = 0
@@ -82,6 +100,9 @@ class FirmwareNode:
 
     # -- frames in ---------------------------------------------------------------------
     def on_frame(self, frame, now: float) -> None:
+        """Attribute a frame: TPDO1 to the SYNC it answers (the n-th of a drive answers the n-th
+        SYNC; an earlier one is late and dropped, a second one in a window is surplus); frames
+        only the firmware may send (SYNC, RPDO1, NMT) seen from another node raise a fault."""
         decoded = self.codec.decode(frame)
         if decoded is None:
             return
@@ -92,17 +113,29 @@ class FirmwareNode:
             if self.rx_count[j] < self.sync_count:        # answers an earlier SYNC: too late, drop
                 self.late_frames += 1
                 return
-            self.rx_count[j] = self.sync_count
+            if self.rx_count[j] > self.sync_count:        # a second answer to one SYNC: reject the window
+                self.rx_count[j] = self.sync_count
+                self.surplus_frames += 1
+                self.window_surplus = True
+                return
             self.feedback[j] = {"statusword": int(v[f"Statusword_{j}"]), "counts": int(v[f"PositionActual_{j}"]),
                                 "torque_permille": v[f"TorqueActual_{j}"], "t": now}
         elif name.startswith("HB_") and name != "HB_Controller":
             j = name[3:]
             self.drive_hb[j] = now
+            self.drive_nmt[j] = int(v[f"NmtState_{j}"])
             self.booted.add(j)          # boot-up or any later heartbeat: the node is present
+            if self.state == "RUNNING" and self.drive_nmt[j] != NmtState.OPERATIONAL:
+                self.alarms |= Fault.DRIVE_NMT_STATE
         elif name.startswith("EMCY_"):
             j = name[5:]
             if int(v[f"EmcyErrorCode_{j}"]) != 0:
                 self.emcy |= Fault.EMERGENCY
+                self.alarms |= Fault.EMERGENCY
+        elif name == "SYNC":                 # our own SYNC is never received back: another producer
+            self.alarms |= Fault.SYNC_CONFLICT
+        elif name.startswith("RPDO1_") or name == "NMT":
+            self.alarms |= Fault.FOREIGN_COMMAND
 
     def have_feedback(self) -> bool:
         return all(j in self.feedback for j in JOINTS)
@@ -113,17 +146,21 @@ class FirmwareNode:
     # -- frames out --------------------------------------------------------------------
     def send_sync(self) -> None:
         self.feedback = {}
+        self.window_surplus = False
         self.sync_count += 1
-        self.send(self.codec.encode("SYNC"))
+        self.sync_counter = next_sync_counter(self.sync_counter)
+        self.send(self.codec.encode("SYNC", {"SyncCounter": self.sync_counter}))
 
     def send_commands(self, words: dict, torques_nm: tuple[float, float]) -> None:
         for (j, cw), torque in zip(words.items(), torques_nm):
             self.last_cw[j] = int(cw)
+            self.sent_permille[j] = torque_to_permille(torque, self.rated[j])
             self.send(self.codec.encode(f"RPDO1_{j}", {f"Controlword_{j}": int(cw),
-                                                        f"TargetTorque_{j}": torque_to_permille(torque, self.rated[j])}))
+                                                        f"TargetTorque_{j}": self.sent_permille[j]}))
 
     def send_heartbeat(self) -> None:
-        state = NmtState.OPERATIONAL if self.state in ("RUNNING", "ENABLING") else NmtState.PRE_OPERATIONAL
+        state = (NmtState.OPERATIONAL if self.state in ("RUNNING", "ENABLING", "SAFE_STOP")
+                 else NmtState.PRE_OPERATIONAL)
         self.send(self.codec.encode("HB_Controller", {"NmtState_Controller": int(state)}))
 
     def send_diagnostics(self, k: int, final: bool = False) -> None:
@@ -152,33 +189,12 @@ class FirmwareNode:
         """One control period: freshness → supervisor → controller → words → frames.
         Returns False when the loop must go to the safe state."""
         t0 = time.perf_counter()
-        fresh = self.have_feedback()
-        if fresh:
-            self.consecutive_misses = 0
-            self.latency_us.append(1e6 * (max(f["t"] for f in self.feedback.values()) - now))
-            self.last_measurement = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr) for j in JOINTS)
-        else:
-            self.deadline_misses += 1
-            self.consecutive_misses += 1
-        faults = self.emcy
-        if self.consecutive_misses >= self.s.supervisor.missed_cycles_to_safe:
-            faults |= Fault.FEEDBACK_TIMEOUT
-        for j, seen in self.drive_hb.items():
-            if seen is not None and now - seen > self.s.supervisor.drive_heartbeat_timeout_s:
-                faults |= Fault.DRIVE_HEARTBEAT_LOST
-        if fresh:
-            for state in self.drive_states().values():
-                if state in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE):
-                    faults |= Fault.DRIVE_FAULT
-                elif state != DriveState.OPERATION_ENABLED:
-                    faults |= Fault.DRIVE_NOT_ENABLED
-            faults |= angle_faults(self.s.supervisor, *self.last_measurement)
+        faults = self.check_feedback(k, now)
         self.faults |= faults
         if self.faults:
-            self.state = "SAFE_STOP"
-            self.send_commands({j: SAFE_STOP for j in JOINTS}, (0.0, 0.0))
-            self.send_diagnostics(k, final=True)
+            self.enter_safe_state(k)
             return False
+        fresh = self.last_sample_fresh
         if fresh and not self.started:
             self.controller.reset(self.last_measurement)
             self.started = True
@@ -190,12 +206,83 @@ class FirmwareNode:
         self.compute_us.append(1e6 * (time.perf_counter() - t0))      # supervisor + control law
         self.max_compute_us = max(self.max_compute_us, self.compute_us[-1])
         self.send_commands({j: next_controlword(DriveState.OPERATION_ENABLED, 0) for j in JOINTS}, self.last_command)
-        d = self.controller.diagnostics()
-        self.rows.append((k, fresh, *(self.last_measurement or (math.nan, math.nan)), *self.last_command,
-                          d.get("d_hat_theta", 0.0), d.get("d_hat_phi", 0.0), self.compute_us[-1],
-                          self.latency_us[-1] if fresh else math.nan))
+        self.append_row(k, fresh)
         self.send_diagnostics(k)
         return True
+
+    def check_feedback(self, k: int, now: float) -> Fault:
+        """The supervisor's rules on this period's frames (``docs/bus.md``, "Supervision"). Sets
+        ``last_sample_fresh`` and, for an accepted sample, ``last_measurement``."""
+        sup, ts = self.s.supervisor, self.s.run.ts_s
+        faults = self.alarms
+        fresh = self.have_feedback() and not self.window_surplus
+        self.surplus_windows = self.surplus_windows + 1 if self.window_surplus else 0
+        if self.surplus_windows >= sup.pdo_errors_to_safe:
+            faults |= Fault.PDO_SEQUENCE
+        if fresh:
+            sample = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr) for j in JOINTS)
+            if self.last_measurement is not None and self.accepted_at >= 0 and not all(
+                    plausible_step(a, b, k - self.accepted_at, ts, sup) for a, b in zip(self.last_measurement, sample)):
+                fresh = False                              # rejected: stepped on the law's own prediction
+                self.rejected_samples += 1
+                self.implausible_run += 1
+                if self.implausible_run >= sup.implausible_to_safe:
+                    faults |= Fault.IMPLAUSIBLE_FEEDBACK
+            else:
+                self.implausible_run = 0
+                self.last_measurement, self.accepted_at = sample, k
+        if fresh:
+            self.consecutive_misses = 0
+            self.latency_us.append(1e6 * (max(f["t"] for f in self.feedback.values()) - now))
+        else:
+            self.deadline_misses += 1
+            self.consecutive_misses += 1
+        if self.consecutive_misses >= sup.missed_cycles_to_safe:
+            faults |= Fault.FEEDBACK_TIMEOUT
+        for j, seen in self.drive_hb.items():
+            if seen is not None and now - seen > sup.drive_heartbeat_timeout_s:
+                faults |= Fault.DRIVE_HEARTBEAT_LOST
+        if self.have_feedback():
+            for state in self.drive_states().values():
+                if state in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE):
+                    faults |= Fault.DRIVE_FAULT
+                elif state != DriveState.OPERATION_ENABLED:
+                    faults |= Fault.DRIVE_NOT_ENABLED
+            mismatch = not all(torque_matches(self.feedback[j]["torque_permille"], self.sent_permille[j], sup)
+                               for j in JOINTS)
+            self.mismatch_run = self.mismatch_run + 1 if mismatch else 0
+            if self.mismatch_run >= sup.torque_mismatch_cycles:
+                faults |= Fault.TORQUE_MISMATCH
+        if fresh:
+            faults |= angle_faults(sup, *self.last_measurement)
+        self.last_sample_fresh = fresh
+        return faults
+
+    def enter_safe_state(self, k: int) -> None:
+        """Quick stop with zero torque to both drives, in the cycle the fault is seen."""
+        if self.state != "SAFE_STOP":
+            self.state = "SAFE_STOP"
+            self.safe_since = k
+        self.last_command = (0.0, 0.0)
+        self.send_commands({j: SAFE_STOP for j in JOINTS}, (0.0, 0.0))
+        self.send_diagnostics(k, final=True)
+
+    def hold_cycle(self, k: int) -> None:
+        """A period of the safe state: quick stop held, the aftermath recorded."""
+        fresh = self.have_feedback() and not self.window_surplus
+        if fresh:
+            self.last_measurement = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr) for j in JOINTS)
+        self.faults |= self.alarms
+        self.send_commands({j: SAFE_STOP for j in JOINTS}, (0.0, 0.0))
+        self.append_row(k, fresh)
+        self.send_diagnostics(k)
+
+    def append_row(self, k: int, fresh: bool) -> None:
+        d = self.controller.diagnostics()
+        self.rows.append((k, fresh, *(self.last_measurement or (math.nan, math.nan)), *self.last_command,
+                          d.get("d_hat_theta", 0.0), d.get("d_hat_phi", 0.0),
+                          self.compute_us[-1] if self.compute_us and self.state != "SAFE_STOP" else math.nan,
+                          self.latency_us[-1] if fresh and self.latency_us else math.nan))
 
     def trace(self) -> dict:
         a = np.array(self.rows, dtype=float).reshape(-1, 10)
@@ -208,8 +295,12 @@ class FirmwareNode:
             if not v:
                 return {}
             return {"median": statistics.median(v), "p99": v[min(len(v) - 1, int(0.99 * len(v)))], "max": v[-1]}
-        return {"state": self.state, "faults": describe(self.faults) if self.faults else "",
-                "fault_bits": int(self.faults), "cycles": len(self.rows), "deadline_misses": self.deadline_misses,
+        return {"state": self.state, "ending": ENDINGS.get(self.state, "did not start"),
+                "faults": describe(self.faults) if self.faults else "", "fault_list": [
+                    f.name.lower() for f in Fault if f and f in self.faults],
+                "fault_bits": int(self.faults), "safe_since_cycle": self.safe_since,
+                "cycles": len(self.rows), "deadline_misses": self.deadline_misses,
+                "rejected_samples": self.rejected_samples, "surplus_feedback_frames": self.surplus_frames,
                 "late_feedback_frames": self.late_frames, "ignored_frames": dict(self.codec.ignored), "compute_us": stats(self.compute_us),
                 "feedback_latency_us": stats(self.latency_us), "sync_jitter_us": stats(realtime_jitter_us),
                 "sync_jitter_trace_us": [round(x) for x in realtime_jitter_us]}
@@ -287,6 +378,7 @@ class Loop:
         self.rec = recorder or NullRecorder()
         self.reference_rad = reference_rad
         self.next_hb = 0.0
+        self.last_sync = time.monotonic()
         self.jitter_us: list[float] = []
         self.stop = False
 
@@ -310,7 +402,9 @@ class Loop:
         self.node.send_heartbeat()
         self.next_hb = time.monotonic() + self.s.supervisor.heartbeat_period_s
 
-    def sync_and_wait(self, scheduled: float | None) -> float:
+    def sync_and_wait(self, scheduled: float | None, wait_s: float | None = None) -> float:
+        """SYNC (at ``scheduled`` in real time), then receive until both TPDO1 are in, an alarm
+        (EMCY, a foreign frame) ends the wait, or ``wait_s`` (default: the feedback window)."""
         if scheduled is not None:
             while time.monotonic() < scheduled:
                 self.pump(scheduled)
@@ -318,36 +412,32 @@ class Loop:
         if scheduled is not None:
             self.jitter_us.append(1e6 * (now - scheduled))
         self.node.send_sync()
-        wait = self.s.supervisor.feedback_timeout_s
+        wait = self.s.supervisor.feedback_timeout_s if wait_s is None else wait_s
         if self.realtime:
             wait = min(wait, 0.8 * self.s.run.ts_s)
-        self.pump(now + wait, self.node.have_feedback)
+        self.pump(now + wait, lambda: self.node.have_feedback() or bool(self.node.alarms))
         return now
 
     def run(self, cycles: int) -> int:
         node, sup = self.node, self.s.supervisor
         deadline = time.monotonic() + sup.boot_timeout_s
         self.pump(deadline, lambda: len(node.booted) == len(JOINTS))
+        if self.stop:
+            return self.stopped_by_signal(-1)
         if len(node.booted) < len(JOINTS):
             log.error("drives %s did not boot within %g s", sorted(set(JOINTS) - node.booted), sup.boot_timeout_s)
             return 1
         node.send(node.codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}))
         node.state = "ENABLING"
         self.heartbeat_now()     # a drive that came up after our last heartbeat arms its consumer now
-        while True:
-            if self.stop or time.monotonic() > deadline:
-                log.error("drives not in Operation enabled within %g s: %s", sup.boot_timeout_s, node.drive_states())
-                return 1
-            t_sync = self.sync_and_wait(None)
-            states = node.drive_states()
-            if len(states) == len(JOINTS) and all(s == DriveState.OPERATION_ENABLED for s in states.values()):
-                break
-            node.send_commands({j: next_controlword(states.get(j), node.last_cw[j]) for j in JOINTS}, (0.0, 0.0))
+        if not self.enable(time.monotonic() + sup.enable_timeout_s):
+            return self.safe_stop(0) if node.faults else self.stopped_by_signal(-1)
         node.state = "RUNNING"
         self.rec.event(0, 0.0, "both drives in Operation enabled: control starts")
         log.info("both drives in Operation enabled; running %d cycles", cycles)
         ts = self.s.run.ts_s
         start = time.monotonic()
+        t_sync = self.last_sync
         for k in range(cycles):
             if k > 0:
                 scheduled = None
@@ -357,24 +447,73 @@ class Loop:
                         start = time.monotonic() - k * ts
                         scheduled = start + k * ts
                 t_sync = self.sync_and_wait(scheduled)
-            running = not self.stop and node.cycle(k, t_sync)
+            if self.stop:
+                return self.stopped_by_signal(k)
+            running = node.cycle(k, t_sync)
             record_cycle(self.rec, node, k, self.reference_rad[k])
             if self.realtime and self.jitter_us:
                 self.rec.scalars(k, k * ts, {"/timing/sync_jitter_us": self.jitter_us[-1]})
             if not running:
-                break
+                return self.safe_stop(k)
             if self.realtime and time.monotonic() > start + (k + 1) * ts:
                 node.deadline_misses += 1                      # the command left after the next slot
-        if node.state == "SAFE_STOP":
-            log.error("safe state: %s", describe(node.faults))
-            self.rec.event(k, k * ts, f"safe state: {describe(node.faults)}", "ERROR")
-            return EXIT_SAFE_STOP
         self.sync_and_wait(None)      # closing SYNC: the plant integrates the last period
         node.state = "DONE"
         self.rec.state(cycles - 1, (cycles - 1) * ts, "/state/controller", "DONE")
         self.orderly_end()
         node.send_diagnostics(cycles, final=True)
-        return 0 if not self.stop else 130
+        return 0
+
+    def enable(self, deadline: float) -> bool:
+        """The CiA 402 enable sequence, one controlword per SYNC, supervised: angle limits, drive
+        faults, EMCY and foreign frames, and ``enable_timeout_s``. True when both are enabled."""
+        node, sup = self.node, self.s.supervisor
+        while not self.stop:
+            self.last_sync = self.sync_and_wait(None, min(sup.feedback_timeout_s, sup.enable_timeout_s))
+            states = node.drive_states()
+            faults = node.alarms
+            if node.have_feedback():
+                faults |= angle_faults(sup, *(counts_to_rad(node.feedback[j]["counts"], node.cpr) for j in JOINTS))
+            if time.monotonic() > deadline:
+                faults |= Fault.ENABLE_TIMEOUT
+                log.error("drives not in Operation enabled within %g s: %s", sup.enable_timeout_s, states)
+            if faults:
+                node.faults |= faults
+                node.enter_safe_state(0)
+                return False
+            if len(states) == len(JOINTS) and all(s == DriveState.OPERATION_ENABLED for s in states.values()):
+                return True
+            node.send_commands({j: next_controlword(states.get(j), node.last_cw[j]) for j in JOINTS}, (0.0, 0.0))
+        return False
+
+    def safe_stop(self, k: int) -> int:
+        """The safe state is a state: quick stop (zero torque) held for ``safe_hold_s`` with SYNC
+        and the heartbeat going and the aftermath recorded, then the drives released in order."""
+        node, ts = self.node, self.s.run.ts_s
+        log.error("safe state: %s", describe(node.faults))
+        self.rec.event(max(k, 0), max(k, 0) * ts, f"safe state: {describe(node.faults)}", "ERROR")
+        hold = int(round(self.s.supervisor.safe_hold_s / ts))
+        for i in range(1, hold + 1):
+            if self.stop:
+                break
+            self.sync_and_wait(None, ts)
+            node.hold_cycle(k + i)
+            record_cycle(self.rec, node, k + i, self.reference_rad[min(k + i, len(self.reference_rad) - 1)])
+        self.release(DISABLE)         # out of quick stop active / fault: Disable voltage, then pre-op
+        node.send_diagnostics(k + hold, final=True)
+        return EXIT_SAFE_STOP
+
+    def stopped_by_signal(self, k: int) -> int:
+        """SIGINT / SIGTERM: zero torque, the drives released in order, state STOPPED."""
+        node = self.node
+        log.warning("stopped by a signal at cycle %d: releasing the drives", k)
+        was_enabled = node.state in ("RUNNING", "ENABLING")
+        node.state = "STOPPED"
+        self.rec.event(max(k, 0), max(k, 0) * self.s.run.ts_s, "stopped by a signal", "WARN")
+        if was_enabled:
+            self.orderly_end()
+        node.send_diagnostics(max(k, 0), final=True)
+        return EXIT_STOPPED
 
     def orderly_end(self) -> None:
         """Release the drives in order, each step taking effect at a SYNC (synchronous RPDOs):
@@ -384,10 +523,19 @@ class Loop:
         enable = next_controlword(DriveState.OPERATION_ENABLED, 0)
         for words in ({j: enable for j in JOINTS}, {j: SHUTDOWN for j in JOINTS}):
             node.send_commands(words, (0.0, 0.0))
-            self.sync_and_wait(None)
+            self.sync_and_wait(None, self.s.run.ts_s if node.state == "STOPPED" else None)
         states = node.drive_states()
         if any(s == DriveState.OPERATION_ENABLED for s in states.values()):
             log.warning("a drive is still enabled after Shutdown: %s", states)
+        self.release(None)
+
+    def release(self, word: int | None) -> None:
+        """``word`` (if any) to both drives at one more SYNC, then NMT enter pre-operational to
+        each, and a last heartbeat."""
+        node = self.node
+        if word is not None:
+            node.send_commands({j: word for j in JOINTS}, (0.0, 0.0))
+            self.sync_and_wait(None, self.s.run.ts_s)
         for j, node_id in JOINTS.items():
             node.send(node.codec.encode("NMT", {"NmtCommand": int(NmtCommand.ENTER_PRE_OPERATIONAL),
                                                 "NmtNodeId": node_id}))
@@ -446,15 +594,13 @@ def main(argv=None) -> int:
             ("torque", "saturated"), ("disturbance", "eso_estimate"))])
         recorder.state(0, 0.0, "/state/controller", "BOOT")
     loop = Loop(node, bus, scenario, args.realtime, recorder, reference_rad)
-    signal.signal(signal.SIGTERM, lambda *_: setattr(loop, "stop", True))
+    for sig in (signal.SIGTERM, signal.SIGINT):       # both end in order: zero torque, drives released
+        signal.signal(sig, lambda *_: setattr(loop, "stop", True))
     code = 1
     try:
         code = loop.run(cycles)
-    except KeyboardInterrupt:
-        code = 130
-    except OSError as err:
-        log.error("bus lost: %s", err)
-        code = 1
+    except bus_errors() as err:
+        code = bus_lost(node, err)
     finally:
         if args.out:
             out = Path(args.out)
@@ -464,8 +610,20 @@ def main(argv=None) -> int:
                                                            "arith": arith_summary(controller),
                                                            **node.summary(loop.jitter_us)}, indent=2))
         recorder.close()
-        bus.shutdown()
+        shutdown_quietly(bus)
     return code
+
+
+def bus_lost(node: FirmwareNode, err: BaseException) -> int:
+    """The bus went away: try the safe state's quick stop once (it may not get out), report."""
+    log.error("bus lost: %s: %s", type(err).__name__, err)
+    node.faults |= Fault.BUS_LOST
+    node.state = "BUS_LOST"
+    try:
+        node.send_commands({j: SAFE_STOP for j in JOINTS}, (0.0, 0.0))
+    except Exception as again:           # noqa: BLE001 - the bus is gone; nothing more to do on it
+        log.error("quick stop not sent: %s", type(again).__name__)
+    return EXIT_BUS_LOST
 
 
 if __name__ == "__main__":

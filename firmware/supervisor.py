@@ -19,6 +19,14 @@ class Fault(enum.IntFlag):
     HIP_ANGLE_LIMIT = 1 << 4
     KNEE_ANGLE_LIMIT = 1 << 5
     EMERGENCY = 1 << 6
+    SYNC_CONFLICT = 1 << 7
+    PDO_SEQUENCE = 1 << 8
+    IMPLAUSIBLE_FEEDBACK = 1 << 9
+    FOREIGN_COMMAND = 1 << 10
+    TORQUE_MISMATCH = 1 << 11
+    DRIVE_NMT_STATE = 1 << 12
+    BUS_LOST = 1 << 13
+    ENABLE_TIMEOUT = 1 << 14
 
 
 BRIEF = {
@@ -30,6 +38,21 @@ BRIEF = {
     Fault.HIP_ANGLE_LIMIT: ("hip angle outside [hip_min_deg, hip_max_deg]", "check the reference and the gains"),
     Fault.KNEE_ANGLE_LIMIT: ("knee angle outside [knee_min_deg, knee_max_deg]", "check the reference and the gains"),
     Fault.EMERGENCY: ("a drive sent an EMCY with a non-zero error code", "read the EMCY error code"),
+    Fault.SYNC_CONFLICT: ("a SYNC from another node: two SYNC producers on the bus",
+                          "only the firmware may produce SYNC; find the other producer"),
+    Fault.PDO_SEQUENCE: ("a drive answered one SYNC with more than one TPDO1, pdo_errors_to_safe windows "
+                         "in a row", "look for a second SYNC producer or a node sending on the TPDO1 IDs"),
+    Fault.IMPLAUSIBLE_FEEDBACK: ("implausible_to_safe position samples in a row moved faster than "
+                                 "max_joint_rate_deg_s", "check the encoder and the nodes on the TPDO1 IDs"),
+    Fault.FOREIGN_COMMAND: ("an RPDO1 or NMT command from another node", "one master per bus; find the other node"),
+    Fault.TORQUE_MISMATCH: ("a drive's torque actual differed from the command in force by more than "
+                            "torque_tolerance_permille for torque_mismatch_cycles cycles",
+                            "check the drive's torque clamp (6072h), its mode and other masters"),
+    Fault.DRIVE_NMT_STATE: ("a drive's heartbeat reported a state other than operational (or a boot-up) "
+                            "while running", "look for NMT commands from another node, or a drive reset"),
+    Fault.BUS_LOST: ("the bus went away (interface error, bus server gone)", "check the bus and its server"),
+    Fault.ENABLE_TIMEOUT: ("the drives did not reach Operation enabled within enable_timeout_s",
+                           "read the drives' statuswords and EMCYs"),
 }
 
 
@@ -53,8 +76,24 @@ class SupervisorLimits:
                                              lo=0.05, hi=60)
     heartbeat_period_s: float = param(0.1, doc="the controller's own heartbeat period (s, wall clock)",
                                       lo=0.01, hi=10)
-    boot_timeout_s: float = param(10.0, doc="wait for both drives' boot-up and enable before giving up (s)",
+    boot_timeout_s: float = param(10.0, doc="wait for both drives' boot-up before giving up (s)",
                                   lo=0.1, hi=600)
+    enable_timeout_s: float = param(2.0, doc="from NMT start, wait this long for both drives in Operation "
+                                             "enabled before the safe state (s, wall clock)", lo=0.05, hi=60)
+    max_joint_rate_deg_s: float = param(1000.0, doc="feedback plausibility: a joint position sample that moved "
+                                                    "faster than this since the last accepted one is rejected "
+                                                    "as a missed sample (deg/s; gait peaks near 400)",
+                                        lo=10, hi=100000)
+    implausible_to_safe: int = param(3, doc="consecutive implausible position samples before the safe state",
+                                     lo=1, hi=1000)
+    pdo_errors_to_safe: int = param(3, doc="consecutive SYNC windows with a surplus TPDO1 before the safe "
+                                           "state (each such sample is rejected)", lo=1, hi=1000)
+    torque_tolerance_permille: int = param(50, doc="largest |torque actual − command in force| a drive may "
+                                                   "report (‰ of rated torque)", lo=1, hi=2000)
+    torque_mismatch_cycles: int = param(3, doc="consecutive cycles beyond torque_tolerance_permille before the "
+                                               "safe state", lo=1, hi=1000)
+    safe_hold_s: float = param(0.5, doc="in the safe state, keep SYNC and the heartbeat going with quick stop "
+                                        "(zero torque) this long before releasing the drives (s)", lo=0, hi=60)
 
     def __post_init__(self):
         check_ranges(self)
@@ -62,6 +101,18 @@ class SupervisorLimits:
             raise ValueError(f"hip_min_deg: expected < hip_max_deg ({self.hip_max_deg}), got {self.hip_min_deg}")
         if self.knee_min_deg >= self.knee_max_deg:
             raise ValueError(f"knee_min_deg: expected < knee_max_deg ({self.knee_max_deg}), got {self.knee_min_deg}")
+
+
+def plausible_step(previous_rad: float, sample_rad: float, cycles: int, ts_s: float,
+                   limits: SupervisorLimits) -> bool:
+    """Could the joint have moved from ``previous_rad`` (the last accepted sample) to
+    ``sample_rad`` in ``cycles`` periods of ``ts_s`` at no more than ``max_joint_rate_deg_s``?"""
+    return abs(sample_rad - previous_rad) <= math.radians(limits.max_joint_rate_deg_s) * ts_s * max(cycles, 1)
+
+
+def torque_matches(actual_permille: float, command_permille: float, limits: SupervisorLimits) -> bool:
+    """A drive's torque actual (6077h) agrees with the command in force (‰)."""
+    return abs(actual_permille - command_permille) <= limits.torque_tolerance_permille
 
 
 def angle_faults(limits: SupervisorLimits, hip_rad: float, knee_rad: float) -> Fault:

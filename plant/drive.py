@@ -1,8 +1,11 @@
 """One emulated Kollmorgen-style drive: NMT slave and CiA 402 state machine (pure).
 
 Torque is produced only in Operation enabled and is clamped to the drive's peak. A
-controller-heartbeat timeout (consumer, 1016h) faults the drive; the fault is reported as an
-EMCY and cleared by the rising edge of controlword bit 7, then the enable sequence again.
+controller-heartbeat timeout (consumer, 1016h) faults the drive (EMCY 0x8130), and so does an NMT
+stop or pre-operational while the power stage is on (EMCY 0x8100: without PDOs there is no
+command, so no torque, as 6007h's fault reaction). A fault is cleared by the rising edge of
+controlword bit 7, then the enable sequence again. Quick stop follows 605Ah = 2: Switch on
+disabled once stopped (at the next SYNC).
 """
 from __future__ import annotations
 
@@ -60,6 +63,7 @@ class Drive:
         self.fault_code = EmcyCode.NO_ERROR
         self._last_cw = 0
         self.target_nm = 0.0
+        self._new_emcy = None
 
     # --- NMT ---------------------------------------------------------------------------
     def nmt_command(self, command: int, node_id: int) -> bool:
@@ -69,10 +73,10 @@ class Drive:
             return False
         if command == NmtCommand.START:
             self.nmt = NmtState.OPERATIONAL
-        elif command == NmtCommand.STOP:
-            self.nmt = NmtState.STOPPED
-        elif command == NmtCommand.ENTER_PRE_OPERATIONAL:
-            self.nmt = NmtState.PRE_OPERATIONAL
+        elif command in (NmtCommand.STOP, NmtCommand.ENTER_PRE_OPERATIONAL):
+            if self.nmt == NmtState.OPERATIONAL and self.powered:
+                self.fault(EmcyCode.COMMUNICATION)        # 6007h: no PDOs, so no torque: fault reaction
+            self.nmt = NmtState.STOPPED if command == NmtCommand.STOP else NmtState.PRE_OPERATIONAL
         elif command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
             self.reset()
             return True
@@ -102,14 +106,32 @@ class Drive:
             self.state = DriveState.READY_TO_SWITCH_ON
         elif cmd == Command.SWITCH_ON and s in (DriveState.READY_TO_SWITCH_ON, DriveState.OPERATION_ENABLED):
             self.state = DriveState.SWITCHED_ON
-        elif cmd == Command.ENABLE_OPERATION and s in (DriveState.SWITCHED_ON, DriveState.QUICK_STOP_ACTIVE):
+        elif cmd == Command.ENABLE_OPERATION and s == DriveState.SWITCHED_ON:
             self.state = DriveState.OPERATION_ENABLED
+
+    def on_sync(self) -> None:
+        """Quick stop option code 605Ah = 2 (CiA 402's default): stop, then Switch on disabled. In
+        torque mode the stop is immediate, so quick stop active lasts until the next SYNC; only
+        the whole enable sequence leaves it (no single enable-operation word re-enables)."""
+        if self.state == DriveState.QUICK_STOP_ACTIVE:
+            self.state = DriveState.SWITCH_ON_DISABLED
+
+    @property
+    def powered(self) -> bool:
+        """The power stage is on (a torque can flow, or will at the next enable-operation)."""
+        return self.state in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCHED_ON)
+
+    def take_emcy(self) -> int | None:
+        """The EMCY code of a fault entered since the last call (send it), else ``None``."""
+        code, self._new_emcy = self._new_emcy, None
+        return code
 
     def fault(self, code: int) -> bool:
         """Enter Fault with EMCY ``code``; True if this is a new fault (send the EMCY)."""
         if self.state == DriveState.FAULT:
             return False
         self.state, self.fault_code, self.target_nm = DriveState.FAULT, code, 0.0
+        self._new_emcy = code
         return True
 
     def heartbeat_lost(self) -> bool:
@@ -117,8 +139,7 @@ class Drive:
         NMT-operational faults in every CiA 402 state, as a strict drive does; one the master
         sent to pre-operational (or stopped) with its power stage off has been released in
         order and does not."""
-        powered = self.state in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE, DriveState.SWITCHED_ON)
-        if self.nmt == NmtState.OPERATIONAL or powered:
+        if self.nmt == NmtState.OPERATIONAL or self.powered:
             return self.fault(EmcyCode.HEARTBEAT_ERROR)
         return False
 

@@ -21,16 +21,18 @@ from pathlib import Path
 import numpy as np
 
 from bus.codec import Codec
-from bus.connect import BusConfigError, add_bus_arguments, open_bus, resolve
+from bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
-from dbc.cia402 import JOINTS, DriveState, NmtState
+from dbc.cia402 import JOINTS, DriveState, EmcyCode, NmtState, next_sync_counter
 from model.drive_timing import TorqueSchedule, substeps_for
 from plant.drive import Drive
 from plant.end_sequence import EndSequence
+from plant.faults import FaultInjector
 from plant.setup import build_plant
 from record.recorder import NullRecorder
 
 log = logging.getLogger("exohil.plant")
+DRAIN_MAX = 1000        # frames handled before the timers run again
 
 
 class PlantNode:
@@ -43,7 +45,7 @@ class PlantNode:
     latched RPDOs, then sample TPDO1/TPDO2 (position, statusword, the torque now in force)."""
 
     def __init__(self, scenario, codec: Codec, send, recorder=None):
-        self.s, self.codec, self.send = scenario, codec, send
+        self.s, self.codec, self.bus_send = scenario, codec, send
         self.rec = recorder or NullRecorder()
         self.plant, self.encoders = build_plant(scenario)
         limits = scenario.actuators.limits_nm
@@ -58,6 +60,14 @@ class PlantNode:
         self.rows: list[tuple] = []
         self.last_controller_hb = None
         self.emcy_sent = 0
+        fp = scenario.fault
+        target = f"{fp.message}_{fp.joint.capitalize()}" if fp.kind != "none" else None
+        self.injector = FaultInjector(fp, codec.message(target).frame_id if target else None)
+        self.delayed: list[tuple[float, object]] = []        # (due, frame): the delay fault's queue
+        self.sync_counter = 0
+        self.sync_counter_errors = 0        # SYNCs whose counter is not the one after the last
+        self.torque_off: list[dict] = []    # when each drive stopped producing torque, and why
+        self._enabled = {j: False for j in JOINTS}
 
     # -- frames in ---------------------------------------------------------------------
     def on_frame(self, frame, now: float) -> None:
@@ -72,7 +82,12 @@ class PlantNode:
                     self.end.nmt(j, command, d)
                 if d.nmt_command(command, node):
                     self.send_heartbeat(j, NmtState.BOOT_UP)
+            self.after_state_change("NMT command")
         elif name == "SYNC":
+            counter = int(v["SyncCounter"])
+            if self.sync_counter and counter != next_sync_counter(self.sync_counter):
+                self.sync_counter_errors += 1
+            self.sync_counter = counter
             self.on_sync()
         elif name == "HB_Controller":
             self.last_controller_hb = now
@@ -94,7 +109,48 @@ class PlantNode:
         d.controlword(cw)
         self.end.state(j, d)
 
+    # -- frames out ----------------------------------------------------------------------
+    def send(self, frame) -> None:
+        """A frame of the drives to the bus, through the ``[fault]`` frame faults."""
+        for delay, out in self.injector.outgoing(frame, self.k):
+            if delay > 0:
+                self.delayed.append((time.monotonic() + delay, out))
+            else:
+                self.bus_send(out)
+
+    def release_delayed(self, now: float) -> None:
+        """Send the delayed frames that are due (the delay fault)."""
+        due = [f for t, f in self.delayed if t <= now]
+        if due:
+            self.delayed = [(t, f) for t, f in self.delayed if t > now]
+            for f in due:
+                self.bus_send(f)
+
+    def after_state_change(self, reason: str) -> None:
+        """Send the EMCY of every new drive fault (not in NMT stopped: CiA 301 allows no EMCY
+        there) and note each drive that stopped producing torque."""
+        for j, d in self.drives.items():
+            code = d.take_emcy()
+            if code is not None:
+                self.emcy(j, code, reason)
+            enabled = d.state == DriveState.OPERATION_ENABLED
+            if self._enabled[j] and not enabled:
+                self.torque_off.append({"joint": j, "k": self.k, "wall_s": time.time(), "state": d.state.value,
+                                        "reason": reason})
+            self._enabled[j] = enabled
+
+    def emcy(self, j: str, code: int, reason: str, send: bool = True) -> None:
+        self.emcy_sent += 1
+        at = max(self.k, 0)
+        self.rec.event(at, at * self.s.run.ts_s, f"EMCY {j}: 0x{code:04X} {reason}", "ERROR")
+        self.end.fault(j)
+        if send and self.drives[j].nmt != NmtState.STOPPED:
+            self.send(self.codec.encode(f"EMCY_{j}", {f"EmcyErrorCode_{j}": code, f"EmcyErrorRegister_{j}": 0x11,
+                                                      f"EmcyCategory_{j}": 0, f"EmcyInfo_{j}": 0}))
+
     def on_sync(self) -> None:
+        for d in self.drives.values():
+            d.on_sync()                                       # quick stop active → switch on disabled
         segments = self.schedule.period(self.s.run.ts_s)      # the period that just ended
         ts = self.s.run.ts_s
         if self.k >= 0:      # integrate [k, k+1] with the torques that were in force, record row k
@@ -113,6 +169,15 @@ class PlantNode:
         for (j, d), target in zip(self.drives.items(), self.schedule.in_force):
             d.set_target(target)
             self.end.torque(j, d)
+        injected = self.injector.drive_fault(self.k)
+        if injected:
+            j, code, with_emcy = injected
+            j = j.capitalize()
+            self.drives[j].fault(code)
+            if not with_emcy:
+                self.drives[j].take_emcy()                    # the fault without its EMCY
+                self.end.fault(j)
+        self.after_state_change("SYNC")
         running = all(d.state.name == "OPERATION_ENABLED" for d in self.drives.values())
         if self.k < 0 and running:
             self.k = 0
@@ -122,6 +187,8 @@ class PlantNode:
             self.rec.state(at, at * ts, f"/state/drive_{j.lower()}", d.state.value)
         true = self.plant.joint_angles_rad()
         counts = self.encoders.counts(*true) if self.k >= 0 else self.encoders.quantise(*true)
+        per_deg = self.s.sensors.encoder_counts_per_rev / 360.0
+        counts = [self.injector.encoder(j.lower(), c, self.k, per_deg) for j, c in zip(JOINTS, counts)]
         rates = (self.plant.state[1], self.plant.state[1] - self.plant.state[3])
         for i, (j, d) in enumerate(self.drives.items()):
             if not d.pdo_active:
@@ -146,19 +213,28 @@ class PlantNode:
         self.send(self.codec.encode(f"HB_{joint}", {f"NmtState_{joint}": int(state)}))
 
     def check_controller(self, now: float) -> None:
-        """Heartbeat consumer: fault the drives when the controller's heartbeat stopped."""
+        """Heartbeat consumer: fault the drives when the controller's heartbeat stopped. Called
+        with the receive queue drained, so heartbeats that waited in it during a stall count."""
         if self.last_controller_hb is None or now - self.last_controller_hb < self.s.drives.controller_timeout_s:
             return
+        for d in self.drives.values():
+            d.heartbeat_lost()
+        self.after_state_change("controller heartbeat lost")
+
+    def bus_lost(self) -> None:
+        """No bus: the drives hear no heartbeat any more and fault, as their consumers would."""
+        for d in self.drives.values():
+            d.fault(EmcyCode.HEARTBEAT_ERROR)
         for j, d in self.drives.items():
-            if d.heartbeat_lost():
-                self.end.fault(j)
-                self.emcy_sent += 1
-                at = max(self.k, 0)
-                self.rec.event(at, at * self.s.run.ts_s, f"EMCY {j}: 0x{d.fault_code:04X} controller heartbeat lost",
-                               "ERROR")
-                self.send(self.codec.encode(f"EMCY_{j}", {f"EmcyErrorCode_{j}": d.fault_code,
-                                                          f"EmcyErrorRegister_{j}": 0x11, f"EmcyCategory_{j}": 0,
-                                                          f"EmcyInfo_{j}": 0}))
+            if d.take_emcy() is not None:
+                self.emcy(j, EmcyCode.HEARTBEAT_ERROR, "bus lost", send=False)
+        self.after_state_change("bus lost")
+
+    def report(self) -> dict:
+        return {"cycles": len(self.rows), "ignored_frames": dict(self.codec.ignored), "emcy_sent": self.emcy_sent,
+                "timing": self.timing.to_dict(), "end_sequence": self.end.report(),
+                "sync_counter_errors": self.sync_counter_errors, "torque_off": self.torque_off,
+                "fault": self.injector.report()}
 
     def trace(self) -> dict:
         a = np.array(self.rows, dtype=float).reshape(-1, 7)
@@ -201,34 +277,43 @@ def main(argv=None) -> int:
     node = PlantNode(scenario, Codec(), bus.send, recorder)
     code = 0
     try:
-        for j in JOINTS:
-            node.send_heartbeat(j, NmtState.BOOT_UP)
-        next_hb = time.monotonic() + scenario.drives.heartbeat_period_s
-        while not stop["now"]:
-            frame = bus.recv(timeout=0.01)
-            now = time.monotonic()
-            if frame is not None:
-                node.on_frame(frame, now)
-            if now >= next_hb:
-                for j, d in node.drives.items():
-                    node.send_heartbeat(j, d.nmt)
-                next_hb = now + scenario.drives.heartbeat_period_s
-            node.check_controller(now)
+        serve(node, bus, scenario, stop)
     except KeyboardInterrupt:
         pass
-    except OSError as err:                  # the bus server went away
-        log.info("bus lost: %s", err)
+    except bus_errors() as err:             # the bus server went away, or the interface failed
+        log.info("bus lost: %s: %s", type(err).__name__, err)
+        node.bus_lost()
         code = 1
     finally:
         if args.out:
             out = Path(args.out)
             np.savez(out / "plant_trace.npz", **node.trace())
-            (out / "plant.json").write_text(json.dumps({"cycles": len(node.rows), "ignored_frames": dict(node.codec.ignored),
-                                                        "emcy_sent": node.emcy_sent, "timing": node.timing.to_dict(),
-                                                        "end_sequence": node.end.report()}, indent=2))
+            (out / "plant.json").write_text(json.dumps(node.report(), indent=2))
         recorder.close()
-        bus.shutdown()
+        shutdown_quietly(bus)
     return code
+
+
+def serve(node: PlantNode, bus, scenario, stop: dict) -> None:
+    """The plant's loop: frames in (the receive queue drained before the timers look at the
+    clock, so a stall does not make queued heartbeats look late), heartbeats out, consumer."""
+    for j in JOINTS:
+        node.send_heartbeat(j, NmtState.BOOT_UP)
+    next_hb = time.monotonic() + scenario.drives.heartbeat_period_s
+    while not stop["now"]:
+        frame = bus.recv(timeout=0.01)
+        for _ in range(DRAIN_MAX):          # bounded: a babbling node must not starve the timers
+            if frame is None:
+                break
+            node.on_frame(frame, time.monotonic())
+            frame = bus.recv(timeout=0.0)
+        now = time.monotonic()
+        node.release_delayed(now)
+        if now >= next_hb:
+            for j, d in node.drives.items():
+                node.send_heartbeat(j, d.nmt)
+            next_hb = now + scenario.drives.heartbeat_period_s
+        node.check_controller(now)
 
 
 if __name__ == "__main__":

@@ -57,13 +57,15 @@ def test_codec_round_trip_and_strict_ranges():
         c.encode("RPDO1_Hip", {"Controlword_Hip": 15, "TargetTorque_Hip": 40000})
 
 
-def test_unknown_ids_and_wrong_dlc_are_counted_not_fatal():
+def test_unknown_ids_wrong_dlc_rtr_and_error_frames_are_counted_not_fatal():
     import can
     c = Codec()
     assert c.decode(can.Message(arbitration_id=0x555, data=b"\x00", is_extended_id=False)) is None
     assert c.decode(can.Message(arbitration_id=0x201, data=b"\x00\x01", is_extended_id=False)) is None
     assert c.decode(can.Message(arbitration_id=0x201, data=b"\x00" * 4, is_extended_id=True)) is None
-    assert c.ignored == {"unknown_id": 2, "wrong_dlc": 1}
+    assert c.decode(can.Message(arbitration_id=0x080, is_remote_frame=True, dlc=1)) is None   # not a SYNC
+    assert c.decode(can.Message(arbitration_id=0x181, is_error_frame=True, data=b"\x00" * 8)) is None
+    assert c.ignored == {"unknown_id": 1, "extended_id": 1, "wrong_dlc": 1, "rtr": 1, "error_frame": 1}
 
 
 def test_frame_lengths_and_the_reference_example():

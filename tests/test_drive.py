@@ -69,7 +69,42 @@ def test_heartbeat_loss_faults_an_operational_drive_in_any_state_but_not_one_rel
     for cw in (6, 7, 15):
         enabled_in_pre_op.controlword(cw)
     enabled_in_pre_op.nmt_command(NmtCommand.ENTER_PRE_OPERATIONAL, 0)
-    assert enabled_in_pre_op.heartbeat_lost()         # a powered stage faults in any NMT state
+    assert enabled_in_pre_op.state == DriveState.FAULT          # leaving operational while powered faults
+    switched_on = operational()
+    for cw in (6, 7):
+        switched_on.controlword(cw)
+    switched_on.nmt = NmtState.PRE_OPERATIONAL        # (as if it had never been started)
+    assert switched_on.heartbeat_lost()               # a powered stage faults in any NMT state
+
+
+@pytest.mark.parametrize("command", [NmtCommand.STOP, NmtCommand.ENTER_PRE_OPERATIONAL])
+def test_nmt_stop_or_pre_operational_while_enabled_faults_the_drive_with_no_torque(command):
+    d = operational()
+    for cw in (6, 7, 15):
+        d.controlword(cw)
+    d.set_target(10.0)
+    assert d.torque_nm() == 10.0
+    d.nmt_command(command, 0)
+    assert d.state == DriveState.FAULT and d.torque_nm() == 0.0 and d.take_emcy() == 0x8100
+    assert d.take_emcy() is None                      # one EMCY per fault
+    d.nmt_command(NmtCommand.START, 0)
+    d.controlword(15)
+    assert d.torque_nm() == 0.0                       # only a fault reset and the sequence bring it back
+
+
+def test_quick_stop_ends_in_switch_on_disabled_and_a_flood_of_enable_words_does_not_re_enable():
+    d = operational()
+    for cw in (6, 7, 15):
+        d.controlword(cw)
+    d.controlword(Controlword.QUICK_STOP)
+    assert d.state == DriveState.QUICK_STOP_ACTIVE
+    d.controlword(Controlword.ENABLE_OPERATION)        # transition 16 is not allowed (605Ah = 2)
+    d.on_sync()
+    assert d.state == DriveState.SWITCH_ON_DISABLED
+    for _ in range(100):
+        d.controlword(Controlword.ENABLE_OPERATION)
+        d.on_sync()
+    assert d.state == DriveState.SWITCH_ON_DISABLED and d.torque_nm() == 0.0
 
 
 def test_nmt_states_and_addressing():

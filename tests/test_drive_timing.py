@@ -29,6 +29,8 @@ def drive_the_plant(scenario, cycles=10):
     then per cycle SYNC and an RPDO1 per drive whose hip torque steps to STEP_NM at cycle STEP_AT."""
     codec, sent = Codec(), []
     node = PlantNode(scenario, codec, sent.append)
+    counter = iter(range(1, 241))
+    sync = lambda: codec.encode("SYNC", {"SyncCounter": next(counter)})
     node.on_frame(codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}), 0.0)
 
     def rpdo(cw, hip_nm):
@@ -40,10 +42,10 @@ def drive_the_plant(scenario, cycles=10):
         return round(1000 * nm / node.rated[j])
 
     for cw in (0x0006, 0x0007, 0x000F):           # the enable sequence, one word per SYNC
-        node.on_frame(codec.encode("SYNC"), 0.0)
+        node.on_frame(sync(), 0.0)
         rpdo(cw, 0.0)
     for k in range(cycles + 1):
-        node.on_frame(codec.encode("SYNC"), 0.0)   # k = 0 is the SYNC that sees both enabled
+        node.on_frame(sync(), 0.0)   # k = 0 is the SYNC that sees both enabled
         rpdo(0x000F, STEP_NM if k >= STEP_AT else 0.0)
     trace = node.trace()
     return trace["applied_nm"][:, 0], trace["true_rad"][:, 0]

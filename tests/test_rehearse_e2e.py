@@ -216,7 +216,7 @@ def test_killing_the_firmware_disables_the_drives_after_their_heartbeat_timeout(
         joint = name[5:]
         assert v[f"EmcyErrorCode_{joint}"] == 0x8130
         assert 0.3 < after < 3.0                                        # controller_timeout_s = 0.5 s
-    rig.client.send(rig.codec.encode("SYNC"))                           # ask the drives for their state
+    rig.client.send(rig.codec.encode("SYNC", {"SyncCounter": 1}))      # ask the drives for their state
     states = {}
     for name, v in rig.frames(5.0):
         if name.startswith("TPDO1_"):

@@ -17,7 +17,7 @@ import cantools
 from cantools.database.can import Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
-from dbc.cia402 import (NO_SATURATED_SIGNAL, ArithMode, ControllerState, Controlword, EmcyCode, NmtCommand,
+from dbc.cia402 import (NO_SATURATED_SIGNAL, SYNC_COUNTER_OVERFLOW, ArithMode, ControllerState, Controlword, EmcyCode, NmtCommand,
                        NmtState, value_table)
 
 DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "exohil.dbc"
@@ -89,7 +89,11 @@ def controller_messages() -> list[Message]:
                 receivers=drives),
             sig("NmtNodeId", 8, 8, lo=0, hi=127, unit="", comment="addressed node (0 = all)", receivers=drives),
         ], senders=["Controller"], comment="NMT module control"),
-        Message(0x080, "SYNC", 0, [], senders=["Controller"], cycle_time=CYCLE_MS,
+        Message(0x080, "SYNC", 1, [
+            sig("SyncCounter", 0, 8, lo=1, hi=SYNC_COUNTER_OVERFLOW, unit="",
+                comment=f"CiA 301 SYNC counter: 1, 2, ... {SYNC_COUNTER_OVERFLOW}, 1, ... "
+                        f"(1019h synchronous counter overflow value {SYNC_COUNTER_OVERFLOW})", receivers=drives),
+        ], senders=["Controller"], cycle_time=CYCLE_MS,
                 comment="SYNC: one control period; the drives answer with TPDO1 and TPDO2"),
         Message(0x700 + n, "HB_Controller", 1, [
             sig("NmtState_Controller", 0, 8, lo=0, hi=127, unit="", choices=NMT_STATE,
@@ -100,8 +104,8 @@ def controller_messages() -> list[Message]:
             sig("DiagCounter", 4, 4, lo=0, hi=15, unit="", comment="rolling counter"),
             sig("DiagFaultBits", 8, 16, lo=0, hi=65535, unit="", comment="firmware.supervisor.Fault bits"),
             sig("DiagSaturation", 24, 8, lo=0, hi=255, unit="", comment="bit 0 hip, bit 1 knee torque clamped"),
-            sig("DiagDeadlineMisses", 32, 16, lo=0, hi=65535, unit="", comment="cycles with late or missing feedback"),
-            sig("DiagBadFrames", 48, 16, lo=0, hi=65535, unit="", comment="frames ignored: unknown ID or wrong DLC"),
+            sig("DiagDeadlineMisses", 32, 16, lo=0, hi=65535, unit="", comment="cycles with late, missing or rejected feedback"),
+            sig("DiagBadFrames", 48, 16, lo=0, hi=65535, unit="", comment="frames ignored: unknown ID, wrong DLC, RTR, error or extended frame"),
         ], senders=["Controller"], cycle_time=CYCLE_MS, comment="controller diagnostics: state and faults"),
         Message(0x280 + n, "DIAG_Timing", 8, [
             sig("DiagLastCycle", 0, 16, lo=0, hi=65535, unit="us", comment="compute time of the last cycle"),

@@ -37,7 +37,7 @@ def write_overview(scenario, out: Path, recording_id: str, bitrate: int, summary
     plant = np.load(out / "plant_trace.npz") if (out / "plant_trace.npz").exists() else None
     fw = np.load(out / "firmware_trace.npz") if (out / "firmware_trace.npz").exists() else None
     ref = build_reference(scenario)
-    cycles = max(len(plant["k"]) if plant is not None else 0, len(fw["k"]) if fw is not None else 0)
+    cycles = 1 + max([-1] + [int(t["k"].max()) for t in (plant, fw) if t is not None and len(t["k"])])
     reference = [ref.sample(k * ts)[0] for k in range(cycles)]        # joint angles (rad) per cycle
     if plant is not None:
         for k, true in zip(plant["k"], plant["true_rad"]):

@@ -18,6 +18,7 @@ from model.leg_params import MISMATCH_PARAMETERS, LegParams
 from model.reference import GaitParams, StepParams
 from firmware.supervisor import SupervisorLimits
 from plant.drive import DriveParams
+from plant.faults import FaultParams
 from plant.human import HumanTorqueParams
 from plant.leg import FrictionParams
 from plant.mismatch import FACTOR_META, MismatchParams
@@ -75,6 +76,7 @@ class Scenario:
     actuators: ActuatorParams = ActuatorParams()
     drives: DriveParams = DriveParams()
     supervisor: SupervisorLimits = SupervisorLimits()
+    fault: FaultParams = FaultParams()
 
     def with_section(self, **changes) -> "Scenario":
         return dataclasses.replace(self, **changes)
@@ -85,6 +87,7 @@ SECTIONS: dict[str, type] = {
     "run": RunParams, "gait": GaitParams, "step": StepParams, "leg": LegParams,
     "friction": FrictionParams, "plant": StartPose, "human": HumanTorqueParams, "sensors": SensorParams,
     "actuators": ActuatorParams, "drives": DriveParams, "supervisor": SupervisorLimits,
+    "fault": FaultParams,
 }
 
 
