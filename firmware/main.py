@@ -60,7 +60,7 @@ class FirmwareNode:
         self.rated = dict(zip(JOINTS, scenario.drives.rated_nm))
         self.feedback: dict[str, dict] = {}
         self.sync_count = 0                       # SYNCs sent
-        self.rx_count = {j: 0 for j in JOINTS}    # TPDO1 received per drive: the n-th answers the n-th SYNC
+        self.window_open = False                  # between a SYNC and the cycle that uses its answers
         self.late_frames = 0
         self.drive_hb = {j: None for j in JOINTS}
         self.drive_nmt = {j: None for j in JOINTS}
@@ -100,21 +100,21 @@ class FirmwareNode:
 
     # -- frames in ---------------------------------------------------------------------
     def on_frame(self, frame, now: float) -> None:
-        """Attribute a frame: TPDO1 to the SYNC it answers (the n-th of a drive answers the n-th
-        SYNC; an earlier one is late and dropped, a second one in a window is surplus); frames
-        only the firmware may send (SYNC, RPDO1, NMT) seen from another node raise a fault."""
+        """Attribute a frame: a TPDO1 answers the SYNC whose window is open (from the SYNC to the
+        cycle that uses it); one after the cycle is late and dropped, a second one of a drive in
+        a window is surplus and the window's sample is rejected (a late answer that slipped into
+        the next window shows up so, and costs that sample, never a shift of every later one).
+        Frames only the firmware may send (SYNC, RPDO1, NMT) seen from another node are faults."""
         decoded = self.codec.decode(frame)
         if decoded is None:
             return
         name, v = decoded
         if name.startswith("TPDO1_"):
             j = name[6:]
-            self.rx_count[j] += 1
-            if self.rx_count[j] < self.sync_count:        # answers an earlier SYNC: too late, drop
+            if not self.window_open:                      # after this period's cycle ran: too late, drop
                 self.late_frames += 1
                 return
-            if self.rx_count[j] > self.sync_count:        # a second answer to one SYNC: reject the window
-                self.rx_count[j] = self.sync_count
+            if j in self.feedback:                        # a second answer in one window: reject the window
                 self.surplus_frames += 1
                 self.window_surplus = True
                 return
@@ -147,6 +147,7 @@ class FirmwareNode:
     def send_sync(self) -> None:
         self.feedback = {}
         self.window_surplus = False
+        self.window_open = True
         self.sync_count += 1
         self.sync_counter = next_sync_counter(self.sync_counter)
         self.send(self.codec.encode("SYNC", {"SyncCounter": self.sync_counter}))
@@ -189,6 +190,7 @@ class FirmwareNode:
         """One control period: freshness → supervisor → controller → words → frames.
         Returns False when the loop must go to the safe state."""
         t0 = time.perf_counter()
+        self.window_open = False
         faults = self.check_feedback(k, now)
         self.faults |= faults
         if self.faults:
@@ -269,6 +271,7 @@ class FirmwareNode:
 
     def hold_cycle(self, k: int) -> None:
         """A period of the safe state: quick stop held, the aftermath recorded."""
+        self.window_open = False
         fresh = self.have_feedback() and not self.window_surplus
         if fresh:
             self.last_measurement = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr) for j in JOINTS)

@@ -1,0 +1,226 @@
+"""One test per supervisor rule, on the firmware's own frame handling and cycle (FirmwareNode),
+fed frame by frame as the bus would: each rule fires mid-run on the fault it names, and not on
+the near miss next to it (docs/bus.md, "Supervision")."""
+import math
+
+import can
+import pytest
+
+from bus.codec import Codec
+from bus.units import torque_to_permille
+from dbc.cia402 import JOINTS, Controlword, DriveState, NmtCommand, NmtState, statusword
+from firmware.main import FirmwareNode, Loop
+from firmware.registry import build_controller
+from firmware.supervisor import Fault
+from model.reference import build_reference
+from tools.scenario_file import load_scenario
+
+ENABLED = statusword(DriveState.OPERATION_ENABLED)
+CPR = 2 ** 20
+
+
+class Harness:
+    """A FirmwareNode in RUNNING, with the drives' answers written by the test."""
+
+    def __init__(self):
+        self.s = load_scenario(None)
+        self.s = self.s.with_section(controller=self.s.controller.__class__(name="pid"))
+        self.codec = Codec()
+        self.sent: list[can.Message] = []
+        controller = build_controller("pid", self.s.controller.params_for("pid"), self.s.leg, build_reference(self.s),
+                                      self.s.run.ts_s, self.s.actuators.limits_nm)
+        self.node = FirmwareNode(self.s, controller, Codec(), self.sent.append)
+        self.node.state = "RUNNING"
+        self.k = 0
+        self.angles_deg = {"Hip": 20.0, "Knee": 10.0}
+        self.torque_override: dict[str, int] = {}
+
+    def frame(self, name, **signals):
+        self.node.on_frame(self.codec.encode(name, signals), 0.0)
+
+    def tpdo1(self, j, sw=ENABLED, angle_deg=None):
+        angle = self.angles_deg[j] if angle_deg is None else angle_deg
+        torque = self.torque_override.get(j, self.node.sent_permille[j])
+        self.frame(f"TPDO1_{j}", **{f"Statusword_{j}": sw, f"PositionActual_{j}": round(angle / 360 * CPR),
+                                    f"TorqueActual_{j}": torque})
+
+    def cycle(self, extra=None, answer=True) -> bool:
+        """SYNC, both TPDO1 (unless not ``answer``), ``extra()`` frames, then the control cycle."""
+        self.node.send_sync()
+        if answer:
+            for j in JOINTS:
+                self.tpdo1(j)
+        if extra:
+            extra()
+        ok = self.node.cycle(self.k, 0.0)
+        self.k += 1
+        return ok
+
+    def last_words(self):
+        words = {}
+        for f in self.sent[-10:]:
+            decoded = self.codec.decode(f)
+            if decoded and decoded[0].startswith("RPDO1_"):
+                j = decoded[0][6:]
+                words[j] = (int(decoded[1][f"Controlword_{j}"]), decoded[1][f"TargetTorque_{j}"])
+        return words
+
+
+@pytest.fixture
+def rig():
+    h = Harness()
+    for _ in range(5):
+        assert h.cycle()
+    return h
+
+
+def assert_safe(rig, fault):
+    assert rig.node.faults & fault, rig.node.faults
+    assert rig.node.state == "SAFE_STOP"
+    assert rig.last_words() == {j: (Controlword.QUICK_STOP, 0) for j in JOINTS}
+
+
+def test_a_good_run_raises_nothing(rig):
+    for _ in range(50):
+        assert rig.cycle()
+    assert rig.node.faults == Fault.NONE and rig.node.deadline_misses == 0
+
+
+def test_a_sync_from_another_node_is_a_sync_conflict_in_that_cycle(rig):
+    assert not rig.cycle(extra=lambda: rig.frame("SYNC", SyncCounter=7))
+    assert_safe(rig, Fault.SYNC_CONFLICT)
+
+
+def test_an_rtr_frame_on_the_sync_id_is_ignored_not_taken_for_a_sync(rig):
+    rtr = can.Message(arbitration_id=0x080, is_remote_frame=True, dlc=0, is_extended_id=False)
+    assert rig.cycle(extra=lambda: rig.node.on_frame(rtr, 0.0))
+    assert rig.node.codec.ignored["rtr"] == 1 and rig.node.faults == Fault.NONE
+
+
+def test_a_surplus_tpdo1_rejects_the_sample_and_a_run_of_them_is_a_pdo_sequence_fault(rig):
+    misses = rig.node.deadline_misses
+    assert rig.cycle(extra=lambda: rig.tpdo1("Knee", angle_deg=11.0))      # one surplus: sample rejected
+    assert rig.node.deadline_misses == misses + 1 and rig.node.surplus_frames == 1
+    assert rig.cycle()                                                     # a clean window resets the run
+    for i in range(rig.s.supervisor.pdo_errors_to_safe):
+        ok = rig.cycle(extra=lambda: rig.tpdo1("Knee"))
+        assert ok == (i < rig.s.supervisor.pdo_errors_to_safe - 1)
+    assert_safe(rig, Fault.PDO_SEQUENCE)
+
+
+def test_a_late_tpdo1_is_dropped_or_costs_one_sample_never_a_shift_of_the_later_ones(rig):
+    assert rig.cycle(answer=False)                          # a cycle whose answers did not come in time
+    late = rig.node.late_frames
+    for j in JOINTS:                                        # they come after the cycle ran: dropped
+        rig.tpdo1(j, angle_deg=0.0)
+    assert rig.node.late_frames == late + 2
+    misses = rig.node.deadline_misses
+    assert rig.cycle(extra=lambda: rig.tpdo1("Hip"))        # one slipped into the next window: rejected
+    assert rig.node.deadline_misses == misses + 1
+    for _ in range(20):                                     # and every later sample is used again
+        assert rig.cycle()
+    assert rig.node.deadline_misses == misses + 1 and rig.node.faults == Fault.NONE
+
+
+def test_a_dropped_tpdo1_costs_one_sample_only(rig):
+    rig.node.send_sync()
+    rig.tpdo1("Hip")                                        # the knee's answer is lost
+    assert rig.node.cycle(rig.k, 0.0)
+    rig.k += 1
+    misses = rig.node.deadline_misses
+    for _ in range(20):
+        assert rig.cycle()
+    assert rig.node.deadline_misses == misses and rig.node.faults == Fault.NONE
+
+
+def test_one_implausible_jump_is_rejected_as_a_missed_sample_and_three_are_a_fault(rig):
+    rate = rig.s.supervisor.max_joint_rate_deg_s * rig.s.run.ts_s       # deg per period at the limit
+    rig.angles_deg["Hip"] += 0.9 * rate                                  # just inside: accepted
+    assert rig.cycle() and rig.node.rejected_samples == 0
+    rig.angles_deg["Hip"] += 70.0                                        # a spoofed in-range jump
+    assert rig.cycle() and rig.node.rejected_samples == 1
+    assert rig.node.last_measurement[0] < math.radians(rig.angles_deg["Hip"] - 60)   # the jump was not used
+    rig.angles_deg["Hip"] -= 70.0
+    assert rig.cycle() and rig.node.implausible_run == 0                 # back: accepted again
+    rig.angles_deg["Hip"] += 70.0                                        # a jump that stays (slipped encoder)
+    results = [rig.cycle() for _ in range(rig.s.supervisor.implausible_to_safe)]
+    assert results == [True] * (len(results) - 1) + [False]
+    assert_safe(rig, Fault.IMPLAUSIBLE_FEEDBACK)
+
+
+@pytest.mark.parametrize("frame", ["RPDO1_Knee", "NMT"])
+def test_a_command_from_another_node_is_a_foreign_command_fault(rig, frame):
+    signals = ({"Controlword_Knee": 0x000F, "TargetTorque_Knee": 500} if frame == "RPDO1_Knee"
+               else {"NmtCommand": int(NmtCommand.STOP), "NmtNodeId": 2})
+    assert not rig.cycle(extra=lambda: rig.frame(frame, **signals))
+    assert_safe(rig, Fault.FOREIGN_COMMAND)
+
+
+def test_torque_actual_away_from_the_command_for_three_cycles_is_a_mismatch(rig):
+    tol = rig.s.supervisor.torque_tolerance_permille
+    rig.torque_override["Hip"] = rig.node.sent_permille["Hip"] + tol      # at the tolerance: fine
+    for _ in range(5):
+        rig.torque_override["Hip"] = rig.node.sent_permille["Hip"] + tol
+        assert rig.cycle()
+    n = rig.s.supervisor.torque_mismatch_cycles
+    results = []
+    for _ in range(n):
+        rig.torque_override["Hip"] = rig.node.sent_permille["Hip"] + tol + 200
+        results.append(rig.cycle())
+    assert results == [True] * (n - 1) + [False]
+    assert_safe(rig, Fault.TORQUE_MISMATCH)
+
+
+@pytest.mark.parametrize("nmt", [NmtState.PRE_OPERATIONAL, NmtState.STOPPED, NmtState.BOOT_UP])
+def test_a_drive_heartbeat_that_is_not_operational_while_running_is_a_fault(rig, nmt):
+    assert rig.cycle(extra=lambda: rig.frame("HB_Hip", NmtState_Hip=int(NmtState.OPERATIONAL)))
+    assert not rig.cycle(extra=lambda: rig.frame("HB_Hip", NmtState_Hip=int(nmt)))
+    assert_safe(rig, Fault.DRIVE_NMT_STATE)
+
+
+def test_a_drive_leaving_operation_enabled_is_drive_not_enabled(rig):
+    rig.node.send_sync()
+    rig.tpdo1("Hip")
+    rig.tpdo1("Knee", sw=statusword(DriveState.SWITCHED_ON))
+    assert not rig.node.cycle(rig.k, 0.0)
+    assert_safe(rig, Fault.DRIVE_NOT_ENABLED)
+
+
+def test_an_emcy_is_acted_on_in_the_cycle_it_arrives(rig):
+    assert not rig.cycle(extra=lambda: rig.frame("EMCY_Knee", EmcyErrorCode_Knee=0x2310, EmcyErrorRegister_Knee=1,
+                                                 EmcyCategory_Knee=0, EmcyInfo_Knee=0))
+    assert_safe(rig, Fault.EMERGENCY)
+
+
+def test_three_cycles_without_feedback_are_a_feedback_timeout_two_are_not(rig):
+    n = rig.s.supervisor.missed_cycles_to_safe
+    assert all(rig.cycle(answer=False) for _ in range(n - 1))
+    assert rig.cycle()
+    results = [rig.cycle(answer=False) for _ in range(n)]
+    assert results == [True] * (n - 1) + [False]
+    assert_safe(rig, Fault.FEEDBACK_TIMEOUT)
+
+
+class ScriptedBus:
+    """recv() hands out the scripted frames, then nothing; counts the calls."""
+
+    def __init__(self, frames):
+        self.frames, self.calls, self.sent = list(frames), 0, []
+
+    def recv(self, timeout=None):
+        self.calls += 1
+        return self.frames.pop(0) if self.frames else None
+
+    def send(self, frame):
+        self.sent.append(frame)
+
+
+def test_an_emcy_ends_the_feedback_wait_at_once():
+    h = Harness()
+    emcy = h.codec.encode("EMCY_Hip", {"EmcyErrorCode_Hip": 0x2310, "EmcyErrorRegister_Hip": 1,
+                                       "EmcyCategory_Hip": 0, "EmcyInfo_Hip": 0})
+    bus = ScriptedBus([emcy])
+    h.node.send = bus.send
+    loop = Loop(h.node, bus, h.s, realtime=False)
+    loop.sync_and_wait(None, wait_s=30.0)        # would wait 30 s for the TPDO1s without the rule
+    assert bus.calls == 1 and h.node.alarms & Fault.EMERGENCY
