@@ -19,7 +19,7 @@ APP_ID = "exohil"
 
 
 class RunRecorder:
-    def __init__(self, path: str | Path, recording_id: str, blueprint=None, flush_every: int = 100,
+    def __init__(self, path: str | Path, recording_id: str, blueprint=None, flush_every: int = 25,
                  wall_time: bool = False):
         self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
         rr.set_log_time_enabled(False, recording=self.rec)

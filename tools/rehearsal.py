@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -85,6 +86,43 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         fw_extra += ["--gains", str(out / "gains.json")]
     cycles = control_steps(scenario)
     budget_s = budget_s or 60.0 + cycles * (0.05 + (scenario.run.ts_s if realtime else 0.0))
+    with _interrupts() as signals:
+        return _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
+                         linger_s, signals)
+
+
+class _Signals:
+    """SIGINT and SIGTERM during a rehearsal: while the children run they interrupt it (the
+    children are then stopped in order); afterwards they are noted and the outputs still
+    written, then the run reports the interruption."""
+
+    def __init__(self):
+        self.interrupting, self.received = True, False
+
+    def __call__(self, *_):
+        self.received = True
+        if self.interrupting:
+            raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _interrupts():
+    handler = _Signals()
+    try:
+        previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:                   # not the main thread: leave signals alone
+        handler.interrupting = False
+        yield handler
+        return
+    try:
+        yield handler
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
+              linger_s, signals: _Signals) -> dict:
     status = {"plant": None, "firmware": None, "interrupted": False}
     with contextlib.ExitStack() as stack:
         embedded = stack.enter_context(EmbeddedBus()) if config.is_embedded else None
@@ -118,20 +156,27 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         except KeyboardInterrupt:
             status["interrupted"] = True
         finally:
+            signals.interrupting = False       # from here on a signal is noted, the outputs still written
+            if "firmware" in procs:            # first: it releases the drives while the plant still runs
+                _stop(procs["firmware"], 10.0)
+                if status["firmware"] is None:
+                    status["firmware"] = procs["firmware"].returncode
             if "plant" in procs:
                 _stop(procs["plant"])
                 if status["plant"] is None:
                     status["plant"] = procs["plant"].returncode
-    if status["interrupted"]:
-        raise KeyboardInterrupt
+    status["interrupted"] |= signals.received
     result = analyse(scenario, out, config)
     result["exit_codes"] = {"plant": status["plant"], "firmware": status["firmware"]}
+    result["ending"] = ending(status, result.get("firmware", {}))
     result["recording"] = {"id": recording_id, "files": []} if rerun else None
     if rerun:
         write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))
         result["recording"]["files"] = sorted(p.name for p in out.glob("*.rrd"))
     (out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
     (out / "summary.txt").write_text(summary_text(result) + "\n")
+    if status["interrupted"] or signals.received:
+        raise KeyboardInterrupt
     if status["firmware"] != 0:
         fw = result.get("firmware", {})
         why = fw.get("faults") or _last_line(out / "firmware.stderr.txt")
@@ -140,6 +185,29 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         raise RunError(f"plant process exited with code {status['plant']}: "
                         f"{_last_line(out / 'plant.stderr.txt')} (logs in {out})")
     return result
+
+
+def ending(status: dict, firmware: dict) -> dict:
+    """How the run ended and why, for metrics.json: completed, interrupted, safe state, bus
+    lost, plant died, firmware failed."""
+    fw_code, plant_code = status["firmware"], status["plant"]
+    if status["interrupted"]:
+        return {"kind": "interrupted", "cause": "SIGINT or SIGTERM to exohil rehearse; the firmware released "
+                                                f"the drives ({firmware.get('state', 'no firmware.json')})"}
+    if fw_code == 0:
+        return {"kind": "completed", "cause": ""}
+    if firmware.get("state") == "SAFE_STOP":
+        kind = "safe state"
+    elif firmware.get("state") == "BUS_LOST":
+        kind = "bus lost"
+    elif plant_code not in (None, 0, -15):
+        kind = "plant died"
+    else:
+        kind = "firmware failed"
+    cause = firmware.get("faults") or f"firmware exit code {fw_code}"
+    if plant_code not in (None, 0, -15):
+        cause += f"; plant exit code {plant_code}"
+    return {"kind": kind, "cause": cause}
 
 
 def bus_statistics(out: Path, bitrate: int, simulated_s: float) -> dict:
@@ -196,6 +264,9 @@ def analyse(scenario, out: Path, config: BusConfig) -> dict:
 def summary_text(result: dict) -> str:
     from tools.output import table2
     lines = [f"scenario {result['scenario']} over {result['bus']['interface']}"]
+    if result.get("ending"):
+        e = result["ending"]
+        lines.append(f"ending: {e['kind']}" + (f" ({e['cause']})" if e.get("cause") else ""))
     if "controllers" in result:
         lines.append(table2({n: m for n, m in result["controllers"].items()}))
     fw = result.get("firmware", {})
