@@ -95,5 +95,6 @@ def shutdown_quietly(bus) -> str | None:
     try:
         bus.shutdown()
     except Exception as err:            # noqa: BLE001 - any interface's error on a dead bus
+        can.BusABC.shutdown(bus)        # marks it shut down: no second attempt (and traceback) at exit
         return f"{type(err).__name__}: {err}"
     return None

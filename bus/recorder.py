@@ -1,6 +1,7 @@
 """Recording the bus: every frame to a candump ``.log`` (python-can's Logger), and reading it back."""
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Iterator
 
@@ -10,12 +11,21 @@ SYNC_ID = 0x080
 
 
 class _SyncCounter(can.Listener):
+    """Counts SYNC frames; takes the bus's errors so the notifier thread does not die on them."""
+
     def __init__(self):
         self.count = 0
+        self.error: str | None = None
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
             self.count += 1
+
+    def on_error(self, exc: Exception) -> None:
+        """A lost bus (its server gone): noted, and retried at most every 50 ms until the
+        recorder stops, so a dead bus costs no CPU and no traceback."""
+        self.error = f"{type(exc).__name__}: {exc}"
+        time.sleep(0.05)
 
 
 class BusRecorder:
@@ -33,6 +43,11 @@ class BusRecorder:
     @property
     def syncs(self) -> int:
         return self._counter.count
+
+    @property
+    def error(self) -> str | None:
+        """The bus error the logger saw, if any (the log ends there)."""
+        return self._counter.error
 
     def __exit__(self, *exc) -> None:
         self._notifier.stop()

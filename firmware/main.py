@@ -75,6 +75,10 @@ class FirmwareNode:
         self.mismatch_run = 0
         self.sent_permille = {j: 0 for j in JOINTS}     # the command of the last cycle (in force now)
         self.accepted_at = -1                     # cycle of the last accepted position sample
+        self.accepted_rate = (None, None)         # joint rates between the last two accepted samples (rad/s)
+        self.last_counts: tuple | None = None
+        self.frozen_run = [0, 0]                  # samples in a row on the same count, per joint
+        self.reference_rad: list = []             # the planned reference per cycle (the frozen-encoder rule)
         self.sync_counter = 0
         self.last_cw = {j: 0 for j in JOINTS}
         self.state = "BOOT"
@@ -224,7 +228,8 @@ class FirmwareNode:
         if fresh:
             sample = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr) for j in JOINTS)
             if self.last_measurement is not None and self.accepted_at >= 0 and not all(
-                    plausible_step(a, b, k - self.accepted_at, ts, sup) for a, b in zip(self.last_measurement, sample)):
+                    plausible_step(a, v, b, (k - self.accepted_at) * ts, sup)
+                    for a, v, b in zip(self.last_measurement, self.accepted_rate, sample)):
                 fresh = False                              # rejected: stepped on the law's own prediction
                 self.rejected_samples += 1
                 self.implausible_run += 1
@@ -232,6 +237,9 @@ class FirmwareNode:
                     faults |= Fault.IMPLAUSIBLE_FEEDBACK
             else:
                 self.implausible_run = 0
+                if self.last_measurement is not None and self.accepted_at >= 0:
+                    dt = (k - self.accepted_at) * ts
+                    self.accepted_rate = tuple((b - a) / dt for a, b in zip(self.last_measurement, sample))
                 self.last_measurement, self.accepted_at = sample, k
         if fresh:
             self.consecutive_misses = 0
@@ -257,8 +265,26 @@ class FirmwareNode:
                 faults |= Fault.TORQUE_MISMATCH
         if fresh:
             faults |= angle_faults(sup, *self.last_measurement)
+            faults |= self.check_frozen(k)
         self.last_sample_fresh = fresh
         return faults
+
+    def check_frozen(self, k: int) -> Fault:
+        """A joint on the same count for ``frozen_cycles_to_safe`` samples while its planned
+        reference moved more than ``frozen_reference_deg``: the encoder is frozen."""
+        sup = self.s.supervisor
+        counts = tuple(self.feedback[j]["counts"] for j in JOINTS)
+        same = [c == p for c, p in zip(counts, self.last_counts)] if self.last_counts else [False, False]
+        self.frozen_run = [r + 1 if s else 0 for r, s in zip(self.frozen_run, same)]
+        self.last_counts = counts
+        n = sup.frozen_cycles_to_safe - 1
+        if not self.reference_rad or k - n < 0 or k >= len(self.reference_rad):
+            return Fault.NONE
+        for i, run in enumerate(self.frozen_run):
+            moved = abs(self.reference_rad[k][0][i] - self.reference_rad[k - n][0][i])
+            if run >= n and math.degrees(moved) > sup.frozen_reference_deg:
+                return Fault.ENCODER_FROZEN
+        return Fault.NONE
 
     def enter_safe_state(self, k: int) -> None:
         """Quick stop with zero torque to both drives, in the cycle the fault is seen."""
@@ -585,6 +611,7 @@ def main(argv=None) -> int:
     reference = build_reference(scenario)
     cycles = int(round(reference.duration_s / scenario.run.ts_s))
     reference_rad = [reference.sample(k * scenario.run.ts_s)[:2] for k in range(cycles)]
+    node.reference_rad = reference_rad
     recorder = NullRecorder()
     if args.rrd:
         from record.blueprint import apply_styles

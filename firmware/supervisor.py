@@ -27,6 +27,7 @@ class Fault(enum.IntFlag):
     DRIVE_NMT_STATE = 1 << 12
     BUS_LOST = 1 << 13
     ENABLE_TIMEOUT = 1 << 14
+    ENCODER_FROZEN = 1 << 15
 
 
 BRIEF = {
@@ -51,6 +52,8 @@ BRIEF = {
     Fault.DRIVE_NMT_STATE: ("a drive's heartbeat reported a state other than operational (or a boot-up) "
                             "while running", "look for NMT commands from another node, or a drive reset"),
     Fault.BUS_LOST: ("the bus went away (interface error, bus server gone)", "check the bus and its server"),
+    Fault.ENCODER_FROZEN: ("a joint's position stayed on the same count for frozen_cycles_to_safe samples while "
+                           "its reference moved more than frozen_reference_deg", "check the encoder and its cable"),
     Fault.ENABLE_TIMEOUT: ("the drives did not reach Operation enabled within enable_timeout_s",
                            "read the drives' statuswords and EMCYs"),
 }
@@ -84,6 +87,15 @@ class SupervisorLimits:
                                                     "faster than this since the last accepted one is rejected "
                                                     "as a missed sample (deg/s; gait peaks near 400)",
                                         lo=10, hi=100000)
+    max_joint_accel_deg_s2: float = param(20000.0, doc="feedback plausibility: the largest joint acceleration "
+                                                        "the leg can reach with both torque limits and the human "
+                                                        "(deg/s²; 349 rad/s²)", lo=100, hi=1e7)
+    plausibility_margin_deg: float = param(1.0, doc="feedback plausibility: noise and quantisation allowance on "
+                                                    "top of the acceleration bound (deg)", lo=0, hi=90)
+    frozen_cycles_to_safe: int = param(5, doc="samples on the same encoder count in a row, while the reference "
+                                              "moves, before the safe state", lo=2, hi=10000)
+    frozen_reference_deg: float = param(0.5, doc="how far the reference must move over those samples for a "
+                                                 "frozen encoder to count (deg)", lo=0.001, hi=90)
     implausible_to_safe: int = param(3, doc="consecutive implausible position samples before the safe state",
                                      lo=1, hi=1000)
     pdo_errors_to_safe: int = param(3, doc="consecutive SYNC windows with a surplus TPDO1 before the safe "
@@ -103,11 +115,21 @@ class SupervisorLimits:
             raise ValueError(f"knee_min_deg: expected < knee_max_deg ({self.knee_max_deg}), got {self.knee_min_deg}")
 
 
-def plausible_step(previous_rad: float, sample_rad: float, cycles: int, ts_s: float,
+def plausible_step(previous_rad: float, rate_rad_s: float | None, sample_rad: float, dt_s: float,
                    limits: SupervisorLimits) -> bool:
-    """Could the joint have moved from ``previous_rad`` (the last accepted sample) to
-    ``sample_rad`` in ``cycles`` periods of ``ts_s`` at no more than ``max_joint_rate_deg_s``?"""
-    return abs(sample_rad - previous_rad) <= math.radians(limits.max_joint_rate_deg_s) * ts_s * max(cycles, 1)
+    """Could the joint have moved from ``previous_rad`` (the last accepted sample, moving at
+    ``rate_rad_s``, ``None`` if not known yet) to ``sample_rad`` in ``dt_s``? Within
+    ``max_joint_rate_deg_s``, and within ½·a·dt² (a = ``max_joint_accel_deg_s2``) plus
+    ``plausibility_margin_deg`` of where that rate leads: a jump that persists stays
+    implausible however long it lasts, since the allowance grows with dt², not dt."""
+    if abs(sample_rad - previous_rad) > math.radians(limits.max_joint_rate_deg_s) * dt_s:
+        return False
+    if rate_rad_s is None:
+        return True
+    predicted = previous_rad + rate_rad_s * dt_s
+    allowance = 0.5 * math.radians(limits.max_joint_accel_deg_s2) * dt_s ** 2 + math.radians(
+        limits.plausibility_margin_deg)
+    return abs(sample_rad - predicted) <= allowance
 
 
 def torque_matches(actual_permille: float, command_permille: float, limits: SupervisorLimits) -> bool:

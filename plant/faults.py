@@ -28,6 +28,7 @@ from model.fields import check_ranges, param
 FRAME_FAULTS = ("drop", "delay", "duplicate", "corrupt", "wrong_dlc")
 PLANT_FAULTS = ("encoder_freeze", "encoder_jump", "drive_emcy", "drive_fault")
 FAULT_KINDS = ("none", *FRAME_FAULTS, *PLANT_FAULTS)
+HIT_CYCLES_KEPT = 10_000
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,13 @@ class FaultInjector:
         self.rng = random.Random(params.seed)
         self.frozen: int | None = None
         self.hits = 0                         # frames, samples or drives the fault acted on
+        self.hit_cycles: list[int] = []       # the cycles it acted in (the first HIT_CYCLES_KEPT)
         self.fired = False
+
+    def _hit(self, k: int) -> None:
+        self.hits += 1
+        if (not self.hit_cycles or self.hit_cycles[-1] != k) and len(self.hit_cycles) < HIT_CYCLES_KEPT:
+            self.hit_cycles.append(k)
 
     def active(self, k: int) -> bool:
         p = self.p
@@ -73,10 +80,10 @@ class FaultInjector:
             return [(0.0, frame)]
         if p.kind == "drop":
             if self.rng.random() < p.probability:
-                self.hits += 1
+                self._hit(k)
                 return []
             return [(0.0, frame)]
-        self.hits += 1
+        self._hit(k)
         if p.kind == "delay":
             return [(p.delay_s, frame)]
         if p.kind == "duplicate":
@@ -90,7 +97,7 @@ class FaultInjector:
         p = self.p
         if joint != p.joint or p.kind not in ("encoder_freeze", "encoder_jump") or not self.active(k):
             return counts
-        self.hits += 1
+        self._hit(k)
         if p.kind == "encoder_jump":
             return counts + round(p.jump_deg * counts_per_deg)
         if self.frozen is None:
@@ -103,8 +110,8 @@ class FaultInjector:
         if p.kind not in ("drive_emcy", "drive_fault") or self.fired or not self.active(k):
             return None
         self.fired = True
-        self.hits += 1
+        self._hit(k)
         return p.joint, p.emcy_code, p.kind == "drive_emcy"
 
     def report(self) -> dict:
-        return {"kind": self.p.kind, "at_cycle": self.p.at_cycle, "hits": self.hits}
+        return {"kind": self.p.kind, "at_cycle": self.p.at_cycle, "hits": self.hits, "hit_cycles": self.hit_cycles}

@@ -64,6 +64,7 @@ class PlantNode:
         target = f"{fp.message}_{fp.joint.capitalize()}" if fp.kind != "none" else None
         self.injector = FaultInjector(fp, codec.message(target).frame_id if target else None)
         self.delayed: list[tuple[float, object]] = []        # (due, frame): the delay fault's queue
+        self.fault_wall_s = None
         self.sync_counter = 0
         self.sync_counter_errors = 0        # SYNCs whose counter is not the one after the last
         self.torque_off: list[dict] = []    # when each drive stopped producing torque, and why
@@ -117,6 +118,12 @@ class PlantNode:
                 self.delayed.append((time.monotonic() + delay, out))
             else:
                 self.bus_send(out)
+        self.stamp_fault()
+
+    def stamp_fault(self) -> None:
+        """The wall time of the injected fault's first effect (for ``exohil faults``)."""
+        if self.fault_wall_s is None and self.injector.hits:
+            self.fault_wall_s = time.time()
 
     def release_delayed(self, now: float) -> None:
         """Send the delayed frames that are due (the delay fault)."""
@@ -177,6 +184,7 @@ class PlantNode:
             if not with_emcy:
                 self.drives[j].take_emcy()                    # the fault without its EMCY
                 self.end.fault(j)
+        self.stamp_fault()
         self.after_state_change("SYNC")
         running = all(d.state.name == "OPERATION_ENABLED" for d in self.drives.values())
         if self.k < 0 and running:
@@ -234,7 +242,7 @@ class PlantNode:
         return {"cycles": len(self.rows), "ignored_frames": dict(self.codec.ignored), "emcy_sent": self.emcy_sent,
                 "timing": self.timing.to_dict(), "end_sequence": self.end.report(),
                 "sync_counter_errors": self.sync_counter_errors, "torque_off": self.torque_off,
-                "fault": self.injector.report()}
+                "fault": {**self.injector.report(), "first_hit_wall_s": self.fault_wall_s}}
 
     def trace(self) -> dict:
         a = np.array(self.rows, dtype=float).reshape(-1, 7)

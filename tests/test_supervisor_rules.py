@@ -133,18 +133,31 @@ def test_a_dropped_tpdo1_costs_one_sample_only(rig):
     assert rig.node.deadline_misses == misses and rig.node.faults == Fault.NONE
 
 
+def test_fast_smooth_motion_is_plausible(rig):
+    rate = 0.0
+    for _ in range(20):                                                  # up to 600 deg/s at 10^4 deg/s²
+        rate = min(rate + 1e4 * rig.s.run.ts_s, 600.0)
+        rig.angles_deg["Knee"] += rate * rig.s.run.ts_s
+        assert rig.cycle()
+    assert rig.node.rejected_samples == 0
+
+
 def test_one_implausible_jump_is_rejected_as_a_missed_sample_and_three_are_a_fault(rig):
-    rate = rig.s.supervisor.max_joint_rate_deg_s * rig.s.run.ts_s       # deg per period at the limit
-    rig.angles_deg["Hip"] += 0.9 * rate                                  # just inside: accepted
+    sup, ts = rig.s.supervisor, rig.s.run.ts_s
+    allowance = 0.5 * sup.max_joint_accel_deg_s2 * ts ** 2 + sup.plausibility_margin_deg    # deg, one period
+    rig.angles_deg["Hip"] += 0.9 * allowance                             # just inside: accepted
     assert rig.cycle() and rig.node.rejected_samples == 0
-    rig.angles_deg["Hip"] += 70.0                                        # a spoofed in-range jump
+    for _ in range(3):
+        assert rig.cycle()                                               # stopped again: accepted
+    assert rig.node.rejected_samples == 0
+    rig.angles_deg["Hip"] += 40.0                                        # a spoofed in-range jump
     assert rig.cycle() and rig.node.rejected_samples == 1
-    assert rig.node.last_measurement[0] < math.radians(rig.angles_deg["Hip"] - 60)   # the jump was not used
-    rig.angles_deg["Hip"] -= 70.0
+    assert rig.node.last_measurement[0] < math.radians(rig.angles_deg["Hip"] - 30)   # the jump was not used
+    rig.angles_deg["Hip"] -= 40.0
     assert rig.cycle() and rig.node.implausible_run == 0                 # back: accepted again
-    rig.angles_deg["Hip"] += 70.0                                        # a jump that stays (slipped encoder)
-    results = [rig.cycle() for _ in range(rig.s.supervisor.implausible_to_safe)]
-    assert results == [True] * (len(results) - 1) + [False]
+    rig.angles_deg["Hip"] += 20.0                                        # a jump that stays (slipped encoder)
+    results = [rig.cycle() for _ in range(sup.implausible_to_safe)]
+    assert results == [True] * (len(results) - 1) + [False]              # not accepted however long it lasts
     assert_safe(rig, Fault.IMPLAUSIBLE_FEEDBACK)
 
 
@@ -224,3 +237,25 @@ def test_an_emcy_ends_the_feedback_wait_at_once():
     loop = Loop(h.node, bus, h.s, realtime=False)
     loop.sync_and_wait(None, wait_s=30.0)        # would wait 30 s for the TPDO1s without the rule
     assert bus.calls == 1 and h.node.alarms & Fault.EMERGENCY
+
+
+def moving_reference(cycles=200, deg_per_cycle=0.5):
+    return [((math.radians(20 + deg_per_cycle * k), math.radians(10.0)), (0.0, 0.0)) for k in range(cycles)]
+
+
+def test_a_frozen_encoder_while_the_reference_moves_is_a_fault():
+    h = Harness()
+    h.node.reference_rad = moving_reference()
+    for _ in range(5):                                       # moving with the reference: fine
+        h.angles_deg["Hip"] += 0.5
+        assert h.cycle()
+    n = h.s.supervisor.frozen_cycles_to_safe
+    results = [h.cycle() for _ in range(n - 1)]             # the hip count stops changing: with the
+    assert results == [True] * (n - 2) + [False]            # last moving one, n samples on one count
+    assert_safe(h, Fault.ENCODER_FROZEN)
+
+
+def test_a_still_encoder_under_a_still_reference_is_not_frozen():
+    h = Harness()
+    h.node.reference_rad = moving_reference(deg_per_cycle=0.0)
+    assert all(h.cycle() for _ in range(50)) and h.node.faults == Fault.NONE

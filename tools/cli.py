@@ -13,7 +13,7 @@ from firmware.registry import ArithError
 from tools.scenario_file import ScenarioError
 
 SUBCOMMANDS = ("tools.cmd_rehearse", "tools.cmd_processes", "tools.cmd_simulate", "tools.cmd_compare", "tools.cmd_step", "tools.cmd_sweep",
-               "tools.cmd_gains", "tools.cmd_fixed_check", "tools.cmd_tune", "tools.cmd_bench", "tools.cmd_view")
+               "tools.cmd_gains", "tools.cmd_fixed_check", "tools.cmd_tune", "tools.cmd_bench", "tools.cmd_view", "tools.cmd_faults")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -12,14 +12,16 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from bus.codec import Codec
-from bus.connect import DEFAULT_BITRATE, BusConfig, open_bus
+from bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_quietly
 from bus.embedded import EmbeddedBus
 from bus.load import load_from_dbc, load_from_log
 from bus.recorder import BusRecorder, read_log
@@ -62,12 +64,13 @@ def _last_line(path: Path) -> str:
 
 def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, realtime: bool = False,
              progress=None, budget_s: float | None = None, rerun: bool = True, arith: str = "float",
-             linger_s: float = 0.0) -> dict:
+             linger_s: float = 0.0, during=None) -> dict:
     """Run the scenario over the bus with the firmware in arithmetic ``arith``; return the
     result document (also written to ``out``). With ``rerun`` both processes record into
     ``out/*.rrd`` under one recording id. ``linger_s``: keep the plant running this long after
     the firmware ended (e.g. past the drives' heartbeat consumer time, to see that they do not
-    fault after an orderly end)."""
+    fault after an orderly end). ``during``: called in a thread with a :class:`RunHandle` once
+    both processes are started (``exohil faults`` injects its faults from there)."""
     out.mkdir(parents=True, exist_ok=True)
     recording_id = uuid.uuid4().hex
     for old in out.glob("*.rrd"):
@@ -88,7 +91,7 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     budget_s = budget_s or 60.0 + cycles * (0.05 + (scenario.run.ts_s if realtime else 0.0))
     with _interrupts() as signals:
         return _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
-                         linger_s, signals)
+                         linger_s, signals, during)
 
 
 class _Signals:
@@ -121,13 +124,22 @@ def _interrupts():
             signal.signal(sig, old)
 
 
+@dataclass
+class RunHandle:
+    """What a ``during`` hook of :func:`rehearse` gets: the child processes (by role), the bus
+    for a client of its own, and the run directory."""
+    procs: dict
+    bus: BusConfig
+    out: Path
+
+
 def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
-              linger_s, signals: _Signals) -> dict:
+              linger_s, signals: _Signals, during) -> dict:
     status = {"plant": None, "firmware": None, "interrupted": False}
     with contextlib.ExitStack() as stack:
         embedded = stack.enter_context(EmbeddedBus()) if config.is_embedded else None
         log_bus = embedded.local_bus() if embedded else open_bus(config)
-        stack.callback(log_bus.shutdown)
+        stack.callback(shutdown_quietly, log_bus)
         recorder = stack.enter_context(BusRecorder(log_bus, out / LOG_NAME))
         bus_args = _child_bus_args(config, embedded)
         procs = {}
@@ -140,6 +152,11 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
                 procs[role] = subprocess.Popen([sys.executable, "-m", module, *child, *bus_args, *extra],
                                                stdout=err, stderr=subprocess.STDOUT)
                 stack.callback(_stop, procs[role])
+            if during:                         # e.g. a fault injector: a node of its own on the same bus
+                client = config if embedded is None else BusConfig("remote", embedded.url, None, "flags")
+                hook = threading.Thread(target=during, args=(RunHandle(procs, client, out),), daemon=True)
+                hook.start()
+                stack.callback(hook.join, 10.0)
             start = time.monotonic()
             while procs["firmware"].poll() is None:
                 if procs["plant"].poll() is not None and status["plant"] is None:
@@ -169,6 +186,8 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
     result = analyse(scenario, out, config)
     result["exit_codes"] = {"plant": status["plant"], "firmware": status["firmware"]}
     result["ending"] = ending(status, result.get("firmware", {}))
+    if recorder.error:
+        result["bus"]["logger_error"] = recorder.error      # bus.log ends where the bus was lost
     result["recording"] = {"id": recording_id, "files": []} if rerun else None
     if rerun:
         write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))

@@ -1,0 +1,32 @@
+"""The CI subset of ``exohil faults``: each row a test, over the real two-process rig (plant and
+firmware processes, the embedded bus, a third node injecting). A row fails when its reaction is
+not one it allows, torque is not zero within 3 cycles of the fault becoming observable, a
+process printed a traceback, or an output is missing or does not read back."""
+import pytest
+
+from bus.connect import BusConfig
+from tools.cmd_faults import select
+from tools.fault_campaign import observable_cycle, run_row
+from tools.fault_matrix import FaultCase
+
+CI_ROWS = select(None, ci=True)
+# python-can-remote's server thread raises when a SIGKILLed client's socket goes away (the
+# library's, in this process; the run is unaffected): not a finding of these rows
+pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+
+
+@pytest.mark.parametrize("case", CI_ROWS, ids=[c.name for c in CI_ROWS])
+def test_fault_row(case, tmp_path):
+    r = run_row(case, tmp_path / case.name, BusConfig(None, None, None, "embedded"))
+    assert r.passed, f"{case.name}: {'; '.join(r.problems)} ({r.to_dict()})"
+    assert r.tracebacks == 0 and r.outputs_complete
+
+
+def test_the_ci_subset_covers_every_way_in():
+    assert {c.how for c in CI_ROWS} == {"plant", "node", "signal"} and len(CI_ROWS) >= 10
+
+
+def test_a_random_drop_is_observable_when_enough_drops_come_in_a_row():
+    case = FaultCase("d", "drop", "plant", "", ("safe state",), detect_cycles=2)
+    assert observable_cycle(case, 150, [150, 152, 153, 160, 161, 162, 170]) == 162
+    assert observable_cycle(case, 150, [150, 152, 154]) is None

@@ -1,0 +1,253 @@
+"""``exohil faults``: the fault matrix (tools/fault_matrix.py) over the real two-process rig, one
+rehearsal per row, and the verdict of each row from what the run left behind: the plant's ground
+truth (when torque went to zero, the largest torque after the fault), the firmware's report (the
+ending and its faults), the child processes' stderr (tracebacks) and every output file."""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bus.connect import BusConfig
+from bus.recorder import read_log
+from record.reader import read_entities
+from tools.errors import RunError
+from tools.fault_injector import Injector
+from tools.fault_matrix import AT_CYCLE, ZERO_WITHIN_CYCLES, FaultCase
+from tools.rehearsal import rehearse
+from tools.scenario_file import load_scenario
+
+
+
+@dataclass
+class RowResult:
+    case: FaultCase
+    fault_cycle: int | None = None
+    observable_cycle: int | None = None
+    ending: str = ""
+    faults: list = field(default_factory=list)
+    cycles_to_zero: int | None = None
+    ms_to_zero: float | None = None
+    max_torque_after_nm: tuple | None = None
+    outputs_complete: bool = False
+    missing_outputs: list = field(default_factory=list)
+    tracebacks: int = 0
+    wall_s: float = 0.0
+    problems: list = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return not self.problems
+
+    def to_dict(self) -> dict:
+        c = self.case
+        return {"name": c.name, "fault": c.fault, "how": c.how, "expected": c.expected, "at_cycle": self.fault_cycle,
+                "observable_cycle": self.observable_cycle,
+                "ending": self.ending, "faults": self.faults, "cycles_to_zero_torque": self.cycles_to_zero,
+                "ms_to_zero_torque": None if self.ms_to_zero is None else round(self.ms_to_zero, 1),
+                "max_abs_torque_after_nm": self.max_torque_after_nm, "outputs_complete": self.outputs_complete,
+                "missing_outputs": self.missing_outputs, "tracebacks": self.tracebacks,
+                "wall_s": round(self.wall_s, 2), "passed": self.passed, "problems": self.problems}
+
+
+def scenario_text(case: FaultCase) -> str:
+    lines = [f"[gait]\ncycles = {case.gait_cycles}\n"]
+    if case.plant_fault:
+        lines.append("[fault]")
+        for key, value in case.plant_fault.items():
+            lines.append(f"{key} = {json.dumps(value)}")
+    return "\n".join(lines) + "\n"
+
+
+def start_bus_server():
+    """``python -m bus.serve`` as a process of the campaign; (process, URL)."""
+    proc = subprocess.Popen([sys.executable, "-m", "bus.serve"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True)
+    url = proc.stdout.readline().strip()
+    if not url.startswith("ws://127.0.0.1:"):
+        proc.kill()
+        raise RunError(f"the bus server did not start (printed {url!r})")
+    return proc, url
+
+
+def run_row(case: FaultCase, out: Path, config: BusConfig) -> RowResult:
+    """One row: its scenario, the rehearsal with the injector, the verdict."""
+    out.mkdir(parents=True, exist_ok=True)
+    for old in out.iterdir():
+        if old.is_file():
+            old.unlink()
+    path = out / "scenario.toml"
+    path.write_text(scenario_text(case))
+    scenario = load_scenario(path)
+    server = None
+    if case.external_bus:
+        server, url = start_bus_server()
+        config = BusConfig("remote", url, None, "flags")
+    injector = Injector(case, AT_CYCLE, server.pid if server else None) if case.how in ("node", "signal") else None
+    start = time.monotonic()
+    try:
+        rehearse(scenario, str(path), config, out, budget_s=120.0, during=injector, linger_s=case.linger_s)
+    except RunError:
+        pass                               # a fault ending: the verdict reads what the run wrote
+    finally:
+        if server is not None and server.poll() is None:
+            server.terminate()
+            server.wait(10)
+    result = evaluate(case, out, scenario, injector.report if injector else {})
+    result.wall_s = time.monotonic() - start
+    return result
+
+
+def evaluate(case: FaultCase, out: Path, scenario, injected: dict) -> RowResult:
+    r = RowResult(case)
+    ts = scenario.run.ts_s
+    metrics = _json(out / "metrics.json")
+    fw, plant = metrics.get("firmware", {}), _json(out / "plant.json")
+    codes = metrics.get("exit_codes", {})
+    r.ending = metrics.get("ending", {}).get("kind", "no metrics.json")
+    if codes.get("firmware") == -signal.SIGKILL:
+        r.ending = "firmware killed"
+    elif fw.get("state") == "STOPPED":
+        r.ending = "stopped"
+    r.faults = fw.get("fault_list", [])
+    if case.how == "plant":
+        r.fault_cycle = case.plant_fault["at_cycle"]
+    else:
+        r.fault_cycle = injected.get("cycle")
+        if not injected.get("injected"):
+            r.problems.append(f"not injected: {injected.get('error', 'unknown')}")
+    r.observable_cycle = observable_cycle(case, r.fault_cycle, plant.get("fault", {}).get("hit_cycles", []))
+    trace = np.load(out / "plant_trace.npz") if (out / "plant_trace.npz").exists() else None
+    if trace is not None and r.fault_cycle is not None and len(trace["k"]):
+        after = trace["k"] >= r.fault_cycle
+        applied = trace["applied_nm"]
+        if after.any():
+            r.max_torque_after_nm = tuple(round(float(x), 2) for x in np.abs(applied[after]).max(axis=0))
+        nonzero = np.flatnonzero(np.any(applied != 0.0, axis=1) & after)
+        last = int(trace["k"][nonzero[-1]]) if len(nonzero) else r.fault_cycle - 1
+        if last < int(trace["k"][-1]) and r.observable_cycle is not None and r.ending != "completed":
+            r.cycles_to_zero = last + 1 - r.observable_cycle
+            r.ms_to_zero = 1000.0 * r.cycles_to_zero * ts
+    wall_fault = injected.get("wall_s") or plant.get("fault", {}).get("first_hit_wall_s")
+    offs = [e for e in plant.get("torque_off", []) if wall_fault and e["wall_s"] >= wall_fault]
+    if (case.detect_s or case.how == "signal") and offs and r.ending != "completed":
+        r.ms_to_zero = 1000.0 * (offs[0]["wall_s"] - wall_fault)       # wall clock, from the fault
+        if case.detect_s:
+            r.cycles_to_zero = None                 # a wall-clock rule: lock-step cycles say nothing here
+    r.missing_outputs = missing_outputs(out, case, codes)
+    r.outputs_complete = not r.missing_outputs
+    r.tracebacks = sum(p.read_text(errors="replace").count("Traceback") for p in out.glob("*.stderr.txt"))
+    judge(r, ts, fw)
+    return r
+
+
+def observable_cycle(case: FaultCase, fault_cycle: int | None, hit_cycles: list[int]) -> int | None:
+    """The cycle the fault's rule can first see it: for a fault in the plant, the end of the
+    first run of ``detect_cycles + 1`` cycles it acted in (a random drop is seen when enough
+    drops come in a row); otherwise ``detect_cycles`` after the fault."""
+    if case.how != "plant":
+        return None if fault_cycle is None else fault_cycle + case.detect_cycles
+    hits, run = set(hit_cycles), case.detect_cycles + 1
+    for k in sorted(hits):
+        if all(k - i in hits for i in range(run)):
+            return k
+    return None
+
+
+def judge(r: RowResult, ts: float, fw: dict) -> None:
+    case = r.case
+    if r.ending not in case.endings:
+        r.problems.append(f"ending {r.ending!r}, expected {' or '.join(case.endings)}")
+    if r.tracebacks:
+        r.problems.append(f"{r.tracebacks} traceback(s) in the processes' stderr")
+    if not r.outputs_complete:
+        r.problems.append(f"outputs incomplete: {', '.join(r.missing_outputs)}")
+    if r.ending == "completed" or r.fault_cycle is None:
+        return
+    if case.plant_dead:                    # no drives left to measure: the firmware must have seen it
+        since = fw.get("safe_since_cycle")
+        if since is None or since - r.observable_cycle > ZERO_WITHIN_CYCLES:
+            r.problems.append(f"safe state at cycle {since}, fault observable at {r.observable_cycle}")
+        else:
+            r.cycles_to_zero = since - r.fault_cycle           # to the quick stop (no drives left to measure)
+        return
+    if case.detect_s or case.how == "signal":
+        budget_ms = 1000.0 * (case.detect_s + ZERO_WITHIN_CYCLES * ts)
+        if r.ms_to_zero is None or r.ms_to_zero > budget_ms:
+            r.problems.append(f"zero torque after {r.ms_to_zero} ms, expected within {budget_ms:.0f} ms")
+        return
+    if r.cycles_to_zero is None or r.cycles_to_zero > ZERO_WITHIN_CYCLES:
+        r.problems.append(f"zero torque {r.cycles_to_zero} cycles after the fault was observable (cycle "
+                          f"{r.observable_cycle}), expected within {ZERO_WITHIN_CYCLES}")
+
+
+def missing_outputs(out: Path, case: FaultCase, codes: dict) -> list[str]:
+    """Output files that are missing or do not read back. A SIGKILLed process cannot write its
+    end-of-run files; its recording must still read back."""
+    missing = []
+    killed = {role for role in ("firmware", "plant") if codes.get(role) == -signal.SIGKILL}
+    expected = ["metrics.json", "summary.txt", "bus.log"]
+    for role in ("firmware", "plant"):
+        if role not in killed:
+            expected += [f"{role}.json", f"{role}_trace.npz"]
+    missing += [name for name in expected if not (out / name).exists()]
+    try:
+        if (out / "bus.log").exists():
+            sum(1 for _ in read_log(out / "bus.log"))
+    except Exception as err:              # noqa: BLE001 - any reader error is a finding of the row
+        missing.append(f"bus.log unreadable ({type(err).__name__})")
+    for name in ("firmware.rrd", "plant.rrd", "overview.rrd"):
+        p = out / name
+        if not p.exists():
+            missing.append(name)
+            continue
+        try:
+            read_entities(p)
+        except Exception as err:          # noqa: BLE001
+            missing.append(f"{name} unreadable ({type(err).__name__})")
+    return missing
+
+
+def _json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+# -- reports -------------------------------------------------------------------------------
+def table(results: list[RowResult]) -> str:
+    head = (f"{'fault':<26} {'how':<6} {'at':>4} {'obs':>4} {'observed':<16} {'cyc→0':>5} {'ms→0':>7} "
+            f"{'max|τ| after (N·m)':>18} {'outputs':<8} {'tb':>2}  verdict")
+    lines = [head, "-" * len(head)]
+    for r in results:
+        tau = "—" if r.max_torque_after_nm is None else f"{r.max_torque_after_nm[0]:.1f} / {r.max_torque_after_nm[1]:.1f}"
+        obs = r.observable_cycle if r.observable_cycle is not None else "—"
+        lines.append(f"{r.case.name:<26} {r.case.how:<6} {r.fault_cycle if r.fault_cycle is not None else '—':>4} "
+                     f"{obs:>4} "
+                     f"{r.ending:<16} {r.cycles_to_zero if r.cycles_to_zero is not None else '—':>5} "
+                     f"{'—' if r.ms_to_zero is None else f'{r.ms_to_zero:.0f}':>7} {tau:>18} "
+                     f"{'complete' if r.outputs_complete else 'MISSING':<8} {r.tracebacks:>2}  "
+                     f"{'pass' if r.passed else 'FAIL: ' + '; '.join(r.problems)}")
+    passed = sum(r.passed for r in results)
+    lines.append(f"{passed} of {len(results)} rows pass; campaign {sum(r.wall_s for r in results):.0f} s")
+    return "\n".join(lines)
+
+
+def junit(results: list[RowResult], path: Path) -> None:
+    suite = ET.Element("testsuite", name="exohil faults", tests=str(len(results)),
+                       failures=str(sum(not r.passed for r in results)),
+                       time=f"{sum(r.wall_s for r in results):.2f}")
+    for r in results:
+        case = ET.SubElement(suite, "testcase", classname="exohil.faults", name=r.case.name, time=f"{r.wall_s:.2f}")
+        if not r.passed:
+            ET.SubElement(case, "failure", message="; ".join(r.problems)).text = json.dumps(r.to_dict(), indent=2)
+        ET.SubElement(case, "system-out").text = json.dumps(r.to_dict())
+    ET.ElementTree(suite).write(path, encoding="utf-8", xml_declaration=True)
