@@ -18,6 +18,7 @@ from firmware.supervisor import Fault
 from record.reader import read_entities
 from design.gains_builder import compute_gains
 from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from tools.errors import RunError
 from tools.rehearsal import rehearse
 from tools.scenario_file import load_scenario
 
@@ -300,25 +301,33 @@ def test_a_failing_firmware_ends_the_run_with_exit_1_and_a_reason(tmp_path, caps
     assert (out / "bus.log").stat().st_size > 0                         # the log was flushed
 
 
-def test_realtime_mode_reports_cycle_and_jitter_statistics(tmp_path):
-    # this VM stalls now and then, and under load missed cycles degrade the control until the
-    # supervisor stops it (docs/bus.md): the scenario disables those stops so that the test
-    # checks the statistics, not the machine
+def test_realtime_mode_with_the_default_supervisor_completes_or_stops_only_for_timing(tmp_path):
+    # the default supervisor stays on. Measured on this 2-core VM (docs/faults.md): quiet, 3 of 3
+    # runs of 600 cycles completed with 0 misses; under two busy loops 3 of 4 completed (4-22
+    # misses) and 1 stopped on three misses in a row. So the bound that holds here: the run
+    # completes, or it stops for a timing rule only (never a spurious plausibility, sequence or
+    # torque fault), and a completed run misses few cycles
     path = tmp_path / "rt.toml"
-    path.write_text("[gait]\ncycles = 1\n[supervisor]\nmissed_cycles_to_safe = 1000\n"
-                    "drive_heartbeat_timeout_s = 10.0\nhip_min_deg = -180.0\nhip_max_deg = 180.0\n"
-                    "knee_min_deg = -180.0\nknee_max_deg = 180.0\n[drives]\ncontroller_timeout_s = 10.0\n")
+    path.write_text("[gait]\ncycles = 1\n")
     scenario = load_scenario(path)
     out = tmp_path / "rt"
     started = time.monotonic()
-    rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, realtime=True)
+    try:
+        rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, realtime=True)
+    except RunError:
+        pass
     wall = time.monotonic() - started
     fw = json.loads((out / "firmware.json").read_text())
     summary = {k: v for k, v in fw.items() if k != "sync_jitter_trace_us"}
-    assert fw["realtime"] and fw["cycles"] == 200, summary
+    assert fw["realtime"], summary
+    if fw["state"] == "SAFE_STOP":
+        assert set(fw["fault_list"]) <= {"feedback_timeout", "drive_heartbeat_lost"}, summary
+        return
+    assert fw["state"] == "DONE" and fw["cycles"] == 200, summary
     assert wall > 200 * 0.01                                            # it ran on the wall clock
     jitter = fw["sync_jitter_us"]
     assert set(jitter) == {"median", "p99", "max"} and jitter["median"] < 5000, summary   # Ts = 10 000 µs
-    assert fw["deadline_misses"] <= 200
+    assert fw["deadline_misses"] <= 40, summary                         # 20 % of the cycles
+    assert fw["rejected_samples"] == 0 and fw["surplus_feedback_frames"] == 0, summary
     e = read_entities(out / "firmware.rrd")
     assert len(e["/timing/sync_jitter_us"]["cycle"]) >= 190

@@ -33,6 +33,9 @@ def test_default_scenario_loads(scenario):
     ("[leg]\nthigh_com_m = 0.5\n", "run.toml: [leg] thigh_com_m: expected <= thigh_length_m (0.394), got 0.5"),
     ("[step]\nstep_time_s = 9\n", "run.toml: [step] step_time_s: expected < duration_s"),
     ("[gait\n", "run.toml: not valid TOML"),
+    ("[supervisor]\ndrive_heartbeat_timeout_s = 0.1\n",
+     "run.toml: [supervisor] drive_heartbeat_timeout_s = 0.1: expected more than [drives] heartbeat_period_s = 0.1"),
+    ("[fault]\nkind = \"drip\"\n", "run.toml: [fault] kind: expected one of 'none', 'drop'"),
     ("[supervisor]\nheartbeat_period_s = 0.5\n",
      "run.toml: [supervisor] heartbeat_period_s = 0.5: expected less than [drives] controller_timeout_s = 0.5"),
 ])

@@ -166,12 +166,16 @@ def parse_scenario(data: dict, source: str) -> Scenario:
 
 
 def check_consistent(s: Scenario) -> None:
-    """Rules that span sections. CiA 301: a heartbeat consumer time (1016h) shorter than the
-    producer's period (1017h) faults the drives between two good heartbeats."""
+    """Rules that span sections. CiA 301: a heartbeat consumer time (1016h) not longer than the
+    producer's period (1017h) faults between two good heartbeats, both ways round."""
     period, consumer = s.supervisor.heartbeat_period_s, s.drives.controller_timeout_s
     if not period < consumer:
         raise ScenarioError(f"{s.source}: [supervisor] heartbeat_period_s = {period:g}: expected less than "
                             f"[drives] controller_timeout_s = {consumer:g} (the drives' heartbeat consumer time)")
+    period, consumer = s.drives.heartbeat_period_s, s.supervisor.drive_heartbeat_timeout_s
+    if not period < consumer:
+        raise ScenarioError(f"{s.source}: [supervisor] drive_heartbeat_timeout_s = {consumer:g}: expected more "
+                            f"than [drives] heartbeat_period_s = {period:g} (the drives' heartbeat period)")
 
 
 def load_scenario(path: str | Path | None = None) -> Scenario:
