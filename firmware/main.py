@@ -38,7 +38,8 @@ from firmware.gains import GainsError, load_gains
 from firmware.registry import CONTROLLERS, ArithError, build_controller
 from firmware.observer_mpc import ARITH_MODES
 from firmware.qformats import FormatError
-from firmware.supervisor import Fault, angle_faults, describe, plausible_step, torque_matches
+from firmware.supervisor import (Fault, angle_faults, describe, joint_acceleration_bounds, plausible_step,
+                                 torque_matches)
 from model.reference import build_reference
 from record.recorder import NullRecorder
 
@@ -76,6 +77,8 @@ class FirmwareNode:
         self.sent_permille = {j: 0 for j in JOINTS}     # the command of the last cycle (in force now)
         self.accepted_at = -1                     # cycle of the last accepted position sample
         self.accepted_rate = (None, None)         # joint rates between the last two accepted samples (rad/s)
+        self.accel_bounds = joint_acceleration_bounds(scenario.leg, scenario.actuators.limits_nm,
+                                                      scenario.supervisor)      # rad/s², hip and knee
         self.last_counts: tuple | None = None
         self.frozen_run = [0, 0]                  # samples in a row on the same count, per joint
         self.reference_rad: list = []             # the planned reference per cycle (the frozen-encoder rule)
@@ -228,8 +231,8 @@ class FirmwareNode:
         if fresh:
             sample = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr) for j in JOINTS)
             if self.last_measurement is not None and self.accepted_at >= 0 and not all(
-                    plausible_step(a, v, b, (k - self.accepted_at) * ts, sup)
-                    for a, v, b in zip(self.last_measurement, self.accepted_rate, sample)):
+                    plausible_step(a, v, b, k - self.accepted_at, ts, acc, sup)
+                    for a, v, b, acc in zip(self.last_measurement, self.accepted_rate, sample, self.accel_bounds)):
                 fresh = False                              # rejected: stepped on the law's own prediction
                 self.rejected_samples += 1
                 self.implausible_run += 1

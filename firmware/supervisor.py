@@ -4,10 +4,12 @@ remedy; the cycle ORs them and commands the safe state (zero torque, quick stop)
 from __future__ import annotations
 
 import enum
+import itertools
 import math
 from dataclasses import dataclass
 
 from model.fields import check_ranges, param
+from model.leg_dynamics import absolute_from_joint, accelerations
 
 
 class Fault(enum.IntFlag):
@@ -87,9 +89,9 @@ class SupervisorLimits:
                                                     "faster than this since the last accepted one is rejected "
                                                     "as a missed sample (deg/s; gait peaks near 400)",
                                         lo=10, hi=100000)
-    max_joint_accel_deg_s2: float = param(20000.0, doc="feedback plausibility: the largest joint acceleration "
-                                                        "the leg can reach with both torque limits and the human "
-                                                        "(deg/s²; 349 rad/s²)", lo=100, hi=1e7)
+    human_torque_bound_nm: float = param(15.0, doc="feedback plausibility: the largest human torque on each "
+                                                   "link assumed when bounding the joint accelerations (N·m)",
+                                         lo=0, hi=200)
     plausibility_margin_deg: float = param(1.0, doc="feedback plausibility: noise and quantisation allowance on "
                                                     "top of the acceleration bound (deg)", lo=0, hi=90)
     frozen_cycles_to_safe: int = param(5, doc="samples on the same encoder count in a row, while the reference "
@@ -115,21 +117,47 @@ class SupervisorLimits:
             raise ValueError(f"knee_min_deg: expected < knee_max_deg ({self.knee_max_deg}), got {self.knee_min_deg}")
 
 
-def plausible_step(previous_rad: float, rate_rad_s: float | None, sample_rad: float, dt_s: float,
-                   limits: SupervisorLimits) -> bool:
-    """Could the joint have moved from ``previous_rad`` (the last accepted sample, moving at
-    ``rate_rad_s``, ``None`` if not known yet) to ``sample_rad`` in ``dt_s``? Within
-    ``max_joint_rate_deg_s``, and within ½·a·dt² (a = ``max_joint_accel_deg_s2``) plus
-    ``plausibility_margin_deg`` of where that rate leads: a jump that persists stays
-    implausible however long it lasts, since the allowance grows with dt², not dt."""
-    if abs(sample_rad - previous_rad) > math.radians(limits.max_joint_rate_deg_s) * dt_s:
+def joint_acceleration_bounds(leg, limits_nm: tuple[float, float], limits: SupervisorLimits) -> tuple[float, float]:
+    """The largest hip and knee accelerations (rad/s²) the leg can reach: the Lagrange model
+    (model/leg_dynamics.py) over the supervised angle range and joint rates up to half of
+    ``max_joint_rate_deg_s``, with every sign of both torque limits and of
+    ``human_torque_bound_nm`` on each link."""
+    rate = 0.5 * math.radians(limits.max_joint_rate_deg_s)
+    human = limits.human_torque_bound_nm
+    best_hip = best_knee = 0.0
+    hips = _grid(limits.hip_min_deg, limits.hip_max_deg)
+    knees = _grid(limits.knee_min_deg, limits.knee_max_deg)
+    for hip, knee in itertools.product(hips, knees):
+        theta, phi = absolute_from_joint(math.radians(hip), math.radians(knee))
+        for rt, rp, t1, t2, ht, hs in itertools.product((-rate, 0.0, rate), (-rate, 0.0, rate),
+                                                        (-limits_nm[0], limits_nm[0]), (-limits_nm[1], limits_nm[1]),
+                                                        (-human, human), (-human, human)):
+            a_theta, a_phi = accelerations(leg, theta, rt, phi, rp, t1, t2, ht, hs)
+            best_hip, best_knee = max(best_hip, abs(a_theta)), max(best_knee, abs(a_theta - a_phi))
+    return best_hip, best_knee
+
+
+def _grid(lo_deg: float, hi_deg: float, step_deg: float = 10.0) -> list[float]:
+    n = max(1, math.ceil((hi_deg - lo_deg) / step_deg))
+    return [lo_deg + (hi_deg - lo_deg) * i / n for i in range(n + 1)]
+
+
+def plausible_step(previous_rad: float, rate_rad_s: float | None, sample_rad: float, periods: int, ts_s: float,
+                   accel_rad_s2: float, limits: SupervisorLimits) -> bool:
+    """Could the joint have moved from ``previous_rad`` (the last accepted sample, ``periods``
+    periods of ``ts_s`` ago, moving at ``rate_rad_s``; ``None`` if not known yet) to
+    ``sample_rad``? No faster than ``max_joint_rate_deg_s``, and within
+    periods·½·a·Ts² + ``plausibility_margin_deg`` of where that rate leads (a: the joint's
+    bound, :func:`joint_acceleration_bounds`). The allowance grows linearly with the periods
+    since the last accepted sample, not as ½·a·(periods·Ts)²: a jump that persists stays
+    rejected until it is a fault, at the price of a stricter test after a rejection."""
+    dt = periods * ts_s
+    if abs(sample_rad - previous_rad) > math.radians(limits.max_joint_rate_deg_s) * dt:
         return False
     if rate_rad_s is None:
         return True
-    predicted = previous_rad + rate_rad_s * dt_s
-    allowance = 0.5 * math.radians(limits.max_joint_accel_deg_s2) * dt_s ** 2 + math.radians(
-        limits.plausibility_margin_deg)
-    return abs(sample_rad - predicted) <= allowance
+    allowance = periods * 0.5 * accel_rad_s2 * ts_s ** 2 + math.radians(limits.plausibility_margin_deg)
+    return abs(sample_rad - (previous_rad + rate_rad_s * dt)) <= allowance
 
 
 def torque_matches(actual_permille: float, command_permille: float, limits: SupervisorLimits) -> bool:

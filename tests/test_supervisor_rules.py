@@ -144,7 +144,8 @@ def test_fast_smooth_motion_is_plausible(rig):
 
 def test_one_implausible_jump_is_rejected_as_a_missed_sample_and_three_are_a_fault(rig):
     sup, ts = rig.s.supervisor, rig.s.run.ts_s
-    allowance = 0.5 * sup.max_joint_accel_deg_s2 * ts ** 2 + sup.plausibility_margin_deg    # deg, one period
+    hip_accel = math.degrees(rig.node.accel_bounds[0])                      # deg/s², from the leg model
+    allowance = 0.5 * hip_accel * ts ** 2 + sup.plausibility_margin_deg    # deg, one period
     rig.angles_deg["Hip"] += 0.9 * allowance                             # just inside: accepted
     assert rig.cycle() and rig.node.rejected_samples == 0
     for _ in range(3):
@@ -259,3 +260,12 @@ def test_a_still_encoder_under_a_still_reference_is_not_frozen():
     h = Harness()
     h.node.reference_rad = moving_reference(deg_per_cycle=0.0)
     assert all(h.cycle() for _ in range(50)) and h.node.faults == Fault.NONE
+
+
+def test_the_acceleration_bounds_come_from_the_leg_and_the_torque_limits():
+    from firmware.supervisor import joint_acceleration_bounds
+    h = Harness()
+    hip, knee = h.node.accel_bounds
+    assert 100 < hip < knee                                  # the shank is the lighter link
+    weaker = joint_acceleration_bounds(h.s.leg, (25.0, 12.5), h.s.supervisor)
+    assert weaker[0] < hip and weaker[1] < knee              # half the torque, less acceleration
