@@ -130,3 +130,37 @@ def test_master_sequence_brings_a_drive_to_operation_enabled(start):
         last = next_controlword(state, last)
         d.controlword(last)
     assert d.state == DriveState.OPERATION_ENABLED
+
+
+def test_heartbeats_queued_during_a_plant_stall_are_counted_before_the_consumer_looks():
+    """A plant that stalled 0.6 s finds the controller's heartbeats waiting in its receive queue:
+    they are handled before the consumer checks the clock, so the drives do not fault."""
+    import time
+    from bus.codec import Codec
+    from plant.main import PlantNode, serve
+    from tools.scenario_file import load_scenario
+    codec = Codec()
+    s = load_scenario(None)
+    node = PlantNode(s, codec, lambda f: None)
+    node.on_frame(codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}), 0.0)
+    node.last_controller_hb = time.monotonic() - 0.6          # the last one handled before the stall
+    hb = codec.encode("HB_Controller", {"NmtState_Controller": int(NmtState.OPERATIONAL)})
+    other = codec.encode("HB_Hip", {"NmtState_Hip": int(NmtState.OPERATIONAL)})    # any frame first
+    stop = {"now": False}
+
+    class StalledBus:
+        def __init__(self):
+            self.queue, self.calls = [other, hb, hb], 0
+
+        def recv(self, timeout=None):
+            self.calls += 1
+            if self.calls > 3 + 3:
+                stop["now"] = True
+            return self.queue.pop(0) if self.queue else None
+
+        def send(self, frame):
+            pass
+
+    serve(node, StalledBus(), s, stop)
+    assert all(d.state != DriveState.FAULT for d in node.drives.values())
+    assert node.emcy_sent == 0

@@ -2,6 +2,7 @@
 fed frame by frame as the bus would: each rule fires mid-run on the fault it names, and not on
 the near miss next to it (docs/bus.md, "Supervision")."""
 import math
+import time
 
 import can
 import pytest
@@ -269,3 +270,53 @@ def test_the_acceleration_bounds_come_from_the_leg_and_the_torque_limits():
     assert 100 < hip < knee                                  # the shank is the lighter link
     weaker = joint_acceleration_bounds(h.s.leg, (25.0, 12.5), h.s.supervisor)
     assert weaker[0] < hip and weaker[1] < knee              # half the torque, less acceleration
+
+
+class AnsweringBus:
+    """Answers every SYNC with both TPDO1 in a fixed drive state (a drive that will not enable)."""
+
+    def __init__(self, codec, state, hip_deg=20.0):
+        self.codec, self.state, self.hip_deg = codec, state, hip_deg
+        self.queue, self.sent = [], []
+
+    def send(self, frame):
+        self.sent.append(frame)
+        decoded = self.codec.decode(frame)
+        if decoded and decoded[0] == "SYNC":
+            for j, deg in (("Hip", self.hip_deg), ("Knee", 10.0)):
+                self.queue.append(self.codec.encode(f"TPDO1_{j}", {
+                    f"Statusword_{j}": statusword(self.state), f"PositionActual_{j}": round(deg / 360 * CPR),
+                    f"TorqueActual_{j}": 0}))
+
+    def recv(self, timeout=None):
+        return self.queue.pop(0) if self.queue else None
+
+
+def enabling_loop(state, **supervisor):
+    import dataclasses
+    h = Harness()
+    h.s = h.s.with_section(supervisor=dataclasses.replace(h.s.supervisor, **supervisor))
+    h.node.s = h.s
+    bus = AnsweringBus(h.codec, state)
+    h.node.send = bus.send
+    h.sent = bus.sent                                        # last_words() reads what went on this bus
+    h.node.state = "ENABLING"
+    return h, bus, Loop(h.node, bus, h.s, realtime=False)
+
+
+def test_drives_that_never_enable_end_in_the_safe_state_at_the_enable_timeout():
+    h, bus, loop = enabling_loop(DriveState.SWITCH_ON_DISABLED, enable_timeout_s=0.2, feedback_timeout_s=0.05)
+    started = time.monotonic()
+    assert not loop.enable(time.monotonic() + 0.2)
+    assert 0.2 <= time.monotonic() - started < 5.0           # at the timeout, not before (generous above)
+    assert_safe(h, Fault.ENABLE_TIMEOUT)
+
+
+def test_an_emcy_while_enabling_is_acted_on_at_once():
+    h, bus, loop = enabling_loop(DriveState.SWITCH_ON_DISABLED, enable_timeout_s=30.0)
+    bus.queue.append(h.codec.encode("EMCY_Knee", {"EmcyErrorCode_Knee": 0x2310, "EmcyErrorRegister_Knee": 1,
+                                                  "EmcyCategory_Knee": 0, "EmcyInfo_Knee": 0}))
+    started = time.monotonic()
+    assert not loop.enable(time.monotonic() + 30.0)
+    assert time.monotonic() - started < 5.0
+    assert_safe(h, Fault.EMERGENCY)
