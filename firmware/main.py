@@ -29,6 +29,7 @@ import numpy as np
 
 from bus.codec import Codec
 from bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
+from bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by
 from bus.units import counts_to_rad, torque_to_permille
 from dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
                        next_sync_counter, state_from_statusword)
@@ -56,7 +57,11 @@ class FirmwareNode:
     """Frame handling and the control cycle; ``send`` is injected, the loop lives in ``run``."""
 
     def __init__(self, scenario, controller, codec: Codec, send):
-        self.s, self.controller, self.codec, self.send = scenario, controller, codec, send
+        self.s, self.controller, self.codec, self.bus_send = scenario, controller, codec, send
+        self.frame_faults = FrameFaults(scenario.fault, frame_id_sent_by(codec, scenario.fault, "Controller"))
+        self.delayed = DelayedFrames()
+        self.k_now = -1                           # the cycle being run (-1: booting, enabling)
+        self.fault_wall_s = None
         self.cpr = scenario.sensors.encoder_counts_per_rev
         self.rated = dict(zip(JOINTS, scenario.drives.rated_nm))
         self.feedback: dict[str, dict] = {}
@@ -96,6 +101,7 @@ class FirmwareNode:
         self.last_measurement = None
         self.last_sample_fresh = False
         self.safe_since = None                    # cycle of the safe state's first quick stop
+        self.escalated: set[str] = set()          # drives sent NMT pre-operational in the safe state
         self.started = False                      # the controller was reset at its first sample
         self.last_command = (0.0, 0.0)
         self.saturation = 0
@@ -151,6 +157,17 @@ class FirmwareNode:
         return {j: state_from_statusword(self.feedback[j]["statusword"]) for j in JOINTS if j in self.feedback}
 
     # -- frames out --------------------------------------------------------------------
+    def send(self, frame) -> None:
+        """A frame to the bus, through the scenario's ``[fault]`` frame faults on the messages
+        the firmware sends (SYNC, RPDO1, its heartbeat)."""
+        for delay, out in self.frame_faults.outgoing(frame, self.k_now):
+            if delay > 0:
+                self.delayed.add(time.monotonic() + delay, out)
+            else:
+                self.bus_send(out)
+        if self.fault_wall_s is None and self.frame_faults.log.hits:
+            self.fault_wall_s = time.time()
+
     def send_sync(self) -> None:
         self.feedback = {}
         self.window_surplus = False
@@ -197,6 +214,7 @@ class FirmwareNode:
         """One control period: freshness → supervisor → controller → words → frames.
         Returns False when the loop must go to the safe state."""
         t0 = time.perf_counter()
+        self.k_now = k
         self.window_open = False
         faults = self.check_feedback(k, now)
         self.faults |= faults
@@ -300,14 +318,32 @@ class FirmwareNode:
 
     def hold_cycle(self, k: int) -> None:
         """A period of the safe state: quick stop held, the aftermath recorded."""
+        self.k_now = k
         self.window_open = False
         fresh = self.have_feedback() and not self.window_surplus
         if fresh:
             self.last_measurement = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr) for j in JOINTS)
         self.faults |= self.alarms
         self.send_commands({j: SAFE_STOP for j in JOINTS}, (0.0, 0.0))
+        self.escalate(k)
         self.append_row(k, fresh)
         self.send_diagnostics(k)
+
+    def escalate(self, k: int) -> None:
+        """The second channel of the safe state: a drive still in Operation enabled one SYNC
+        after its quick stop (the RPDO lost), or not heard from two SYNCs after it, is sent NMT
+        enter pre-operational; a drive whose power stage is on then faults (torque off)."""
+        for j, node_id in JOINTS.items():
+            if j in self.escalated:
+                continue
+            seen = self.feedback.get(j)
+            state = state_from_statusword(seen["statusword"]) if seen else None
+            if state == DriveState.OPERATION_ENABLED or (state is None and k - self.safe_since >= 2):
+                self.escalated.add(j)
+                self.send(self.codec.encode("NMT", {"NmtCommand": int(NmtCommand.ENTER_PRE_OPERATIONAL),
+                                                    "NmtNodeId": node_id}))
+                log.warning("%s drive %s after its quick stop: NMT enter pre-operational",
+                            j, "still enabled" if state else "silent")
 
     def append_row(self, k: int, fresh: bool) -> None:
         d = self.controller.diagnostics()
@@ -333,6 +369,8 @@ class FirmwareNode:
                 "fault_bits": int(self.faults), "safe_since_cycle": self.safe_since,
                 "cycles": len(self.rows), "deadline_misses": self.deadline_misses,
                 "rejected_samples": self.rejected_samples, "surplus_feedback_frames": self.surplus_frames,
+                "fault": {"kind": self.s.fault.kind, "hits": self.frame_faults.log.hits,
+                          "hit_cycles": self.frame_faults.log.cycles, "first_hit_wall_s": self.fault_wall_s},
                 "late_feedback_frames": self.late_frames, "ignored_frames": dict(self.codec.ignored), "compute_us": stats(self.compute_us),
                 "feedback_latency_us": stats(self.latency_us), "sync_jitter_us": stats(realtime_jitter_us),
                 "sync_jitter_trace_us": [round(x) for x in realtime_jitter_us]}
@@ -418,6 +456,8 @@ class Loop:
         """Receive frames until ``until`` (monotonic s) or ``done()``; keep the heartbeat going."""
         while not self.stop:
             now = time.monotonic()
+            for frame in self.node.delayed.due(now):       # the delay fault's frames
+                self.node.bus_send(frame)
             if now >= self.next_hb:
                 self.node.send_heartbeat()
                 self.next_hb = now + self.s.supervisor.heartbeat_period_s

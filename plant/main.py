@@ -23,16 +23,18 @@ import numpy as np
 from bus.codec import Codec
 from bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
-from dbc.cia402 import JOINTS, DriveState, EmcyCode, NmtState, next_sync_counter
+from dbc.cia402 import JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtState, next_sync_counter
 from model.drive_timing import TorqueSchedule, substeps_for
 from plant.drive import Drive
 from plant.end_sequence import EndSequence
-from plant.faults import FaultInjector
+from bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by
+from plant.faults import PlantFaults
 from plant.setup import build_plant
 from record.recorder import NullRecorder
 
 log = logging.getLogger("exohil.plant")
 DRAIN_MAX = 1000        # frames handled before the timers run again
+MAX_LOST_SYNCS = 10     # a larger gap in the SYNC counter is a restart of the counter
 
 
 class PlantNode:
@@ -60,10 +62,9 @@ class PlantNode:
         self.rows: list[tuple] = []
         self.last_controller_hb = None
         self.emcy_sent = 0
-        fp = scenario.fault
-        target = f"{fp.message}_{fp.joint.capitalize()}" if fp.kind != "none" else None
-        self.injector = FaultInjector(fp, codec.message(target).frame_id if target else None)
-        self.delayed: list[tuple[float, object]] = []        # (due, frame): the delay fault's queue
+        self.frame_faults = FrameFaults(scenario.fault, frame_id_sent_by(codec, scenario.fault, "Drive"))
+        self.faults = PlantFaults(scenario.fault)
+        self.delayed = DelayedFrames()
         self.fault_wall_s = None
         self.sync_counter = 0
         self.sync_counter_errors = 0        # SYNCs whose counter is not the one after the last
@@ -85,11 +86,13 @@ class PlantNode:
                     self.send_heartbeat(j, NmtState.BOOT_UP)
             self.after_state_change("NMT command")
         elif name == "SYNC":
-            counter = int(v["SyncCounter"])
+            counter, lost = int(v["SyncCounter"]), 0
             if self.sync_counter and counter != next_sync_counter(self.sync_counter):
                 self.sync_counter_errors += 1
+                lost = (counter - next_sync_counter(self.sync_counter)) % SYNC_COUNTER_OVERFLOW
+                lost = lost if lost <= MAX_LOST_SYNCS else 0       # a counter reset, not lost SYNCs
             self.sync_counter = counter
-            self.on_sync()
+            self.on_sync(lost)
         elif name == "HB_Controller":
             self.last_controller_hb = now
         elif name.startswith("RPDO1_"):
@@ -113,25 +116,22 @@ class PlantNode:
     # -- frames out ----------------------------------------------------------------------
     def send(self, frame) -> None:
         """A frame of the drives to the bus, through the ``[fault]`` frame faults."""
-        for delay, out in self.injector.outgoing(frame, self.k):
+        for delay, out in self.frame_faults.outgoing(frame, self.k):
             if delay > 0:
-                self.delayed.append((time.monotonic() + delay, out))
+                self.delayed.add(time.monotonic() + delay, out)
             else:
                 self.bus_send(out)
         self.stamp_fault()
 
     def stamp_fault(self) -> None:
         """The wall time of the injected fault's first effect (for ``exohil faults``)."""
-        if self.fault_wall_s is None and self.injector.hits:
+        if self.fault_wall_s is None and (self.frame_faults.log.hits or self.faults.log.hits):
             self.fault_wall_s = time.time()
 
     def release_delayed(self, now: float) -> None:
         """Send the delayed frames that are due (the delay fault)."""
-        due = [f for t, f in self.delayed if t <= now]
-        if due:
-            self.delayed = [(t, f) for t, f in self.delayed if t > now]
-            for f in due:
-                self.bus_send(f)
+        for f in self.delayed.due(now):
+            self.bus_send(f)
 
     def after_state_change(self, reason: str) -> None:
         """Send the EMCY of every new drive fault (not in NMT stopped: CiA 301 allows no EMCY
@@ -155,28 +155,29 @@ class PlantNode:
             self.send(self.codec.encode(f"EMCY_{j}", {f"EmcyErrorCode_{j}": code, f"EmcyErrorRegister_{j}": 0x11,
                                                       f"EmcyCategory_{j}": 0, f"EmcyInfo_{j}": 0}))
 
-    def on_sync(self) -> None:
+    def on_sync(self, lost: int = 0) -> None:
+        """A SYNC: integrate the period(s) that ended, apply the latched RPDOs, sample the
+        TPDOs. ``lost``: SYNCs missed before this one (from the SYNC counter). The leg does not
+        wait for a lost SYNC: each of those periods is integrated too, with the torques that
+        stayed in force (a synchronous RPDO waits for a SYNC it can act at), so the plant's k
+        stays the firmware's."""
         for d in self.drives.values():
             d.on_sync()                                       # quick stop active → switch on disabled
-        segments = self.schedule.period(self.s.run.ts_s)      # the period that just ended
         ts = self.s.run.ts_s
-        if self.k >= 0:      # integrate [k, k+1] with the torques that were in force, record row k
-            hip_drive, knee_drive = self.drives.values()
-            pieces = [(dt, hip_drive.output_nm(t_hip), knee_drive.output_nm(t_knee)) for dt, (t_hip, t_knee) in segments]
-            _, hip, knee = pieces[-1]
-            human = self.plant.human(self.plant.t_s)
-            self.rows.append((self.k, *self.plant.joint_angles_rad(), hip, knee, *human))
-            self.record(hip, knee, human)
-            for dt, t_hip, t_knee in pieces:
-                self.plant.step(t_hip, t_knee, dt, substeps_for(dt, ts, self.s.run.substeps))
-            self.k += 1
+        if self.k >= 0:
+            held = self.schedule.in_force if self.timing.mode == "next_sync" else self.schedule.latest
+            for _ in range(lost):
+                self.integrate([(ts, held)])
+        segments = self.schedule.period(ts)                   # the period that just ended
+        if self.k >= 0:
+            self.integrate(segments)
         for j, cw in self.latched_cw.items():                   # synchronous RPDOs act now
             self.apply_controlword(j, cw)
         self.latched_cw = {}
         for (j, d), target in zip(self.drives.items(), self.schedule.in_force):
             d.set_target(target)
             self.end.torque(j, d)
-        injected = self.injector.drive_fault(self.k)
+        injected = self.faults.drive_fault(self.k)
         if injected:
             j, code, with_emcy = injected
             j = j.capitalize()
@@ -196,7 +197,7 @@ class PlantNode:
         true = self.plant.joint_angles_rad()
         counts = self.encoders.counts(*true) if self.k >= 0 else self.encoders.quantise(*true)
         per_deg = self.s.sensors.encoder_counts_per_rev / 360.0
-        counts = [self.injector.encoder(j.lower(), c, self.k, per_deg) for j, c in zip(JOINTS, counts)]
+        counts = [self.faults.encoder(j.lower(), c, self.k, per_deg) for j, c in zip(JOINTS, counts)]
         rates = (self.plant.state[1], self.plant.state[1] - self.plant.state[3])
         for i, (j, d) in enumerate(self.drives.items()):
             if not d.pdo_active:
@@ -205,6 +206,19 @@ class PlantNode:
                 f"Statusword_{j}": d.statusword(), f"PositionActual_{j}": counts[i],
                 f"TorqueActual_{j}": torque_to_permille(d.torque_nm(), self.rated[j])}))
             self.send(self.codec.encode(f"TPDO2_{j}", {f"VelocityActual_{j}": round(rad_s_to_rpm(rates[i]), 3)}))
+
+    def integrate(self, segments) -> None:
+        """Integrate [k, k+1] with the torques in force (``segments``: (s, targets)), record row k."""
+        ts = self.s.run.ts_s
+        hip_drive, knee_drive = self.drives.values()
+        pieces = [(dt, hip_drive.output_nm(t_hip), knee_drive.output_nm(t_knee)) for dt, (t_hip, t_knee) in segments]
+        _, hip, knee = pieces[-1]
+        human = self.plant.human(self.plant.t_s)
+        self.rows.append((self.k, *self.plant.joint_angles_rad(), hip, knee, *human))
+        self.record(hip, knee, human)
+        for dt, t_hip, t_knee in pieces:
+            self.plant.step(t_hip, t_knee, dt, substeps_for(dt, ts, self.s.run.substeps))
+        self.k += 1
 
     def record(self, hip_nm: float, knee_nm: float, human) -> None:
         """Ground truth of cycle k (before integrating it) into the recording."""
@@ -242,7 +256,10 @@ class PlantNode:
         return {"cycles": len(self.rows), "ignored_frames": dict(self.codec.ignored), "emcy_sent": self.emcy_sent,
                 "timing": self.timing.to_dict(), "end_sequence": self.end.report(),
                 "sync_counter_errors": self.sync_counter_errors, "torque_off": self.torque_off,
-                "fault": {**self.injector.report(), "first_hit_wall_s": self.fault_wall_s}}
+                "fault": {"kind": self.s.fault.kind, "at_cycle": self.s.fault.at_cycle,
+                          "hits": self.frame_faults.log.hits + self.faults.log.hits,
+                          "hit_cycles": sorted(set(self.frame_faults.log.cycles + self.faults.log.cycles)),
+                          "first_hit_wall_s": self.fault_wall_s}}
 
     def trace(self) -> dict:
         a = np.array(self.rows, dtype=float).reshape(-1, 7)

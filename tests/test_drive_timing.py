@@ -156,3 +156,28 @@ def test_gains_designed_for_another_drive_timing_are_refused(short_gait):
     with pytest.raises(GainsError, match="rpdo_apply = 'ideal'.*'next_sync'"):
         make_controller(with_timing(short_gait, "next_sync"), "eso_mpc", ideal_gains)
     make_controller(with_timing(short_gait, "ideal"), "eso_mpc", ideal_gains)
+
+
+def test_a_lost_sync_does_not_stop_the_leg_the_plant_keeps_the_firmwares_k(scenario):
+    """The SYNC counter shows a lost SYNC: the plant integrates that period too, with the torque
+    that stayed in force (a synchronous RPDO waits for a SYNC to act at)."""
+    codec = Codec()
+    node = PlantNode(scenario, codec, lambda f: None)
+    node.on_frame(codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}), 0.0)
+    counters = iter([1, 2, 3, 4, 5, 6, 8, 9])          # 7 is lost on the bus
+
+    def cycle(cw, hip_nm):
+        node.on_frame(codec.encode("SYNC", {"SyncCounter": next(counters)}), 0.0)
+        for j in JOINTS:
+            permille = round(1000 * (hip_nm if j == "Hip" else 0.0) / node.rated[j])
+            node.on_frame(codec.encode(f"RPDO1_{j}", {f"Controlword_{j}": cw, f"TargetTorque_{j}": permille}), 0.0)
+
+    for cw in (0x0006, 0x0007, 0x000F):
+        cycle(cw, 0.0)
+    for k in range(4):                                 # counters 4, 5, 6 and (after the lost 7) 8
+        cycle(0x000F, STEP_NM)
+    trace = node.trace()
+    assert list(trace["k"]) == [0, 1, 2, 3]            # k = 0 at counter 4; counter 8 ends k = 2 and 3
+    assert node.k == 4 and node.plant.t_s == pytest.approx(4 * scenario.run.ts_s)
+    assert trace["applied_nm"][2, 0] == trace["applied_nm"][1, 0]          # the lost period: torque held
+    assert node.sync_counter_errors == 1

@@ -320,3 +320,31 @@ def test_an_emcy_while_enabling_is_acted_on_at_once():
     assert not loop.enable(time.monotonic() + 30.0)
     assert time.monotonic() - started < 5.0
     assert_safe(h, Fault.EMERGENCY)
+
+
+def nmt_frames(rig):
+    out = []
+    for f in rig.sent:
+        decoded = rig.codec.decode(f)
+        if decoded and decoded[0] == "NMT":
+            out.append((int(decoded[1]["NmtCommand"]), int(decoded[1]["NmtNodeId"])))
+    return out
+
+
+def hold(rig, knee_state):
+    rig.node.send_sync()
+    rig.tpdo1("Hip", sw=statusword(DriveState.QUICK_STOP_ACTIVE))
+    rig.tpdo1("Knee", sw=statusword(knee_state))
+    rig.node.hold_cycle(rig.k)
+    rig.k += 1
+
+
+@pytest.mark.parametrize("knee_state, escalated", [(DriveState.OPERATION_ENABLED, True),
+                                                   (DriveState.QUICK_STOP_ACTIVE, False)])
+def test_a_drive_still_enabled_after_its_quick_stop_is_sent_nmt_pre_operational(rig, knee_state, escalated):
+    assert not rig.cycle(extra=lambda: rig.frame("SYNC", SyncCounter=7))     # any fault: the safe state
+    hold(rig, knee_state)                                                     # one SYNC after the quick stop
+    expected = [(int(NmtCommand.ENTER_PRE_OPERATIONAL), 2)] if escalated else []
+    assert nmt_frames(rig) == expected
+    hold(rig, knee_state)
+    assert nmt_frames(rig) == expected                                        # once

@@ -117,13 +117,14 @@ def evaluate(case: FaultCase, out: Path, scenario, injected: dict) -> RowResult:
     elif fw.get("state") == "STOPPED":
         r.ending = "stopped"
     r.faults = fw.get("fault_list", [])
-    if case.how == "plant":
+    if case.how in ("plant", "firmware"):
         r.fault_cycle = case.plant_fault["at_cycle"]
     else:
         r.fault_cycle = injected.get("cycle")
         if not injected.get("injected"):
             r.problems.append(f"not injected: {injected.get('error', 'unknown')}")
-    r.observable_cycle = observable_cycle(case, r.fault_cycle, plant.get("fault", {}).get("hit_cycles", []))
+    hit_cycles = plant.get("fault", {}).get("hit_cycles", []) + fw.get("fault", {}).get("hit_cycles", [])
+    r.observable_cycle = observable_cycle(case, r.fault_cycle, hit_cycles, fw.get("safe_since_cycle"))
     trace = np.load(out / "plant_trace.npz") if (out / "plant_trace.npz").exists() else None
     if trace is not None and r.fault_cycle is not None and len(trace["k"]):
         after = trace["k"] >= r.fault_cycle
@@ -135,7 +136,8 @@ def evaluate(case: FaultCase, out: Path, scenario, injected: dict) -> RowResult:
         if last < int(trace["k"][-1]) and r.observable_cycle is not None and r.ending != "completed":
             r.cycles_to_zero = last + 1 - r.observable_cycle
             r.ms_to_zero = 1000.0 * r.cycles_to_zero * ts
-    wall_fault = injected.get("wall_s") or plant.get("fault", {}).get("first_hit_wall_s")
+    wall_fault = (injected.get("wall_s") or plant.get("fault", {}).get("first_hit_wall_s")
+                  or fw.get("fault", {}).get("first_hit_wall_s"))
     offs = [e for e in plant.get("torque_off", []) if wall_fault and e["wall_s"] >= wall_fault]
     if (case.detect_s or case.how == "signal") and offs and r.ending != "completed":
         r.ms_to_zero = 1000.0 * (offs[0]["wall_s"] - wall_fault)       # wall clock, from the fault
@@ -148,11 +150,14 @@ def evaluate(case: FaultCase, out: Path, scenario, injected: dict) -> RowResult:
     return r
 
 
-def observable_cycle(case: FaultCase, fault_cycle: int | None, hit_cycles: list[int]) -> int | None:
+def observable_cycle(case: FaultCase, fault_cycle: int | None, hit_cycles: list[int],
+                     detected: int | None = None) -> int | None:
     """The cycle the fault's rule can first see it: for a fault in the plant, the end of the
     first run of ``detect_cycles + 1`` cycles it acted in (a random drop is seen when enough
     drops come in a row); otherwise ``detect_cycles`` after the fault."""
-    if case.how != "plant":
+    if case.observable_by_detection:
+        return detected
+    if case.how not in ("plant", "firmware"):
         return None if fault_cycle is None else fault_cycle + case.detect_cycles
     hits, run = set(hit_cycles), case.detect_cycles + 1
     for k in sorted(hits):

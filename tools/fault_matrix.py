@@ -2,8 +2,9 @@
 becomes observable and the reactions that pass (docs/faults.md).
 
 Three ways in:
-- ``plant``: the plant process's ``[fault]`` section (plant/faults.py): frame faults on what the
-  drives send (drop, delay, duplicate, corrupt, wrong DLC), encoder and drive faults;
+- ``plant`` / ``firmware``: the scenario's ``[fault]`` section, acted on by the process that sends
+  the message (bus/frame_faults.py: drop, delay, duplicate, corrupt, wrong DLC) or by the plant
+  (plant/faults.py: encoder and drive faults);
 - ``node``: a third python-can node on the same bus (tools/fault_injector.py): a second SYNC
   producer, an RTR, a babbling node, a second master's RPDO1 and NMT, spoofed TPDO1;
 - ``signal``: a signal to a process of the rig (firmware, plant, or the bus server, which for
@@ -42,6 +43,7 @@ class FaultCase:
     external_bus: bool = False         # the bus server as a process of its own
     linger_s: float = 0.0              # keep the plant up this long after the firmware ended
     gait_cycles: int = 2               # run length (gait cycles of 200 periods)
+    observable_by_detection: bool = False   # only the reaction is judged: from the firmware's detection
 
     @property
     def plant_dead(self) -> bool:
@@ -72,18 +74,35 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
     """The rows, with the detection allowances of the scenario's supervisor settings."""
     miss, impl, pdo = missed_cycles_to_safe - 1, implausible_to_safe - 1, pdo_errors_to_safe - 1
     late_windows = math.ceil(1.0 / feedback_timeout_s)     # delay_1s: windows that time out before stale data
-    rows = [
-        _plant("drop_1pct", "TPDO1 knee lost with probability 1 %", "ride through (isolated misses)", RIDE,
-               kind="drop", probability=0.01),
-        _plant("drop_10pct", "TPDO1 knee lost with probability 10 %", "ride through, or safe state on "
-               f"{missed_cycles_to_safe} misses in a row", SAFE_OR_RIDE, detect_cycles=miss, kind="drop",
-               probability=0.10),
-        _plant("drop_50pct", "TPDO1 knee lost with probability 50 %", f"safe state on {missed_cycles_to_safe} "
-               "misses in a row", SAFE_OR_RIDE, detect_cycles=miss, kind="drop", probability=0.5, ci=True),
+    rows = []
+    for message, who, why, endings_small in (
+            ("TPDO1", "the knee drive's TPDO1", f"safe state on {missed_cycles_to_safe} misses in a row", RIDE),
+            ("TPDO2", "the knee drive's TPDO2 (velocity; the firmware does not use it)", "nothing to see", RIDE),
+            ("RPDO1", "the firmware's RPDO1 to the knee", "the drive keeps the last target; safe state if "
+             f"torque actual strays {torque_mismatch_cycles} cycles", SAFE_OR_RIDE),
+            ("SYNC", "the firmware's SYNC", f"no answers: safe state on {missed_cycles_to_safe} in a row",
+             SAFE_OR_RIDE),
+            ("HB_Controller", "the firmware's heartbeat", f"the drives fault after {consumer_s:g} s without one",
+             SAFE_OR_RIDE)):
+        for pct in (1, 10, 50):
+            endings = endings_small if pct == 1 else (RIDE if message == "TPDO2" else SAFE_OR_RIDE)
+            rows.append(FaultCase(
+                f"drop_{message.lower()}_{pct}pct", f"{who} lost with probability {pct} %", "plant" if message in (
+                    "TPDO1", "TPDO2") else "firmware", ("ride through" if pct == 1 else "ride through, or ") + (
+                    "" if pct == 1 else why), endings,
+                plant_fault={"at_cycle": AT_CYCLE, "kind": "drop", "message": message, "probability": pct / 100},
+                detect_cycles=miss if message == "TPDO1" else 0, observable_by_detection=message not in ("TPDO1",
+                                                                                                      "TPDO2"),
+                ci=(message == "TPDO1" and pct == 50)))
+    rows += [
         _plant("drop_all", "TPDO1 knee lost from the fault on", "feedback timeout → safe state", SAFE,
                detect_cycles=miss, kind="drop", probability=1.0),
         _plant("delay_20ms", "TPDO1 knee 20 ms late (wall clock)", "ride through (inside the feedback window)",
                SAFE_OR_RIDE, detect_cycles=miss, kind="delay", delay_s=0.02),
+        FaultCase("delay_rpdo1_20ms", "the firmware's RPDO1 to the knee 20 ms late", "firmware", "the drive "
+                  "applies each target one SYNC late: ride through, or torque mismatch → safe state", SAFE_OR_RIDE,
+                  plant_fault={"at_cycle": AT_CYCLE, "kind": "delay", "message": "RPDO1", "delay_s": 0.02},
+                  observable_by_detection=True),
         _plant("delay_1s", "TPDO1 knee 1 s late", f"{late_windows} windows time out, then stale answers: torque "
                f"actual ≠ the command in force for {torque_mismatch_cycles} cycles → safe state", SAFE,
                detect_cycles=late_windows + torque_mismatch_cycles - 1, kind="delay", delay_s=1.0),

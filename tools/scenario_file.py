@@ -14,11 +14,11 @@ from typing import Any
 
 from firmware.registry import CONTROLLERS
 from model.fields import ParamError, check_ranges, describe_range, param
+from model.fault_params import FaultParams
 from model.leg_params import MISMATCH_PARAMETERS, LegParams
 from model.reference import GaitParams, StepParams
 from firmware.supervisor import SupervisorLimits
 from plant.drive import DriveParams
-from plant.faults import FaultParams
 from plant.human import HumanTorqueParams
 from plant.leg import FrictionParams
 from plant.mismatch import FACTOR_META, MismatchParams
