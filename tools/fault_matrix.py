@@ -167,5 +167,12 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
                 "heartbeat timeout", SAFE_OR_RIDE, "plant", signal.SIGSTOP, 0.5, detect_s=drive_hb_s),
         _signal("kill_bus_server", "SIGKILL to the bus server", "both processes see the bus lost: the firmware "
                 "reports it, the drives fault (no heartbeat)", ("bus lost",), "bus", signal.SIGKILL, ci=True),
+        _signal("term_bus_server", "SIGTERM to the bus server", "it closes every connection: bus lost on both "
+                "sides, the drives fault", ("bus lost",), "bus", signal.SIGTERM),
+        _signal("stop_bus_server_50ms", "SIGSTOP to the bus server for 50 ms", "ride through", SAFE_OR_RIDE, "bus",
+                signal.SIGSTOP, 0.05, detect_s=drive_hb_s),
+        _signal("stop_bus_server_500ms", "SIGSTOP to the bus server for 500 ms", "every node stalls: ride "
+                f"through, or a heartbeat timeout ({min(consumer_s, drive_hb_s):g} s) → safe state", SAFE_OR_RIDE,
+                "bus", signal.SIGSTOP, 0.5, detect_s=min(consumer_s, drive_hb_s)),
     ]
     return rows
