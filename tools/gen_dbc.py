@@ -41,6 +41,24 @@ def sig(name, start, length, *, signed=False, scale=1, offset=0, lo, hi, unit, c
                   unit=unit, comment=comment, receivers=receivers or [])
 
 
+SDO_COMMANDS = {0x40: "upload request", 0x43: "upload response 4 bytes", 0x47: "upload response 3 bytes",
+                0x4B: "upload response 2 bytes", 0x4F: "upload response 1 byte", 0x23: "download 4 bytes",
+                0x27: "download 3 bytes", 0x2B: "download 2 bytes", 0x2F: "download 1 byte",
+                0x60: "download response", 0x80: "abort"}
+
+
+def sdo_signals(joint: str, receiver: str) -> list[Signal]:
+    """An expedited SDO frame's fields (segmented transfers decode too, as raw fields)."""
+    return [
+        sig(f"SdoCommand_{joint}", 0, 8, lo=0, hi=255, unit="", choices=SDO_COMMANDS,
+            comment="command specifier byte (ccs/scs, n, e, s)", receivers=[receiver]),
+        sig(f"SdoIndex_{joint}", 8, 16, lo=0, hi=65535, unit="", comment="object index", receivers=[receiver]),
+        sig(f"SdoSubindex_{joint}", 24, 8, lo=0, hi=255, unit="", comment="object subindex", receivers=[receiver]),
+        sig(f"SdoData_{joint}", 32, 32, lo=0, hi=4294967295, unit="",
+            comment="expedited data (little-endian) or the SDO abort code", receivers=[receiver]),
+    ]
+
+
 def drive_messages(joint: str, node: int) -> list[Message]:
     drive = f"Drive{joint}"
     return [
@@ -73,6 +91,11 @@ def drive_messages(joint: str, node: int) -> list[Message]:
             sig(f"EmcyInfo_{joint}", 32, 32, lo=0, hi=4294967295, unit="", comment="additional information",
                 receivers=["Controller"]),
         ], senders=[drive], comment="EMCY: sent on a drive fault and when it clears"),
+        Message(0x600 + node, f"SDO_Rx_{joint}", 8, sdo_signals(f"{joint}", drive), senders=["Controller"],
+                comment="SDO request to the drive (client to server, CiA 301): command specifier, index, "
+                        "subindex, expedited data or abort code"),
+        Message(0x580 + node, f"SDO_Tx_{joint}", 8, sdo_signals(f"{joint}", "Controller"), senders=[drive],
+                comment="SDO response of the drive (server to client, CiA 301)"),
         Message(0x700 + node, f"HB_{joint}", 1, [
             sig(f"NmtState_{joint}", 0, 8, lo=0, hi=127, unit="", choices=NMT_STATE,
                 comment="NMT state (CiA 301 heartbeat)", receivers=["Controller"]),
