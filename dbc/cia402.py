@@ -135,6 +135,7 @@ class ControllerState(enum.IntEnum):
     DONE = 4
     STOPPED = 5          # ended from outside (SIGINT, SIGTERM): drives released in order
     BUS_LOST = 6         # the bus went away; nothing more could be sent
+    CONFIG_FAILED = 7    # a drive's SDO configuration failed: never enabled
 
 
 class ArithMode(enum.IntEnum):

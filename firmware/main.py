@@ -21,6 +21,7 @@ import math
 import signal
 import statistics
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -30,11 +31,13 @@ import numpy as np
 from bus.codec import Codec
 from bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by
+from bus.sdo_master import SdoMaster
 from bus.units import counts_to_rad, torque_to_permille
 from dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
                        next_sync_counter, state_from_statusword)
 from firmware.cia402_master import DISABLE, SAFE_STOP, SHUTDOWN, next_controlword
 from firmware.decoupling import disturbance_torque
+from firmware.drive_config import ConfigError, configure
 from firmware.gains import GainsError, load_gains
 from firmware.registry import CONTROLLERS, ArithError, build_controller
 from firmware.observer_mpc import ARITH_MODES
@@ -47,10 +50,11 @@ from record.recorder import NullRecorder
 log = logging.getLogger("exohil.firmware")
 EXIT_SAFE_STOP = 3
 EXIT_BUS_LOST = 4
+EXIT_CONFIG = 5
 EXIT_STOPPED = 130
 ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
            "BUS_LOST": "bus lost", "RUNNING": "ended while running", "ENABLING": "ended while enabling",
-           "BOOT": "ended before the drives booted"}
+           "BOOT": "ended before the drives booted", "CONFIG_FAILED": "a drive's configuration failed"}
 
 
 class FirmwareNode:
@@ -62,7 +66,11 @@ class FirmwareNode:
         self.delayed = DelayedFrames()
         self.k_now = -1                           # the cycle being run (-1: booting, enabling)
         self.fault_wall_s = None
-        self.cpr = scenario.sensors.encoder_counts_per_rev
+        self.cpr = {j: scenario.sensors.encoder_counts_per_rev for j in JOINTS}   # until a drive reports 608Fh
+        self.sdo = None                           # the SDO client while the drives are configured
+        self.drive_config: dict = {}
+        self.config_error: str | None = None
+        self.send_lock = threading.Lock()         # the SDO worker sends too
         self.rated = dict(zip(JOINTS, scenario.drives.rated_nm))
         self.feedback: dict[str, dict] = {}
         self.sync_count = 0                       # SYNCs sent
@@ -118,6 +126,8 @@ class FirmwareNode:
         a window is surplus and the window's sample is rejected (a late answer that slipped into
         the next window shows up so, and costs that sample, never a shift of every later one).
         Frames only the firmware may send (SYNC, RPDO1, NMT) seen from another node are faults."""
+        if self.sdo is not None and self.sdo.on_frame(frame):
+            return
         decoded = self.codec.decode(frame)
         if decoded is None:
             return
@@ -160,11 +170,12 @@ class FirmwareNode:
     def send(self, frame) -> None:
         """A frame to the bus, through the scenario's ``[fault]`` frame faults on the messages
         the firmware sends (SYNC, RPDO1, its heartbeat)."""
-        for delay, out in self.frame_faults.outgoing(frame, self.k_now):
-            if delay > 0:
-                self.delayed.add(time.monotonic() + delay, out)
-            else:
-                self.bus_send(out)
+        with self.send_lock:
+            for delay, out in self.frame_faults.outgoing(frame, self.k_now):
+                if delay > 0:
+                    self.delayed.add(time.monotonic() + delay, out)
+                else:
+                    self.bus_send(out)
         if self.fault_wall_s is None and self.frame_faults.log.hits:
             self.fault_wall_s = time.time()
 
@@ -247,7 +258,7 @@ class FirmwareNode:
         if self.surplus_windows >= sup.pdo_errors_to_safe:
             faults |= Fault.PDO_SEQUENCE
         if fresh:
-            sample = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr) for j in JOINTS)
+            sample = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr[j]) for j in JOINTS)
             if self.last_measurement is not None and self.accepted_at >= 0 and not all(
                     plausible_step(a, v, b, k - self.accepted_at, ts, acc, sup)
                     for a, v, b, acc in zip(self.last_measurement, self.accepted_rate, sample, self.accel_bounds)):
@@ -322,7 +333,7 @@ class FirmwareNode:
         self.window_open = False
         fresh = self.have_feedback() and not self.window_surplus
         if fresh:
-            self.last_measurement = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr) for j in JOINTS)
+            self.last_measurement = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr[j]) for j in JOINTS)
         self.faults |= self.alarms
         self.send_commands({j: SAFE_STOP for j in JOINTS}, (0.0, 0.0))
         self.escalate(k)
@@ -368,6 +379,7 @@ class FirmwareNode:
                     f.name.lower() for f in Fault if f and f in self.faults],
                 "fault_bits": int(self.faults), "safe_since_cycle": self.safe_since,
                 "cycles": len(self.rows), "deadline_misses": self.deadline_misses,
+                "drive_config": self.drive_config, "config_error": self.config_error,
                 "rejected_samples": self.rejected_samples, "surplus_feedback_frames": self.surplus_frames,
                 "fault": {"kind": self.s.fault.kind, "hits": self.frame_faults.log.hits,
                           "hit_cycles": self.frame_faults.log.cycles, "first_hit_wall_s": self.fault_wall_s},
@@ -499,6 +511,8 @@ class Loop:
         if len(node.booted) < len(JOINTS):
             log.error("drives %s did not boot within %g s", sorted(set(JOINTS) - node.booted), sup.boot_timeout_s)
             return 1
+        if not self.configure_drives(deadline):
+            return EXIT_CONFIG
         node.send(node.codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}))
         node.state = "ENABLING"
         self.heartbeat_now()     # a drive that came up after our last heartbeat arms its consumer now
@@ -536,6 +550,35 @@ class Loop:
         node.send_diagnostics(cycles, final=True)
         return 0
 
+    def configure_drives(self, deadline: float) -> bool:
+        """SDO configuration of both drives in pre-operational (``firmware/drive_config.py``),
+        in the SDO worker while this loop keeps reading the bus and sending the heartbeat; then
+        torques and positions are scaled by what the drives reported. False: one line logged,
+        no enable."""
+        node = self.node
+        node.sdo = SdoMaster(node.send, list(JOINTS.values()), self.s.supervisor.sdo_timeout_s)
+        node.sdo.start(lambda sdo: configure(sdo, self.s.actuators.limits_nm), errors=(ConfigError,))
+        started = time.monotonic()
+        self.pump(deadline, lambda: not node.sdo.busy)
+        sdo, node.sdo = node.sdo, None
+        if sdo.busy:
+            node.config_error = f"drive configuration did not finish within {self.s.supervisor.boot_timeout_s:g} s"
+        elif sdo.error:
+            node.config_error = sdo.error
+        if node.config_error:
+            log.error("drive configuration: %s", node.config_error)
+            node.state = "CONFIG_FAILED"
+            return False
+        node.drive_config = {**sdo.results, "sdo_transfers": sdo.transfers,
+                             "wall_ms": round(1000 * (time.monotonic() - started), 1)}
+        for j in JOINTS:
+            node.rated[j] = sdo.results[j]["rated_nm"]
+            node.cpr[j] = sdo.results[j]["counts_per_rev"]
+        log.info("drives configured by %d SDO transfers: %s", sdo.transfers,
+                 ", ".join(f"{j} rated {sdo.results[j]['rated_nm']:g} N·m, 6072h {sdo.results[j]['max_torque_permille']} ‰"
+                           for j in JOINTS))
+        return True
+
     def enable(self, deadline: float) -> bool:
         """The CiA 402 enable sequence, one controlword per SYNC, supervised: angle limits, drive
         faults, EMCY and foreign frames, and ``enable_timeout_s``. True when both are enabled."""
@@ -545,7 +588,7 @@ class Loop:
             states = node.drive_states()
             faults = node.alarms
             if node.have_feedback():
-                faults |= angle_faults(sup, *(counts_to_rad(node.feedback[j]["counts"], node.cpr) for j in JOINTS))
+                faults |= angle_faults(sup, *(counts_to_rad(node.feedback[j]["counts"], node.cpr[j]) for j in JOINTS))
             if time.monotonic() > deadline:
                 faults |= Fault.ENABLE_TIMEOUT
                 log.error("drives not in Operation enabled within %g s: %s", sup.enable_timeout_s, states)

@@ -83,6 +83,8 @@ class SupervisorLimits:
                                       lo=0.01, hi=10)
     boot_timeout_s: float = param(10.0, doc="wait for both drives' boot-up before giving up (s)",
                                   lo=0.1, hi=600)
+    sdo_timeout_s: float = param(0.5, doc="wait this long for a drive's answer to one SDO request (s, wall clock)",
+                                 lo=0.01, hi=10)
     enable_timeout_s: float = param(2.0, doc="from NMT start, wait this long for both drives in Operation "
                                              "enabled before the safe state (s, wall clock)", lo=0.05, hi=60)
     max_joint_rate_deg_s: float = param(1000.0, doc="feedback plausibility: a joint position sample that moved "

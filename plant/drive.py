@@ -5,12 +5,15 @@ controller-heartbeat timeout (consumer, 1016h) faults the drive (EMCY 0x8130), a
 stop or pre-operational while the power stage is on (EMCY 0x8100: without PDOs there is no
 command, so no torque, as 6007h's fault reaction). A fault is cleared by the rising edge of
 controlword bit 7, then the enable sequence again. Quick stop follows 605Ah = 2: Switch on
-disabled once stopped (at the next SYNC).
+disabled once stopped (at the next SYNC). Torque flows only in cyclic synchronous torque mode
+(6060h = 10), clamped to 6072h: a drive out of the box (mode 0) produces none until a master
+configures it by SDO (the dictionary and its SDO server: ``bus/drive_dictionary.py``).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dbc.drive_objects import CST_MODE
 from dbc.cia402 import (CW_FAULT_RESET, Command, DriveState, EmcyCode, NmtCommand, NmtState,
                         command_from_controlword, statusword)
 from model.drive_timing import RPDO_MODES, DriveTiming
@@ -54,6 +57,8 @@ class Drive:
     def __init__(self, node_id: int, peak_torque_nm: float):
         self.node_id = node_id
         self.peak_torque_nm = peak_torque_nm
+        self.mode = 0                          # 6060h modes of operation: none until configured
+        self.max_torque_nm = peak_torque_nm    # 6072h in N·m (set from the dictionary)
         self.reset()
 
     def reset(self) -> None:
@@ -151,10 +156,11 @@ class Drive:
         self.target_nm = torque_nm
 
     def output_nm(self, target_nm: float) -> float:
-        """Torque the motor produces for ``target_nm`` (N·m): clamped, in Operation enabled only."""
-        if self.state != DriveState.OPERATION_ENABLED:
+        """Torque the motor produces for ``target_nm`` (N·m): only in Operation enabled and in
+        cyclic synchronous torque mode (6060h = 10), clamped to 6072h and to the drive's peak."""
+        if self.state != DriveState.OPERATION_ENABLED or self.mode != CST_MODE:
             return 0.0
-        return clamp(target_nm, self.peak_torque_nm)
+        return clamp(target_nm, min(self.peak_torque_nm, self.max_torque_nm))
 
     def torque_nm(self) -> float:
         """Torque the motor produces now for the target in force (N·m)."""

@@ -27,6 +27,7 @@ from dbc.cia402 import JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtS
 from model.drive_timing import TorqueSchedule, substeps_for
 from plant.drive import Drive
 from plant.end_sequence import EndSequence
+from bus.drive_dictionary import DriveDictionary
 from bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by
 from plant.faults import PlantFaults
 from plant.setup import build_plant
@@ -62,6 +63,7 @@ class PlantNode:
         self.rows: list[tuple] = []
         self.last_controller_hb = None
         self.emcy_sent = 0
+        self.dictionaries = {j: self.new_dictionary(j) for j in JOINTS}
         self.frame_faults = FrameFaults(scenario.fault, frame_id_sent_by(codec, scenario.fault, "Drive"))
         self.faults = PlantFaults(scenario.fault)
         self.delayed = DelayedFrames()
@@ -83,6 +85,7 @@ class PlantNode:
                 if node in (0, d.node_id):
                     self.end.nmt(j, command, d)
                 if d.nmt_command(command, node):
+                    self.dictionaries[j] = self.new_dictionary(j)                # reset: defaults again
                     self.send_heartbeat(j, NmtState.BOOT_UP)
             self.after_state_change("NMT command")
         elif name == "SYNC":
@@ -95,6 +98,8 @@ class PlantNode:
             self.on_sync(lost)
         elif name == "HB_Controller":
             self.last_controller_hb = now
+        elif name.startswith("SDO_Rx_"):
+            self.on_sdo(name[len("SDO_Rx_"):], frame)
         elif name.startswith("RPDO1_"):
             j = name[len("RPDO1_"):]
             d = self.drives[j]
@@ -107,6 +112,30 @@ class PlantNode:
                 self.apply_controlword(j, cw)
             self.targets[j] = permille_to_torque(v[f"TargetTorque_{j}"], self.rated[j])
             self.schedule.received(tuple(self.targets.values()))
+
+    # -- the object dictionaries ---------------------------------------------------------
+    def new_dictionary(self, j: str) -> DriveDictionary:
+        """A drive's dictionary at power-up / NMT reset: the EDS defaults, plus what this drive
+        is (rated torque, encoder resolution)."""
+        od = DriveDictionary(self.drives[j].node_id, self.send)
+        od.set(0x6076, 0, round(1000 * self.rated[j]))                       # mN·m
+        od.set(0x608F, 1, self.s.sensors.encoder_counts_per_rev)
+        self.drives[j].mode, self.drives[j].max_torque_nm = 0, self.torque_limit_nm(j, od)
+        return od
+
+    def torque_limit_nm(self, j: str, od: DriveDictionary) -> float:
+        return od.get(0x6072) / 1000.0 * self.rated[j]
+
+    def on_sdo(self, j: str, frame) -> None:
+        """An SDO request to a drive (served in pre-operational and operational, not in stopped);
+        the values that drive the drive take effect at once."""
+        d, od = self.drives[j], self.dictionaries[j]
+        if d.nmt == NmtState.STOPPED:
+            return
+        od.on_sdo_request(frame)
+        d.mode = od.get(0x6060)
+        od.set(0x6061, 0, d.mode)                                            # mode display follows
+        d.max_torque_nm = self.torque_limit_nm(j, od)
 
     def apply_controlword(self, j: str, cw: int) -> None:
         d = self.drives[j]
@@ -200,11 +229,16 @@ class PlantNode:
         counts = [self.faults.encoder(j.lower(), c, self.k, per_deg) for j, c in zip(JOINTS, counts)]
         rates = (self.plant.state[1], self.plant.state[1] - self.plant.state[3])
         for i, (j, d) in enumerate(self.drives.items()):
+            torque_permille = torque_to_permille(d.torque_nm(), self.rated[j])
+            od = self.dictionaries[j]                          # what an SDO read of them returns
+            od.set(0x6041, 0, d.statusword())
+            od.set(0x6064, 0, counts[i])
+            od.set(0x6077, 0, torque_permille)
             if not d.pdo_active:
                 continue
             self.send(self.codec.encode(f"TPDO1_{j}", {
                 f"Statusword_{j}": d.statusword(), f"PositionActual_{j}": counts[i],
-                f"TorqueActual_{j}": torque_to_permille(d.torque_nm(), self.rated[j])}))
+                f"TorqueActual_{j}": torque_permille}))
             self.send(self.codec.encode(f"TPDO2_{j}", {f"VelocityActual_{j}": round(rad_s_to_rpm(rates[i]), 3)}))
 
     def integrate(self, segments) -> None:

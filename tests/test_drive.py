@@ -3,11 +3,13 @@ import pytest
 
 from dbc.cia402 import Controlword, DriveState, NmtCommand, NmtState, state_from_statusword
 from firmware.cia402_master import next_controlword
+from dbc.drive_objects import CST_MODE
 from plant.drive import Drive
 
 
 def operational():
     d = Drive(1, 50.0)
+    d.mode = CST_MODE                                # as a master configures it by SDO
     d.nmt_command(NmtCommand.START, 0)
     return d
 

@@ -13,6 +13,7 @@ from firmware.gains import GainsError
 from firmware.registry import CONTROLLERS
 from model.drive_timing import DriveTiming
 from plant.main import PlantNode
+from conftest import configure_plant
 from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 
 STEP_AT = 5          # the cycle whose command carries the torque step
@@ -29,6 +30,7 @@ def drive_the_plant(scenario, cycles=10):
     then per cycle SYNC and an RPDO1 per drive whose hip torque steps to STEP_NM at cycle STEP_AT."""
     codec, sent = Codec(), []
     node = PlantNode(scenario, codec, sent.append)
+    configure_plant(node, codec)
     counter = iter(range(1, 241))
     sync = lambda: codec.encode("SYNC", {"SyncCounter": next(counter)})
     node.on_frame(codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}), 0.0)
@@ -163,6 +165,7 @@ def test_a_lost_sync_does_not_stop_the_leg_the_plant_keeps_the_firmwares_k(scena
     that stayed in force (a synchronous RPDO waits for a SYNC to act at)."""
     codec = Codec()
     node = PlantNode(scenario, codec, lambda f: None)
+    configure_plant(node, codec)
     node.on_frame(codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}), 0.0)
     counters = iter([1, 2, 3, 4, 5, 6, 8, 9])          # 7 is lost on the bus
 

@@ -331,3 +331,40 @@ def test_realtime_mode_with_the_default_supervisor_completes_or_stops_only_for_t
     assert fw["rejected_samples"] == 0 and fw["surplus_feedback_frames"] == 0, summary
     e = read_entities(out / "firmware.rrd")
     assert len(e["/timing/sync_jitter_us"]["cycle"]) >= 190
+
+
+def test_the_firmware_scales_by_what_the_drives_report_not_by_its_own_scenario(rig):
+    # the drives (plant) differ from what the firmware's scenario says: knee rated 10 N·m instead
+    # of 12.5, encoders of 2^18 counts instead of 2^20. The firmware reads 6076h and 608Fh.
+    other = rig.out / "drives.toml"
+    other.write_text("[gait]\ncycles = 1\n[drives]\nknee_rated_torque_nm = 10.0\n[sensors]\nencoder_counts_per_rev = 262144\n")
+    rig.scenario.write_text("[gait]\ncycles = 1\n")
+    rig.start("plant", "--scenario", str(other))
+    rig.start("firmware")
+    assert rig.procs["firmware"].wait(60) == 0
+    rig.procs["plant"].send_signal(signal.SIGTERM)
+    rig.procs["plant"].wait(30)
+    fw = json.loads((rig.out / "firmware.json").read_text())
+    assert fw["state"] == "DONE", fw.get("faults")
+    assert fw["drive_config"]["Knee"] == {"rated_nm": 10.0, "counts_per_rev": 262144, "max_torque_permille": 2500}
+    assert fw["drive_config"]["sdo_transfers"] == 16
+    plant, firmware = np.load(rig.out / "plant_trace.npz"), np.load(rig.out / "firmware_trace.npz")
+    n = min(len(plant["k"]), len(firmware["k"]))
+    # what the firmware measured at k is the leg's true angle at k, to within one 2^18 count
+    assert np.max(np.abs(firmware["measured_rad"][:n] - plant["true_rad"][:n])) < 2 * np.pi / 262144 * 1.01
+    # and the commanded torque in N·m is what the knee drive applied one period later (next_sync)
+    assert np.max(np.abs(firmware["command_nm"][:n - 1, 1] - plant["applied_nm"][1:n, 1])) < 10.0 / 1000 + 1e-9
+
+
+def test_a_drive_that_cannot_hold_the_torque_limit_is_refused_before_enable(tmp_path, capsys):
+    from tools.cli import main
+    scenario = tmp_path / "weak.toml"
+    scenario.write_text("[gait]\ncycles = 1\n[drives]\nknee_rated_torque_nm = 0.5\n")
+    out = tmp_path / "run"
+    assert main(["rehearse", "--scenario", str(scenario), "--out", str(out), "--no-rerun"]) == 1
+    err = capsys.readouterr().err
+    assert "node 2: torque limit 25 N·m is 50000 ‰ of the drive's rated 0.5 N·m" in err and err.count("\n") == 1
+    fw = json.loads((out / "firmware.json").read_text())
+    assert fw["state"] == "CONFIG_FAILED" and fw["exit_code"] == 5 and fw["cycles"] == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["ending"]["kind"] == "configuration failed" and "node 2" in metrics["ending"]["cause"]

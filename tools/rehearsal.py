@@ -208,7 +208,7 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
 
 def ending(status: dict, firmware: dict) -> dict:
     """How the run ended and why, for metrics.json: completed, interrupted, safe state, bus
-    lost, plant died, firmware failed."""
+    lost, configuration failed, plant died, firmware failed."""
     fw_code, plant_code = status["firmware"], status["plant"]
     if status["interrupted"]:
         return {"kind": "interrupted", "cause": "SIGINT or SIGTERM to exohil rehearse; the firmware released "
@@ -219,11 +219,13 @@ def ending(status: dict, firmware: dict) -> dict:
         kind = "safe state"
     elif firmware.get("state") == "BUS_LOST":
         kind = "bus lost"
+    elif firmware.get("state") == "CONFIG_FAILED":
+        kind = "configuration failed"
     elif plant_code not in (None, 0, -15):
         kind = "plant died"
     else:
         kind = "firmware failed"
-    cause = firmware.get("faults") or f"firmware exit code {fw_code}"
+    cause = firmware.get("faults") or firmware.get("config_error") or f"firmware exit code {fw_code}"
     if plant_code not in (None, 0, -15):
         cause += f"; plant exit code {plant_code}"
     return {"kind": kind, "cause": cause}

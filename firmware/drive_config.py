@@ -1,0 +1,47 @@
+"""What the firmware configures on each drive by SDO before NMT start, and reads back (pure: the
+steps call an SDO client's ``read``/``write``; ``bus/sdo_master.py``). docs/bus.md, "Boot".
+
+Per drive: read 6076h (motor rated torque, mN·m) and 608Fh (encoder increments per motor
+revolution), the units the cyclic PDOs are in; write 6060h = 10 (cyclic synchronous torque)
+and 6072h = the firmware's torque limit in ‰ of that rated torque; read 6060h, 6061h and 6072h
+back. The firmware then scales torques and positions by what the drive reported, not by a
+scenario value that must match on both sides.
+"""
+from __future__ import annotations
+
+import math
+
+from dbc.cia402 import JOINTS
+from dbc.drive_objects import CST_MODE
+
+MAX_TORQUE_PERMILLE = 32767          # 6072h's upper limit (EDS)
+
+
+class ConfigError(Exception):
+    """A drive whose configuration cannot be used (one line: node, object, value, what was expected)."""
+
+
+def configure(sdo, limits_nm: tuple[float, float]) -> dict:
+    """Configure both drives; {joint: {"rated_nm", "counts_per_rev", "max_torque_permille"}}."""
+    out = {}
+    for (joint, node), limit_nm in zip(JOINTS.items(), limits_nm):
+        rated_mnm = sdo.read(node, 0x6076)
+        if rated_mnm <= 0:
+            raise ConfigError(f"node {node}: 6076h motor rated torque reads {rated_mnm} mN·m: expected > 0")
+        increments, revolutions = sdo.read(node, 0x608F, 1), sdo.read(node, 0x608F, 2)
+        if increments <= 0 or revolutions <= 0:
+            raise ConfigError(f"node {node}: 608Fh encoder resolution reads {increments}/{revolutions}: "
+                              f"expected increments and revolutions > 0")
+        permille = math.ceil(1000.0 * limit_nm / (rated_mnm / 1000.0) - 1e-9)
+        if permille > MAX_TORQUE_PERMILLE:
+            raise ConfigError(f"node {node}: torque limit {limit_nm:g} N·m is {permille} ‰ of the drive's rated "
+                              f"{rated_mnm / 1000:g} N·m: expected at most {MAX_TORQUE_PERMILLE} ‰")
+        sdo.write(node, 0x6060, 0, CST_MODE)
+        sdo.write(node, 0x6072, 0, permille)
+        for index, expected in ((0x6060, CST_MODE), (0x6061, CST_MODE), (0x6072, permille)):
+            got = sdo.read(node, index)
+            if got != expected:
+                raise ConfigError(f"node {node}: {index:04X}h reads back {got}: expected {expected}")
+        out[joint] = {"rated_nm": rated_mnm / 1000.0, "counts_per_rev": increments // revolutions,
+                      "max_torque_permille": permille}
+    return out
