@@ -15,6 +15,7 @@ from dbc.cia402 import JOINTS
 from dbc.drive_objects import CST_MODE
 
 MAX_TORQUE_PERMILLE = 32767          # 6072h's upper limit (EDS)
+MODE_DISPLAY_READS = 10              # reads of 6061h before a drive that has not switched mode is an error
 
 
 class ConfigError(Exception):
@@ -38,9 +39,13 @@ def configure(sdo, limits_nm: tuple[float, float]) -> dict:
                               f"{rated_mnm / 1000:g} N·m: expected at most {MAX_TORQUE_PERMILLE} ‰")
         sdo.write(node, 0x6060, 0, CST_MODE)
         sdo.write(node, 0x6072, 0, permille)
-        for index, expected in ((0x6060, CST_MODE), (0x6061, CST_MODE), (0x6072, permille)):
-            got = sdo.read(node, index)
-            if got != expected:
+        for index, expected, tries in ((0x6060, CST_MODE, 1), (0x6061, CST_MODE, MODE_DISPLAY_READS),
+                                       (0x6072, permille, 1)):
+            for _ in range(tries):               # 6061h follows 6060h once the drive has switched
+                got = sdo.read(node, index)
+                if got == expected:
+                    break
+            else:
                 raise ConfigError(f"node {node}: {index:04X}h reads back {got}: expected {expected}")
         out[joint] = {"rated_nm": rated_mnm / 1000.0, "counts_per_rev": increments // revolutions,
                       "max_torque_permille": permille}

@@ -68,3 +68,57 @@ def test_a_torque_limit_the_drive_cannot_hold_is_refused():
     with pytest.raises(ConfigError, match=r"node 2: torque limit 25 N·m is 50000 ‰ of the drive's rated 0.5 N·m"):
         configure(w.master, (50.0, 25.0))
     assert w.drives[2].get(0x6060) == 0                 # nothing written to that drive: it stays out of torque mode
+
+
+def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(tmp_path):
+    """exohil's firmware process against two canopen LocalNodes built from dbc/drive.eds, on the
+    embedded bus: the whole SDO configuration completes and every value lands in their
+    dictionaries (they have no CiA 402 state machine, so the enable then times out, as it must)."""
+    import subprocess
+    import sys
+    import time
+
+    import canopen
+
+    from bus.eds import eds_path
+    from bus.embedded import EmbeddedBus
+    from design.gains_builder import compute_gains
+    from tools.scenario_file import load_scenario
+
+    scenario = tmp_path / "s.toml"
+    scenario.write_text("[gait]\ncycles = 1\n[supervisor]\nenable_timeout_s = 0.3\n")
+    s = load_scenario(scenario)
+    (tmp_path / "gains.json").write_text(compute_gains("eso_mpc", s.controller.params_for("eso_mpc"), 0.01,
+                                                       timing=s.drives.timing).to_json())
+    with EmbeddedBus() as server:
+        network = canopen.Network()
+        network.connect(interface="remote", channel=server.url, ignore_config=True)
+        try:
+            drives = {n: network.create_node(n, str(eds_path())) for n in (1, 2)}
+            for n, rated in ((1, 25000), (2, 12500)):
+                drives[n].sdo[0x6076].raw = rated
+
+                def mode_display(index, subindex, od, data, node=drives[n]):   # what a drive does on 6060h
+                    if index == 0x6060:
+                        node.set_data(0x6061, 0, data)
+                drives[n].add_write_callback(mode_display)
+            fw = subprocess.Popen([sys.executable, "-m", "firmware.main", "--scenario", str(scenario),
+                                   "--gains", str(tmp_path / "gains.json"), "--out", str(tmp_path),
+                                   "-i", "remote", "-c", server.url], stdout=subprocess.DEVNULL,
+                                  stderr=open(tmp_path / "firmware.stderr.txt", "w"))
+            try:
+                end = time.monotonic() + 30
+                while fw.poll() is None and time.monotonic() < end:
+                    for n in drives:                               # boot-up / pre-operational heartbeats
+                        network.send_message(0x700 + n, bytes([0x7F]))
+                    time.sleep(0.1)
+                assert fw.wait(30) == 3, (tmp_path / "firmware.stderr.txt").read_text()   # enable timed out
+            finally:
+                if fw.poll() is None:
+                    fw.kill()
+            for n in drives:
+                assert drives[n].sdo[0x6060].raw == 10 and drives[n].sdo[0x6072].raw == 2000
+        finally:
+            network.disconnect()
+    report = json.loads((tmp_path / "firmware.json").read_text())
+    assert report["drive_config"]["sdo_transfers"] == 16 and "enable_timeout" in report["fault_list"]
