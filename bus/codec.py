@@ -4,6 +4,7 @@ cantools and ``dbc/exohil.dbc`` (loaded once, ``strict=True``). No hand-packed b
 Error frames, remote (RTR) frames, extended-ID frames, frames that the DBC does not know, and
 frames whose length differs from the DBC's are counted by kind and ignored (``decode`` returns
 ``None``), never fatal. The flags are checked before the ID, so an RTR on 0x080 is not a SYNC.
+A SYNC without its counter (DLC 0, what a master with 1019h = 0 sends) decodes with no signals.
 """
 from __future__ import annotations
 
@@ -55,6 +56,8 @@ class Codec:
             self.ignored["unknown_id"] += 1
             return None
         if len(frame.data) != m.length:
+            if m.name == "SYNC" and not frame.data:        # CiA 301: a SYNC without counter (1019h = 0)
+                return m.name, {}
             self.ignored["wrong_dlc"] += 1
             return None
         values = m.decode(bytes(frame.data), decode_choices=False, scaling=True) if m.signals else {}

@@ -112,6 +112,7 @@ class EmcyCode(enum.IntEnum):
     NO_ERROR = 0x0000
     OVER_CURRENT = 0x2310             # continuous over-current (output side)
     COMMUNICATION = 0x8100            # communication, generic: left NMT operational while powered
+    SYNC_LENGTH = 0x8240              # unexpected SYNC data length (counter vs 1019h)
     HEARTBEAT_ERROR = 0x8130          # life guard or heartbeat error
     FOLLOWING_ERROR = 0x8611
     TORQUE_LIMIT = 0x5530

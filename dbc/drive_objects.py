@@ -110,6 +110,7 @@ def profile_objects() -> list[Obj]:
         var(0x605A, "Quick stop option code", INTEGER16, "rw", 2, low=0, high=8),
         var(0x6060, "Modes of operation", INTEGER8, "rw", 0, low=-128, high=127),       # 0: no mode yet
         var(0x6061, "Modes of operation display", INTEGER8, "ro", 0),
+        var(0x6502, "Supported drive modes", UNSIGNED32, "ro", 1 << 9),                     # bit 9: cst
         var(0x6064, "Position actual value", INTEGER32, "ro", 0, unit="counts", pdo=True),
         var(0x606C, "Velocity actual value", INTEGER32, "ro", 0, unit="0.001 rpm", pdo=True),
         var(0x6071, "Target torque", INTEGER16, "rww", 0, low=-32768, high=32767, unit="permille", pdo=True),

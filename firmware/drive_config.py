@@ -2,16 +2,16 @@
 steps call an SDO client's ``read``/``write``; ``bus/sdo_master.py``). docs/bus.md, "Boot".
 
 Per drive: read 6076h (motor rated torque, mN·m) and 608Fh (encoder increments per motor
-revolution), the units the cyclic PDOs are in; write 6060h = 10 (cyclic synchronous torque)
-and 6072h = the firmware's torque limit in ‰ of that rated torque; read 6060h, 6061h and 6072h
-back. The firmware then scales torques and positions by what the drive reported, not by a
+revolution), the units the cyclic PDOs are in; write 1019h = 240 (the SYNC carries the counter),
+6060h = 10 (cyclic synchronous torque) and 6072h = the firmware's torque limit in ‰ of that
+rated torque; read 1019h, 6060h, 6061h and 6072h back. The firmware then scales torques and positions by what the drive reported, not by a
 scenario value that must match on both sides.
 """
 from __future__ import annotations
 
 import math
 
-from dbc.cia402 import JOINTS
+from dbc.cia402 import JOINTS, SYNC_COUNTER_OVERFLOW
 from dbc.drive_objects import CST_MODE
 
 MAX_TORQUE_PERMILLE = 32767          # 6072h's upper limit (EDS)
@@ -37,10 +37,11 @@ def configure(sdo, limits_nm: tuple[float, float]) -> dict:
         if permille > MAX_TORQUE_PERMILLE:
             raise ConfigError(f"node {node}: torque limit {limit_nm:g} N·m is {permille} ‰ of the drive's rated "
                               f"{rated_mnm / 1000:g} N·m: expected at most {MAX_TORQUE_PERMILLE} ‰")
+        sdo.write(node, 0x1019, 0, SYNC_COUNTER_OVERFLOW)       # our SYNC carries the counter
         sdo.write(node, 0x6060, 0, CST_MODE)
         sdo.write(node, 0x6072, 0, permille)
-        for index, expected, tries in ((0x6060, CST_MODE, 1), (0x6061, CST_MODE, MODE_DISPLAY_READS),
-                                       (0x6072, permille, 1)):
+        for index, expected, tries in ((0x1019, SYNC_COUNTER_OVERFLOW, 1), (0x6060, CST_MODE, 1),
+                                       (0x6061, CST_MODE, MODE_DISPLAY_READS), (0x6072, permille, 1)):
             for _ in range(tries):               # 6061h follows 6060h once the drive has switched
                 got = sdo.read(node, index)
                 if got == expected:

@@ -64,6 +64,7 @@ class PlantNode:
         self.last_controller_hb = None
         self.emcy_sent = 0
         self.dictionaries = {j: self.new_dictionary(j) for j in JOINTS}
+        self.sync_length_reported = {j: False for j in JOINTS}
         self.frame_faults = FrameFaults(scenario.fault, frame_id_sent_by(codec, scenario.fault, "Drive"))
         self.faults = PlantFaults(scenario.fault)
         self.delayed = DelayedFrames()
@@ -89,8 +90,9 @@ class PlantNode:
                     self.send_heartbeat(j, NmtState.BOOT_UP)
             self.after_state_change("NMT command")
         elif name == "SYNC":
-            counter, lost = int(v["SyncCounter"]), 0
-            if self.sync_counter and counter != next_sync_counter(self.sync_counter):
+            self.check_sync_length("SyncCounter" in v)
+            counter, lost = int(v.get("SyncCounter", 0)), 0
+            if self.sync_counter and counter and counter != next_sync_counter(self.sync_counter):
                 self.sync_counter_errors += 1
                 lost = (counter - next_sync_counter(self.sync_counter)) % SYNC_COUNTER_OVERFLOW
                 lost = lost if lost <= MAX_LOST_SYNCS else 0       # a counter reset, not lost SYNCs
@@ -125,6 +127,15 @@ class PlantNode:
 
     def torque_limit_nm(self, j: str, od: DriveDictionary) -> float:
         return od.get(0x6072) / 1000.0 * self.rated[j]
+
+    def check_sync_length(self, has_counter: bool) -> None:
+        """CiA 301: a SYNC carries the counter exactly when 1019h > 0. A drive that gets the other
+        kind sends EMCY 0x8240 (unexpected SYNC data length), once until it matches again."""
+        for j, od in self.dictionaries.items():
+            wrong = has_counter != (od.get(0x1019) > 0)
+            if wrong and not self.sync_length_reported[j] and self.drives[j].nmt != NmtState.STOPPED:
+                self.emcy(j, EmcyCode.SYNC_LENGTH, "unexpected SYNC data length (1019h)")
+            self.sync_length_reported[j] = wrong
 
     def on_sdo(self, j: str, frame) -> None:
         """An SDO request to a drive (served in pre-operational and operational, not in stopped);

@@ -42,7 +42,7 @@ def test_the_configuration_lands_in_each_drive_and_is_scaled_by_what_it_reports(
     assert result["Hip"]["max_torque_permille"] == 2000
     for n, permille in ((1, 2000), (2, 2500)):
         assert w.drives[n].get(0x6060) == 10 and w.drives[n].get(0x6072) == permille
-    assert w.master.transfers == 16 and len(w.frames) == 32
+    assert w.master.transfers == 20 and len(w.frames) == 40
 
 
 @pytest.mark.parametrize("index, value, abort", [(0x6072, 40000, "abort 0x06090031 (value too high)"),
@@ -121,4 +121,4 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
         finally:
             network.disconnect()
     report = json.loads((tmp_path / "firmware.json").read_text())
-    assert report["drive_config"]["sdo_transfers"] == 16 and "enable_timeout" in report["fault_list"]
+    assert report["drive_config"]["sdo_transfers"] == 20 and "enable_timeout" in report["fault_list"]

@@ -1,0 +1,96 @@
+"""A foreign CANopen master against exohil's plant: ``canopen``'s BaseNode402 with our EDS over
+the embedded bus drives the emulated drive through SDO, NMT, SYNC and PDOs with its own CiA 402
+logic."""
+import subprocess
+import sys
+import threading
+import time
+
+import canopen
+import pytest
+
+from bus.eds import eds_path
+from bus.embedded import EmbeddedBus
+
+TS = 0.01
+
+
+@pytest.fixture
+def drive(tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text("[gait]\ncycles = 1\n")
+    with EmbeddedBus() as server:
+        plant = subprocess.Popen([sys.executable, "-m", "plant.main", "--scenario", str(scenario), "-i", "remote",
+                                  "-c", server.url], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        network = canopen.Network()
+        network.connect(interface="remote", channel=server.url, ignore_config=True)
+        try:
+            nodes = [canopen.BaseNode402(n, str(eds_path())) for n in (1, 2)]
+            for node in nodes:
+                network.add_node(node)
+            end = time.monotonic() + 30
+            while time.monotonic() < end:                        # the plant is up when it answers SDO
+                try:
+                    nodes[0].sdo[0x1000].raw
+                    break
+                except canopen.SdoCommunicationError:
+                    time.sleep(0.2)
+            yield network, nodes
+        finally:
+            network.disconnect()
+            plant.terminate()
+            plant.wait(10)
+
+
+class Ticker:
+    """SYNC and RPDO1 every period from the master's side (python-can-remote's periodic sends
+    do not work with python-can 4, so a thread does it), bounded by count."""
+
+    def __init__(self, network, nodes, periods=2000):
+        self.network, self.nodes, self.periods = network, nodes, periods
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.run, daemon=True)
+
+    def run(self):
+        for _ in range(self.periods):
+            if self.stop.is_set():
+                return
+            for node in self.nodes:
+                node.rpdo[1].transmit()
+            self.network.sync.transmit()
+            time.sleep(TS)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.thread.join(5)
+
+
+def test_canopen_base_node_402_enables_the_drives_and_a_torque_moves_the_leg(drive):
+    network, nodes = drive
+    hip = nodes[0]
+    assert hip.sdo[0x1000].raw == 0x00020192 and hip.sdo[0x6076].raw == 25000
+    assert hip.sdo[0x6061].raw == 0                               # out of the box: no mode
+    for node in nodes:
+        node.setup_402_state_machine()                            # reads the PDO mapping by SDO
+        node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
+        assert node.sdo[0x6061].raw == 10
+        node.sdo[0x6072].raw = 2000
+        node.rpdo[1]["Target torque"].raw = 0
+    network.nmt.state = "OPERATIONAL"                             # canopen's SYNC has no counter: 1019h = 0
+    with Ticker(network, nodes):
+        for node in nodes:
+            node.state = "OPERATION ENABLED"                      # canopen's own 402 sequence
+        assert [n.state for n in nodes] == ["OPERATION ENABLED"] * 2
+        before = hip.sdo[0x6064].raw
+        hip.rpdo[1]["Target torque"].raw = 1400                   # 35 N·m of hip flexion torque
+        time.sleep(0.5)
+        assert hip.sdo[0x6064].raw - before > 2 ** 20 * 5 / 360   # more than 5° of hip flexion
+        assert hip.sdo[0x6077].raw == 1400                        # the torque actual is the set-point
+        hip.controlword = 0x0002                                  # quick stop
+        time.sleep(0.2)
+        assert hip.state in ("QUICK STOP ACTIVE", "SWITCH ON DISABLED")
+        assert hip.sdo[0x6077].raw == 0
