@@ -26,7 +26,10 @@ class _SendOnly:
 
 
 class DriveDictionary:
-    def __init__(self, node_id: int, send):
+    def __init__(self, node_id: int, send, highest: dict | None = None):
+        """``highest``: (index, subindex) -> the highest value this drive accepts, where it is
+        below the EDS limit (a drive model or firmware that allows less)."""
+        self.highest = highest or {}
         self.network = canopen.Network(_SendOnly(send))
         self.node = self.network.create_node(node_id, str(eds_path()))
         self.node._write_callbacks.clear()     # canopen's NMT slave would start its own heartbeat on 1017h
@@ -41,7 +44,8 @@ class DriveDictionary:
     def _check_limits(self, index: int, subindex: int, od, data: bytes) -> None:
         value = od.decode_raw(data)
         if isinstance(value, int):
-            if od.max is not None and value > od.max:
+            highest = self.highest.get((index, subindex), od.max)
+            if highest is not None and value > highest:
                 raise SdoAbortedError(ABORT_TOO_HIGH)
             if od.min is not None and value < od.min:
                 raise SdoAbortedError(ABORT_TOO_LOW)

@@ -70,6 +70,7 @@ class FirmwareNode:
         self.sdo = None                           # the SDO client while the drives are configured
         self.drive_config: dict = {}
         self.config_error: str | None = None
+        self.boot_ms: dict = {}                   # wall time of boot-up wait, and configuration + enable
         self.send_lock = threading.Lock()         # the SDO worker sends too
         self.rated = dict(zip(JOINTS, scenario.drives.rated_nm))
         self.feedback: dict[str, dict] = {}
@@ -379,7 +380,7 @@ class FirmwareNode:
                     f.name.lower() for f in Fault if f and f in self.faults],
                 "fault_bits": int(self.faults), "safe_since_cycle": self.safe_since,
                 "cycles": len(self.rows), "deadline_misses": self.deadline_misses,
-                "drive_config": self.drive_config, "config_error": self.config_error,
+                "drive_config": self.drive_config, "config_error": self.config_error, "boot_ms": self.boot_ms,
                 "rejected_samples": self.rejected_samples, "surplus_feedback_frames": self.surplus_frames,
                 "fault": {"kind": self.s.fault.kind, "hits": self.frame_faults.log.hits,
                           "hit_cycles": self.frame_faults.log.cycles, "first_hit_wall_s": self.fault_wall_s},
@@ -504,8 +505,10 @@ class Loop:
 
     def run(self, cycles: int) -> int:
         node, sup = self.node, self.s.supervisor
-        deadline = time.monotonic() + sup.boot_timeout_s
+        boot_started = time.monotonic()
+        deadline = boot_started + sup.boot_timeout_s
         self.pump(deadline, lambda: len(node.booted) == len(JOINTS))
+        booted = time.monotonic()
         if self.stop:
             return self.stopped_by_signal(-1)
         if len(node.booted) < len(JOINTS):
@@ -519,6 +522,8 @@ class Loop:
         if not self.enable(time.monotonic() + sup.enable_timeout_s):
             return self.safe_stop(0) if node.faults else self.stopped_by_signal(-1)
         node.state = "RUNNING"
+        node.boot_ms = {"wait_for_boot_up": round(1000 * (booted - boot_started), 1),
+                        "configure_and_enable": round(1000 * (time.monotonic() - booted), 1)}
         self.rec.event(0, 0.0, "both drives in Operation enabled: control starts")
         log.info("both drives in Operation enabled; running %d cycles", cycles)
         ts = self.s.run.ts_s

@@ -36,6 +36,10 @@ class DriveParams:
     rpdo_latency_s: float = param(0.0005, doc="on_receipt: arrival of RPDO1 after its SYNC, where the lock-step "
                                               "period is split (s); about the bus time of SYNC + 2 TPDO1 + 2 RPDO1 "
                                               "at 1 Mbit/s", lo=0, hi=0.1)
+    max_torque_limit_permille: int = param(32767, doc="the highest 6072h max torque the drives accept by SDO "
+                                                      "(‰; a drive that allows only its rated torque: 1000); the "
+                                                      "firmware's write of its torque limit is refused above it",
+                                           lo=1, hi=32767)
     heartbeat_period_s: float = param(0.1, doc="drive heartbeat producer time 1017h (s, wall clock)",
                                       lo=0.01, hi=10)
     controller_timeout_s: float = param(0.5, doc="heartbeat consumer time 1016h: no controller heartbeat "

@@ -119,7 +119,8 @@ class PlantNode:
     def new_dictionary(self, j: str) -> DriveDictionary:
         """A drive's dictionary at power-up / NMT reset: the EDS defaults, plus what this drive
         is (rated torque, encoder resolution)."""
-        od = DriveDictionary(self.drives[j].node_id, self.send)
+        od = DriveDictionary(self.drives[j].node_id, self.send,
+                             highest={(0x6072, 0): self.s.drives.max_torque_limit_permille})
         od.set(0x6076, 0, round(1000 * self.rated[j]))                       # mN·m
         od.set(0x608F, 1, self.s.sensors.encoder_counts_per_rev)
         self.drives[j].mode, self.drives[j].max_torque_nm = 0, self.torque_limit_nm(j, od)

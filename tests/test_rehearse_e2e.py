@@ -368,3 +368,49 @@ def test_a_drive_that_cannot_hold_the_torque_limit_is_refused_before_enable(tmp_
     assert fw["state"] == "CONFIG_FAILED" and fw["exit_code"] == 5 and fw["cycles"] == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["ending"]["kind"] == "configuration failed" and "node 2" in metrics["ending"]["cause"]
+
+
+def test_a_drive_that_allows_only_its_rated_torque_refuses_the_limit_and_the_firmware_does_not_start(tmp_path, capsys):
+    # a drive whose 6072h may not exceed 1000 ‰ (its rated torque): the firmware needs 2000 ‰ for
+    # its ±50 / ±25 N·m, the SDO write is refused, and the firmware never enables (documented
+    # choice: refuse rather than run at half the torque the gains were designed for)
+    from tools.cli import main
+    scenario = tmp_path / "rated.toml"
+    scenario.write_text("[gait]\ncycles = 1\n[drives]\nmax_torque_limit_permille = 1000\n")
+    out = tmp_path / "run"
+    assert main(["rehearse", "--scenario", str(scenario), "--out", str(out), "--no-rerun"]) == 1
+    err = capsys.readouterr().err
+    assert "node 1: SDO write 6072h:00 = 2000 refused: abort 0x06090031 (value too high)" in err
+    plant = np.load(out / "plant_trace.npz")
+    assert len(plant["k"]) == 0                       # never enabled: no torque, no limit trip
+
+
+def test_the_boot_configuration_table_in_the_docs_is_what_the_bus_log_shows(lockstep_run):
+    import re
+    _, out, _ = lockstep_run
+    text = (Path(__file__).resolve().parents[1] / "docs" / "bus.md").read_text()
+    table = text.split("## Boot configuration (SDO)")[1].split("\n\n")[2]
+    documented_writes, documented_reads = {}, set()
+    for row in table.splitlines()[2:]:
+        step, obj, value = [c.strip() for c in row.strip("|").split("|")][:3]
+        indexes = [int(x, 16) for x in re.findall(r"\b([0-9A-F]{4})h", obj)]
+        if step == "write":
+            documented_writes[indexes[0]] = int(re.findall(r"\d+", value)[-1])   # the default value
+        else:
+            documented_reads |= set(indexes)
+    codec = Codec()
+    writes, reads = {1: {}, 2: {}}, {1: set(), 2: set()}
+    for frame in can.LogReader(str(out / "bus.log")):
+        decoded = codec.decode(frame)
+        assert decoded is not None, frame                                 # every frame decodes with the DBC
+        name, v = decoded
+        if name.startswith("SDO_Rx_"):
+            j = name[7:]
+            node, command, index = (1 if j == "Hip" else 2), int(v[f"SdoCommand_{j}"]), int(v[f"SdoIndex_{j}"])
+            if command & 0xE0 == 0x20:                                     # download (write)
+                writes[node][index] = int(v[f"SdoData_{j}"])
+            elif command == 0x40:                                          # upload (read)
+                reads[node].add(index)
+    for node in (1, 2):
+        assert writes[node] == documented_writes, node
+        assert reads[node] == documented_reads, node
