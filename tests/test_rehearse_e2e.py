@@ -154,6 +154,18 @@ class Rig:
                 if d is not None:
                     yield d
 
+    def kill_firmware_and_wait_for_emcy(self, seconds: float = 10.0) -> dict:
+        """SIGKILL the firmware; {EMCY message: (signals, s after the kill)} of both drives."""
+        self.procs["firmware"].send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        emcy = {}
+        for name, v in self.frames(seconds):
+            if name.startswith("EMCY_"):
+                emcy[name] = (v, time.monotonic() - killed)
+            if len(emcy) == 2:
+                break
+        return emcy
+
     def wait_running(self, seconds: float = 30.0) -> None:
         for name, v in self.frames(seconds):
             if name == "DIAG_Status" and v["DiagState"] == ControllerState.RUNNING:
@@ -204,14 +216,7 @@ def test_killing_the_firmware_disables_the_drives_after_their_heartbeat_timeout(
     rig.start("plant")
     rig.start("firmware")
     rig.wait_running()
-    rig.procs["firmware"].send_signal(signal.SIGKILL)
-    killed = time.monotonic()
-    emcy = {}
-    for name, v in rig.frames(10.0):
-        if name.startswith("EMCY_"):
-            emcy[name] = (v, time.monotonic() - killed)
-        if len(emcy) == 2:
-            break
+    emcy = rig.kill_firmware_and_wait_for_emcy()
     assert set(emcy) == {"EMCY_Hip", "EMCY_Knee"}
     for name, (v, after) in emcy.items():
         joint = name[5:]
@@ -237,16 +242,9 @@ def test_drives_that_boot_after_the_first_heartbeat_still_watch_the_firmware(rig
     assert any(name == "HB_Controller" for name, _ in rig.frames(30.0)), "no heartbeat from the firmware"
     rig.start("plant")
     rig.wait_running()
-    rig.procs["firmware"].send_signal(signal.SIGKILL)
-    killed = time.monotonic()
-    emcy = {}
-    for name, v in rig.frames(10.0):
-        if name.startswith("EMCY_"):
-            emcy[name] = time.monotonic() - killed
-        if len(emcy) == 2:
-            break
+    emcy = rig.kill_firmware_and_wait_for_emcy()
     assert set(emcy) == {"EMCY_Hip", "EMCY_Knee"}
-    assert all(after < 6.0 for after in emcy.values())
+    assert all(after < 6.0 for _, after in emcy.values())
 
 
 @KILLED_CLIENT
