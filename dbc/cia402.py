@@ -120,6 +120,7 @@ class EmcyCode(enum.IntEnum):
 
 
 SYNC_COUNTER_OVERFLOW = 240     # 1019h synchronous counter overflow value (CiA 301: 2..240)
+CONTROLLER_NODE_ID = 0x10       # the firmware's node id (its heartbeat is 0x700 + this)
 
 
 def next_sync_counter(counter: int) -> int:

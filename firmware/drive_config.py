@@ -2,16 +2,17 @@
 steps call an SDO client's ``read``/``write``; ``bus/sdo_master.py``). docs/bus.md, "Boot".
 
 Per drive: read 6076h (motor rated torque, mN·m) and 608Fh (encoder increments per motor
-revolution), the units the cyclic PDOs are in; write 1019h = 240 (the SYNC carries the counter),
+revolution), the units the cyclic PDOs are in; write 1017h and 1016h:1 (the drive's heartbeat
+period, and the firmware's heartbeat it watches with its timeout), 1019h = 240 (the SYNC carries the counter),
 6060h = 10 (cyclic synchronous torque) and 6072h = the firmware's torque limit in ‰ of that
-rated torque; read 1019h, 6060h, 6061h and 6072h back. The firmware then scales torques and positions by what the drive reported, not by a
+rated torque; read 1017h, 1016h:1, 1019h, 6060h, 6061h and 6072h back. The firmware then scales torques and positions by what the drive reported, not by a
 scenario value that must match on both sides.
 """
 from __future__ import annotations
 
 import math
 
-from dbc.cia402 import JOINTS, SYNC_COUNTER_OVERFLOW
+from dbc.cia402 import CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW
 from dbc.drive_objects import CST_MODE
 
 MAX_TORQUE_PERMILLE = 32767          # 6072h's upper limit (EDS)
@@ -22,8 +23,11 @@ class ConfigError(Exception):
     """A drive whose configuration cannot be used (one line: node, object, value, what was expected)."""
 
 
-def configure(sdo, limits_nm: tuple[float, float]) -> dict:
-    """Configure both drives; {joint: {"rated_nm", "counts_per_rev", "max_torque_permille"}}."""
+def configure(sdo, limits_nm: tuple[float, float], producer_ms: int, consumer_ms: int) -> dict:
+    """Configure both drives; {joint: {"rated_nm", "counts_per_rev", "max_torque_permille"}}.
+    ``producer_ms``: the drives' heartbeat period (1017h); ``consumer_ms``: how long they wait
+    for the firmware's heartbeat before their fault reaction (1016h:1)."""
+    consumer = CONTROLLER_NODE_ID << 16 | consumer_ms
     out = {}
     for (joint, node), limit_nm in zip(JOINTS.items(), limits_nm):
         rated_mnm = sdo.read(node, 0x6076)
@@ -37,13 +41,16 @@ def configure(sdo, limits_nm: tuple[float, float]) -> dict:
         if permille > MAX_TORQUE_PERMILLE:
             raise ConfigError(f"node {node}: torque limit {limit_nm:g} N·m is {permille} ‰ of the drive's rated "
                               f"{rated_mnm / 1000:g} N·m: expected at most {MAX_TORQUE_PERMILLE} ‰")
+        sdo.write(node, 0x1017, 0, producer_ms)
+        sdo.write(node, 0x1016, 1, consumer)
         sdo.write(node, 0x1019, 0, SYNC_COUNTER_OVERFLOW)       # our SYNC carries the counter
         sdo.write(node, 0x6060, 0, CST_MODE)
         sdo.write(node, 0x6072, 0, permille)
-        for index, expected, tries in ((0x1019, SYNC_COUNTER_OVERFLOW, 1), (0x6060, CST_MODE, 1),
-                                       (0x6061, CST_MODE, MODE_DISPLAY_READS), (0x6072, permille, 1)):
+        for index, sub, expected, tries in ((0x1017, 0, producer_ms, 1), (0x1016, 1, consumer, 1),
+                                            (0x1019, 0, SYNC_COUNTER_OVERFLOW, 1), (0x6060, 0, CST_MODE, 1),
+                                            (0x6061, 0, CST_MODE, MODE_DISPLAY_READS), (0x6072, 0, permille, 1)):
             for _ in range(tries):               # 6061h follows 6060h once the drive has switched
-                got = sdo.read(node, index)
+                got = sdo.read(node, index, sub)
                 if got == expected:
                     break
             else:

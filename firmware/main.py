@@ -51,6 +51,7 @@ log = logging.getLogger("exohil.firmware")
 EXIT_SAFE_STOP = 3
 EXIT_BUS_LOST = 4
 EXIT_CONFIG = 5
+RESET_REPEAT_S = 1.0        # boot: NMT reset communication again after this long without both boot-ups
 EXIT_STOPPED = 130
 ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
            "BUS_LOST": "bus lost", "RUNNING": "ended while running", "ENABLING": "ended while enabling",
@@ -507,7 +508,11 @@ class Loop:
         node, sup = self.node, self.s.supervisor
         boot_started = time.monotonic()
         deadline = boot_started + sup.boot_timeout_s
-        self.pump(deadline, lambda: len(node.booted) == len(JOINTS))
+        while not self.stop and len(node.booted) < len(JOINTS) and time.monotonic() < deadline:
+            # NMT reset communication: every node answers with its boot-up (a drive that joins
+            # the bus later gets the next one, every RESET_REPEAT_S)
+            node.send(node.codec.encode("NMT", {"NmtCommand": int(NmtCommand.RESET_COMMUNICATION), "NmtNodeId": 0}))
+            self.pump(min(deadline, time.monotonic() + RESET_REPEAT_S), lambda: len(node.booted) == len(JOINTS))
         booted = time.monotonic()
         if self.stop:
             return self.stopped_by_signal(-1)
@@ -562,7 +567,9 @@ class Loop:
         no enable."""
         node = self.node
         node.sdo = SdoMaster(node.send, list(JOINTS.values()), self.s.supervisor.sdo_timeout_s)
-        node.sdo.start(lambda sdo: configure(sdo, self.s.actuators.limits_nm), errors=(ConfigError,))
+        drives = self.s.drives
+        node.sdo.start(lambda sdo: configure(sdo, self.s.actuators.limits_nm, round(1000 * drives.heartbeat_period_s),
+                                             round(1000 * drives.controller_timeout_s)), errors=(ConfigError,))
         started = time.monotonic()
         self.pump(deadline, lambda: not node.sdo.busy)
         sdo, node.sdo = node.sdo, None

@@ -23,7 +23,8 @@ import numpy as np
 from bus.codec import Codec
 from bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
-from dbc.cia402 import JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtState, next_sync_counter
+from dbc.cia402 import (CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtState,
+                        next_sync_counter)
 from model.drive_timing import TorqueSchedule, substeps_for
 from plant.drive import Drive
 from plant.end_sequence import EndSequence
@@ -283,11 +284,25 @@ class PlantNode:
     def check_controller(self, now: float) -> None:
         """Heartbeat consumer: fault the drives when the controller's heartbeat stopped. Called
         with the receive queue drained, so heartbeats that waited in it during a stall count."""
-        if self.last_controller_hb is None or now - self.last_controller_hb < self.s.drives.controller_timeout_s:
+        if self.last_controller_hb is None:
             return
-        for d in self.drives.values():
-            d.heartbeat_lost()
-        self.after_state_change("controller heartbeat lost")
+        lost = False
+        for j, d in self.drives.items():
+            timeout = self.consumer_s(j)
+            if timeout and now - self.last_controller_hb >= timeout:
+                lost |= d.heartbeat_lost()
+        if lost:
+            self.after_state_change("controller heartbeat lost")
+
+    def producer_s(self, j: str) -> float:
+        """The drive's heartbeat period (1017h, s; 0: it sends none)."""
+        return self.dictionaries[j].get(0x1017) / 1000.0
+
+    def consumer_s(self, j: str) -> float | None:
+        """How long the drive waits for the firmware's heartbeat (1016h:1, s), if it watches it."""
+        entry = self.dictionaries[j].get(0x1016, 1)
+        node, ms = entry >> 16 & 0x7F, entry & 0xFFFF
+        return ms / 1000.0 if node == CONTROLLER_NODE_ID and ms else None
 
     def bus_lost(self) -> None:
         """No bus: the drives hear no heartbeat any more and fault, as their consumers would."""
@@ -370,7 +385,7 @@ def serve(node: PlantNode, bus, scenario, stop: dict) -> None:
     clock, so a stall does not make queued heartbeats look late), heartbeats out, consumer."""
     for j in JOINTS:
         node.send_heartbeat(j, NmtState.BOOT_UP)
-    next_hb = time.monotonic() + scenario.drives.heartbeat_period_s
+    next_hb = {j: 0.0 for j in JOINTS}      # each drive's next heartbeat, by its 1017h
     while not stop["now"]:
         frame = bus.recv(timeout=0.01)
         for _ in range(DRAIN_MAX):          # bounded: a babbling node must not starve the timers
@@ -380,10 +395,11 @@ def serve(node: PlantNode, bus, scenario, stop: dict) -> None:
             frame = bus.recv(timeout=0.0)
         now = time.monotonic()
         node.release_delayed(now)
-        if now >= next_hb:
-            for j, d in node.drives.items():
+        for j, d in node.drives.items():
+            period = node.producer_s(j)
+            if period and now >= next_hb[j]:
                 node.send_heartbeat(j, d.nmt)
-            next_hb = now + scenario.drives.heartbeat_period_s
+                next_hb[j] = now + period
         node.check_controller(now)
 
 

@@ -37,12 +37,13 @@ class Wire:
 
 def test_the_configuration_lands_in_each_drive_and_is_scaled_by_what_it_reports():
     w = Wire(rated_nm=(25.0, 10.0), counts=2 ** 18)
-    result = configure(w.master, (50.0, 25.0))
+    result = configure(w.master, (50.0, 25.0), 100, 500)
     assert result["Knee"] == {"rated_nm": 10.0, "counts_per_rev": 2 ** 18, "max_torque_permille": 2500}
     assert result["Hip"]["max_torque_permille"] == 2000
     for n, permille in ((1, 2000), (2, 2500)):
         assert w.drives[n].get(0x6060) == 10 and w.drives[n].get(0x6072) == permille
-    assert w.master.transfers == 20 and len(w.frames) == 40
+    assert w.master.transfers == 28 and len(w.frames) == 56
+    assert w.drives[1].get(0x1017) == 100 and w.drives[1].get(0x1016, 1) == 0x10 << 16 | 500
 
 
 @pytest.mark.parametrize("index, value, abort", [(0x6072, 40000, "abort 0x06090031 (value too high)"),
@@ -66,7 +67,7 @@ def test_a_silent_drive_is_a_timeout_not_a_hang():
 def test_a_torque_limit_the_drive_cannot_hold_is_refused():
     w = Wire(rated_nm=(25.0, 0.5))
     with pytest.raises(ConfigError, match=r"node 2: torque limit 25 N·m is 50000 ‰ of the drive's rated 0.5 N·m"):
-        configure(w.master, (50.0, 25.0))
+        configure(w.master, (50.0, 25.0), 100, 500)
     assert w.drives[2].get(0x6060) == 0                 # nothing written to that drive: it stays out of torque mode
 
 
@@ -95,6 +96,8 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
         network.connect(interface="remote", channel=server.url, ignore_config=True)
         try:
             drives = {n: network.create_node(n, str(eds_path())) for n in (1, 2)}
+            for d in drives.values():      # its own heartbeat producer needs send_periodic, which
+                d.nmt.start_heartbeat = lambda ms: None       # python-can-remote lacks: the loop below sends them
             for n, rated in ((1, 25000), (2, 12500)):
                 drives[n].sdo[0x6076].raw = rated
 
@@ -121,4 +124,4 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
         finally:
             network.disconnect()
     report = json.loads((tmp_path / "firmware.json").read_text())
-    assert report["drive_config"]["sdo_transfers"] == 20 and "enable_timeout" in report["fault_list"]
+    assert report["drive_config"]["sdo_transfers"] == 28 and "enable_timeout" in report["fault_list"]

@@ -345,7 +345,7 @@ def test_the_firmware_scales_by_what_the_drives_report_not_by_its_own_scenario(r
     fw = json.loads((rig.out / "firmware.json").read_text())
     assert fw["state"] == "DONE", fw.get("faults")
     assert fw["drive_config"]["Knee"] == {"rated_nm": 10.0, "counts_per_rev": 262144, "max_torque_permille": 2500}
-    assert fw["drive_config"]["sdo_transfers"] == 20
+    assert fw["drive_config"]["sdo_transfers"] == 28
     plant, firmware = np.load(rig.out / "plant_trace.npz"), np.load(rig.out / "firmware_trace.npz")
     n = min(len(plant["k"]), len(firmware["k"]))
     # what the firmware measured at k is the leg's true angle at k, to within one 2^18 count

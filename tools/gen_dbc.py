@@ -17,12 +17,12 @@ import cantools
 from cantools.database.can import Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
-from dbc.cia402 import (NO_SATURATED_SIGNAL, SYNC_COUNTER_OVERFLOW, ArithMode, ControllerState, Controlword, EmcyCode, NmtCommand,
+from dbc.cia402 import (CONTROLLER_NODE_ID, NO_SATURATED_SIGNAL, SYNC_COUNTER_OVERFLOW, ArithMode, ControllerState, Controlword, EmcyCode, NmtCommand,
                        NmtState, value_table)
 
 DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "exohil.dbc"
 DRIVES = {"Hip": 1, "Knee": 2}
-CONTROLLER_NODE = 0x10
+CONTROLLER_NODE = CONTROLLER_NODE_ID
 CYCLE_MS = 10          # the paper's Ts
 HEARTBEAT_MS = 100
 SLOW_DIAG_MS = 100     # sticky counters: no need to spend bus time on them every period
