@@ -12,17 +12,10 @@ from __future__ import annotations
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError
 
-from bus.eds import eds_path
+from bus.eds import SendOnlyBus, eds_path, od_entry
 
 ABORT_TOO_HIGH = 0x06090031
 ABORT_TOO_LOW = 0x06090032
-
-
-class _SendOnly:
-    """The bus of the dictionary's network: frames go out through the plant's send."""
-
-    def __init__(self, send):
-        self.send = send
 
 
 class DriveDictionary:
@@ -30,7 +23,7 @@ class DriveDictionary:
         """``highest``: (index, subindex) -> the highest value this drive accepts, where it is
         below the EDS limit (a drive model or firmware that allows less)."""
         self.highest = highest or {}
-        self.network = canopen.Network(_SendOnly(send))
+        self.network = canopen.Network(SendOnlyBus(send))
         self.node = self.network.create_node(node_id, str(eds_path()))
         self.node._write_callbacks.clear()     # canopen's NMT slave would start its own heartbeat on 1017h
         self.node.add_write_callback(self._check_limits)
@@ -51,13 +44,10 @@ class DriveDictionary:
                 raise SdoAbortedError(ABORT_TOO_LOW)
             self.writes.append((index, subindex, value))
 
-    def _entry(self, index: int, subindex: int):
-        obj = self.node.object_dictionary[index]
-        return obj[subindex] if hasattr(obj, "subindices") else obj
-
     def get(self, index: int, subindex: int = 0) -> int:
-        return self._entry(index, subindex).decode_raw(self.node.get_data(index, subindex))
+        return od_entry(self.node.object_dictionary, index, subindex).decode_raw(self.node.get_data(index, subindex))
 
     def set(self, index: int, subindex: int, value: int) -> None:
         """The drive's own value of an object (no SDO, no access check)."""
-        self.node.data_store.setdefault(index, {})[subindex] = self._entry(index, subindex).encode_raw(value)
+        entry = od_entry(self.node.object_dictionary, index, subindex)
+        self.node.data_store.setdefault(index, {})[subindex] = entry.encode_raw(value)

@@ -69,6 +69,20 @@ def render(db) -> str:
     return out.getvalue()
 
 
+class SendOnlyBus:
+    """The bus of a ``canopen`` Network that our own loop reads: only ``send`` goes through it;
+    frames come in by ``Network.notify``."""
+
+    def __init__(self, send):
+        self.send = send
+
+
+def od_entry(od, index: int, subindex: int = 0):
+    """The dictionary entry of (index, subindex): its data type encodes and decodes values."""
+    obj = od[index]
+    return obj[subindex] if hasattr(obj, "subindices") else obj
+
+
 def eds_path() -> Path:
     return Path(str(resources.files("dbc").joinpath(EDS_FILE)))
 

@@ -45,6 +45,16 @@ class FrameFaults:
         return [(0.0, with_data(frame, frame.data[:-1]))]                  # wrong_dlc
 
 
+def route(faults: "FrameFaults", frame, k: int, send, delayed: "DelayedFrames", now: float) -> None:
+    """``frame`` of cycle ``k`` through ``faults``: sent at once with ``send``, or queued in
+    ``delayed`` (the delay fault), or not at all (a drop)."""
+    for delay, out in faults.outgoing(frame, k):
+        if delay > 0:
+            delayed.add(now + delay, out)
+        else:
+            send(out)
+
+
 class DelayedFrames:
     """The delay fault's queue: frames with the monotonic time they are due."""
 

@@ -10,7 +10,7 @@ import threading
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from bus.eds import eds_path
+from bus.eds import SendOnlyBus, eds_path, od_entry
 
 ABORT_TEXT = {0x06010001: "write-only object", 0x06010002: "read-only object", 0x06020000: "no such object",
               0x06070010: "wrong length", 0x06090011: "no such subindex", 0x06090030: "value out of range",
@@ -22,14 +22,9 @@ class SdoError(Exception):
     """An SDO transfer that failed: one line naming node, object and the abort code or timeout."""
 
 
-class _SendOnly:
-    def __init__(self, send):
-        self.send = send
-
-
 class SdoMaster:
     def __init__(self, send, node_ids, timeout_s: float = 0.5):
-        self.network = canopen.Network(_SendOnly(send))
+        self.network = canopen.Network(SendOnlyBus(send))
         self.nodes = {n: self.network.add_node(n, str(eds_path())) for n in node_ids}
         for node in self.nodes.values():
             node.sdo.RESPONSE_TIMEOUT = timeout_s
@@ -50,7 +45,7 @@ class SdoMaster:
         self.transfers += 1
         node = self.nodes[node_id]
         try:
-            return self._entry(node, index, subindex).decode_raw(node.sdo.upload(index, subindex))
+            return od_entry(node.object_dictionary, index, subindex).decode_raw(node.sdo.upload(index, subindex))
         except KeyError:
             raise SdoError(f"node {node_id}: SDO read {index:04X}h:{subindex:02X} failed: not in dbc/drive.eds") from None
         except (SdoAbortedError, SdoCommunicationError) as err:
@@ -60,19 +55,13 @@ class SdoMaster:
         self.transfers += 1
         node = self.nodes[node_id]
         try:
-            node.sdo.download(index, subindex, self._entry(node, index, subindex).encode_raw(value))
+            node.sdo.download(index, subindex, od_entry(node.object_dictionary, index, subindex).encode_raw(value))
         except KeyError:
             raise SdoError(f"node {node_id}: SDO write {index:04X}h:{subindex:02X} = {value} refused: "
                            f"not in dbc/drive.eds") from None
         except (SdoAbortedError, SdoCommunicationError) as err:
             raise SdoError(f"node {node_id}: SDO write {index:04X}h:{subindex:02X} = {value} refused: "
                            f"{describe(err)}") from None
-
-    @staticmethod
-    def _entry(node, index: int, subindex: int):
-        """The EDS entry (its data type encodes and decodes the value)."""
-        obj = node.object_dictionary[index]
-        return obj[subindex] if hasattr(obj, "subindices") else obj
 
     def start(self, job, errors=()) -> None:
         """Run ``job(self)`` in the worker thread; its return value lands in ``results``, an

@@ -25,6 +25,7 @@ PDOS = {"RPDO1": (0x1400, 0x1600, 0x200), "TPDO1": (0x1800, 0x1A00, 0x180), "TPD
 DEVICE_TYPE = 0x00020192          # CiA 402 (0x192), servo drive (additional information 0x0002)
 KOLLMORGEN_VENDOR_ID = 0x0000006A  # CiA vendor ID of Kollmorgen
 CST_MODE = 10                     # 6060h: cyclic synchronous torque
+MAX_TORQUE_HIGH_PERMILLE = 32767  # 6072h's high limit
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,7 @@ def profile_objects() -> list[Obj]:
         var(0x6064, "Position actual value", INTEGER32, "ro", 0, unit="counts", pdo=True),
         var(0x606C, "Velocity actual value", INTEGER32, "ro", 0, unit="0.001 rpm", pdo=True),
         var(0x6071, "Target torque", INTEGER16, "rww", 0, low=-32768, high=32767, unit="permille", pdo=True),
-        var(0x6072, "Max torque", UNSIGNED16, "rw", 1000, low=0, high=32767, unit="permille"),
+        var(0x6072, "Max torque", UNSIGNED16, "rw", 1000, low=0, high=MAX_TORQUE_HIGH_PERMILLE, unit="permille"),
         var(0x6076, "Motor rated torque", UNSIGNED32, "ro", 0, unit="mN·m"),
         var(0x6077, "Torque actual value", INTEGER16, "ro", 0, unit="permille", pdo=True),
         record(0x608F, "Position encoder resolution", [

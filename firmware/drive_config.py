@@ -14,8 +14,7 @@ import math
 
 from dbc.cia402 import CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW
 from dbc.drive_objects import CST_MODE
-
-MAX_TORQUE_PERMILLE = 32767          # 6072h's upper limit (EDS)
+from dbc.drive_objects import MAX_TORQUE_HIGH_PERMILLE as MAX_TORQUE_PERMILLE
 MODE_DISPLAY_READS = 10              # reads of 6061h before a drive that has not switched mode is an error
 
 

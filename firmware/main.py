@@ -30,7 +30,7 @@ import numpy as np
 
 from bus.codec import Codec
 from bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
-from bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by
+from bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
 from bus.sdo_master import SdoMaster
 from bus.units import counts_to_rad, torque_to_permille
 from dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
@@ -162,6 +162,10 @@ class FirmwareNode:
         elif name.startswith("RPDO1_") or name == "NMT":
             self.alarms |= Fault.FOREIGN_COMMAND
 
+    def feedback_rad(self) -> tuple[float, float]:
+        """This window's joint angles (rad), in the counts per revolution each drive reported."""
+        return tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr[j]) for j in JOINTS)
+
     def have_feedback(self) -> bool:
         return all(j in self.feedback for j in JOINTS)
 
@@ -173,11 +177,7 @@ class FirmwareNode:
         """A frame to the bus, through the scenario's ``[fault]`` frame faults on the messages
         the firmware sends (SYNC, RPDO1, its heartbeat)."""
         with self.send_lock:
-            for delay, out in self.frame_faults.outgoing(frame, self.k_now):
-                if delay > 0:
-                    self.delayed.add(time.monotonic() + delay, out)
-                else:
-                    self.bus_send(out)
+            route(self.frame_faults, frame, self.k_now, self.bus_send, self.delayed, time.monotonic())
         if self.fault_wall_s is None and self.frame_faults.log.hits:
             self.fault_wall_s = time.time()
 
@@ -260,7 +260,7 @@ class FirmwareNode:
         if self.surplus_windows >= sup.pdo_errors_to_safe:
             faults |= Fault.PDO_SEQUENCE
         if fresh:
-            sample = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr[j]) for j in JOINTS)
+            sample = self.feedback_rad()
             if self.last_measurement is not None and self.accepted_at >= 0 and not all(
                     plausible_step(a, v, b, k - self.accepted_at, ts, acc, sup)
                     for a, v, b, acc in zip(self.last_measurement, self.accepted_rate, sample, self.accel_bounds)):
@@ -335,7 +335,7 @@ class FirmwareNode:
         self.window_open = False
         fresh = self.have_feedback() and not self.window_surplus
         if fresh:
-            self.last_measurement = tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr[j]) for j in JOINTS)
+            self.last_measurement = self.feedback_rad()
         self.faults |= self.alarms
         self.send_commands({j: SAFE_STOP for j in JOINTS}, (0.0, 0.0))
         self.escalate(k)
@@ -600,7 +600,7 @@ class Loop:
             states = node.drive_states()
             faults = node.alarms
             if node.have_feedback():
-                faults |= angle_faults(sup, *(counts_to_rad(node.feedback[j]["counts"], node.cpr[j]) for j in JOINTS))
+                faults |= angle_faults(sup, *node.feedback_rad())
             if time.monotonic() > deadline:
                 faults |= Fault.ENABLE_TIMEOUT
                 log.error("drives not in Operation enabled within %g s: %s", sup.enable_timeout_s, states)

@@ -29,7 +29,7 @@ from model.drive_timing import TorqueSchedule, substeps_for
 from plant.drive import Drive
 from plant.end_sequence import EndSequence
 from bus.drive_dictionary import DriveDictionary
-from bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by
+from bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
 from plant.faults import PlantFaults
 from plant.setup import build_plant
 from record.recorder import NullRecorder
@@ -64,7 +64,12 @@ class PlantNode:
         self.rows: list[tuple] = []
         self.last_controller_hb = None
         self.emcy_sent = 0
-        self.dictionaries = {j: self.new_dictionary(j) for j in JOINTS}
+        self.dictionaries: dict[str, DriveDictionary] = {}
+        self.producer_s: dict[str, float] = {}          # 1017h, s (0: no heartbeat)
+        self.consumer_s: dict[str, float | None] = {}   # 1016h:1, s (None: not watching)
+        self.sync_with_counter: dict[str, bool] = {}    # 1019h > 0
+        for j in JOINTS:
+            self.reset_dictionary(j)
         self.sync_length_reported = {j: False for j in JOINTS}
         self.frame_faults = FrameFaults(scenario.fault, frame_id_sent_by(codec, scenario.fault, "Drive"))
         self.faults = PlantFaults(scenario.fault)
@@ -87,7 +92,7 @@ class PlantNode:
                 if node in (0, d.node_id):
                     self.end.nmt(j, command, d)
                 if d.nmt_command(command, node):
-                    self.dictionaries[j] = self.new_dictionary(j)                # reset: defaults again
+                    self.reset_dictionary(j)                                     # reset: defaults again
                     self.send_heartbeat(j, NmtState.BOOT_UP)
             self.after_state_change("NMT command")
         elif name == "SYNC":
@@ -117,24 +122,35 @@ class PlantNode:
             self.schedule.received(tuple(self.targets.values()))
 
     # -- the object dictionaries ---------------------------------------------------------
-    def new_dictionary(self, j: str) -> DriveDictionary:
+    def reset_dictionary(self, j: str) -> None:
         """A drive's dictionary at power-up / NMT reset: the EDS defaults, plus what this drive
         is (rated torque, encoder resolution)."""
         od = DriveDictionary(self.drives[j].node_id, self.send,
                              highest={(0x6072, 0): self.s.drives.max_torque_limit_permille})
         od.set(0x6076, 0, round(1000 * self.rated[j]))                       # mN·m
         od.set(0x608F, 1, self.s.sensors.encoder_counts_per_rev)
-        self.drives[j].mode, self.drives[j].max_torque_nm = 0, self.torque_limit_nm(j, od)
-        return od
+        self.dictionaries[j] = od
+        self.apply_dictionary(j)
 
-    def torque_limit_nm(self, j: str, od: DriveDictionary) -> float:
-        return od.get(0x6072) / 1000.0 * self.rated[j]
+    def apply_dictionary(self, j: str) -> None:
+        """What the drive does by its dictionary, read once per change rather than per cycle:
+        the mode (and its display 6061h), the 6072h clamp, the heartbeat producer (1017h) and
+        consumer (1016h:1) times, whether SYNC carries the counter (1019h)."""
+        d, od = self.drives[j], self.dictionaries[j]
+        d.mode = od.get(0x6060)
+        od.set(0x6061, 0, d.mode)                                            # mode display follows
+        d.max_torque_nm = od.get(0x6072) / 1000.0 * self.rated[j]
+        self.producer_s[j] = od.get(0x1017) / 1000.0                         # 0: no heartbeat
+        entry = od.get(0x1016, 1)
+        node, ms = entry >> 16 & 0x7F, entry & 0xFFFF
+        self.consumer_s[j] = ms / 1000.0 if node == CONTROLLER_NODE_ID and ms else None
+        self.sync_with_counter[j] = od.get(0x1019) > 0
 
     def check_sync_length(self, has_counter: bool) -> None:
         """CiA 301: a SYNC carries the counter exactly when 1019h > 0. A drive that gets the other
         kind sends EMCY 0x8240 (unexpected SYNC data length), once until it matches again."""
-        for j, od in self.dictionaries.items():
-            wrong = has_counter != (od.get(0x1019) > 0)
+        for j in JOINTS:
+            wrong = has_counter != self.sync_with_counter[j]
             if wrong and not self.sync_length_reported[j] and self.drives[j].nmt != NmtState.STOPPED:
                 self.emcy(j, EmcyCode.SYNC_LENGTH, "unexpected SYNC data length (1019h)")
             self.sync_length_reported[j] = wrong
@@ -142,13 +158,10 @@ class PlantNode:
     def on_sdo(self, j: str, frame) -> None:
         """An SDO request to a drive (served in pre-operational and operational, not in stopped);
         the values that drive the drive take effect at once."""
-        d, od = self.drives[j], self.dictionaries[j]
-        if d.nmt == NmtState.STOPPED:
+        if self.drives[j].nmt == NmtState.STOPPED:
             return
-        od.on_sdo_request(frame)
-        d.mode = od.get(0x6060)
-        od.set(0x6061, 0, d.mode)                                            # mode display follows
-        d.max_torque_nm = self.torque_limit_nm(j, od)
+        self.dictionaries[j].on_sdo_request(frame)
+        self.apply_dictionary(j)
 
     def apply_controlword(self, j: str, cw: int) -> None:
         d = self.drives[j]
@@ -158,11 +171,7 @@ class PlantNode:
     # -- frames out ----------------------------------------------------------------------
     def send(self, frame) -> None:
         """A frame of the drives to the bus, through the ``[fault]`` frame faults."""
-        for delay, out in self.frame_faults.outgoing(frame, self.k):
-            if delay > 0:
-                self.delayed.add(time.monotonic() + delay, out)
-            else:
-                self.bus_send(out)
+        route(self.frame_faults, frame, self.k, self.bus_send, self.delayed, time.monotonic())
         self.stamp_fault()
 
     def stamp_fault(self) -> None:
@@ -288,21 +297,11 @@ class PlantNode:
             return
         lost = False
         for j, d in self.drives.items():
-            timeout = self.consumer_s(j)
+            timeout = self.consumer_s[j]
             if timeout and now - self.last_controller_hb >= timeout:
                 lost |= d.heartbeat_lost()
         if lost:
             self.after_state_change("controller heartbeat lost")
-
-    def producer_s(self, j: str) -> float:
-        """The drive's heartbeat period (1017h, s; 0: it sends none)."""
-        return self.dictionaries[j].get(0x1017) / 1000.0
-
-    def consumer_s(self, j: str) -> float | None:
-        """How long the drive waits for the firmware's heartbeat (1016h:1, s), if it watches it."""
-        entry = self.dictionaries[j].get(0x1016, 1)
-        node, ms = entry >> 16 & 0x7F, entry & 0xFFFF
-        return ms / 1000.0 if node == CONTROLLER_NODE_ID and ms else None
 
     def bus_lost(self) -> None:
         """No bus: the drives hear no heartbeat any more and fault, as their consumers would."""
@@ -396,7 +395,7 @@ def serve(node: PlantNode, bus, scenario, stop: dict) -> None:
         now = time.monotonic()
         node.release_delayed(now)
         for j, d in node.drives.items():
-            period = node.producer_s(j)
+            period = node.producer_s[j]
             if period and now >= next_hb[j]:
                 node.send_heartbeat(j, d.nmt)
                 next_hb[j] = now + period

@@ -145,8 +145,9 @@ def test_heartbeats_queued_during_a_plant_stall_are_counted_before_the_consumer_
     s = load_scenario(None)
     node = PlantNode(s, codec, lambda f: None)
     node.on_frame(codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}), 0.0)
-    for od in node.dictionaries.values():                      # configured as the firmware does at boot
+    for j, od in node.dictionaries.items():                    # configured as the firmware does at boot
         od.set(0x1016, 1, 0x10 << 16 | 500)
+        node.apply_dictionary(j)
     node.last_controller_hb = time.monotonic() - 0.6          # the last one handled before the stall
     hb = codec.encode("HB_Controller", {"NmtState_Controller": int(NmtState.OPERATIONAL)})
     other = codec.encode("HB_Hip", {"NmtState_Hip": int(NmtState.OPERATIONAL)})    # any frame first

@@ -354,13 +354,19 @@ def test_the_firmware_scales_by_what_the_drives_report_not_by_its_own_scenario(r
     assert np.max(np.abs(firmware["command_nm"][:n - 1, 1] - plant["applied_nm"][1:n, 1])) < 10.0 / 1000 + 1e-9
 
 
-def test_a_drive_that_cannot_hold_the_torque_limit_is_refused_before_enable(tmp_path, capsys):
+def refused_rehearsal(tmp_path, capsys, sections: str):
+    """``exohil rehearse`` of one gait cycle with ``sections`` added, which must exit 1;
+    (stderr, run directory)."""
     from tools.cli import main
-    scenario = tmp_path / "weak.toml"
-    scenario.write_text("[gait]\ncycles = 1\n[drives]\nknee_rated_torque_nm = 0.5\n")
+    scenario = tmp_path / "refused.toml"
+    scenario.write_text("[gait]\ncycles = 1\n" + sections)
     out = tmp_path / "run"
     assert main(["rehearse", "--scenario", str(scenario), "--out", str(out), "--no-rerun"]) == 1
-    err = capsys.readouterr().err
+    return capsys.readouterr().err, out
+
+
+def test_a_drive_that_cannot_hold_the_torque_limit_is_refused_before_enable(tmp_path, capsys):
+    err, out = refused_rehearsal(tmp_path, capsys, "[drives]\nknee_rated_torque_nm = 0.5\n")
     assert "node 2: torque limit 25 N·m is 50000 ‰ of the drive's rated 0.5 N·m" in err and err.count("\n") == 1
     fw = json.loads((out / "firmware.json").read_text())
     assert fw["state"] == "CONFIG_FAILED" and fw["exit_code"] == 5 and fw["cycles"] == 0
@@ -372,12 +378,7 @@ def test_a_drive_that_allows_only_its_rated_torque_refuses_the_limit_and_the_fir
     # a drive whose 6072h may not exceed 1000 ‰ (its rated torque): the firmware needs 2000 ‰ for
     # its ±50 / ±25 N·m, the SDO write is refused, and the firmware never enables (documented
     # choice: refuse rather than run at half the torque the gains were designed for)
-    from tools.cli import main
-    scenario = tmp_path / "rated.toml"
-    scenario.write_text("[gait]\ncycles = 1\n[drives]\nmax_torque_limit_permille = 1000\n")
-    out = tmp_path / "run"
-    assert main(["rehearse", "--scenario", str(scenario), "--out", str(out), "--no-rerun"]) == 1
-    err = capsys.readouterr().err
+    err, out = refused_rehearsal(tmp_path, capsys, "[drives]\nmax_torque_limit_permille = 1000\n")
     assert "node 1: SDO write 6072h:00 = 2000 refused: abort 0x06090031 (value too high)" in err
     plant = np.load(out / "plant_trace.npz")
     assert len(plant["k"]) == 0                       # never enabled: no torque, no limit trip
