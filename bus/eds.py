@@ -41,6 +41,8 @@ def _variable(e, name=None) -> ODVariable:
         v.default_raw = e.default
     else:
         v.default = e.default
+        if e.default < 0:                 # canopen 2.3's EDS writer would write "0x-3", which it cannot read
+            v.default_raw = str(e.default)
     v.min, v.max = e.low, e.high
     return v
 

@@ -12,7 +12,8 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from bus.eds import SendOnlyBus, eds_path, od_entry
 
-ABORT_TEXT = {0x06010001: "write-only object", 0x06010002: "read-only object", 0x06020000: "no such object",
+ABORT_TEXT = {0x06010000: "unsupported access", 0x06040041: "cannot be mapped to this PDO",
+              0x06040042: "mapping exceeds the PDO length", 0x06010001: "write-only object", 0x06010002: "read-only object", 0x06020000: "no such object",
               0x06070010: "wrong length", 0x06090011: "no such subindex", 0x06090030: "value out of range",
               0x06090031: "value too high", 0x06090032: "value too low", 0x08000000: "general error",
               0x08000020: "cannot be stored now", 0x08000022: "not in this device state"}

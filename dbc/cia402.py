@@ -117,6 +117,7 @@ class EmcyCode(enum.IntEnum):
     FOLLOWING_ERROR = 0x8611
     TORQUE_LIMIT = 0x5530
     INTERNAL_SOFTWARE = 0x6100
+    PARAMETER_ERROR = 0x6320          # NMT start refused: PDOs or interpolation period not supported
 
 
 SYNC_COUNTER_OVERFLOW = 240     # 1019h synchronous counter overflow value (CiA 301: 2..240)

@@ -25,6 +25,10 @@ PDOS = {"RPDO1": (0x1400, 0x1600, 0x200), "TPDO1": (0x1800, 0x1A00, 0x180), "TPD
 DEVICE_TYPE = 0x00020192          # CiA 402 (0x192), servo drive (additional information 0x0002)
 KOLLMORGEN_VENDOR_ID = 0x0000006A  # CiA vendor ID of Kollmorgen
 CST_MODE = 10                     # 6060h: cyclic synchronous torque
+#: 6007h abort connection option code (CiA 402): what a drive does on a heartbeat loss or when it
+#: leaves NMT operational while its power stage is on
+ABORT_OPTIONS = {0: "no action", 1: "fault", 2: "disable voltage", 3: "quick stop"}
+COB_ID_INVALID = 1 << 31          # bit 31 of a PDO COB-ID: the PDO does not exist (CiA 301)
 MAX_TORQUE_HIGH_PERMILLE = 32767  # 6072h's high limit
 
 
@@ -87,13 +91,47 @@ def pdo_objects(layout: dict[str, list[tuple[str, int]]]) -> list[Obj]:
         objs.append(record(comm, f"{kind}{number} communication parameter", [
             ("COB-ID", UNSIGNED32, "rw", f"$NODEID+0x{base:X}"),
             ("Transmission type", UNSIGNED8, "rw", 1)]))
-        entries = [(f"Mapped object {i + 1}", UNSIGNED32, "rw", mapping_entry(*PDO_OBJECTS[signal], bits))
-                   for i, (signal, bits) in enumerate(layout[message])]
+        entries = [(f"Mapped object {i + 1}", UNSIGNED32, "rw", entry)
+                   for i, entry in enumerate(pdo_mappings(layout)[message])]
         entries += [(f"Mapped object {i + 1}", UNSIGNED32, "rw", 0) for i in range(len(entries), 8)]
         obj = record(mapping, f"{kind}{number} mapping parameter", entries)
         count = Entry(mapping, 0, "Number of mapped objects", UNSIGNED8, "rw", len(layout[message]), 0, 8)
         objs.append(Obj(obj.index, obj.name, (count, *obj.entries[1:]), obj.kind))
     return objs
+
+
+def pdo_mappings(layout: dict[str, list[tuple[str, int]]]) -> dict[str, list[int]]:
+    """The mapping entries of each PDO (message -> [index << 16 | subindex << 8 | bits])."""
+    return {message: [mapping_entry(*PDO_OBJECTS[signal], bits) for signal, bits in layout[message]]
+            for message in PDOS}
+
+
+def rpdo_transmission_type(rpdo_apply: str) -> int:
+    """1400h:2 for a ``[drives] rpdo_apply`` mode: 1 (synchronous: acts at the next SYNC; also for
+    the comparison-only ``ideal``) or 255 (asynchronous: acts on receipt). CiA 301."""
+    return 255 if rpdo_apply == "on_receipt" else 1
+
+
+def rpdo_apply_accepts(rpdo_apply: str, transmission_type: int) -> bool:
+    """Whether an RPDO transmission type is the timing the drive emulates (0–240 synchronous,
+    254/255 on receipt; ``ideal`` is a modelling mode and takes either)."""
+    synchronous = 0 <= transmission_type <= 240
+    return rpdo_apply == "ideal" or synchronous == (rpdo_apply == "next_sync")
+
+
+def interpolation_period(ts_s: float) -> tuple[int, int]:
+    """60C2h (value, index) for a period of ``ts_s`` s: value · 10^index s, the largest index from
+    −3 (ms) down to −6 (µs) at which the value is a whole number up to 255 (CiA 402)."""
+    for index in (-3, -4, -5, -6):
+        value = ts_s / 10.0 ** index
+        if abs(value - round(value)) < 1e-6 and 1 <= round(value) <= 255:
+            return round(value), index
+    raise ValueError(f"period {ts_s!r} s: expected a whole number of µs, at most 255 ms")
+
+
+def interpolation_period_s(value: int, index: int) -> float:
+    """The period 60C2h holds (s)."""
+    return value * 10.0 ** index
 
 
 def mapping_entry(index: int, subindex: int, bits: int) -> int:

@@ -37,7 +37,7 @@ from dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, ArithMode, ControllerState,
                        next_sync_counter, state_from_statusword)
 from firmware.cia402_master import DISABLE, SAFE_STOP, SHUTDOWN, next_controlword
 from firmware.decoupling import disturbance_torque
-from firmware.drive_config import ConfigError, configure
+from firmware.drive_config import ConfigError, configure, settings_for
 from firmware.gains import GainsError, load_gains
 from firmware.registry import CONTROLLERS, ArithError, build_controller
 from firmware.observer_mpc import ARITH_MODES
@@ -567,9 +567,8 @@ class Loop:
         no enable."""
         node = self.node
         node.sdo = SdoMaster(node.send, list(JOINTS.values()), self.s.supervisor.sdo_timeout_s)
-        drives = self.s.drives
-        node.sdo.start(lambda sdo: configure(sdo, self.s.actuators.limits_nm, round(1000 * drives.heartbeat_period_s),
-                                             round(1000 * drives.controller_timeout_s)), errors=(ConfigError,))
+        settings = settings_for(self.s, node.codec.db)
+        node.sdo.start(lambda sdo: configure(sdo, settings), errors=(ConfigError,))
         started = time.monotonic()
         self.pump(deadline, lambda: not node.sdo.busy)
         sdo, node.sdo = node.sdo, None

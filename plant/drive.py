@@ -1,9 +1,10 @@
 """One emulated Kollmorgen-style drive: NMT slave and CiA 402 state machine (pure).
 
 Torque is produced only in Operation enabled and is clamped to the drive's peak. A
-controller-heartbeat timeout (consumer, 1016h) faults the drive (EMCY 0x8130), and so does an NMT
-stop or pre-operational while the power stage is on (EMCY 0x8100: without PDOs there is no
-command, so no torque, as 6007h's fault reaction). A fault is cleared by the rising edge of
+controller-heartbeat timeout (consumer, 1016h; EMCY 0x8130) and an NMT stop or pre-operational
+while the power stage is on (EMCY 0x8100: no PDOs any more) trigger 6007h's reaction: fault
+(1, the default), disable voltage (2), quick stop (3), or none (0: the last target torque
+stays in force, as on a real drive left so). A fault is cleared by the rising edge of
 controlword bit 7, then the enable sequence again. Quick stop follows 605Ah = 2: Switch on
 disabled once stopped (at the next SYNC). Torque flows only in cyclic synchronous torque mode
 (6060h = 10), clamped to 6072h: a drive out of the box (mode 0) produces none until a master
@@ -40,6 +41,10 @@ class DriveParams:
                                                       "(‰; a drive that allows only its rated torque: 1000); the "
                                                       "firmware's write of its torque limit is refused above it",
                                            lo=1, hi=32767)
+    abort_connection_option: int = param(1, doc="6007h the firmware writes: the drives' reaction to a lost "
+                                                "controller heartbeat or to leaving NMT operational while powered "
+                                                "(1 fault, 2 disable voltage, 3 quick stop; 0, no action, would "
+                                                "leave the last torque applied and is not accepted)", lo=1, hi=3)
     heartbeat_period_s: float = param(0.1, doc="drive heartbeat producer time 1017h (s, wall clock)",
                                       lo=0.01, hi=10)
     controller_timeout_s: float = param(0.5, doc="heartbeat consumer time 1016h: no controller heartbeat "
@@ -63,6 +68,7 @@ class Drive:
         self.peak_torque_nm = peak_torque_nm
         self.mode = 0                          # 6060h modes of operation: none until configured
         self.max_torque_nm = peak_torque_nm    # 6072h in N·m (set from the dictionary)
+        self.abort_option = 1                  # 6007h (set from the dictionary)
         self.reset()
 
     def reset(self) -> None:
@@ -73,6 +79,7 @@ class Drive:
         self._last_cw = 0
         self.target_nm = 0.0
         self._new_emcy = None
+        self._heartbeat_reacted = False
 
     # --- NMT ---------------------------------------------------------------------------
     def nmt_command(self, command: int, node_id: int) -> bool:
@@ -84,7 +91,7 @@ class Drive:
             self.nmt = NmtState.OPERATIONAL
         elif command in (NmtCommand.STOP, NmtCommand.ENTER_PRE_OPERATIONAL):
             if self.nmt == NmtState.OPERATIONAL and self.powered:
-                self.fault(EmcyCode.COMMUNICATION)        # 6007h: no PDOs, so no torque: fault reaction
+                self.connection_lost(EmcyCode.COMMUNICATION)     # no PDOs any more: 6007h's reaction
             self.nmt = NmtState.STOPPED if command == NmtCommand.STOP else NmtState.PRE_OPERATIONAL
         elif command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
             self.reset()
@@ -145,12 +152,34 @@ class Drive:
 
     def heartbeat_lost(self) -> bool:
         """The controller's heartbeat stopped (CiA 301 heartbeat event, 0x8130). A drive left
-        NMT-operational faults in every CiA 402 state, as a strict drive does; one the master
+        NMT-operational reacts in every CiA 402 state, as a strict drive does; one the master
         sent to pre-operational (or stopped) with its power stage off has been released in
-        order and does not."""
-        if self.nmt == NmtState.OPERATIONAL or self.powered:
-            return self.fault(EmcyCode.HEARTBEAT_ERROR)
-        return False
+        order and does not. True if there is an EMCY to send."""
+        if self._heartbeat_reacted or not (self.nmt == NmtState.OPERATIONAL or self.powered):
+            return False
+        self._heartbeat_reacted = True                 # once per loss: until a heartbeat comes again
+        return self.connection_lost(EmcyCode.HEARTBEAT_ERROR)
+
+    def heartbeat_seen(self) -> None:
+        """A controller heartbeat arrived: the consumer watches again."""
+        self._heartbeat_reacted = False
+
+    def connection_lost(self, code: int) -> bool:
+        """6007h's reaction (CiA 402) to a lost connection, reported with EMCY ``code``:
+        0 none (the last target torque stays in force), 1 fault, 2 disable voltage (switch on
+        disabled), 3 quick stop. True if there is an EMCY to send."""
+        if self.abort_option == 1:
+            return self.fault(code)
+        if self.state == DriveState.FAULT:
+            return False
+        if self.abort_option == 2:
+            self.state = DriveState.SWITCH_ON_DISABLED
+        elif self.abort_option == 3 and self.state == DriveState.OPERATION_ENABLED:
+            self.state = DriveState.QUICK_STOP_ACTIVE
+        elif self.abort_option == 3:
+            self.state = DriveState.SWITCH_ON_DISABLED
+        self._new_emcy = code
+        return True
 
     def statusword(self) -> int:
         limited = self.state == DriveState.OPERATION_ENABLED and abs(self.target_nm) > self.peak_torque_nm

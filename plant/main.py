@@ -23,8 +23,9 @@ import numpy as np
 from bus.codec import Codec
 from bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
-from dbc.cia402 import (CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtState,
-                        next_sync_counter)
+from dbc.cia402 import (CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtCommand,
+                        NmtState, next_sync_counter)
+from dbc.drive_objects import COB_ID_INVALID, PDOS, interpolation_period_s
 from model.drive_timing import TorqueSchedule, substeps_for
 from plant.drive import Drive
 from plant.end_sequence import EndSequence
@@ -68,6 +69,8 @@ class PlantNode:
         self.producer_s: dict[str, float] = {}          # 1017h, s (0: no heartbeat)
         self.consumer_s: dict[str, float | None] = {}   # 1016h:1, s (None: not watching)
         self.sync_with_counter: dict[str, bool] = {}    # 1019h > 0
+        self.pdo_valid: dict[str, dict[str, bool]] = {}  # PDO -> its COB-ID is valid (bit 31 clear)
+        self.start_refused: list[dict] = []             # NMT starts refused, and why
         for j in JOINTS:
             self.reset_dictionary(j)
         self.sync_length_reported = {j: False for j in JOINTS}
@@ -91,6 +94,8 @@ class PlantNode:
                 command, node = int(v["NmtCommand"]), int(v["NmtNodeId"])
                 if node in (0, d.node_id):
                     self.end.nmt(j, command, d)
+                    if command == NmtCommand.START and self.refuse_start(j):
+                        continue
                 if d.nmt_command(command, node):
                     self.reset_dictionary(j)                                     # reset: defaults again
                     self.send_heartbeat(j, NmtState.BOOT_UP)
@@ -106,12 +111,14 @@ class PlantNode:
             self.on_sync(lost)
         elif name == "HB_Controller":
             self.last_controller_hb = now
+            for d in self.drives.values():
+                d.heartbeat_seen()
         elif name.startswith("SDO_Rx_"):
             self.on_sdo(name[len("SDO_Rx_"):], frame)
         elif name.startswith("RPDO1_"):
             j = name[len("RPDO1_"):]
             d = self.drives[j]
-            if not d.pdo_active:
+            if not d.pdo_active or not self.pdo_valid[j]["RPDO1"]:
                 return
             cw = int(v[f"Controlword_{j}"])
             if self.timing.mode == "next_sync":
@@ -145,6 +152,28 @@ class PlantNode:
         node, ms = entry >> 16 & 0x7F, entry & 0xFFFF
         self.consumer_s[j] = ms / 1000.0 if node == CONTROLLER_NODE_ID and ms else None
         self.sync_with_counter[j] = od.get(0x1019) > 0
+        d.abort_option = od.get(0x6007)
+        self.pdo_valid[j] = {message: not od.get(comm, 1) & COB_ID_INVALID for message, (comm, _, _) in PDOS.items()}
+
+    def refuse_start(self, j: str) -> bool:
+        """NMT start of a drive whose PDOs or interpolation period it does not support: EMCY
+        0x6320 (parameter error) and the drive stays pre-operational (docs/bus.md)."""
+        why = self.start_error(j)
+        if why:
+            self.start_refused.append({"joint": j, "why": why})
+            log.warning("drive %s refuses NMT start: %s", j, why)
+            self.emcy(j, EmcyCode.PARAMETER_ERROR, f"NMT start refused: {why}")
+        return why is not None
+
+    def start_error(self, j: str) -> str | None:
+        od, ts = self.dictionaries[j], self.s.run.ts_s
+        period = interpolation_period_s(od.get(0x60C2, 1), od.get(0x60C2, 2))
+        if abs(period - ts) > 1e-9:
+            return f"60C2h interpolation period {1000 * period:g} ms is not the SYNC period {1000 * ts:g} ms"
+        cycle_us = od.get(0x1006)
+        if cycle_us and cycle_us != round(ts * 1e6):
+            return f"1006h communication cycle period {cycle_us} µs is not the SYNC period {round(ts * 1e6)} µs"
+        return od.pdo_error(self.timing.mode)
 
     def check_sync_length(self, has_counter: bool) -> None:
         """CiA 301: a SYNC carries the counter exactly when 1019h > 0. A drive that gets the other
@@ -258,10 +287,12 @@ class PlantNode:
             od.set(0x6077, 0, torque_permille)
             if not d.pdo_active:
                 continue
-            self.send(self.codec.encode(f"TPDO1_{j}", {
-                f"Statusword_{j}": d.statusword(), f"PositionActual_{j}": counts[i],
-                f"TorqueActual_{j}": torque_permille}))
-            self.send(self.codec.encode(f"TPDO2_{j}", {f"VelocityActual_{j}": round(rad_s_to_rpm(rates[i]), 3)}))
+            if self.pdo_valid[j]["TPDO1"]:
+                self.send(self.codec.encode(f"TPDO1_{j}", {
+                    f"Statusword_{j}": d.statusword(), f"PositionActual_{j}": counts[i],
+                    f"TorqueActual_{j}": torque_permille}))
+            if self.pdo_valid[j]["TPDO2"]:
+                self.send(self.codec.encode(f"TPDO2_{j}", {f"VelocityActual_{j}": round(rad_s_to_rpm(rates[i]), 3)}))
 
     def integrate(self, segments) -> None:
         """Integrate [k, k+1] with the torques in force (``segments``: (s, targets)), record row k."""
@@ -306,7 +337,7 @@ class PlantNode:
     def bus_lost(self) -> None:
         """No bus: the drives hear no heartbeat any more and fault, as their consumers would."""
         for d in self.drives.values():
-            d.fault(EmcyCode.HEARTBEAT_ERROR)
+            d.connection_lost(EmcyCode.HEARTBEAT_ERROR)          # bus-off: 6007h's reaction
         for j, d in self.drives.items():
             if d.take_emcy() is not None:
                 self.emcy(j, EmcyCode.HEARTBEAT_ERROR, "bus lost", send=False)
@@ -316,6 +347,7 @@ class PlantNode:
         return {"cycles": len(self.rows), "ignored_frames": dict(self.codec.ignored), "emcy_sent": self.emcy_sent,
                 "timing": self.timing.to_dict(), "end_sequence": self.end.report(),
                 "sync_counter_errors": self.sync_counter_errors, "torque_off": self.torque_off,
+                "start_refused": self.start_refused,
                 "fault": {"kind": self.s.fault.kind, "at_cycle": self.s.fault.at_cycle,
                           "hits": self.frame_faults.log.hits + self.faults.log.hits,
                           "hit_cycles": sorted(set(self.frame_faults.log.cycles + self.faults.log.cycles)),

@@ -28,9 +28,16 @@ def write_toml(tmp_path):
 
 def configure_plant(node, codec) -> None:
     """What the firmware's boot writes by SDO to each drive of a PlantNode fed frame by frame:
-    1019h = 240 (SYNC with counter), 6060h = 10 (cyclic synchronous torque) and 6072h = 2000 ‰."""
+    the firmware's own list (``firmware/drive_config.writes_for``), as expedited downloads."""
+    from bus.eds import od_entry
     from dbc.cia402 import JOINTS
-    for j in JOINTS:
-        for command, index, value in ((0x2F, 0x1019, 240), (0x2F, 0x6060, 10), (0x2B, 0x6072, 2000)):
+    from firmware.drive_config import settings_for, torque_limit_permille, writes_for
+    settings = settings_for(node.s, codec.db)
+    for (j, n), limit, rated in zip(JOINTS.items(), settings.limits_nm, node.s.drives.rated_nm):
+        od = node.dictionaries[j].node.object_dictionary
+        for index, sub, value in writes_for(n, settings, torque_limit_permille(limit, rated)):
+            data = od_entry(od, index, sub).encode_raw(value)
+            command = 0x23 | (4 - len(data)) << 2                     # expedited, size indicated
             node.on_frame(codec.encode(f"SDO_Rx_{j}", {f"SdoCommand_{j}": command, f"SdoIndex_{j}": index,
-                                                     f"SdoSubindex_{j}": 0, f"SdoData_{j}": value}), 0.0)
+                                                     f"SdoSubindex_{j}": sub,
+                                                     f"SdoData_{j}": int.from_bytes(data, "little")}), 0.0)

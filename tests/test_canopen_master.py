@@ -79,6 +79,7 @@ def test_canopen_base_node_402_enables_the_drives_and_a_torque_moves_the_leg(dri
         node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
         assert node.sdo[0x6061].raw == 10
         node.sdo[0x6072].raw = 2000
+        node.sdo[0x60C2][1].raw = round(TS * 1000)                 # the SYNC period, in ms (index −3)
         node.rpdo[1]["Target torque"].raw = 0
     network.nmt.state = "OPERATIONAL"                             # canopen's SYNC has no counter: 1019h = 0
     with Ticker(network, nodes):
@@ -94,3 +95,29 @@ def test_canopen_base_node_402_enables_the_drives_and_a_torque_moves_the_leg(dri
         time.sleep(0.2)
         assert hip.state in ("QUICK STOP ACTIVE", "SWITCH ON DISABLED")
         assert hip.sdo[0x6077].raw == 0
+
+
+def test_a_drive_remapped_by_canopen_to_a_layout_it_does_not_support_refuses_nmt_start(drive):
+    """canopen's own CiA 301 remapping (PdoMap.save: COB-ID invalid, count 0, entries, count,
+    COB-ID valid) is accepted SDO by SDO; the drive then refuses NMT start with EMCY 0x6320 and
+    stays pre-operational, while the drive left at its layout starts."""
+    network, nodes = drive
+    hip, knee = nodes
+    for node in nodes:
+        node.sdo[0x60C2][1].raw = round(TS * 1000)
+        node.tpdo.read()
+    hip.tpdo[2].clear()
+    hip.tpdo[2].add_variable(0x6077)                              # torque actual instead of velocity
+    hip.tpdo[2].enabled = True
+    hip.tpdo[2].save()
+    assert [hip.sdo[0x1A01][i].raw for i in range(2)] == [1, 0x60770010]
+    states = {}
+    for node in nodes:
+        node.nmt.add_heartbeat_callback(lambda state, n=node.id: states.__setitem__(n, state))
+        node.sdo[0x1017].raw = 50                                 # heartbeats, to see the NMT states
+    network.nmt.state = "OPERATIONAL"
+    end = time.monotonic() + 5
+    while (states.get(1) is None or states.get(2) != 5 or not hip.emcy.active) and time.monotonic() < end:
+        time.sleep(0.05)
+    assert states == {1: 0x7F, 2: 0x05}                           # hip stays pre-operational
+    assert [e.code for e in hip.emcy.active] == [0x6320] and knee.emcy.active == []

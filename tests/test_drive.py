@@ -139,15 +139,15 @@ def test_heartbeats_queued_during_a_plant_stall_are_counted_before_the_consumer_
     they are handled before the consumer checks the clock, so the drives do not fault."""
     import time
     from bus.codec import Codec
+    from conftest import configure_plant
     from plant.main import PlantNode, serve
     from tools.scenario_file import load_scenario
     codec = Codec()
     s = load_scenario(None)
     node = PlantNode(s, codec, lambda f: None)
+    configure_plant(node, codec)                                # as the firmware does at boot
     node.on_frame(codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}), 0.0)
-    for j, od in node.dictionaries.items():                    # configured as the firmware does at boot
-        od.set(0x1016, 1, 0x10 << 16 | 500)
-        node.apply_dictionary(j)
+    assert all(d.nmt == NmtState.OPERATIONAL for d in node.drives.values())
     node.last_controller_hb = time.monotonic() - 0.6          # the last one handled before the stall
     hb = codec.encode("HB_Controller", {"NmtState_Controller": int(NmtState.OPERATIONAL)})
     other = codec.encode("HB_Hip", {"NmtState_Hip": int(NmtState.OPERATIONAL)})    # any frame first

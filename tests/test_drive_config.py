@@ -8,7 +8,10 @@ import pytest
 
 from bus.drive_dictionary import DriveDictionary
 from bus.sdo_master import SdoError, SdoMaster
-from firmware.drive_config import ConfigError, configure
+from bus.eds import pdo_layout
+from bus.codec import load_database
+from dbc.drive_objects import interpolation_period, interpolation_period_s, pdo_mappings
+from firmware.drive_config import ConfigError, DriveSettings, configure
 
 
 class Wire:
@@ -35,15 +38,53 @@ class Wire:
         self.master.on_frame(frame)
 
 
+def settings(limits_nm=(50.0, 25.0), ts_s=0.01, abort_option=1):
+    return DriveSettings(limits_nm, 100, 500, ts_s, abort_option, 1, pdo_mappings(pdo_layout(load_database())))
+
+
 def test_the_configuration_lands_in_each_drive_and_is_scaled_by_what_it_reports():
     w = Wire(rated_nm=(25.0, 10.0), counts=2 ** 18)
-    result = configure(w.master, (50.0, 25.0), 100, 500)
+    result = configure(w.master, settings())
     assert result["Knee"] == {"rated_nm": 10.0, "counts_per_rev": 2 ** 18, "max_torque_permille": 2500}
     assert result["Hip"]["max_torque_permille"] == 2000
     for n, permille in ((1, 2000), (2, 2500)):
         assert w.drives[n].get(0x6060) == 10 and w.drives[n].get(0x6072) == permille
-    assert w.master.transfers == 28 and len(w.frames) == 56
+        assert w.drives[n].get(0x60C2, 1) == 10 and w.drives[n].get(0x60C2, 2) == -3     # 10 ms
+        assert w.drives[n].get(0x1006) == 10000 and w.drives[n].get(0x6007) == 1
+        assert w.drives[n].pdo_error("next_sync") is None          # remapped to the layout it supports
+        assert w.drives[n].get(0x1A00, 0) == 3 and w.drives[n].get(0x1800, 1) == 0x180 + n
+    # per drive: 3 reads, 30 writes (11 of them the CiA 301 remapping of each PDO), 25 read back
+    assert w.master.transfers == 2 * (3 + 30 + 25) and len(w.frames) == 2 * w.master.transfers
     assert w.drives[1].get(0x1017) == 100 and w.drives[1].get(0x1016, 1) == 0x10 << 16 | 500
+    remap = [(i, s, v) for i, s, v in w.drives[1].writes if i in (0x1800, 0x1A00)]
+    assert remap == [(0x1800, 1, 0x80000181), (0x1800, 2, 1), (0x1A00, 0, 0), (0x1A00, 1, 0x60410010),
+                     (0x1A00, 2, 0x60640020), (0x1A00, 3, 0x60770010), (0x1A00, 0, 3), (0x1800, 1, 0x181)]
+
+
+@pytest.mark.parametrize("ts_s, value, index", [(0.01, 10, -3), (0.002, 2, -3), (0.001, 1, -3), (0.0005, 5, -4),
+                                                (0.00025, 25, -5)])
+def test_the_interpolation_period_is_the_sync_period(ts_s, value, index):
+    assert interpolation_period(ts_s) == (value, index)
+    assert interpolation_period_s(value, index) == pytest.approx(ts_s, rel=1e-12)
+
+
+@pytest.mark.parametrize("writes, abort", [
+    ([(0x1A00, 0, 0)], "abort 0x06090030"),                                           # PDO still valid
+    ([(0x1800, 1, 0x80000181), (0x1A00, 1, 0x60410010)], "abort 0x06090030"),         # count not 0 yet
+    ([(0x1800, 1, 0x80000181), (0x1A00, 0, 0), (0x1A00, 1, 0x60720010)], "abort 0x06040041"),  # 6072h: SDO only
+    ([(0x1800, 1, 0x80000181), (0x1A00, 0, 0), (0x1A00, 1, 0x60640010)], "abort 0x06040041"),  # 6064h is 32 bits
+    ([(0x1400, 1, 0x80000201), (0x1600, 0, 0), (0x1600, 1, 0x60640020)], "abort 0x06040041"),  # not an RPDO object
+    ([(0x1801, 1, 0x80000281), (0x1A01, 0, 0), (0x1A01, 2, 0x60640020), (0x1A01, 3, 0x60640020),
+      (0x1A01, 0, 3)], "abort 0x06040042"),                                           # 96 bits in 8 bytes
+    ([(0x1800, 1, 0x185)], "abort 0x06090030"),                                       # valid to another valid ID
+    ([(0x1800, 2, 245)], "abort 0x06090030"),                                         # reserved type
+])
+def test_pdo_remapping_follows_cia_301_or_is_refused(writes, abort):
+    w = Wire()
+    with pytest.raises(SdoError) as info:
+        for index, sub, value in writes:
+            w.master.write(1, index, sub, value)
+    assert abort in str(info.value) and f"{writes[-1][0]:04X}h:{writes[-1][1]:02X}" in str(info.value)
 
 
 @pytest.mark.parametrize("index, value, abort", [(0x6072, 40000, "abort 0x06090031 (value too high)"),
@@ -67,7 +108,7 @@ def test_a_silent_drive_is_a_timeout_not_a_hang():
 def test_a_torque_limit_the_drive_cannot_hold_is_refused():
     w = Wire(rated_nm=(25.0, 0.5))
     with pytest.raises(ConfigError, match=r"node 2: torque limit 25 N·m is 50000 ‰ of the drive's rated 0.5 N·m"):
-        configure(w.master, (50.0, 25.0), 100, 500)
+        configure(w.master, settings())
     assert w.drives[2].get(0x6060) == 0                 # nothing written to that drive: it stays out of torque mode
 
 
@@ -120,8 +161,12 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
                 if fw.poll() is None:
                     fw.kill()
             for n in drives:
-                assert drives[n].sdo[0x6060].raw == 10 and drives[n].sdo[0x6072].raw == 2000
+                sdo = drives[n].sdo
+                assert sdo[0x6060].raw == 10 and sdo[0x6072].raw == 2000 and sdo[0x6007].raw == 1
+                assert (sdo[0x60C2][1].raw, sdo[0x60C2][2].raw, sdo[0x1006].raw) == (10, -3, 10000)
+                assert sdo[0x1801][1].raw == 0x280 + n and sdo[0x1801][2].raw == 1
+                assert [sdo[0x1600][i].raw for i in range(3)] == [2, 0x60400010, 0x60710010]
         finally:
             network.disconnect()
     report = json.loads((tmp_path / "firmware.json").read_text())
-    assert report["drive_config"]["sdo_transfers"] == 28 and "enable_timeout" in report["fault_list"]
+    assert report["drive_config"]["sdo_transfers"] == 116 and "enable_timeout" in report["fault_list"]

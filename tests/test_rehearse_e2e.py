@@ -345,7 +345,7 @@ def test_the_firmware_scales_by_what_the_drives_report_not_by_its_own_scenario(r
     fw = json.loads((rig.out / "firmware.json").read_text())
     assert fw["state"] == "DONE", fw.get("faults")
     assert fw["drive_config"]["Knee"] == {"rated_nm": 10.0, "counts_per_rev": 262144, "max_torque_permille": 2500}
-    assert fw["drive_config"]["sdo_transfers"] == 28
+    assert fw["drive_config"]["sdo_transfers"] == 116
     plant, firmware = np.load(rig.out / "plant_trace.npz"), np.load(rig.out / "firmware_trace.npz")
     n = min(len(plant["k"]), len(firmware["k"]))
     # what the firmware measured at k is the leg's true angle at k, to within one 2^18 count
@@ -384,19 +384,33 @@ def test_a_drive_that_allows_only_its_rated_torque_refuses_the_limit_and_the_fir
     assert len(plant["k"]) == 0                       # never enabled: no torque, no limit trip
 
 
-def test_the_boot_configuration_table_in_the_docs_is_what_the_bus_log_shows(lockstep_run):
+def documented_boot(node: int):
+    """docs/bus.md's boot table for drive ``node``: ({(index, sub): the frame's data of the last
+    value written}, {(index, sub) read})."""
     import re
-    _, out, _ = lockstep_run
+    from bus.eds import load_od, od_entry
+    od = load_od(node)
     text = (Path(__file__).resolve().parents[1] / "docs" / "bus.md").read_text()
     table = text.split("## Boot configuration (SDO)")[1].split("\n\n")[2]
-    documented_writes, documented_reads = {}, set()
+    writes, reads, read_back = {}, set(), set()
     for row in table.splitlines()[2:]:
-        step, obj, value = [c.strip() for c in row.strip("|").split("|")][:3]
-        indexes = [int(x, 16) for x in re.findall(r"\b([0-9A-F]{4})h", obj)]
+        step, obj, _, default = [c.strip() for c in row.strip("|").split("|")][:4]
+        objects = [(int(i, 16), int(sub or 0)) for i, sub in re.findall(r"\b([0-9A-F]{4})h(?::(\d+))?", obj)]
         if step == "write":
-            documented_writes[indexes[0]] = int(re.findall(r"\d+", value)[-1])   # the default value
+            values = [v.strip() for v in default.split(",")]
+            assert len(values) == len(objects), row
+            for key, v in zip(objects, values):
+                value = int(v.replace("+n", ""), 0) + (node if v.endswith("+n") else 0)
+                writes[key] = int.from_bytes(od_entry(od, *key).encode_raw(value), "little")
+        elif step == "read":
+            reads |= set(objects)
         else:
-            documented_reads |= set(indexes)
+            read_back |= set(objects)
+    return writes, reads | read_back | set(writes)
+
+
+def test_the_boot_configuration_table_in_the_docs_is_what_the_bus_log_shows(lockstep_run):
+    _, out, _ = lockstep_run
     codec = Codec()
     writes, reads = {1: {}, 2: {}}, {1: set(), 2: set()}
     for frame in can.LogReader(str(out / "bus.log")):
@@ -405,11 +419,13 @@ def test_the_boot_configuration_table_in_the_docs_is_what_the_bus_log_shows(lock
         name, v = decoded
         if name.startswith("SDO_Rx_"):
             j = name[7:]
-            node, command, index = (1 if j == "Hip" else 2), int(v[f"SdoCommand_{j}"]), int(v[f"SdoIndex_{j}"])
+            node, command = (1 if j == "Hip" else 2), int(v[f"SdoCommand_{j}"])
+            key = int(v[f"SdoIndex_{j}"]), int(v[f"SdoSubindex_{j}"])
             if command & 0xE0 == 0x20:                                     # download (write)
-                writes[node][index] = int(v[f"SdoData_{j}"])
+                writes[node][key] = int(v[f"SdoData_{j}"])
             elif command == 0x40:                                          # upload (read)
-                reads[node].add(index)
+                reads[node].add(key)
     for node in (1, 2):
+        documented_writes, documented_reads = documented_boot(node)
         assert writes[node] == documented_writes, node
         assert reads[node] == documented_reads, node
