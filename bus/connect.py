@@ -1,10 +1,12 @@
 """Opening a bus the way python-can users expect.
 
-Resolution order (logged by each process): the ``-i/--interface``, ``-c/--channel``,
-``-b/--bitrate`` flags; else python-can's own configuration (``CAN_INTERFACE``/``CAN_CHANNEL``/
-``CAN_BITRATE`` or a ``can.ini``/``~/can.conf`` ``[default]`` section, read by python-can's
-``load_file_config`` and ``load_environment_config``); else the embedded default (``bus/embedded.py``), which the
-orchestrator starts and hands to its children as ``-i remote -c ws://127.0.0.1:PORT/``.
+Resolution (logged by each process) is python-can's own, ``can.util.load_config``: the
+``-i/--interface``, ``-c/--channel``, ``-b/--bitrate`` flags first, then python-can's
+environment (``CAN_INTERFACE``, ``CAN_CHANNEL``, ``CAN_BITRATE``, ``CAN_CONFIG``) and its
+configuration files (on Linux ``~/can.conf``, ``/etc/can.conf``, ``~/.can``, ``~/.canrc``,
+``[default]`` section; ``can.ini`` is read on Windows only). With no interface anywhere: the
+embedded default (``bus/embedded.py``), which the orchestrator starts and hands to its children
+as ``-i remote -c ws://127.0.0.1:PORT/``.
 """
 from __future__ import annotations
 
@@ -50,33 +52,45 @@ def resolve(interface: str | None, channel: str | None, bitrate: int | None) -> 
     """Which bus to use: flags, then python-can's configuration, then the embedded default."""
     if bitrate is not None and not 10_000 <= bitrate <= 8_000_000:
         raise BusConfigError(f"--bitrate: expected 10000 to 8000000 bit/s, got {bitrate}")
-    if interface or channel:
-        if not interface:
-            raise BusConfigError(f"--channel {channel}: expected --interface too")
-        if interface not in can.VALID_INTERFACES:
-            raise BusConfigError(f"--interface {interface}: unknown; expected one of "
-                                 f"{', '.join(sorted(can.VALID_INTERFACES))}")
-        return BusConfig(interface, channel, bitrate, "flags")
-    config = {**can.util.load_file_config(), **can.util.load_environment_config()}
-    if config.get("interface"):
-        return BusConfig(config["interface"], config.get("channel"), bitrate or config.get("bitrate"),
-                         "python-can config")
-    return BusConfig(None, None, bitrate, "embedded")
+    if channel and not interface:
+        raise BusConfigError(f"--channel {channel}: expected --interface too")
+    if interface and interface not in can.VALID_INTERFACES:
+        raise BusConfigError(f"--interface {interface}: unknown; expected one of "
+                             f"{', '.join(sorted(can.VALID_INTERFACES))}")
+    given = {key: value for key, value in (("interface", interface), ("channel", channel), ("bitrate", bitrate))
+             if value is not None}
+    try:
+        config = can.util.load_config(config=given)
+    except can.CanInterfaceNotImplementedError as err:
+        if "None" in str(err):                    # no interface configured anywhere
+            return BusConfig(None, None, bitrate, "embedded")
+        raise BusConfigError(f"python-can configuration: {err}; expected one of "
+                             f"{', '.join(sorted(can.VALID_INTERFACES))}") from None
+    except (ValueError, TypeError) as err:
+        raise BusConfigError(f"python-can configuration: {err}") from None
+    rate = config.get("bitrate")
+    if rate is not None and (not isinstance(rate, int) or not 10_000 <= rate <= 8_000_000):
+        raise BusConfigError(f"bitrate {rate!r} from the python-can configuration: expected 10000 to 8000000 bit/s")
+    channel = config.get("channel")
+    return BusConfig(config["interface"], None if channel is None else str(channel), rate,
+                     "flags" if interface else "python-can config")
 
 
 def open_bus(config: BusConfig, **kwargs) -> can.BusABC:
     """Open the resolved bus. Errors become one-line :class:`BusConfigError`."""
     if config.interface is None:
         raise BusConfigError("no bus configured: start the embedded bus first (exohil rehearse does)")
-    options = {"interface": config.interface, "channel": config.channel, **kwargs}
-    if config.source == "flags" or config.interface == "remote":
-        options["ignore_config"] = True
+    options = {"interface": config.interface, "channel": config.channel, "ignore_config": True, **kwargs}
     if config.bitrate and config.interface not in ("remote", "virtual"):
         options["bitrate"] = config.bitrate
+    where = f"{config.interface} {config.channel}" if config.channel else config.interface
     try:
         return can.Bus(**options)
-    except (can.CanError, OSError, ValueError, ImportError) as err:
-        raise BusConfigError(f"cannot open {config.interface} {config.channel}: {err}") from None
+    except TypeError as err:              # an interface that needs an argument it did not get
+        hint = "; expected -c/--channel" if config.channel is None else ""
+        raise BusConfigError(f"cannot open {where}: {err}{hint}") from None
+    except Exception as err:              # noqa: BLE001 - each interface raises its own kinds
+        raise BusConfigError(f"cannot open {where}: {type(err).__name__}: {err}") from None
 
 
 def bus_errors() -> tuple[type[BaseException], ...]:

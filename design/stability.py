@@ -93,7 +93,10 @@ def implemented_matrix(gains: ControllerGains, joint: JointGains, beta: float = 
         x[i] = 1.0
         law.set_state(dict(zip(names, x[n_plant:])))
         y = x[0]
-        v = law.command(y, zeros)
+        if gains.params.reference_feedforward:             # its inputs: r(k), ṙ(k), a(k), all 0 here
+            v = law.command_tracking_error(y, 0.0, 0.0, 0.0)
+        else:
+            v = law.command(y, zeros)
         law.applied(v, y)
         v_late = x[2] if n_plant > 2 else 0.0
         plant = a_p @ x[:2] + b_now[:, 0] * v + b_late[:, 0] * v_late

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,15 +70,21 @@ class ControllerGains:
     def from_json(cls, text: str, source: str = "gains") -> "ControllerGains":
         try:
             doc = json.loads(text)
-            if doc.get("format") != FORMAT:
-                raise GainsError(f"{source}: format: expected {FORMAT!r}, got {doc.get('format')!r}")
-            joints = {j: JointGains(**{k: tuple(v) if isinstance(v, list) else v for k, v in doc[j].items()})
-                      for j in ("hip", "knee")}
-            return cls(doc["controller"], float(doc["ts_s"]), MpcParams(**doc["params"]),
-                       joints["hip"], joints["knee"], doc.get("stability", {}), dict(doc["timing"]))
+            if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+                got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+                raise GainsError(f"{source}: format: expected {FORMAT!r}, got {got!r}")
+            params = MpcParams(**doc["params"])
+            joints = {j: _joint_gains(doc[j], params.horizon_np, f"{source}: {j}") for j in ("hip", "knee")}
+            ts_s = float(doc["ts_s"])
+            if not math.isfinite(ts_s) or ts_s <= 0:
+                raise GainsError(f"{source}: ts_s = {ts_s}: expected a period > 0 s")
+            return cls(doc["controller"], ts_s, params, joints["hip"], joints["knee"], doc.get("stability", {}),
+                       dict(doc["timing"]))
         except GainsError:
             raise
-        except (KeyError, TypeError, ValueError) as err:
+        except KeyError as err:
+            raise GainsError(f"{source}: not a valid gains file (no {err})") from None
+        except (TypeError, ValueError, AttributeError) as err:
             raise GainsError(f"{source}: not a valid gains file ({err})") from None
 
     def check_matches(self, controller: str, ts_s: float, params: MpcParams, source: str = "gains",
@@ -96,9 +103,30 @@ class ControllerGains:
             raise GainsError(f"{source}: made with other [controller.{controller}] parameters: {', '.join(diff)}")
 
 
+def _joint_gains(doc, horizon_np: int, where: str) -> JointGains:
+    """One joint's gains, every value a finite number and every vector of its length."""
+    if not isinstance(doc, dict):
+        raise GainsError(f"{where}: expected an object of gains, got {type(doc).__name__}")
+    lengths = {"phi": 9, "gamma": 3, "obs_gain": 3, "k_ref": horizon_np, "k_x": 2, "gamma_late": 3}
+    values = {}
+    for name, value in doc.items():
+        if name not in lengths and name not in ("k_y", "k_d", "b0", "k_u"):
+            raise GainsError(f"{where}: unknown entry {name!r}")
+        numbers = value if name in lengths else [value]
+        if not isinstance(numbers, list) or (name in lengths and len(numbers) != lengths[name]):
+            raise GainsError(f"{where}: {name} = {value!r}: expected "
+                             + (f"a list of {lengths[name]} numbers" if name in lengths else "a number"))
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in numbers):
+            raise GainsError(f"{where}: {name} = {value!r}: expected finite numbers")
+        values[name] = tuple(float(x) for x in numbers) if name in lengths else float(value)
+    return JointGains(**values)
+
+
 def load_gains(path: str | Path) -> ControllerGains:
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8")
     except OSError as err:
         raise GainsError(f"{path}: cannot read gains file: {err.strerror}") from None
+    except UnicodeDecodeError as err:
+        raise GainsError(f"{path}: not a gains file: not UTF-8 text (byte {err.start})") from None
     return ControllerGains.from_json(text, str(path))

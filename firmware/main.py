@@ -674,6 +674,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gains", metavar="FILE", help="gains file (exohil gains); needed by the MPC controllers")
     p.add_argument("--out", metavar="DIR", help="write firmware_trace.npz and firmware.json here")
     p.add_argument("--realtime", action="store_true", help="SYNC every Ts by the wall clock (default: lock-step)")
+    p.add_argument("--cycles", type=int, metavar="N", help="control periods to run (default: [run] cycles)")
     p.add_argument("--rrd", metavar="FILE", help="record the firmware's internals to this Rerun file")
     p.add_argument("--arith", choices=ARITH_MODES, default="float",
                    help="arithmetic of the observer + MPC law: float64 or the bit-accurate fixed-point "
@@ -689,6 +690,8 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO, format="firmware: %(message)s")
     try:
         scenario = load_scenario(args.scenario)
+        if args.cycles is not None:
+            scenario = scenario.with_cycles(args.cycles)
         name = scenario.controller.name
         gains = load_gains(args.gains) if args.gains else None
         if gains is None and CONTROLLERS[name].needs_gains:
@@ -706,7 +709,7 @@ def main(argv=None) -> int:
              "real time" if args.realtime else "lock-step")
     node = FirmwareNode(scenario, controller, Codec(), bus.send)
     reference = build_reference(scenario)
-    cycles = int(round(reference.duration_s / scenario.run.ts_s))
+    cycles = scenario.run.periods(reference.duration_s)
     reference_rad = [reference.sample(k * scenario.run.ts_s)[:2] for k in range(cycles)]
     node.reference_rad = reference_rad
     recorder = NullRecorder()

@@ -50,4 +50,7 @@ def true_leg_params(nominal: LegParams, params: MismatchParams) -> LegParams:
     for com, length in COM_OF_LINK.items():
         ratio = factors[com] * getattr(nominal, com) / getattr(nominal, length)
         factors[com] = min(ratio, 1.0) * getattr(nominal, length) * factors[length] / getattr(nominal, com)
+        scaled_length = getattr(nominal, length) * factors[length]
+        while getattr(nominal, com) * factors[com] > scaled_length:     # a rounding ulp over the link's end
+            factors[com] = float(np.nextafter(factors[com], 0.0))
     return nominal.scaled(factors)

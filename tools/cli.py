@@ -6,6 +6,8 @@ import importlib
 import os
 import sys
 
+from bus.connect import BusConfigError
+from tools.cmd_processes import delegate
 from tools.errors import RunError, UserError
 from firmware.gains import GainsError
 from firmware.qformats import FormatError
@@ -26,11 +28,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    code = delegate(argv)
+    if code is not None:
+        return code
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (UserError, ScenarioError, GainsError, FormatError, ArithError) as err:
+    except (UserError, ScenarioError, GainsError, FormatError, ArithError, BusConfigError) as err:
         if args.debug:
             raise
         print(f"error: {err}", file=sys.stderr)

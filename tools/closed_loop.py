@@ -30,7 +30,7 @@ from tools.scenario_file import Scenario
 
 def control_steps(scenario: Scenario) -> int:
     """Number of control periods of the run."""
-    return int(round(build_reference(scenario).duration_s / scenario.run.ts_s))
+    return scenario.run.periods(build_reference(scenario).duration_s)
 
 
 def make_controller(scenario: Scenario, name: str | None = None, gains=None, arith: str = "float"):

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from tools.experiments import FIXED_MU_TOLERANCE_PCT, compare
-from tools.output import add_json_option, add_record_options, add_scenario_option, output_dir, table2, write_json
+from tools.output import add_check_options, finish_checks, load_check_file, progress_bar, add_json_option, add_record_options, add_scenario_option, output_dir, table2, write_json
 from tools.scenario_file import load_scenario
 
 
@@ -11,6 +11,7 @@ def add_subparser(sub) -> None:
     add_scenario_option(p)
     add_json_option(p, "the comparison")
     add_record_options(p, "out/compare")
+    add_check_options(p)
     p.set_defaults(run=run)
 
 
@@ -39,9 +40,10 @@ def format_comparison(result: dict) -> str:
 
 
 def run(args) -> int:
+    checks = load_check_file(args, "compare")
     scenario = load_scenario(args.scenario)
     out = output_dir(args.out)
-    result, traces = compare(scenario)
+    result, traces = compare(scenario, progress=progress_bar(None, "compare", "run"))
     print(format_comparison(result))
     if args.json:
         write_json(args.json, result)
@@ -58,4 +60,4 @@ def run(args) -> int:
             fixed_vs_float_figure(traces, {n: fixed_row(n) for n in FIXED_ROWS if fixed_row(n) in traces},
                                   out / "fixed_vs_float.png")]
         print("figures: " + ", ".join(str(p) for p in paths))
-    return 0
+    return finish_checks(args, "compare", checks, result)

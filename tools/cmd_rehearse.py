@@ -7,7 +7,7 @@ from bus.connect import BusConfigError, add_bus_arguments, resolve
 from firmware.registry import check_arith
 from tools.closed_loop import control_steps
 from tools.errors import UserError
-from tools.output import add_arith_option, add_scenario_option, progress_bar
+from tools.output import add_length_options, with_length, add_check_options, finish_checks, load_check_file, add_arith_option, add_scenario_option, progress_bar
 from tools.rehearsal import rehearse, summary_text
 from tools.scenario_file import load_scenario
 
@@ -21,11 +21,14 @@ def add_subparser(sub) -> None:
     p.add_argument("--no-rerun", action="store_true", help="do not record the run for the Rerun viewer")
     p.add_argument("--out", default="out/rehearse", metavar="DIR",
                    help="run directory: bus.log, metrics.json, summary.txt, traces (default out/rehearse)")
+    add_length_options(p)
+    add_check_options(p)
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    scenario = load_scenario(args.scenario)
+    checks = load_check_file(args, "rehearse")
+    scenario = with_length(args, load_scenario(args.scenario))
     check_arith(scenario.controller.name, args.arith)
     try:
         config = resolve(args.interface, args.channel, args.bitrate)
@@ -36,12 +39,12 @@ def run(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise UserError(f"--out {args.out}: cannot create: {err.strerror}") from None
-    print(f"bus: {'embedded python-can-remote server on 127.0.0.1' if config.is_embedded else config.describe()}")
     result = rehearse(scenario, args.scenario, config, out, args.realtime,
                       progress_bar(control_steps(scenario), "rehearse"), rerun=not args.no_rerun,
-                      arith=args.arith)
+                      arith=args.arith, announce=lambda line: print(line, flush=True),
+                      fail_on_ending=checks is None)
     print(summary_text(result))
     print(f"wrote {out}/metrics.json, {out}/summary.txt, {out}/bus.log")
     if result.get("recording"):
         print(f"recording: {', '.join(result['recording']['files'])} in {out}; open with: exohil view {out}")
-    return 0
+    return finish_checks(args, "rehearse", checks, result)

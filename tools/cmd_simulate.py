@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from firmware.registry import check_arith
 from tools.closed_loop import control_steps, make_controller, run_closed_loop, trace_metrics
-from tools.output import add_arith_option, add_json_option, add_scenario_option, progress_bar, table2, write_json
+from tools.output import add_length_options, with_length, add_check_options, finish_checks, load_check_file, add_arith_option, add_json_option, add_scenario_option, progress_bar, table2, write_json
 from tools.scenario_file import load_scenario
 
 
@@ -12,6 +12,8 @@ def add_subparser(sub) -> None:
     add_scenario_option(p)
     add_arith_option(p)
     add_json_option(p, "the metrics")
+    add_length_options(p)
+    add_check_options(p)
     p.set_defaults(run=run)
 
 
@@ -35,7 +37,8 @@ def simulate(scenario, arith: str = "float") -> dict:
 
 
 def run(args) -> int:
-    scenario = load_scenario(args.scenario)
+    checks = load_check_file(args, "simulate")
+    scenario = with_length(args, load_scenario(args.scenario))
     check_arith(scenario.controller.name, args.arith)
     result = simulate(scenario, args.arith)
     print(f"scenario {result['scenario']}, controller {result['controller']} ({result['arith']}), "
@@ -47,4 +50,4 @@ def run(args) -> int:
               (" (" + ", ".join(f"{n} {c}" for n, c in sat.items()) + ")" if sat else ""))
     if args.json:
         write_json(args.json, result)
-    return 0
+    return finish_checks(args, "simulate", checks, result)

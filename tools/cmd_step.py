@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from tools.experiments import step_test
-from tools.output import add_json_option, add_record_options, add_scenario_option, output_dir, write_json
+from tools.output import progress_bar, add_json_option, add_record_options, add_scenario_option, output_dir, write_json
 from tools.scenario_file import load_scenario
 
 
@@ -17,7 +17,7 @@ def add_subparser(sub) -> None:
 def run(args) -> int:
     scenario = load_scenario(args.scenario)
     out = output_dir(args.out)
-    result, traces = step_test(scenario)
+    result, traces = step_test(scenario, progress=progress_bar(None, "step", "run"))
     st = result["step"]
     print(f"hip step {st['hip_from_deg']:g}° → {st['hip_to_deg']:g}° at {st['step_time_s']:g} s "
           f"(settling band ±2 % of the step)")

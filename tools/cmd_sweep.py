@@ -4,7 +4,8 @@ from __future__ import annotations
 from firmware.registry import COMPARED, FIXED_POINT
 from tools.errors import UserError
 from tools.experiments import sweep
-from tools.output import add_arith_option, add_json_option, add_scenario_option, progress_bar, write_json
+from tools.output import (add_arith_option, add_check_options, add_json_option, add_scenario_option,
+                          finish_checks, load_check_file, progress_bar, write_json)
 from tools.scenario_file import load_scenario
 
 
@@ -15,7 +16,10 @@ def add_subparser(sub) -> None:
     add_arith_option(p, "fixed: the controllers with a fixed-point form as the integer model, with the draws "
                         "in which a signal saturated (default float)")
     add_scenario_option(p)
+    p.add_argument("--first-seed", type=int, default=1000, metavar="SEED",
+                   help="seed of the first draw; draw i uses SEED + i (default 1000)")
     add_json_option(p, "every draw's result")
+    add_check_options(p)
     p.set_defaults(run=run)
 
 
@@ -24,10 +28,13 @@ def run(args) -> int:
         raise UserError(f"--draws: expected an integer in [1, 10000], got {args.draws}")
     if not 0 <= args.percent <= 90:
         raise UserError(f"--percent: expected a number in [0, 90], got {args.percent:g}")
+    if args.first_seed < 0:
+        raise UserError(f"--first-seed: expected an integer >= 0, got {args.first_seed}")
+    checks = load_check_file(args, "sweep")
     scenario = load_scenario(args.scenario)
     names = COMPARED if args.arith == "float" else FIXED_POINT
-    result = sweep(scenario, args.draws, args.percent, names,
-                   progress=progress_bar(args.draws * len(names), "sweep"), arith=args.arith)
+    result = sweep(scenario, args.draws, args.percent, names, first_seed=args.first_seed,
+                   progress=progress_bar(args.draws * len(names), "sweep", "run"), arith=args.arith)
     print(f"{args.draws} draws of every leg parameter in ±{args.percent:g} % (seeds {result['first_seed']}…), "
           f"{args.arith}")
     fixed = args.arith == "fixed"
@@ -39,4 +46,4 @@ def run(args) -> int:
               + (f"{r['saturating_draws']:>12d}" if fixed else ""))
     if args.json:
         write_json(args.json, result)
-    return 0
+    return finish_checks(args, "sweep", checks, result)

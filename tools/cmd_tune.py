@@ -25,7 +25,7 @@ def run(args) -> int:
     base = load_scenario(args.scenario)
     report = {}
     for name in names:
-        result = tune(name, base, progress_bar(len(candidates(name)), f"tune {name}"))
+        result = tune(name, base, progress_bar(len(candidates(name)), f"tune {name}", "design"))
         report[name] = result
         rejected = sum(not c["admissible"] for c in result["candidates"])
         best = result["best"]

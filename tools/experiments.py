@@ -6,7 +6,7 @@ import dataclasses
 import itertools
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
@@ -71,9 +71,17 @@ def with_noise(scenario: Scenario, noise_deg: float = TUNING_NOISE_DEG) -> Scena
     return scenario.with_section(sensors=SensorParams(s.encoder_counts_per_rev, noise_deg, s.noise_seed))
 
 
-def _parallel(fn, *iterables) -> list:
+def _parallel(fn, *iterables, progress=None, offset: int = 0, total: int | None = None) -> list:
+    """``fn`` over the zipped iterables in worker processes, results in order; ``progress(done,
+    total)`` after each one finishes (``offset``: runs done before this batch)."""
+    args = list(zip(*iterables))
+    total = total or offset + len(args)
     with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        return list(pool.map(fn, *iterables))
+        futures = [pool.submit(fn, *a) for a in args]
+        for done, _ in enumerate(as_completed(futures), offset + 1):
+            if progress:
+                progress(done, total)
+        return [f.result() for f in futures]
 
 
 def improvement_pct(controllers: dict) -> dict:
@@ -96,7 +104,7 @@ def with_timing(scenario: Scenario, mode: str) -> Scenario:
     return scenario.with_section(drives=dataclasses.replace(scenario.drives, rpdo_apply=mode))
 
 
-def compare(scenario: Scenario, names=COMPARED) -> tuple[dict, dict]:
+def compare(scenario: Scenario, names=COMPARED, progress=None) -> tuple[dict, dict]:
     """Every controller on the same scenario and seed, plus its verdict under encoder noise;
     unless the scenario's drives already are ``ideal``, every controller also under the paper's
     zero-delay timing (rows ``name@ideal``), so the cost of the real drive timing shows.
@@ -107,10 +115,13 @@ def compare(scenario: Scenario, names=COMPARED) -> tuple[dict, dict]:
         jobs += [(n, "float", with_timing(scenario, "ideal")) for n in names]
         labels += [timing_row(n, "ideal") for n in names]
     job_names, ariths, scenarios = zip(*jobs)
-    clean_and_traces = _parallel(run_one, scenarios, job_names, itertools.repeat(True), ariths)
+    total = 2 * len(jobs)
+    clean_and_traces = _parallel(run_one, scenarios, job_names, itertools.repeat(True), ariths,
+                                 progress=progress, total=total)
     clean = [c for c, _ in clean_and_traces]
     traces = {n: t for n, (_, t) in zip(labels, clean_and_traces)}
-    noisy = _parallel(run_one, [with_noise(s) for s in scenarios], job_names, itertools.repeat(False), ariths)
+    noisy = _parallel(run_one, [with_noise(s) for s in scenarios], job_names, itertools.repeat(False), ariths,
+                      progress=progress, offset=len(jobs), total=total)
     controllers = {}
     for label, c, n in zip(labels, clean, noisy):
         controllers[label] = {**c, "noise_check": {"noise_std_deg": TUNING_NOISE_DEG, "verdict": n["verdict"],
@@ -153,12 +164,12 @@ def _step_one(scenario: Scenario, name: str) -> dict:
     return result, trace
 
 
-def step_test(scenario: Scenario, names=COMPARED) -> tuple[dict, dict]:
+def step_test(scenario: Scenario, names=COMPARED, progress=None) -> tuple[dict, dict]:
     """The Fig. 4 test: hip 5° → 37°, every controller, same scenario and seed.
     Returns the JSON document and the traces."""
     s = scenario.with_section(run=dataclasses.replace(scenario.run, reference="step"))
     names = list(names)
-    results = _parallel(_step_one, itertools.repeat(s), names)
+    results = _parallel(_step_one, itertools.repeat(s, len(names)), names, progress=progress)
     return ({"scenario": scenario.source, "step": dataclasses.asdict(s.step),
              "controllers": {n: r for n, (r, _) in zip(names, results)}},
             {n: t for n, (_, t) in zip(names, results)})

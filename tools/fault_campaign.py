@@ -9,7 +9,6 @@ import signal
 import subprocess
 import sys
 import time
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import numpy as np
 from bus.connect import BusConfig
 from bus.recorder import read_log
 from record.reader import read_entities
+from tools.junit import Case, write_junit
 from tools.errors import RunError
 from tools.fault_injector import Injector
 from tools.fault_matrix import AT_CYCLE, ZERO_WITHIN_CYCLES, FaultCase
@@ -247,12 +247,6 @@ def table(results: list[RowResult]) -> str:
 
 
 def junit(results: list[RowResult], path: Path) -> None:
-    suite = ET.Element("testsuite", name="exohil faults", tests=str(len(results)),
-                       failures=str(sum(not r.passed for r in results)),
-                       time=f"{sum(r.wall_s for r in results):.2f}")
-    for r in results:
-        case = ET.SubElement(suite, "testcase", classname="exohil.faults", name=r.case.name, time=f"{r.wall_s:.2f}")
-        if not r.passed:
-            ET.SubElement(case, "failure", message="; ".join(r.problems)).text = json.dumps(r.to_dict(), indent=2)
-        ET.SubElement(case, "system-out").text = json.dumps(r.to_dict())
-    ET.ElementTree(suite).write(path, encoding="utf-8", xml_declaration=True)
+    write_junit(path, "exohil faults", [
+        Case("exohil.faults", r.case.name, r.wall_s, None if r.passed else "; ".join(r.problems),
+             details=json.dumps(r.to_dict(), indent=2)) for r in results])

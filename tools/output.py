@@ -1,10 +1,10 @@
 """Shared output helpers of the subcommands: the Table 2 layout, JSON files, progress bars."""
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
+from model import strict_json
 from model.reference import JOINTS
 from tools.errors import UserError
 
@@ -12,7 +12,7 @@ from tools.errors import UserError
 def write_json(path: str | Path, data: dict) -> None:
     """Write ``data`` as indented JSON; a path that cannot be written is a one-line user error."""
     try:
-        Path(path).write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
+        Path(path).write_text(strict_json.dumps(data))
     except OSError as err:
         raise UserError(f"--json {path}: cannot write: {err.strerror}") from None
 
@@ -34,18 +34,18 @@ def add_arith_option(p, help: str = "arithmetic of the observer + MPC law: float
     p.add_argument("--arith", choices=ARITH_MODES, default="float", help=help)
 
 
-def progress_bar(total: int, description: str):
-    """A tqdm progress bar on stderr (silent when stderr is not a terminal), as a callback."""
+def progress_bar(total: int | None, description: str, unit: str = "cycle"):
+    """A tqdm progress bar on stderr (silent when stderr is not a terminal), as a callback
+    ``update(done, total)``; tqdm itself limits the redraws (``mininterval``)."""
     from tqdm import tqdm
-    bar = tqdm(total=total, desc=description, unit="cycle", file=sys.stderr, leave=False,
+    bar = tqdm(total=total, desc=description, unit=unit, file=sys.stderr, leave=False,
                disable=not sys.stderr.isatty(), mininterval=0.2)
 
     def update(done: int, _total: int) -> None:
-        bar.n = done
+        bar.total = _total
+        bar.update(done - bar.n)
         if done >= _total:
             bar.close()
-        else:
-            bar.refresh() if done % 50 == 0 else None
     return update
 
 
@@ -74,3 +74,53 @@ def output_dir(path: str) -> "Path":
     except OSError as err:
         raise UserError(f"--out {path}: cannot create: {err.strerror}") from None
     return out
+
+
+def add_length_options(parser) -> None:
+    """``--cycles N`` / ``--duration S``: a run of that length instead of the scenario's."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--cycles", type=int, metavar="N", help="control periods to run (default: the scenario's)")
+    group.add_argument("--duration", type=float, metavar="S", help="seconds of simulated time to run")
+
+
+def with_length(args, scenario):
+    """The scenario with ``--cycles``/``--duration`` applied."""
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise UserError(f"--duration {args.duration:g}: expected a number of seconds > 0")
+        return scenario.with_cycles(max(1, round(args.duration / scenario.run.ts_s)))
+    return scenario if args.cycles is None else scenario.with_cycles(args.cycles)
+
+
+def add_check_options(parser) -> None:
+    """``--check FILE`` (thresholds, ``tools/checks.py``) and ``--junit FILE``."""
+    parser.add_argument("--check", metavar="FILE", help="TOML thresholds to judge the result by: a table of "
+                                                         "checks, exit 1 if any fails (docs/cli.md, Checks in CI)")
+    parser.add_argument("--junit", metavar="FILE", help="with --check: write the checks as a JUnit XML report")
+
+
+def load_check_file(args, command: str):
+    """The checks of ``--check`` (validated before anything runs), or None."""
+    if args.junit and not args.check:
+        raise UserError("--junit: expected --check FILE too (the report lists the checks)")
+    if not args.check:
+        return None
+    from tools.checks import load_checks
+    return load_checks(args.check, command)
+
+
+def finish_checks(args, command: str, checks, result: dict) -> int:
+    """Evaluate, print the table, write ``--junit``; the exit code (0 all pass, 1 any fails)."""
+    if checks is None:
+        return 0
+    from tools.checks import evaluate, table
+    from tools.junit import Case, write_junit
+    outcomes = evaluate(checks, command, result)
+    print(table(outcomes))
+    if args.junit:
+        write_junit(args.junit, f"exohil {command}", [
+            Case(f"exohil.{command}.{o.name.split('.')[0]}", o.name,
+                 failure=None if o.passed or o.error else f"{o.value} is not {o.relation} {o.bound}",
+                 error=o.error or None, details=f"value {o.value}; bound: {o.relation} {o.bound}")
+            for o in outcomes])
+    return 0 if all(o.passed for o in outcomes) else 1

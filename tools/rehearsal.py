@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -29,6 +30,7 @@ from design.gains_builder import compute_gains
 from firmware.arith.program import check_int64
 from firmware.registry import CONTROLLERS
 from firmware.step_program import controller_program
+from model import strict_json
 from model.metrics import classify_run, run_metrics
 from model.reference import build_reference
 from tools.closed_loop import control_steps
@@ -44,6 +46,8 @@ def _child_bus_args(config: BusConfig, embedded: EmbeddedBus | None) -> list[str
     args = ["-i", config.interface]
     if config.channel:
         args += ["-c", str(config.channel)]
+    if config.bitrate:
+        args += ["-b", str(config.bitrate)]
     return args
 
 
@@ -64,20 +68,23 @@ def _last_line(path: Path) -> str:
 
 def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, realtime: bool = False,
              progress=None, budget_s: float | None = None, rerun: bool = True, arith: str = "float",
-             linger_s: float = 0.0, during=None) -> dict:
+             linger_s: float = 0.0, during=None, announce=None, fail_on_ending: bool = True) -> dict:
     """Run the scenario over the bus with the firmware in arithmetic ``arith``; return the
     result document (also written to ``out``). With ``rerun`` both processes record into
     ``out/*.rrd`` under one recording id. ``linger_s``: keep the plant running this long after
     the firmware ended (e.g. past the drives' heartbeat consumer time, to see that they do not
     fault after an orderly end). ``during``: called in a thread with a :class:`RunHandle` once
-    both processes are started (``exohil faults`` injects its faults from there)."""
+    both processes are started (``exohil faults`` injects its faults from there). ``announce``:
+    called with a line saying which bus is in use, once it is open (with the embedded bus's URL
+    and a python-can logger command to attach to it). ``fail_on_ending``: raise :class:`RunError`
+    when the run did not complete (off when ``--check`` judges the ending)."""
     out.mkdir(parents=True, exist_ok=True)
     recording_id = uuid.uuid4().hex
-    for old in out.glob("*.rrd"):
-        old.unlink()
     name = scenario.controller.name
     child = ["--out", str(out)] + (["--scenario", str(Path(scenario_path).resolve())] if scenario_path else [])
     fw_extra = (["--realtime"] if realtime else []) + ["--arith", arith]
+    if scenario.run.cycles:
+        fw_extra += ["--cycles", str(scenario.run.cycles)]
     if CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
                               timing=scenario.drives.timing)
@@ -85,13 +92,14 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
             raise UserError(f"refused: controller {name}'s implemented loop is unstable (exohil gains shows why)")
         if arith == "fixed":                 # refuse here, in one line, what the firmware would refuse
             check_int64(controller_program(gains, scenario.leg, scenario.run.ts_s, scenario.actuators.limits_nm))
-        (out / "gains.json").write_text(gains.to_json())
         fw_extra += ["--gains", str(out / "gains.json")]
+    else:
+        gains = None
     cycles = control_steps(scenario)
     budget_s = budget_s or 60.0 + cycles * (0.05 + (scenario.run.ts_s if realtime else 0.0))
-    with _interrupts() as signals:
+    with _interrupts() as signals, run_directory_lock(out):
         return _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
-                         linger_s, signals, during)
+                         linger_s, signals, during, gains, announce, fail_on_ending)
 
 
 class _Signals:
@@ -133,13 +141,43 @@ class RunHandle:
     out: Path
 
 
+@contextlib.contextmanager
+def run_directory_lock(out: Path):
+    """One rehearsal per run directory: a second one on the same ``--out`` is refused in one
+    line (``fcntl.flock`` on ``out/.lock``, released by the OS if this process dies)."""
+    import fcntl
+    lock = open(out / ".lock", "a+")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        lock.seek(0)
+        holder = lock.read().strip() or "another process"
+        lock.close()
+        raise UserError(f"--out {out}: in use by another rehearsal (pid {holder}); expected a directory of its own")
+    try:
+        lock.seek(0)
+        lock.truncate()
+        lock.write(str(os.getpid()))
+        lock.flush()
+        yield
+    finally:
+        lock.close()
+
+
 def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
-              linger_s, signals: _Signals, during) -> dict:
+              linger_s, signals: _Signals, during, gains, announce, fail_on_ending) -> dict:
     status = {"plant": None, "firmware": None, "interrupted": False}
     with contextlib.ExitStack() as stack:
         embedded = stack.enter_context(EmbeddedBus()) if config.is_embedded else None
         log_bus = embedded.local_bus() if embedded else open_bus(config)
         stack.callback(shutdown_quietly, log_bus)
+        if announce:
+            announce(f"bus: embedded python-can-remote server at {embedded.url} (attach: python -m can.logger "
+                     f"-i remote -c {embedded.url})" if embedded else f"bus: {config.describe()}")
+        for old in out.glob("*.rrd"):            # the bus is open: this run replaces the last one
+            old.unlink()
+        if gains is not None:
+            (out / "gains.json").write_text(gains.to_json())
         recorder = stack.enter_context(BusRecorder(log_bus, out / LOG_NAME))
         bus_args = _child_bus_args(config, embedded)
         procs = {}
@@ -192,10 +230,12 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
     if rerun:
         write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))
         result["recording"]["files"] = sorted(p.name for p in out.glob("*.rrd"))
-    (out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "metrics.json").write_text(strict_json.dumps(result))
     (out / "summary.txt").write_text(summary_text(result) + "\n")
     if status["interrupted"] or signals.received:
         raise KeyboardInterrupt
+    if not fail_on_ending:
+        return result
     if status["firmware"] != 0:
         fw = result.get("firmware", {})
         why = fw.get("faults") or _last_line(out / "firmware.stderr.txt")

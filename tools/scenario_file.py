@@ -42,9 +42,15 @@ class RunParams:
     start_blend_s: float = param(1.0, doc="the firmware's reference starts at the measured pose and joins the "
                                           "planned one by a minimum-jerk blend of this length (s); 0 = off",
                                  lo=0, hi=10)
+    cycles: int = param(0, doc="control periods to run; 0: the whole reference (the gait repeats, the step "
+                               "holds, so a longer run is a soak)", lo=0, hi=100_000_000)
 
     def __post_init__(self):
         check_ranges(self)
+
+    def periods(self, reference_duration_s: float) -> int:
+        """Control periods of the run: ``cycles``, or the reference's length when 0."""
+        return self.cycles or int(round(reference_duration_s / self.ts_s))
 
 
 @dataclass(frozen=True)
@@ -80,6 +86,12 @@ class Scenario:
 
     def with_section(self, **changes) -> "Scenario":
         return dataclasses.replace(self, **changes)
+
+    def with_cycles(self, cycles: int) -> "Scenario":
+        """The scenario run for ``cycles`` control periods (``--cycles``); a one-line error if < 1."""
+        if cycles < 1:
+            raise ScenarioError(f"--cycles {cycles}: expected at least 1 control period")
+        return self.with_section(run=dataclasses.replace(self.run, cycles=cycles))
 
 
 #: plain sections: TOML table name -> parameter dataclass
@@ -187,9 +199,11 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
         p = Path(path)
         source = p.name
         try:
-            text = p.read_text()
+            text = p.read_text(encoding="utf-8")
         except FileNotFoundError:
             raise ScenarioError(f"{path}: no such scenario file") from None
+        except UnicodeDecodeError as err:
+            raise ScenarioError(f"{path}: not a scenario: not UTF-8 text (byte {err.start}); TOML files are UTF-8") from None
         except OSError as err:
             raise ScenarioError(f"{path}: cannot read: {err.strerror}") from None
     try:
