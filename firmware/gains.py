@@ -117,7 +117,8 @@ def _joint_gains(doc, horizon_np: int, where: str) -> JointGains:
             raise GainsError(f"{where}: {name} = {value!r}: expected "
                              + (f"a list of {lengths[name]} numbers" if name in lengths else "a number"))
         if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in numbers):
-            raise GainsError(f"{where}: {name} = {value!r}: expected finite numbers")
+            raise GainsError(f"{where}: {name} = {value!r}: expected "
+                             + ("finite numbers" if name in lengths else "a finite number"))
         values[name] = tuple(float(x) for x in numbers) if name in lengths else float(value)
     return JointGains(**values)
 

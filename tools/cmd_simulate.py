@@ -1,6 +1,8 @@
 """``exohil simulate``: one scenario, one controller, in process (no bus)."""
 from __future__ import annotations
 
+from model.metrics import classify_run
+
 from firmware.registry import check_arith
 from tools.closed_loop import control_steps, make_controller, run_closed_loop, trace_metrics
 from tools.output import add_length_options, with_length, add_check_options, finish_checks, load_check_file, add_arith_option, add_json_option, add_scenario_option, progress_bar, table2, write_json
@@ -31,6 +33,7 @@ def simulate(scenario, arith: str = "float") -> dict:
         "duration_s": float(trace.t_s.size * scenario.run.ts_s),
         "metrics": trace_metrics(trace, scenario),
     }
+    doc["metrics"]["verdict"] = classify_run({j: doc["metrics"][j] for j in ("hip", "knee")})
     if arith == "fixed":
         doc["saturations"] = controller.run.saturations()
     return doc
