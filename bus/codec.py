@@ -19,7 +19,7 @@ DBC_FILE = "exohil.dbc"
 
 def load_database():
     """The project's DBC as a cantools database (strict)."""
-    text = resources.files("dbc").joinpath(DBC_FILE).read_text()
+    text = resources.files("exohil.dbc").joinpath(DBC_FILE).read_text()
     return cantools.database.load_string(text, database_format="dbc", strict=True)
 
 

@@ -18,8 +18,8 @@ from __future__ import annotations
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError
 
-from bus.eds import SendOnlyBus, eds_path, od_entry
-from dbc.drive_objects import BITS, COB_ID_INVALID, PDOS, rpdo_apply_accepts
+from exohil.bus.eds import SendOnlyBus, eds_path, od_entry
+from exohil.dbc.drive_objects import BITS, COB_ID_INVALID, PDOS, rpdo_apply_accepts
 
 ABORT_CANNOT_MAP = 0x06040041
 ABORT_PDO_TOO_LONG = 0x06040042

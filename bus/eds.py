@@ -11,7 +11,7 @@ import canopen
 from canopen.objectdictionary import ODArray, ODRecord, ODVariable, ObjectDictionary
 from canopen.objectdictionary.eds import export_eds
 
-from dbc.drive_objects import PDOS, drive_objects
+from exohil.dbc.drive_objects import PDOS, drive_objects
 
 EDS_FILE = "drive.eds"
 FILE_INFO = {"FileName": EDS_FILE, "FileVersion": 1, "FileRevision": 0, "EdsVersion": "4.0",
@@ -86,7 +86,7 @@ def od_entry(od, index: int, subindex: int = 0):
 
 
 def eds_path() -> Path:
-    return Path(str(resources.files("dbc").joinpath(EDS_FILE)))
+    return Path(str(resources.files("exohil.dbc").joinpath(EDS_FILE)))
 
 
 def load_od(node_id: int | None = None):

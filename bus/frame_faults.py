@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import random
 
-from bus.frames import with_data
-from model.fault_params import FRAME_FAULTS, FaultParams, HitLog
+from exohil.bus.frames import with_data
+from exohil.model.fault_params import FRAME_FAULTS, FaultParams, HitLog
 
 
 class FrameFaults:

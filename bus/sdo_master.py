@@ -10,7 +10,7 @@ import threading
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from bus.eds import SendOnlyBus, eds_path, od_entry
+from exohil.bus.eds import SendOnlyBus, eds_path, od_entry
 
 ABORT_TEXT = {0x06010000: "unsupported access", 0x06040041: "cannot be mapped to this PDO",
               0x06040042: "mapping exceeds the PDO length", 0x06010001: "write-only object", 0x06010002: "read-only object", 0x06020000: "no such object",

@@ -1,4 +1,4 @@
-"""``python -m bus.serve``: the embedded bus as a process of its own, for runs that need the bus
+"""``python -m exohil.bus.serve``: the embedded bus as a process of its own, for runs that need the bus
 server apart from the orchestrator (``exohil faults`` kills and stops it to rehearse a bus loss;
 a user can attach ``can.logger`` or ``can.viewer`` to it). Prints its URL on the first line of
 stdout, then serves until SIGTERM or SIGINT, on which it ends at once: every connection closes
@@ -11,7 +11,7 @@ import signal
 import sys
 import threading
 
-from bus.embedded import EmbeddedBus
+from exohil.bus.embedded import EmbeddedBus
 
 
 def main() -> int:

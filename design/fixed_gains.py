@@ -8,8 +8,8 @@ import dataclasses
 import hashlib
 import json
 
-from firmware.arith.program import Program, check_int64
-from firmware.gains import ControllerGains
+from exohil.firmware.arith.program import Program, check_int64
+from exohil.firmware.gains import ControllerGains
 
 
 def quantise(program: Program) -> list[dict]:

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from design.discretize import augmented_model, delayed_extended_model, joint_model
-from design.mpc_gain import mpc_gain, prediction_matrices
-from design.observer_gain import observer_gain, paper_eso_gain
-from firmware.gains import ControllerGains, JointGains
-from firmware.mpc_params import MpcParams
-from model.drive_timing import DriveTiming
+from exohil.design.discretize import augmented_model, delayed_extended_model, joint_model
+from exohil.design.mpc_gain import mpc_gain, prediction_matrices
+from exohil.design.observer_gain import observer_gain, paper_eso_gain
+from exohil.firmware.gains import ControllerGains, JointGains
+from exohil.firmware.mpc_params import MpcParams
+from exohil.model.drive_timing import DriveTiming
 
 #: the rig's default drive timing (CiA 301 synchronous RPDO, ``[drives] rpdo_apply``)
 DEFAULT_TIMING = DriveTiming()
@@ -65,7 +65,7 @@ def compute_gains(controller: str, p: MpcParams, ts_s: float, with_stability: bo
     record = {**timing.to_dict(), "plant_delay_s": timing.input_delay_s(ts_s), "design_delay_s": delay}
     gains = ControllerGains(controller, ts_s, p, joints[0], joints[1], {}, record)
     if with_stability:
-        from design.stability import stability_report
+        from exohil.design.stability import stability_report
         gains = ControllerGains(controller, ts_s, p, joints[0], joints[1], stability_report(gains, beta_ranges),
                                 record)
     return gains

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from design.discretize import extended_model
+from exohil.design.discretize import extended_model
 
 FORMS = ("predictor", "current")
 

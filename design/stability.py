@@ -23,11 +23,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from design.discretize import delayed_joint_model, extended_model, joint_model
-from design.mpc_gain import prediction_matrices
-from firmware.gains import ControllerGains, JointGains
-from firmware.joint_law import JointLaw
-from model.leg_dynamics import mass_matrix
+from exohil.design.discretize import delayed_joint_model, extended_model, joint_model
+from exohil.design.mpc_gain import prediction_matrices
+from exohil.firmware.gains import ControllerGains, JointGains
+from exohil.firmware.joint_law import JointLaw
+from exohil.model.leg_dynamics import mass_matrix
 
 PLANT_STATE = ("y", "y_rate")
 #: β range of a ±20 % error of the whole inertia: M⁻¹M̂ between 1/1.2 and 1/0.8

@@ -2,7 +2,7 @@
 Operation enabled, and the words of the safe state and the shutdown."""
 from __future__ import annotations
 
-from dbc.cia402 import Controlword, DriveState
+from exohil.dbc.cia402 import Controlword, DriveState
 
 ENABLE_SEQUENCE = {
     DriveState.NOT_READY_TO_SWITCH_ON: Controlword.DISABLE_VOLTAGE,   # wait: it passes on its own

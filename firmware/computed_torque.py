@@ -9,10 +9,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from model.fields import check_ranges, param
-from model.leg_dynamics import absolute_from_joint, inverse_dynamics, motor_from_generalized
-from model.leg_params import LegParams
-from model.limits import clamp
+from exohil.model.fields import check_ranges, param
+from exohil.model.leg_dynamics import absolute_from_joint, inverse_dynamics, motor_from_generalized
+from exohil.model.leg_params import LegParams
+from exohil.model.limits import clamp
 
 
 @dataclass(frozen=True)

@@ -18,10 +18,10 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from firmware.arith.emit_python import compile_step
-from firmware.arith.program import Builder
-from firmware.step_program import coupling, decouple, leg_constants, recouple
-from model.leg_params import LegParams
+from exohil.firmware.arith.emit_python import compile_step
+from exohil.firmware.arith.program import Builder
+from exohil.firmware.step_program import coupling, decouple, leg_constants, recouple
+from exohil.model.leg_params import LegParams
 
 
 @lru_cache(maxsize=16)

@@ -15,11 +15,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from dbc.cia402 import CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW
-from bus.eds import pdo_layout
-from dbc.drive_objects import (COB_ID_INVALID, CST_MODE, PDOS, interpolation_period, pdo_mappings,
+from exohil.dbc.cia402 import CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW
+from exohil.bus.eds import pdo_layout
+from exohil.dbc.drive_objects import (COB_ID_INVALID, CST_MODE, PDOS, interpolation_period, pdo_mappings,
                                rpdo_transmission_type)
-from dbc.drive_objects import MAX_TORQUE_HIGH_PERMILLE as MAX_TORQUE_PERMILLE
+from exohil.dbc.drive_objects import MAX_TORQUE_HIGH_PERMILLE as MAX_TORQUE_PERMILLE
 MODE_DISPLAY_READS = 10              # reads of 6061h before a drive that has not switched mode is an error
 TPDO_TRANSMISSION_TYPE = 1           # sampled at every SYNC
 

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from firmware.mpc_params import MpcParams
+from exohil.firmware.mpc_params import MpcParams
 
 FORMAT = "exohil-gains/2"
 

@@ -8,11 +8,11 @@ the joint statements of ``firmware/step_program.py`` compiled as two calls per p
 """
 from __future__ import annotations
 
-from firmware.arith.runtime import CompiledProgram
-from firmware.gains import JointGains
-from firmware.mpc_params import MpcParams
-from firmware.qformats import SIGNALS
-from firmware.step_program import Options, carried_values, joint_programs
+from exohil.firmware.arith.runtime import CompiledProgram
+from exohil.firmware.gains import JointGains
+from exohil.firmware.mpc_params import MpcParams
+from exohil.firmware.qformats import SIGNALS
+from exohil.firmware.step_program import Options, carried_values, joint_programs
 
 ANGLE, RATE, ACC = SIGNALS["angle"], SIGNALS["rate"], SIGNALS["acceleration"]
 

@@ -28,24 +28,24 @@ from pathlib import Path
 
 import numpy as np
 
-from bus.codec import Codec
-from bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
-from bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
-from bus.sdo_master import SdoMaster
-from bus.units import counts_to_rad, torque_to_permille
-from dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
+from exohil.bus.codec import Codec
+from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
+from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
+from exohil.bus.sdo_master import SdoMaster
+from exohil.bus.units import counts_to_rad, torque_to_permille
+from exohil.dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
                        next_sync_counter, state_from_statusword)
-from firmware.cia402_master import DISABLE, SAFE_STOP, SHUTDOWN, next_controlword
-from firmware.decoupling import disturbance_torque
-from firmware.drive_config import ConfigError, configure, settings_for
-from firmware.gains import GainsError, load_gains
-from firmware.registry import CONTROLLERS, ArithError, build_controller
-from firmware.observer_mpc import ARITH_MODES
-from firmware.qformats import FormatError
-from firmware.supervisor import (Fault, angle_faults, describe, joint_acceleration_bounds, plausible_step,
+from exohil.firmware.cia402_master import DISABLE, SAFE_STOP, SHUTDOWN, next_controlword
+from exohil.firmware.decoupling import disturbance_torque
+from exohil.firmware.drive_config import ConfigError, configure, settings_for
+from exohil.firmware.gains import GainsError, load_gains
+from exohil.firmware.registry import CONTROLLERS, ArithError, build_controller
+from exohil.firmware.observer_mpc import ARITH_MODES
+from exohil.firmware.qformats import FormatError
+from exohil.firmware.supervisor import (Fault, angle_faults, describe, joint_acceleration_bounds, plausible_step,
                                  torque_matches)
-from model.reference import build_reference
-from record.recorder import NullRecorder
+from exohil.model.reference import build_reference
+from exohil.record.recorder import NullRecorder
 
 log = logging.getLogger("exohil.firmware")
 EXIT_SAFE_STOP = 3
@@ -685,7 +685,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from tools.scenario_file import ScenarioError, load_scenario
+    from exohil.tools.scenario_file import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="firmware: %(message)s")
     try:
@@ -714,8 +714,8 @@ def main(argv=None) -> int:
     node.reference_rad = reference_rad
     recorder = NullRecorder()
     if args.rrd:
-        from record.blueprint import apply_styles
-        from record.recorder import RunRecorder
+        from exohil.record.blueprint import apply_styles
+        from exohil.record.recorder import RunRecorder
         recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, wall_time=args.realtime)
         recorder.states("/state/controller", [s.name for s in ControllerState])
         apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from model.fields import check_ranges, param
+from exohil.model.fields import check_ranges, param
 
 
 @dataclass(frozen=True)

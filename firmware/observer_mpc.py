@@ -16,12 +16,12 @@ by a minimum-jerk blend of ``start_blend_s`` (``firmware/reference_table.py``).
 """
 from __future__ import annotations
 
-from firmware.arith.runtime import CompiledProgram
-from firmware.gains import ControllerGains
-from firmware.qformats import SIGNALS, FormatError
-from firmware.reference_table import blend_from, midpoint_accelerations, rates, reference_table
-from firmware.step_program import JOINTS, controller_program
-from model.leg_dynamics import absolute_from_joint
+from exohil.firmware.arith.runtime import CompiledProgram
+from exohil.firmware.gains import ControllerGains
+from exohil.firmware.qformats import SIGNALS, FormatError
+from exohil.firmware.reference_table import blend_from, midpoint_accelerations, rates, reference_table
+from exohil.firmware.step_program import JOINTS, controller_program
+from exohil.model.leg_dynamics import absolute_from_joint
 
 ANGLE, RATE, ACC, TORQUE = (SIGNALS[n] for n in ("angle", "rate", "acceleration", "torque"))
 ARITH_MODES = ("float", "fixed")

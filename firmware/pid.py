@@ -16,12 +16,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware.decoupling import generalized_from_virtual
-from firmware.fuzzy import infer
-from firmware.reference_table import blend_from, reference_table
-from model.fields import check_ranges, param
-from model.leg_dynamics import absolute_from_joint, motor_from_generalized
-from model.limits import clamp
+from exohil.firmware.decoupling import generalized_from_virtual
+from exohil.firmware.fuzzy import infer
+from exohil.firmware.reference_table import blend_from, reference_table
+from exohil.model.fields import check_ranges, param
+from exohil.model.leg_dynamics import absolute_from_joint, motor_from_generalized
+from exohil.model.limits import clamp
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ pose into the plan (``blend_from``).
 """
 from __future__ import annotations
 
-from model.leg_dynamics import absolute_from_joint
+from exohil.model.leg_dynamics import absolute_from_joint
 
 JUMP_RATE_RAD_S = 20.0   # faster than any gait the scenario accepts (period >= 0.5 s)
 

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from firmware.computed_torque import ComputedTorqueParams, ComputedTorquePD
-from firmware.mpc_params import MpcParams
-from firmware.observer_mpc import ObserverMpc
-from firmware.pid import PidController, PidParams
+from exohil.firmware.computed_torque import ComputedTorqueParams, ComputedTorquePD
+from exohil.firmware.mpc_params import MpcParams
+from exohil.firmware.observer_mpc import ObserverMpc
+from exohil.firmware.pid import PidController, PidParams
 
 
 @dataclass(frozen=True)

@@ -18,10 +18,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware.arith.program import Builder, Program
-from firmware.gains import ControllerGains, JointGains
-from firmware.mpc_params import MpcParams
-from model.leg_dynamics import gravity_terms, inertia_terms
+from exohil.firmware.arith.program import Builder, Program
+from exohil.firmware.gains import ControllerGains, JointGains
+from exohil.firmware.mpc_params import MpcParams
+from exohil.model.leg_dynamics import gravity_terms, inertia_terms
 
 JOINTS = ("hip", "knee")
 

@@ -8,8 +8,8 @@ import itertools
 import math
 from dataclasses import dataclass
 
-from model.fields import check_ranges, param
-from model.leg_dynamics import absolute_from_joint, accelerations
+from exohil.model.fields import check_ranges, param
+from exohil.model.leg_dynamics import absolute_from_joint, accelerations
 
 
 class Fault(enum.IntFlag):

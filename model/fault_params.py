@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from model.fields import check_ranges, param
+from exohil.model.fields import check_ranges, param
 
 FRAME_FAULTS = ("drop", "delay", "duplicate", "corrupt", "wrong_dlc")
 PLANT_FAULTS = ("encoder_freeze", "encoder_jump", "drive_emcy", "drive_fault")

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 
-from model.leg_params import LegParams
+from exohil.model.leg_params import LegParams
 
 
 def inertia_terms(p: LegParams) -> tuple[float, float, float]:

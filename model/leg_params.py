@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from model.fields import check_ranges, param
+from exohil.model.fields import check_ranges, param
 
 WINTER_SHANK_COM_RATIO = 0.433  # Winter 2009, Table 4.1, leg segment, from the knee
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from model.reference import JOINTS
+from exohil.model.reference import JOINTS
 
 
 def tracking_metrics_deg(error_rad: np.ndarray) -> dict[str, float]:

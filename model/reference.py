@@ -18,14 +18,14 @@ from importlib import resources
 
 import numpy as np
 
-from model.fields import check_ranges, param
+from exohil.model.fields import check_ranges, param
 
 JOINTS = ("hip", "knee")
 
 
 def load_normal_gait_deg() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(cycle fraction in [0, 1], hip flexion deg, knee flexion deg) of the shipped table."""
-    text = resources.files("model.data").joinpath("normal_gait_hip_knee.csv").read_text()
+    text = resources.files("exohil.model.data").joinpath("normal_gait_hip_knee.csv").read_text()
     rows = [r for r in csv.reader(line for line in text.splitlines() if not line.startswith("#"))]
     data = np.array([[float(v) for v in r] for r in rows if r])
     return data[:, 0] / 100.0, data[:, 1], data[:, 3]

@@ -14,12 +14,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dbc.drive_objects import CST_MODE
-from dbc.cia402 import (CW_FAULT_RESET, Command, DriveState, EmcyCode, NmtCommand, NmtState,
+from exohil.dbc.drive_objects import CST_MODE
+from exohil.dbc.cia402 import (CW_FAULT_RESET, Command, DriveState, EmcyCode, NmtCommand, NmtState,
                         command_from_controlword, statusword)
-from model.drive_timing import RPDO_MODES, DriveTiming
-from model.fields import check_ranges, param
-from model.limits import clamp
+from exohil.model.drive_timing import RPDO_MODES, DriveTiming
+from exohil.model.fields import check_ranges, param
+from exohil.model.limits import clamp
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ power stage off, before the master's heartbeat stops; and no fault follows.
 """
 from __future__ import annotations
 
-from dbc.cia402 import DriveState, NmtCommand
+from exohil.dbc.cia402 import DriveState, NmtCommand
 
 ENABLED = (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE)
 DISABLED = (DriveState.SWITCH_ON_DISABLED, DriveState.READY_TO_SWITCH_ON, DriveState.SWITCHED_ON)

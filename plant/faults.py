@@ -7,7 +7,7 @@ bus). Frame faults on the drives' frames are ``bus/frame_faults.py``'s.
 """
 from __future__ import annotations
 
-from model.fault_params import FaultParams, HitLog
+from exohil.model.fault_params import FaultParams, HitLog
 
 
 class PlantFaults:

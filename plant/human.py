@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from model.fields import check_ranges, param
+from exohil.model.fields import check_ranges, param
 
 GRID_S = 0.5e-3   # resolution of the precomputed noise and spasm samples (s)
 

@@ -8,10 +8,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from model.fields import check_ranges, param
-from model.leg_dynamics import (absolute_from_joint, accelerations, generalized_from_motor,
+from exohil.model.fields import check_ranges, param
+from exohil.model.leg_dynamics import (absolute_from_joint, accelerations, generalized_from_motor,
                                 joint_from_absolute)
-from model.leg_params import LegParams
+from exohil.model.leg_params import LegParams
 
 HumanTorque = Callable[[float], tuple[float, float]]   # t (s) -> (τ_t, τ_s) in N·m
 

@@ -20,20 +20,20 @@ from pathlib import Path
 
 import numpy as np
 
-from bus.codec import Codec
-from bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
-from bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
-from dbc.cia402 import (CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtCommand,
+from exohil.bus.codec import Codec
+from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
+from exohil.bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
+from exohil.dbc.cia402 import (CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtCommand,
                         NmtState, next_sync_counter)
-from dbc.drive_objects import COB_ID_INVALID, PDOS, interpolation_period_s
-from model.drive_timing import TorqueSchedule, substeps_for
-from plant.drive import Drive
-from plant.end_sequence import EndSequence
-from bus.drive_dictionary import DriveDictionary
-from bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
-from plant.faults import PlantFaults
-from plant.setup import build_plant
-from record.recorder import NullRecorder
+from exohil.dbc.drive_objects import COB_ID_INVALID, PDOS, interpolation_period_s
+from exohil.model.drive_timing import TorqueSchedule, substeps_for
+from exohil.plant.drive import Drive
+from exohil.plant.end_sequence import EndSequence
+from exohil.bus.drive_dictionary import DriveDictionary
+from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
+from exohil.plant.faults import PlantFaults
+from exohil.plant.setup import build_plant
+from exohil.record.recorder import NullRecorder
 
 log = logging.getLogger("exohil.plant")
 DRAIN_MAX = 1000        # frames handled before the timers run again
@@ -369,7 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from tools.scenario_file import ScenarioError, load_scenario
+    from exohil.tools.scenario_file import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="plant: %(message)s")
     try:
@@ -384,8 +384,8 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
     recorder = NullRecorder()
     if args.rrd:
-        from record.blueprint import apply_styles
-        from record.recorder import RunRecorder
+        from exohil.record.blueprint import apply_styles
+        from exohil.record.recorder import RunRecorder
         recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex)
         for j in JOINTS:
             recorder.states(f"/state/drive_{j.lower()}", [s.value for s in DriveState])

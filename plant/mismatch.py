@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from model.fields import check_ranges, check_value, param
-from model.leg_params import MISMATCH_PARAMETERS, LegParams
+from exohil.model.fields import check_ranges, check_value, param
+from exohil.model.leg_params import MISMATCH_PARAMETERS, LegParams
 
 FACTOR_META = {"doc": "factor on a nominal leg parameter", "lo": 0.0, "lo_open": True, "hi": 10.0}
 

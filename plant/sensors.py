@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.fields import check_ranges, param
+from exohil.model.fields import check_ranges, param
 
 
 @dataclass(frozen=True)

@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from model.fields import check_ranges, param
-from model.reference import build_reference
-from plant.human import HumanTorque
-from plant.leg import LegPlant
-from plant.mismatch import true_leg_params
-from plant.sensors import Encoders
+from exohil.model.fields import check_ranges, param
+from exohil.model.reference import build_reference
+from exohil.plant.human import HumanTorque
+from exohil.plant.leg import LegPlant
+from exohil.plant.mismatch import true_leg_params
+from exohil.plant.sensors import Encoders
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ import math
 
 import rerun as rr
 
-from model.leg_dynamics import absolute_from_joint
+from exohil.model.leg_dynamics import absolute_from_joint
 
 
 def leg_points(thigh_m: float, shank_m: float, hip_flex_rad: float, knee_flex_rad: float):

@@ -2,7 +2,7 @@ import dataclasses
 
 import pytest
 
-from tools.scenario_file import load_scenario
+from exohil.tools.scenario_file import load_scenario
 
 
 @pytest.fixture
@@ -29,9 +29,9 @@ def write_toml(tmp_path):
 def configure_plant(node, codec) -> None:
     """What the firmware's boot writes by SDO to each drive of a PlantNode fed frame by frame:
     the firmware's own list (``firmware/drive_config.writes_for``), as expedited downloads."""
-    from bus.eds import od_entry
-    from dbc.cia402 import JOINTS
-    from firmware.drive_config import settings_for, torque_limit_permille, writes_for
+    from exohil.bus.eds import od_entry
+    from exohil.dbc.cia402 import JOINTS
+    from exohil.firmware.drive_config import settings_for, torque_limit_permille, writes_for
     settings = settings_for(node.s, codec.db)
     for (j, n), limit, rated in zip(JOINTS.items(), settings.limits_nm, node.s.drives.rated_nm):
         od = node.dictionaries[j].node.object_dictionary

@@ -6,9 +6,9 @@ from fractions import Fraction
 
 import pytest
 
-from firmware.arith.emit_python import compile_step, python_source
-from firmware.arith.program import INT32_MAX, Builder, ProgramError, check_int64
-from firmware.qformats import GUARD_BITS, SIGNALS, FormatError
+from exohil.firmware.arith.emit_python import compile_step, python_source
+from exohil.firmware.arith.program import INT32_MAX, Builder, ProgramError, check_int64
+from exohil.firmware.qformats import GUARD_BITS, SIGNALS, FormatError
 
 
 def tiny(expr, fmt="acceleration", consts=(("k", "k_x1", 123.456),), inputs=(("x", "angle"), ("w", "rate"))):

@@ -1,7 +1,7 @@
 import pytest
 
-from bus.connect import BusConfigError, resolve
-from tools.cli import main
+from exohil.bus.connect import BusConfigError, resolve
+from exohil.tools.cli import main
 
 
 def test_flags_win(monkeypatch):

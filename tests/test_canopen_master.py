@@ -9,8 +9,8 @@ import time
 import canopen
 import pytest
 
-from bus.eds import eds_path
-from bus.embedded import EmbeddedBus
+from exohil.bus.eds import eds_path
+from exohil.bus.embedded import EmbeddedBus
 
 TS = 0.01
 
@@ -20,7 +20,7 @@ def drive(tmp_path):
     scenario = tmp_path / "s.toml"
     scenario.write_text("[gait]\ncycles = 1\n")
     with EmbeddedBus() as server:
-        plant = subprocess.Popen([sys.executable, "-m", "plant.main", "--scenario", str(scenario), "-i", "remote",
+        plant = subprocess.Popen([sys.executable, "-m", "exohil.plant.main", "--scenario", str(scenario), "-i", "remote",
                                   "-c", server.url], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         network = canopen.Network()
         network.connect(interface="remote", channel=server.url, ignore_config=True)

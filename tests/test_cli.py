@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from tools.cli import main
+from exohil.tools.cli import main
 
 
 def test_simulate_writes_the_documented_json(tmp_path, write_toml, capsys):

@@ -3,10 +3,10 @@ import json
 
 import pytest
 
-from firmware.registry import COMPARED, FIXED_POINT
-from tools import tuning
-from tools.experiments import FIXED_ROWS, fixed_row, timing_row
-from tools.cli import main
+from exohil.firmware.registry import COMPARED, FIXED_POINT
+from exohil.tools import tuning
+from exohil.tools.experiments import FIXED_ROWS, fixed_row, timing_row
+from exohil.tools.cli import main
 
 JOINT_KEYS = {"Me_deg", "mu_deg", "sigma_deg"}
 
@@ -53,7 +53,7 @@ def test_step_writes_its_json(one_cycle, tmp_path):
 
 def test_step_response_measures_a_known_curve():
     import numpy as np
-    from tools.experiments import step_response
+    from exohil.tools.experiments import step_response
     t = np.arange(0, 3, 0.01)
     y = np.where(t < 0.5, 0.0, 10.0 * (1 - np.exp(-(t - 0.5) / 0.1)))    # first order, τ = 0.1 s
     r = step_response(t, y, 0.0, 10.0, 0.5)
@@ -88,7 +88,7 @@ def test_sweep_rejects_bad_draws(capsys):
 def test_gains_writes_a_loadable_file_and_refuses_unstable_designs(tmp_path, write_toml, capsys):
     out = tmp_path / "g.json"
     assert main(["gains", "--controller", "eso_mpc", "--out", str(out)]) == 0
-    from firmware.gains import load_gains
+    from exohil.firmware.gains import load_gains
     assert load_gains(out).controller == "eso_mpc"
     assert "rho eq. (22)" in capsys.readouterr().out
     bad = write_toml("[controller.mpc_fd]\nq_hip = 0.01\nq_knee = 0.01\n", "bad.toml")

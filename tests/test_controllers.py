@@ -5,14 +5,14 @@ import json
 import numpy as np
 import pytest
 
-from design.gains_builder import compute_gains
-from firmware import fuzzy
-from firmware.gains import GainsError, load_gains
-from firmware.registry import COMPARED, CONTROLLERS
-from firmware.reference_table import shape_steps
-from plant.sensors import ActuatorParams
-from tools.closed_loop import build_reference, make_controller, run_closed_loop, trace_metrics
-from tools.numpy_law import NumpyObserverMpc
+from exohil.design.gains_builder import compute_gains
+from exohil.firmware import fuzzy
+from exohil.firmware.gains import GainsError, load_gains
+from exohil.firmware.registry import COMPARED, CONTROLLERS
+from exohil.firmware.reference_table import shape_steps
+from exohil.plant.sensors import ActuatorParams
+from exohil.tools.closed_loop import build_reference, make_controller, run_closed_loop, trace_metrics
+from exohil.tools.numpy_law import NumpyObserverMpc
 
 # μ bounds (deg) on two cycles of the default gait: an order of magnitude above what each
 # controller measures (docs/paper-notes.md), far below what an untracked gait gives (> 5°)
@@ -64,7 +64,7 @@ def test_anti_windup_keeps_torque_bounded_and_recovers(scenario, name):
 
 def test_without_anti_windup_the_incremental_law_runs_away(scenario):
     # the same step, but the law continues from its own command instead of the applied torque
-    from firmware import observer_mpc
+    from exohil.firmware import observer_mpc
     s, good = tight_step(scenario, "eso_mpc_paper")
 
     p = s.controller.params_for("eso_mpc_paper")

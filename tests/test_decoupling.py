@@ -3,9 +3,9 @@ of model/leg_dynamics.py."""
 import numpy as np
 import pytest
 
-from firmware.decoupling import generalized_from_virtual, virtual_from_generalized
-from model.leg_dynamics import mass_matrix
-from model.leg_params import LegParams
+from exohil.firmware.decoupling import generalized_from_virtual, virtual_from_generalized
+from exohil.model.leg_dynamics import mass_matrix
+from exohil.model.leg_params import LegParams
 
 P = LegParams()
 POSTURES = [(0.0, 0.0), (0.6, -0.4), (-0.3, 1.1), (0.2, -1.9)]

@@ -1,10 +1,10 @@
 """The emulated CiA 402 drive and the controller's enable sequence."""
 import pytest
 
-from dbc.cia402 import Controlword, DriveState, NmtCommand, NmtState, state_from_statusword
-from firmware.cia402_master import next_controlword
-from dbc.drive_objects import CST_MODE
-from plant.drive import Drive
+from exohil.dbc.cia402 import Controlword, DriveState, NmtCommand, NmtState, state_from_statusword
+from exohil.firmware.cia402_master import next_controlword
+from exohil.dbc.drive_objects import CST_MODE
+from exohil.plant.drive import Drive
 
 
 def operational():
@@ -138,10 +138,10 @@ def test_heartbeats_queued_during_a_plant_stall_are_counted_before_the_consumer_
     """A plant that stalled 0.6 s finds the controller's heartbeats waiting in its receive queue:
     they are handled before the consumer checks the clock, so the drives do not fault."""
     import time
-    from bus.codec import Codec
+    from exohil.bus.codec import Codec
     from conftest import configure_plant
-    from plant.main import PlantNode, serve
-    from tools.scenario_file import load_scenario
+    from exohil.plant.main import PlantNode, serve
+    from exohil.tools.scenario_file import load_scenario
     codec = Codec()
     s = load_scenario(None)
     node = PlantNode(s, codec, lambda f: None)

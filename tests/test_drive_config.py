@@ -6,12 +6,12 @@ import json
 
 import pytest
 
-from bus.drive_dictionary import DriveDictionary
-from bus.sdo_master import SdoError, SdoMaster
-from bus.eds import pdo_layout
-from bus.codec import load_database
-from dbc.drive_objects import interpolation_period, interpolation_period_s, pdo_mappings
-from firmware.drive_config import ConfigError, DriveSettings, configure
+from exohil.bus.drive_dictionary import DriveDictionary
+from exohil.bus.sdo_master import SdoError, SdoMaster
+from exohil.bus.eds import pdo_layout
+from exohil.bus.codec import load_database
+from exohil.dbc.drive_objects import interpolation_period, interpolation_period_s, pdo_mappings
+from exohil.firmware.drive_config import ConfigError, DriveSettings, configure
 
 
 class Wire:
@@ -122,10 +122,10 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
 
     import canopen
 
-    from bus.eds import eds_path
-    from bus.embedded import EmbeddedBus
-    from design.gains_builder import compute_gains
-    from tools.scenario_file import load_scenario
+    from exohil.bus.eds import eds_path
+    from exohil.bus.embedded import EmbeddedBus
+    from exohil.design.gains_builder import compute_gains
+    from exohil.tools.scenario_file import load_scenario
 
     scenario = tmp_path / "s.toml"
     scenario.write_text("[gait]\ncycles = 1\n[supervisor]\nenable_timeout_s = 0.3\n")
@@ -146,7 +146,7 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
                     if index == 0x6060:
                         node.set_data(0x6061, 0, data)
                 drives[n].add_write_callback(mode_display)
-            fw = subprocess.Popen([sys.executable, "-m", "firmware.main", "--scenario", str(scenario),
+            fw = subprocess.Popen([sys.executable, "-m", "exohil.firmware.main", "--scenario", str(scenario),
                                    "--gains", str(tmp_path / "gains.json"), "--out", str(tmp_path),
                                    "-i", "remote", "-c", server.url], stdout=subprocess.DEVNULL,
                                   stderr=open(tmp_path / "firmware.stderr.txt", "w"))

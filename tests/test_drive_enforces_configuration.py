@@ -6,11 +6,11 @@ import time
 
 import pytest
 
-from bus.codec import Codec
+from exohil.bus.codec import Codec
 from conftest import configure_plant
-from dbc.cia402 import DriveState, EmcyCode, NmtCommand, NmtState
-from plant.main import PlantNode
-from tools.scenario_file import load_scenario
+from exohil.dbc.cia402 import DriveState, EmcyCode, NmtCommand, NmtState
+from exohil.plant.main import PlantNode
+from exohil.tools.scenario_file import load_scenario
 
 
 class Rig:

@@ -4,17 +4,17 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bus.codec import Codec
-from dbc.cia402 import JOINTS, NmtCommand
-from design.gains_builder import compute_gains
-from design.mpc_gain import mpc_gain, prediction_matrices
-from design.discretize import joint_model
-from firmware.gains import GainsError
-from firmware.registry import CONTROLLERS
-from model.drive_timing import DriveTiming
-from plant.main import PlantNode
+from exohil.bus.codec import Codec
+from exohil.dbc.cia402 import JOINTS, NmtCommand
+from exohil.design.gains_builder import compute_gains
+from exohil.design.mpc_gain import mpc_gain, prediction_matrices
+from exohil.design.discretize import joint_model
+from exohil.firmware.gains import GainsError
+from exohil.firmware.registry import CONTROLLERS
+from exohil.model.drive_timing import DriveTiming
+from exohil.plant.main import PlantNode
 from conftest import configure_plant
-from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 
 STEP_AT = 5          # the cycle whose command carries the torque step
 STEP_NM = 4.0

@@ -2,16 +2,16 @@
 with the DBC's PDO layout."""
 import pytest
 
-from bus.codec import load_database
-from bus.eds import eds_path, load_od, pdo_layout, render
-from dbc.drive_objects import BITS, PDO_OBJECTS, PDOS
+from exohil.bus.codec import load_database
+from exohil.bus.eds import eds_path, load_od, pdo_layout, render
+from exohil.dbc.drive_objects import BITS, PDO_OBJECTS, PDOS
 
 USED = (0x1000, 0x1001, 0x1016, 0x1017, 0x1018, 0x1400, 0x1600, 0x1800, 0x1A00, 0x1801, 0x1A01, 0x6007, 0x603F,
         0x6040, 0x6041, 0x605A, 0x6060, 0x6061, 0x6064, 0x606C, 0x6071, 0x6072, 0x6076, 0x6077, 0x608F, 0x60C2)
 
 
 def test_the_committed_eds_is_the_generated_one():
-    assert eds_path().read_text() == render(load_database()), "dbc/drive.eds is stale: run python -m tools.gen_eds"
+    assert eds_path().read_text() == render(load_database()), "dbc/drive.eds is stale: run python -m exohil.tools.gen_eds"
 
 
 def test_canopen_reads_every_object_the_rig_uses_with_access_and_limits():
@@ -55,7 +55,7 @@ def test_sdo_frames_of_a_foreign_stack_decode_with_the_dbc_and_reach_the_diction
     import can
     import canopen
 
-    from bus.codec import Codec
+    from exohil.bus.codec import Codec
     channel = f"eds-{uuid.uuid4().hex[:8]}"
     server, client = canopen.Network(), canopen.Network()
     server.connect(interface="virtual", channel=channel)

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from design.discretize import delayed_joint_model
-from design.gains_builder import compute_gains
-from firmware.joint_law import JointLaw
-from firmware.registry import CONTROLLERS
-from model.drive_timing import DriveTiming
+from exohil.design.discretize import delayed_joint_model
+from exohil.design.gains_builder import compute_gains
+from exohil.firmware.joint_law import JointLaw
+from exohil.firmware.registry import CONTROLLERS
+from exohil.model.drive_timing import DriveTiming
 
 
 def run_observer(form, method, disturbance, omega=30.0, steps=400, ts=0.01, timing="next_sync"):

@@ -4,10 +4,10 @@ not one it allows, torque is not zero within 3 cycles of the fault becoming obse
 process printed a traceback, or an output is missing or does not read back."""
 import pytest
 
-from bus.connect import BusConfig
-from tools.cmd_faults import select
-from tools.fault_campaign import observable_cycle, run_row
-from tools.fault_matrix import FaultCase
+from exohil.bus.connect import BusConfig
+from exohil.tools.cmd_faults import select
+from exohil.tools.fault_campaign import observable_cycle, run_row
+from exohil.tools.fault_matrix import FaultCase
 
 CI_ROWS = select(None, ci=True)
 # python-can-remote's server thread raises when a SIGKILLed client's socket goes away (the

@@ -6,13 +6,13 @@ from pathlib import Path
 
 import pytest
 
-from design.fixed_gains import c_header, check, quantise
-from design.gains_builder import compute_gains
-from firmware.qformats import CONSTANTS, FormatError, QFormat
-from firmware.registry import CONTROLLERS
-from firmware.step_program import controller_program
-from model.leg_params import LegParams
-from tools.cli import main
+from exohil.design.fixed_gains import c_header, check, quantise
+from exohil.design.gains_builder import compute_gains
+from exohil.firmware.qformats import CONSTANTS, FormatError, QFormat
+from exohil.firmware.registry import CONTROLLERS
+from exohil.firmware.step_program import controller_program
+from exohil.model.leg_params import LegParams
+from exohil.tools.cli import main
 
 MPC = [n for n, s in CONTROLLERS.items() if s.needs_gains]
 
@@ -66,7 +66,7 @@ def test_the_header_compiles_and_holds_every_constant(tmp_path):
 
 def test_gains_header_refusal_is_one_line(tmp_path, capsys, monkeypatch):
     # a stable design whose l3 (31 1/s²) does not fit a format of range ±2
-    from firmware import qformats
+    from exohil.firmware import qformats
     monkeypatch.setitem(qformats.CONSTANTS, "l3", QFormat("l3", "1/s^2", 30, "too narrow, for the test"))
     rc = main(["gains", "--controller", "eso_mpc", "--out", str(tmp_path / "g.json"),
                "--header", str(tmp_path / "g.h")])
@@ -76,7 +76,7 @@ def test_gains_header_refusal_is_one_line(tmp_path, capsys, monkeypatch):
 
 
 def test_fixed_point_docs_are_generated_from_the_table():
-    from tools.qformat_docs import render
+    from exohil.tools.qformat_docs import render
     assert (Path(__file__).resolve().parents[1] / "docs" / "fixed-point.md").read_text() == render()
     assert set(CONSTANTS) >= {"l1", "l2", "l3", "k_ref"}
 

@@ -10,16 +10,16 @@ from pathlib import Path
 
 import pytest
 
-from design.gains_builder import compute_gains
-from firmware.joint_law import JointLaw
-from firmware.registry import CONTROLLERS, FIXED_POINT
-from firmware.step_program import controller_program
-from model.leg_dynamics import bias_torques, mass_matrix, motor_from_generalized
-from model.leg_params import LegParams
-from tools.cli import main
-from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
-from firmware.arith.emit_python import compile_step
-from tools.fixed_check import (M4_FLAGS, build_host_step, cross_compile, nominal_vectors, random_vectors, replay,
+from exohil.design.gains_builder import compute_gains
+from exohil.firmware.joint_law import JointLaw
+from exohil.firmware.registry import CONTROLLERS, FIXED_POINT
+from exohil.firmware.step_program import controller_program
+from exohil.model.leg_dynamics import bias_torques, mass_matrix, motor_from_generalized
+from exohil.model.leg_params import LegParams
+from exohil.tools.cli import main
+from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.firmware.arith.emit_python import compile_step
+from exohil.tools.fixed_check import (M4_FLAGS, build_host_step, cross_compile, nominal_vectors, random_vectors, replay,
                                run_on_cortex_m4, step_hashes)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,7 +62,7 @@ UBSAN_REPLAY = """
 import json, sys
 from pathlib import Path
 from tests.test_fixed_point import program_for
-from tools.fixed_check import build_host_step, random_vectors, replay
+from exohil.tools.fixed_check import build_host_step, random_vectors, replay
 program = program_for(sys.argv[1])
 c_step = build_host_step(program, Path(sys.argv[2]), sanitize=True)
 print(json.dumps(replay(program, c_step, [0] * len(program.state), random_vectors(program, 3000, seed=12))))
@@ -132,9 +132,9 @@ def test_the_float_program_computes_the_model_equations():
 
 
 def make_controller_for(gains, leg, arith="float"):
-    from firmware.observer_mpc import ObserverMpc
-    from model.reference import build_reference
-    from tools.scenario_file import load_scenario
+    from exohil.firmware.observer_mpc import ObserverMpc
+    from exohil.model.reference import build_reference
+    from exohil.tools.scenario_file import load_scenario
     return ObserverMpc(gains, leg, build_reference(load_scenario()), 0.01, (50.0, 25.0), arith)
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from plant.human import HumanTorque, HumanTorqueParams
+from exohil.plant.human import HumanTorque, HumanTorqueParams
 
 
 def sample(params, duration=6.0, period=2.0):

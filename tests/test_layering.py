@@ -10,15 +10,37 @@ PURE_PACKAGES = ("model", "plant", "firmware")
 EDGE_MODULES = {"main.py"}   # the process entry modules do the I/O
 
 
-def imports(path: Path) -> set[str]:
+PACKAGE = "exohil"
+SUBPACKAGES = ("bus", "dbc", "design", "firmware", "model", "plant", "record", "tools")
+
+
+def raw_imports(path: Path) -> set[str]:
     tree = ast.parse(path.read_text())
     names = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             names |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module:
-            names.add(node.module)
+            names.add("." * node.level + node.module)
     return names
+
+
+def imports(path: Path) -> set[str]:
+    """What a module imports, the project's own modules without the ``exohil.`` prefix (so
+    ``exohil.plant.drive`` reads ``plant.drive``)."""
+    return {n[len(PACKAGE) + 1:] if n.startswith(PACKAGE + ".") else n for n in raw_imports(path)}
+
+
+def test_the_project_is_imported_as_one_package():
+    """Every import of the project's own code goes through ``exohil.``: a bare ``import bus``
+    would load a second copy of the module from the working directory."""
+    for package in SUBPACKAGES:
+        for path in modules(package):
+            bare = {n for n in raw_imports(path) if n.split(".")[0] in SUBPACKAGES or n.startswith(".")}
+            assert not bare, f"{path.relative_to(ROOT)} imports {bare}; expected exohil.<package>"
+    for path in sorted((ROOT / "tests").glob("*.py")):
+        bare = {n for n in raw_imports(path) if n.split(".")[0] in SUBPACKAGES}
+        assert not bare, f"{path.relative_to(ROOT)} imports {bare}; expected exohil.<package>"
 
 
 def modules(package):

@@ -3,9 +3,9 @@ import math
 import numpy as np
 import pytest
 
-from model import leg_dynamics as ld
-from model.leg_params import LegParams
-from plant.leg import FrictionParams, LegPlant
+from exohil.model import leg_dynamics as ld
+from exohil.model.leg_params import LegParams
+from exohil.plant.leg import FrictionParams, LegPlant
 
 P = LegParams()
 

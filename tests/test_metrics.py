@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from model.metrics import run_metrics, torque_metrics, tracking_metrics_deg
+from exohil.model.metrics import run_metrics, torque_metrics, tracking_metrics_deg
 
 
 def test_tracking_metrics_match_hand_computed_values():

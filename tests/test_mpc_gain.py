@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from design.discretize import extended_model, joint_model
-from design.mpc_gain import mpc_gain, prediction_matrices
-from design.observer_gain import ackermann_observer, discrete_pole, observer_gain, paper_eso_gain
+from exohil.design.discretize import extended_model, joint_model
+from exohil.design.mpc_gain import mpc_gain, prediction_matrices
+from exohil.design.observer_gain import ackermann_observer, discrete_pole, observer_gain, paper_eso_gain
 
 
 @pytest.mark.parametrize("method", ["euler", "zoh"])

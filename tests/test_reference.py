@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from model.reference import GaitParams, GaitReference, StepParams, StepReference, load_normal_gait_deg
+from exohil.model.reference import GaitParams, GaitReference, StepParams, StepReference, load_normal_gait_deg
 
 
 @pytest.fixture(params=[1.0, 2.0, 3.3])

@@ -10,17 +10,17 @@ import can
 import numpy as np
 import pytest
 
-from bus.codec import Codec
-from bus.connect import BusConfig
-from bus.embedded import EmbeddedBus
-from dbc.cia402 import NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, state_from_statusword
-from firmware.supervisor import Fault
-from record.reader import read_entities
-from design.gains_builder import compute_gains
-from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
-from tools.errors import RunError
-from tools.rehearsal import rehearse
-from tools.scenario_file import load_scenario
+from exohil.bus.codec import Codec
+from exohil.bus.connect import BusConfig
+from exohil.bus.embedded import EmbeddedBus
+from exohil.dbc.cia402 import NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, state_from_statusword
+from exohil.firmware.supervisor import Fault
+from exohil.record.reader import read_entities
+from exohil.design.gains_builder import compute_gains
+from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.tools.errors import RunError
+from exohil.tools.rehearsal import rehearse
+from exohil.tools.scenario_file import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -137,7 +137,7 @@ class Rig:
         self.procs = {}
 
     def start(self, role: str, *extra: str) -> None:
-        module = {"plant": "plant.main", "firmware": "firmware.main"}[role]
+        module = {"plant": "exohil.plant.main", "firmware": "exohil.firmware.main"}[role]
         args = [sys.executable, "-m", module, "--scenario", str(self.scenario), "--out", str(self.out),
                 "-i", "remote", "-c", self.bus_server.url, *extra]
         if role == "firmware":
@@ -271,7 +271,7 @@ def test_bad_frames_are_counted_and_ignored(rig):
 
 
 def test_rehearse_command_writes_its_run_directory(tmp_path, capsys):
-    from tools.cli import main
+    from exohil.tools.cli import main
     scenario = tmp_path / "one.toml"
     scenario.write_text("[gait]\ncycles = 1\n")
     out = tmp_path / "run"
@@ -289,7 +289,7 @@ def test_rehearse_command_writes_its_run_directory(tmp_path, capsys):
 
 
 def test_a_failing_firmware_ends_the_run_with_exit_1_and_a_reason(tmp_path, capsys):
-    from tools.cli import main
+    from exohil.tools.cli import main
     scenario = tmp_path / "tight.toml"
     scenario.write_text("[gait]\ncycles = 1\n[supervisor]\nhip_min_deg = -5.0\nhip_max_deg = 1.0\n")
     out = tmp_path / "run"
@@ -357,7 +357,7 @@ def test_the_firmware_scales_by_what_the_drives_report_not_by_its_own_scenario(r
 def refused_rehearsal(tmp_path, capsys, sections: str):
     """``exohil rehearse`` of one gait cycle with ``sections`` added, which must exit 1;
     (stderr, run directory)."""
-    from tools.cli import main
+    from exohil.tools.cli import main
     scenario = tmp_path / "refused.toml"
     scenario.write_text("[gait]\ncycles = 1\n" + sections)
     out = tmp_path / "run"
@@ -388,7 +388,7 @@ def documented_boot(node: int):
     """docs/bus.md's boot table for drive ``node``: ({(index, sub): the frame's data of the last
     value written}, {(index, sub) read})."""
     import re
-    from bus.eds import load_od, od_entry
+    from exohil.bus.eds import load_od, od_entry
     od = load_od(node)
     text = (Path(__file__).resolve().parents[1] / "docs" / "bus.md").read_text()
     table = text.split("## Boot configuration (SDO)")[1].split("\n\n")[2]

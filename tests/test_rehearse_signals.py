@@ -22,14 +22,14 @@ def alive_children(out: Path) -> list[str]:
             state = next(l for l in (proc / "status").read_text().splitlines() if l.startswith("State:"))
         except (OSError, StopIteration):
             continue
-        if str(out) in cmd and ("plant.main" in cmd or "firmware.main" in cmd) and "zombie" not in state:
+        if str(out) in cmd and ("exohil.plant.main" in cmd or "exohil.firmware.main" in cmd) and "zombie" not in state:
             found.append(cmd)
     return found
 
 
 @pytest.fixture
 def bus_server():
-    server = subprocess.Popen([sys.executable, "-m", "bus.serve"], stdout=subprocess.PIPE, text=True)
+    server = subprocess.Popen([sys.executable, "-m", "exohil.bus.serve"], stdout=subprocess.PIPE, text=True)
     try:
         yield server.stdout.readline().strip()
     finally:
@@ -41,7 +41,7 @@ def bus_server():
 def test_sigterm_ends_the_run_and_both_children(tmp_path, request, external):
     out = tmp_path / "run"
     bus = ["-i", "remote", "-c", request.getfixturevalue("bus_server")] if external else []
-    run = subprocess.Popen([sys.executable, "-m", "tools.cli", "rehearse", *bus, "--out", str(out), "--no-rerun"],
+    run = subprocess.Popen([sys.executable, "-m", "exohil.tools.cli", "rehearse", *bus, "--out", str(out), "--no-rerun"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         end = time.monotonic() + 60

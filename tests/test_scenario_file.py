@@ -4,10 +4,10 @@ from pathlib import Path
 
 import pytest
 
-from model.fields import describe_range
-from tools.scenario_file import SECTIONS, ControllerChoice, ScenarioError, load_scenario
-from firmware.registry import CONTROLLERS
-from plant.mismatch import MismatchParams, mismatch_factors, true_leg_params
+from exohil.model.fields import describe_range
+from exohil.tools.scenario_file import SECTIONS, ControllerChoice, ScenarioError, load_scenario
+from exohil.firmware.registry import CONTROLLERS
+from exohil.plant.mismatch import MismatchParams, mismatch_factors, true_leg_params
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "scenarios.md"
 
@@ -96,5 +96,5 @@ def test_every_scenario_key_is_documented_with_its_range():
 
 
 def test_scenario_docs_are_generated_from_the_declarations():
-    from tools.scenario_docs import render
-    assert DOCS.read_text() == render(), "docs/scenarios.md is stale: run python -m tools.scenario_docs"
+    from exohil.tools.scenario_docs import render
+    assert DOCS.read_text() == render(), "docs/scenarios.md is stale: run python -m exohil.tools.scenario_docs"

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from plant.sensors import Encoders, SensorParams
+from exohil.plant.sensors import Encoders, SensorParams
 
 
 def test_quantisation_error_is_below_one_count():

@@ -4,13 +4,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from design.discretize import delayed_joint_model
-from design.gains_builder import compute_gains
-from design.stability import implemented_matrix, loop_states, paper_matrix, spectral_radius
-from firmware.joint_law import JointLaw
-from firmware.registry import CONTROLLERS
-from model.drive_timing import DriveTiming
-from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.design.discretize import delayed_joint_model
+from exohil.design.gains_builder import compute_gains
+from exohil.design.stability import implemented_matrix, loop_states, paper_matrix, spectral_radius
+from exohil.firmware.joint_law import JointLaw
+from exohil.firmware.registry import CONTROLLERS
+from exohil.model.drive_timing import DriveTiming
+from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 
 
 def gains_for(name, timing="next_sync", **changes):
@@ -85,7 +85,7 @@ def test_high_observer_bandwidth_breaks_the_papers_one_sample_late_loop():
 
 
 def run_and_measure(name, **changes):
-    from tools.scenario_file import load_scenario
+    from exohil.tools.scenario_file import load_scenario
     s = load_scenario()
     s = s.with_section(gait=dataclasses.replace(s.gait, cycles=2),
                        controller=dataclasses.replace(s.controller, name=name, params={

@@ -7,14 +7,14 @@ import time
 import can
 import pytest
 
-from bus.codec import Codec
-from bus.units import torque_to_permille
-from dbc.cia402 import JOINTS, Controlword, DriveState, NmtCommand, NmtState, statusword
-from firmware.main import FirmwareNode, Loop
-from firmware.registry import build_controller
-from firmware.supervisor import Fault
-from model.reference import build_reference
-from tools.scenario_file import load_scenario
+from exohil.bus.codec import Codec
+from exohil.bus.units import torque_to_permille
+from exohil.dbc.cia402 import JOINTS, Controlword, DriveState, NmtCommand, NmtState, statusword
+from exohil.firmware.main import FirmwareNode, Loop
+from exohil.firmware.registry import build_controller
+from exohil.firmware.supervisor import Fault
+from exohil.model.reference import build_reference
+from exohil.tools.scenario_file import load_scenario
 
 ENABLED = statusword(DriveState.OPERATION_ENABLED)
 CPR = 2 ** 20
@@ -264,7 +264,7 @@ def test_a_still_encoder_under_a_still_reference_is_not_frozen():
 
 
 def test_the_acceleration_bounds_come_from_the_leg_and_the_torque_limits():
-    from firmware.supervisor import joint_acceleration_bounds
+    from exohil.firmware.supervisor import joint_acceleration_bounds
     h = Harness()
     hip, knee = h.node.accel_bounds
     assert 100 < hip < knee                                  # the shank is the lighter link

@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from firmware.gains import GainsError, load_gains
-from tools.cli import main
+from exohil.firmware.gains import GainsError, load_gains
+from exohil.tools.cli import main
 
 
 def one_line_error(capsys, argv, code=2) -> str:
@@ -38,7 +38,7 @@ def test_a_bus_that_cannot_be_opened_is_one_line_and_the_last_run_is_kept(capsys
 
 
 def test_python_can_configuration_gives_an_integer_bitrate(monkeypatch):
-    from bus.connect import resolve
+    from exohil.bus.connect import resolve
     monkeypatch.setenv("CAN_INTERFACE", "remote")
     monkeypatch.setenv("CAN_CHANNEL", "ws://127.0.0.1:1/")
     monkeypatch.setenv("CAN_BITRATE", "500000")
@@ -55,14 +55,14 @@ def test_a_bitrate_the_configuration_cannot_use_is_one_line(monkeypatch, capsys,
 
 
 def test_the_children_get_the_bitrate_too():
-    from bus.connect import BusConfig
-    from tools.rehearsal import _child_bus_args
+    from exohil.bus.connect import BusConfig
+    from exohil.tools.rehearsal import _child_bus_args
     assert _child_bus_args(BusConfig("socketcan", "can0", 500000, "flags"), None) == [
         "-i", "socketcan", "-c", "can0", "-b", "500000"]
 
 
 def test_a_second_rehearsal_on_the_same_out_is_refused(capsys, earlier_run):
-    from tools.rehearsal import run_directory_lock
+    from exohil.tools.rehearsal import run_directory_lock
     with run_directory_lock(earlier_run):
         err = one_line_error(capsys, ["rehearse", "--out", str(earlier_run), "--no-rerun"])
     assert f"--out {earlier_run}: in use by another rehearsal" in err
@@ -79,8 +79,8 @@ def test_the_processes_take_their_own_options(capsys, process):
 
 
 def gains_doc(tmp_path):
-    from design.gains_builder import compute_gains
-    from tools.scenario_file import load_scenario
+    from exohil.design.gains_builder import compute_gains
+    from exohil.tools.scenario_file import load_scenario
     s = load_scenario(None)
     return json.loads(compute_gains("eso_mpc", s.controller.params_for("eso_mpc"), 0.01,
                                     timing=s.drives.timing).to_json())
@@ -125,8 +125,8 @@ def test_a_scenario_that_is_not_utf8_is_one_line(capsys, tmp_path):
 
 
 def test_large_random_mismatch_keeps_every_centre_of_mass_on_its_link():
-    from model.leg_params import LegParams
-    from plant.mismatch import COM_OF_LINK, MismatchParams, true_leg_params
+    from exohil.model.leg_params import LegParams
+    from exohil.plant.mismatch import COM_OF_LINK, MismatchParams, true_leg_params
     for percent in (30, 45, 60, 90):
         for seed in range(60):                       # seeds 8 and 38 at 45 % overshot by an ulp before
             leg = true_leg_params(LegParams(), MismatchParams(percent=percent, seed=seed))

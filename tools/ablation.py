@@ -1,4 +1,4 @@
-"""``python -m tools.ablation``: the paper's ambiguities measured one option at a time.
+"""``python -m exohil.tools.ablation``: the paper's ambiguities measured one option at a time.
 
 Starting from the paper's literal ESO-MPC (tuned weights), each row changes one reading or
 adds one improvement; every row runs the default scenario (and the same with 0.01° encoder
@@ -10,10 +10,10 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from design.gains_builder import compute_gains
-from firmware.registry import CONTROLLERS
-from tools.experiments import run_one, with_noise
-from tools.scenario_file import load_scenario
+from exohil.design.gains_builder import compute_gains
+from exohil.firmware.registry import CONTROLLERS
+from exohil.tools.experiments import run_one, with_noise
+from exohil.tools.scenario_file import load_scenario
 
 PAPER = CONTROLLERS["eso_mpc_paper"].default_params()
 ROWS = (

@@ -10,11 +10,11 @@ import functools
 
 import numpy as np
 
-from design.stability import INERTIA_20PCT, input_gain_range
-from model.leg_dynamics import absolute_from_joint
-from model.leg_params import LegParams
-from model.reference import GaitParams, GaitReference
-from plant.mismatch import MismatchParams, true_leg_params
+from exohil.design.stability import INERTIA_20PCT, input_gain_range
+from exohil.model.leg_dynamics import absolute_from_joint
+from exohil.model.leg_params import LegParams
+from exohil.model.reference import GaitParams, GaitReference
+from exohil.plant.mismatch import MismatchParams, true_leg_params
 
 PARAMETER_DRAWS = 200
 POSTURES = 40

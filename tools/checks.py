@@ -28,7 +28,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from tools.errors import UserError
+from exohil.tools.errors import UserError
 
 JOINTS = ("hip", "knee")
 TRACKING = {f"{j}_{m}": (m, j) for j in JOINTS for m in ("mu_deg", "me_deg", "sigma_deg", "at_limit_pct")}

@@ -6,16 +6,16 @@ import importlib
 import os
 import sys
 
-from bus.connect import BusConfigError
-from tools.cmd_processes import delegate
-from tools.errors import RunError, UserError
-from firmware.gains import GainsError
-from firmware.qformats import FormatError
-from firmware.registry import ArithError
-from tools.scenario_file import ScenarioError
+from exohil.bus.connect import BusConfigError
+from exohil.tools.cmd_processes import delegate
+from exohil.tools.errors import RunError, UserError
+from exohil.firmware.gains import GainsError
+from exohil.firmware.qformats import FormatError
+from exohil.firmware.registry import ArithError
+from exohil.tools.scenario_file import ScenarioError
 
-SUBCOMMANDS = ("tools.cmd_rehearse", "tools.cmd_processes", "tools.cmd_simulate", "tools.cmd_compare", "tools.cmd_step", "tools.cmd_sweep",
-               "tools.cmd_gains", "tools.cmd_fixed_check", "tools.cmd_tune", "tools.cmd_bench", "tools.cmd_view", "tools.cmd_faults")
+SUBCOMMANDS = ("exohil.tools.cmd_rehearse", "exohil.tools.cmd_processes", "exohil.tools.cmd_simulate", "exohil.tools.cmd_compare", "exohil.tools.cmd_step", "exohil.tools.cmd_sweep",
+               "exohil.tools.cmd_gains", "exohil.tools.cmd_fixed_check", "exohil.tools.cmd_tune", "exohil.tools.cmd_bench", "exohil.tools.cmd_view", "exohil.tools.cmd_faults")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -16,16 +16,16 @@ from typing import Callable
 
 import numpy as np
 
-from bus.units import permille_to_torque, torque_to_permille
-from design.gains_builder import compute_gains
-from firmware.registry import CONTROLLERS, build_controller
-from model.drive_timing import TorqueSchedule, substeps_for
-from model.leg_dynamics import inverse_dynamics, motor_from_generalized, absolute_from_joint
-from model.limits import clamp
-from model.metrics import run_metrics
-from model.reference import GaitReference, build_reference
-from plant.setup import build_plant
-from tools.scenario_file import Scenario
+from exohil.bus.units import permille_to_torque, torque_to_permille
+from exohil.design.gains_builder import compute_gains
+from exohil.firmware.registry import CONTROLLERS, build_controller
+from exohil.model.drive_timing import TorqueSchedule, substeps_for
+from exohil.model.leg_dynamics import inverse_dynamics, motor_from_generalized, absolute_from_joint
+from exohil.model.limits import clamp
+from exohil.model.metrics import run_metrics
+from exohil.model.reference import GaitReference, build_reference
+from exohil.plant.setup import build_plant
+from exohil.tools.scenario_file import Scenario
 
 
 def control_steps(scenario: Scenario) -> int:

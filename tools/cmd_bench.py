@@ -4,14 +4,14 @@ from __future__ import annotations
 import statistics
 import time
 
-from design.gains_builder import compute_gains
-from firmware.observer_mpc import ANGLE
-from firmware.registry import COMPARED, FIXED_POINT
-from tools.closed_loop import build_plant, build_reference, make_controller
-from tools.numpy_law import NumpyObserverMpc
-from tools.errors import UserError
-from tools.output import add_json_option, add_scenario_option, write_json
-from tools.scenario_file import load_scenario
+from exohil.design.gains_builder import compute_gains
+from exohil.firmware.observer_mpc import ANGLE
+from exohil.firmware.registry import COMPARED, FIXED_POINT
+from exohil.tools.closed_loop import build_plant, build_reference, make_controller
+from exohil.tools.numpy_law import NumpyObserverMpc
+from exohil.tools.errors import UserError
+from exohil.tools.output import add_json_option, add_scenario_option, write_json
+from exohil.tools.scenario_file import load_scenario
 
 
 FIRMWARE_SIGNALS = 22      # what firmware/main.py records per cycle for an ESO controller
@@ -60,7 +60,7 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
         c.reset(measured)
         rows[f"{name} (numpy)"] = time_steps(lambda k: c.step(k, measured), steps, repeats)
     import tempfile
-    from record.recorder import RunRecorder
+    from exohil.record.recorder import RunRecorder
     with tempfile.TemporaryDirectory() as tmp:
         rec = RunRecorder(f"{tmp}/bench.rrd", "bench")
         names = [f"/signal/{i}" for i in range(FIRMWARE_SIGNALS)]

@@ -1,9 +1,9 @@
 """``exohil compare``: every controller on one scenario and seed, in the layout of Table 2."""
 from __future__ import annotations
 
-from tools.experiments import FIXED_MU_TOLERANCE_PCT, compare
-from tools.output import add_check_options, finish_checks, load_check_file, progress_bar, add_json_option, add_record_options, add_scenario_option, output_dir, table2, write_json
-from tools.scenario_file import load_scenario
+from exohil.tools.experiments import FIXED_MU_TOLERANCE_PCT, compare
+from exohil.tools.output import add_check_options, finish_checks, load_check_file, progress_bar, add_json_option, add_record_options, add_scenario_option, output_dir, table2, write_json
+from exohil.tools.scenario_file import load_scenario
 
 
 def add_subparser(sub) -> None:
@@ -48,11 +48,11 @@ def run(args) -> int:
     if args.json:
         write_json(args.json, result)
     if not args.no_rerun:
-        from tools.comparison_record import record_traces
+        from exohil.tools.comparison_record import record_traces
         print(f"recording: {record_traces(out / 'compare.rrd', scenario, traces)} (exohil view {out})")
     if args.plot:
-        from tools.experiments import FIXED_ROWS, fixed_row
-        from tools.figures import fixed_vs_float_figure, table2_figure, tracking_figures
+        from exohil.tools.experiments import FIXED_ROWS, fixed_row
+        from exohil.tools.figures import fixed_vs_float_figure, table2_figure, tracking_figures
         fixed = {fixed_row(n) for n in FIXED_ROWS}
         paper = {n: t for n, t in traces.items() if n not in fixed}          # the paper's figures: float runs
         paths = tracking_figures(paper, out) + [

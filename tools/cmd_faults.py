@@ -3,13 +3,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bus.connect import BusConfigError, add_bus_arguments, resolve
-from firmware.supervisor import SupervisorLimits
-from plant.drive import DriveParams
-from tools.errors import UserError
-from tools.fault_campaign import junit, run_row, table
-from tools.fault_matrix import build_matrix
-from tools.output import add_json_option, write_json
+from exohil.bus.connect import BusConfigError, add_bus_arguments, resolve
+from exohil.firmware.supervisor import SupervisorLimits
+from exohil.plant.drive import DriveParams
+from exohil.tools.errors import UserError
+from exohil.tools.fault_campaign import junit, run_row, table
+from exohil.tools.fault_matrix import build_matrix
+from exohil.tools.output import add_json_option, write_json
 
 
 def add_subparser(sub) -> None:

@@ -4,19 +4,19 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from design.fixed_gains import c_header, check
-from firmware.arith.emit_c import c_source
-from firmware.arith.program import worst_sums
-from firmware.qformats import FormatError
-from firmware.step_program import controller_program
+from exohil.design.fixed_gains import c_header, check
+from exohil.firmware.arith.emit_c import c_source
+from exohil.firmware.arith.program import worst_sums
+from exohil.firmware.qformats import FormatError
+from exohil.firmware.step_program import controller_program
 
-from design.gains_builder import compute_gains
-from design.stability import worst_rho
-from tools.beta_ranges import beta_ranges
-from firmware.registry import CONTROLLERS
-from tools.errors import UserError
-from tools.output import add_scenario_option
-from tools.scenario_file import load_scenario
+from exohil.design.gains_builder import compute_gains
+from exohil.design.stability import worst_rho
+from exohil.tools.beta_ranges import beta_ranges
+from exohil.firmware.registry import CONTROLLERS
+from exohil.tools.errors import UserError
+from exohil.tools.output import add_scenario_option
+from exohil.tools.scenario_file import load_scenario
 
 
 def add_subparser(sub) -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-PROCESSES = {"plant": "plant.main", "firmware": "firmware.main"}
+PROCESSES = {"plant": "exohil.plant.main", "firmware": "exohil.firmware.main"}
 
 
 def add_subparser(sub) -> None:

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bus.connect import BusConfigError, add_bus_arguments, resolve
-from firmware.registry import check_arith
-from tools.closed_loop import control_steps
-from tools.errors import UserError
-from tools.output import add_length_options, with_length, add_check_options, finish_checks, load_check_file, add_arith_option, add_scenario_option, progress_bar
-from tools.rehearsal import rehearse, summary_text
-from tools.scenario_file import load_scenario
+from exohil.bus.connect import BusConfigError, add_bus_arguments, resolve
+from exohil.firmware.registry import check_arith
+from exohil.tools.closed_loop import control_steps
+from exohil.tools.errors import UserError
+from exohil.tools.output import add_length_options, with_length, add_check_options, finish_checks, load_check_file, add_arith_option, add_scenario_option, progress_bar
+from exohil.tools.rehearsal import rehearse, summary_text
+from exohil.tools.scenario_file import load_scenario
 
 
 def add_subparser(sub) -> None:

@@ -1,12 +1,12 @@
 """``exohil simulate``: one scenario, one controller, in process (no bus)."""
 from __future__ import annotations
 
-from model.metrics import classify_run
+from exohil.model.metrics import classify_run
 
-from firmware.registry import check_arith
-from tools.closed_loop import control_steps, make_controller, run_closed_loop, trace_metrics
-from tools.output import add_length_options, with_length, add_check_options, finish_checks, load_check_file, add_arith_option, add_json_option, add_scenario_option, progress_bar, table2, write_json
-from tools.scenario_file import load_scenario
+from exohil.firmware.registry import check_arith
+from exohil.tools.closed_loop import control_steps, make_controller, run_closed_loop, trace_metrics
+from exohil.tools.output import add_length_options, with_length, add_check_options, finish_checks, load_check_file, add_arith_option, add_json_option, add_scenario_option, progress_bar, table2, write_json
+from exohil.tools.scenario_file import load_scenario
 
 
 def add_subparser(sub) -> None:

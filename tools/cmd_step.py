@@ -1,9 +1,9 @@
 """``exohil step``: the paper's Fig. 4 step test (hip 5° → 37°) for every controller."""
 from __future__ import annotations
 
-from tools.experiments import step_test
-from tools.output import progress_bar, add_json_option, add_record_options, add_scenario_option, output_dir, write_json
-from tools.scenario_file import load_scenario
+from exohil.tools.experiments import step_test
+from exohil.tools.output import progress_bar, add_json_option, add_record_options, add_scenario_option, output_dir, write_json
+from exohil.tools.scenario_file import load_scenario
 
 
 def add_subparser(sub) -> None:
@@ -30,10 +30,10 @@ def run(args) -> int:
         write_json(args.json, result)
     if not args.no_rerun:
         import dataclasses
-        from tools.comparison_record import record_traces
+        from exohil.tools.comparison_record import record_traces
         step_scenario = scenario.with_section(run=dataclasses.replace(scenario.run, reference="step"))
         print(f"recording: {record_traces(out / 'step.rrd', step_scenario, traces)} (exohil view {out})")
     if args.plot:
-        from tools.figures import step_figure
+        from exohil.tools.figures import step_figure
         print(f"figure: {step_figure(traces, out / 'fig4_step.png')}")
     return 0

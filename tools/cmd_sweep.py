@@ -1,12 +1,12 @@
 """``exohil sweep``: seeded ±20 % parameter draws; mean and worst μ, unstable and chattering counts."""
 from __future__ import annotations
 
-from firmware.registry import COMPARED, FIXED_POINT
-from tools.errors import UserError
-from tools.experiments import sweep
-from tools.output import (add_arith_option, add_check_options, add_json_option, add_scenario_option,
+from exohil.firmware.registry import COMPARED, FIXED_POINT
+from exohil.tools.errors import UserError
+from exohil.tools.experiments import sweep
+from exohil.tools.output import (add_arith_option, add_check_options, add_json_option, add_scenario_option,
                           finish_checks, load_check_file, progress_bar, write_json)
-from tools.scenario_file import load_scenario
+from exohil.tools.scenario_file import load_scenario
 
 
 def add_subparser(sub) -> None:

@@ -1,11 +1,11 @@
 """``exohil tune``: the tuning procedure of docs/paper-notes.md for one or all compared controllers."""
 from __future__ import annotations
 
-from firmware.registry import COMPARED
-from tools.errors import UserError
-from tools.output import add_json_option, add_scenario_option, progress_bar, write_json
-from tools.scenario_file import load_scenario
-from tools.tuning import candidates, tune
+from exohil.firmware.registry import COMPARED
+from exohil.tools.errors import UserError
+from exohil.tools.output import add_json_option, add_scenario_option, progress_bar, write_json
+from exohil.tools.scenario_file import load_scenario
+from exohil.tools.tuning import candidates, tune
 
 
 def add_subparser(sub) -> None:

@@ -10,7 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from tools.errors import UserError
+from exohil.tools.errors import UserError
 
 
 def add_subparser(sub) -> None:

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware.decoupling import disturbance_torque
-from model.leg_dynamics import absolute_from_joint
-from record.blueprint import apply_styles, comparison_blueprint
-from record.leg_figure import log_leg
-from record.recorder import RunRecorder
+from exohil.firmware.decoupling import disturbance_torque
+from exohil.model.leg_dynamics import absolute_from_joint
+from exohil.record.blueprint import apply_styles, comparison_blueprint
+from exohil.record.leg_figure import log_leg
+from exohil.record.recorder import RunRecorder
 
 JOINTS = ("hip", "knee")
 

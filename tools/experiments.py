@@ -10,15 +10,15 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-from firmware.registry import COMPARED, CONTROLLERS, FIXED_POINT
-from model.metrics import classify_run
-from plant.mismatch import MismatchParams
-from plant.sensors import SensorParams
-from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
-from tools.scenario_file import Scenario
-from tools.tuning import TUNING_NOISE_DEG
-from design.gains_builder import compute_gains
-from tools.beta_ranges import beta_ranges
+from exohil.firmware.registry import COMPARED, CONTROLLERS, FIXED_POINT
+from exohil.model.metrics import classify_run
+from exohil.plant.mismatch import MismatchParams
+from exohil.plant.sensors import SensorParams
+from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.tools.scenario_file import Scenario
+from exohil.tools.tuning import TUNING_NOISE_DEG
+from exohil.design.gains_builder import compute_gains
+from exohil.tools.beta_ranges import beta_ranges
 
 PAPER_CONTROLLERS = ("eso_mpc_paper", "eso_mpc")
 BASELINES = ("pid", "fuzzy_pid", "mpc_fd", "mpc_observer")

@@ -14,15 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from bus.connect import BusConfig
-from bus.recorder import read_log
-from record.reader import read_entities
-from tools.junit import Case, write_junit
-from tools.errors import RunError
-from tools.fault_injector import Injector
-from tools.fault_matrix import AT_CYCLE, ZERO_WITHIN_CYCLES, FaultCase
-from tools.rehearsal import rehearse
-from tools.scenario_file import load_scenario
+from exohil.bus.connect import BusConfig
+from exohil.bus.recorder import read_log
+from exohil.record.reader import read_entities
+from exohil.tools.junit import Case, write_junit
+from exohil.tools.errors import RunError
+from exohil.tools.fault_injector import Injector
+from exohil.tools.fault_matrix import AT_CYCLE, ZERO_WITHIN_CYCLES, FaultCase
+from exohil.tools.rehearsal import rehearse
+from exohil.tools.scenario_file import load_scenario
 
 
 
@@ -67,8 +67,8 @@ def scenario_text(case: FaultCase) -> str:
 
 
 def start_bus_server():
-    """``python -m bus.serve`` as a process of the campaign; (process, URL)."""
-    proc = subprocess.Popen([sys.executable, "-m", "bus.serve"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+    """``python -m exohil.bus.serve`` as a process of the campaign; (process, URL)."""
+    proc = subprocess.Popen([sys.executable, "-m", "exohil.bus.serve"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                             text=True)
     url = proc.stdout.readline().strip()
     if not url.startswith("ws://127.0.0.1:"):

@@ -11,10 +11,10 @@ import os
 import signal
 import time
 
-from bus.codec import Codec
-from bus.connect import bus_errors, open_bus, shutdown_quietly
-from bus.frames import raw_frame, remote_frame
-from dbc.cia402 import DriveState, NmtCommand, statusword
+from exohil.bus.codec import Codec
+from exohil.bus.connect import bus_errors, open_bus, shutdown_quietly
+from exohil.bus.frames import raw_frame, remote_frame
+from exohil.dbc.cia402 import DriveState, NmtCommand, statusword
 
 NMT = {"stop": NmtCommand.STOP, "pre_operational": NmtCommand.ENTER_PRE_OPERATIONAL,
        "reset": NmtCommand.RESET_NODE}

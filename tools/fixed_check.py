@@ -18,9 +18,9 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from firmware.arith.emit_c import c_source
-from firmware.arith.emit_python import compile_step
-from firmware.arith.program import INT32_MAX, INT32_MIN, Program
+from exohil.firmware.arith.emit_c import c_source
+from exohil.firmware.arith.emit_python import compile_step
+from exohil.firmware.arith.program import INT32_MAX, INT32_MIN, Program
 
 CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
 #: undefined behaviour (signed overflow, shifts out of range) aborts the process that loads it
@@ -84,7 +84,7 @@ def build_host_step(program: Program, workdir: Path, compiler: str = "gcc", sani
 def nominal_vectors(scenario, name: str | None = None) -> tuple[Program, list[int], list[tuple]]:
     """(program, initial state, inputs of every step) of an in-process fixed-point run of
     ``scenario``'s controller (or ``name``)."""
-    from tools.closed_loop import make_controller, run_closed_loop
+    from exohil.tools.closed_loop import make_controller, run_closed_loop
     controller = make_controller(scenario, name, arith="fixed")
     run = controller.run
     inputs, initial = [], []

@@ -1,4 +1,4 @@
-"""Generates ``dbc/exohil.dbc`` with cantools (``python -m tools.gen_dbc``), as ODrive's
+"""Generates ``dbc/exohil.dbc`` with cantools (``python -m exohil.tools.gen_dbc``), as ODrive's
 ``create_can_dbc.py`` does; a test regenerates it and fails when the committed file differs.
 
 The message set follows a Kollmorgen AKD in CiA 402 cyclic synchronous torque mode
@@ -17,7 +17,7 @@ import cantools
 from cantools.database.can import Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
-from dbc.cia402 import (CONTROLLER_NODE_ID, NO_SATURATED_SIGNAL, SYNC_COUNTER_OVERFLOW, ArithMode, ControllerState, Controlword, EmcyCode, NmtCommand,
+from exohil.dbc.cia402 import (CONTROLLER_NODE_ID, NO_SATURATED_SIGNAL, SYNC_COUNTER_OVERFLOW, ArithMode, ControllerState, Controlword, EmcyCode, NmtCommand,
                        NmtState, value_table)
 
 DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "exohil.dbc"

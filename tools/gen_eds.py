@@ -1,12 +1,12 @@
-"""Generates ``dbc/drive.eds`` (``python -m tools.gen_eds``) from ``dbc/drive_objects.py`` and the
+"""Generates ``dbc/drive.eds`` (``python -m exohil.tools.gen_eds``) from ``dbc/drive_objects.py`` and the
 DBC's PDO layout, with ``canopen``'s EDS writer; a test regenerates it and fails when the
 committed file differs."""
 from __future__ import annotations
 
 import sys
 
-from bus.codec import load_database
-from bus.eds import eds_path, load_od, render
+from exohil.bus.codec import load_database
+from exohil.bus.eds import eds_path, load_od, render
 
 
 def main() -> int:

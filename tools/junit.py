@@ -6,7 +6,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
-from tools.errors import UserError
+from exohil.tools.errors import UserError
 
 
 @dataclass(frozen=True)

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware.gains import ControllerGains
-from firmware.reference_table import blend_from, reference_table
-from model.leg_dynamics import inertia_terms, gravity_terms
+from exohil.firmware.gains import ControllerGains
+from exohil.firmware.reference_table import blend_from, reference_table
+from exohil.model.leg_dynamics import inertia_terms, gravity_terms
 
 
 class NumpyObserverMpc:

@@ -4,9 +4,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from model import strict_json
-from model.reference import JOINTS
-from tools.errors import UserError
+from exohil.model import strict_json
+from exohil.model.reference import JOINTS
+from exohil.tools.errors import UserError
 
 
 def write_json(path: str | Path, data: dict) -> None:
@@ -30,7 +30,7 @@ def table2(rows: dict[str, dict]) -> str:
 
 def add_arith_option(p, help: str = "arithmetic of the observer + MPC law: float64 or the bit-accurate "
                                       "fixed-point integer model (default float)") -> None:
-    from firmware.observer_mpc import ARITH_MODES
+    from exohil.firmware.observer_mpc import ARITH_MODES
     p.add_argument("--arith", choices=ARITH_MODES, default="float", help=help)
 
 
@@ -105,7 +105,7 @@ def load_check_file(args, command: str):
         raise UserError("--junit: expected --check FILE too (the report lists the checks)")
     if not args.check:
         return None
-    from tools.checks import load_checks
+    from exohil.tools.checks import load_checks
     return load_checks(args.check, command)
 
 
@@ -113,8 +113,8 @@ def finish_checks(args, command: str, checks, result: dict) -> int:
     """Evaluate, print the table, write ``--junit``; the exit code (0 all pass, 1 any fails)."""
     if checks is None:
         return 0
-    from tools.checks import evaluate, table
-    from tools.junit import Case, write_junit
+    from exohil.tools.checks import evaluate, table
+    from exohil.tools.junit import Case, write_junit
     outcomes = evaluate(checks, command, result)
     print(table(outcomes))
     if args.junit:

@@ -21,21 +21,21 @@ from pathlib import Path
 
 import numpy as np
 
-from bus.codec import Codec
-from bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_quietly
-from bus.embedded import EmbeddedBus
-from bus.load import load_from_dbc, load_from_log
-from bus.recorder import BusRecorder, read_log
-from design.gains_builder import compute_gains
-from firmware.arith.program import check_int64
-from firmware.registry import CONTROLLERS
-from firmware.step_program import controller_program
-from model import strict_json
-from model.metrics import classify_run, run_metrics
-from model.reference import build_reference
-from tools.closed_loop import control_steps
-from tools.errors import RunError, UserError
-from tools.run_overview import write_overview
+from exohil.bus.codec import Codec
+from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_quietly
+from exohil.bus.embedded import EmbeddedBus
+from exohil.bus.load import load_from_dbc, load_from_log
+from exohil.bus.recorder import BusRecorder, read_log
+from exohil.design.gains_builder import compute_gains
+from exohil.firmware.arith.program import check_int64
+from exohil.firmware.registry import CONTROLLERS
+from exohil.firmware.step_program import controller_program
+from exohil.model import strict_json
+from exohil.model.metrics import classify_run, run_metrics
+from exohil.model.reference import build_reference
+from exohil.tools.closed_loop import control_steps
+from exohil.tools.errors import RunError, UserError
+from exohil.tools.run_overview import write_overview
 
 LOG_NAME = "bus.log"
 
@@ -182,7 +182,7 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
         bus_args = _child_bus_args(config, embedded)
         procs = {}
         try:
-            for role, module, extra in (("plant", "plant.main", []), ("firmware", "firmware.main", fw_extra)):
+            for role, module, extra in (("plant", "exohil.plant.main", []), ("firmware", "exohil.firmware.main", fw_extra)):
                 if rerun:
                     extra = [*extra, "--rrd", str(out / f"{role}.rrd"), "--recording-id", recording_id]
                 err = open(out / f"{role}.stderr.txt", "w")
@@ -323,7 +323,7 @@ def analyse(scenario, out: Path, config: BusConfig) -> dict:
 
 
 def summary_text(result: dict) -> str:
-    from tools.output import table2
+    from exohil.tools.output import table2
     lines = [f"scenario {result['scenario']} over {result['bus']['interface']}"]
     if result.get("ending"):
         e = result["ending"]

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from bus.load import frame_bits
-from bus.recorder import SYNC_ID, read_log
-from model.reference import build_reference
-from record.blueprint import run_blueprint
-from record.leg_figure import log_leg
-from record.recorder import RunRecorder
+from exohil.bus.load import frame_bits
+from exohil.bus.recorder import SYNC_ID, read_log
+from exohil.model.reference import build_reference
+from exohil.record.blueprint import run_blueprint
+from exohil.record.leg_figure import log_leg
+from exohil.record.recorder import RunRecorder
 
 OVERVIEW = "overview.rrd"
 

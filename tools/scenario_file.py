@@ -12,18 +12,18 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from firmware.registry import CONTROLLERS
-from model.fields import ParamError, check_ranges, describe_range, param
-from model.fault_params import FaultParams
-from model.leg_params import MISMATCH_PARAMETERS, LegParams
-from model.reference import GaitParams, StepParams
-from firmware.supervisor import SupervisorLimits
-from plant.drive import DriveParams
-from plant.human import HumanTorqueParams
-from plant.leg import FrictionParams
-from plant.mismatch import FACTOR_META, MismatchParams
-from plant.sensors import ActuatorParams, SensorParams
-from plant.setup import StartPose
+from exohil.firmware.registry import CONTROLLERS
+from exohil.model.fields import ParamError, check_ranges, describe_range, param
+from exohil.model.fault_params import FaultParams
+from exohil.model.leg_params import MISMATCH_PARAMETERS, LegParams
+from exohil.model.reference import GaitParams, StepParams
+from exohil.firmware.supervisor import SupervisorLimits
+from exohil.plant.drive import DriveParams
+from exohil.plant.human import HumanTorqueParams
+from exohil.plant.leg import FrictionParams
+from exohil.plant.mismatch import FACTOR_META, MismatchParams
+from exohil.plant.sensors import ActuatorParams, SensorParams
+from exohil.plant.setup import StartPose
 
 DEFAULT_SCENARIO = "default.toml"
 
@@ -193,7 +193,7 @@ def check_consistent(s: Scenario) -> None:
 def load_scenario(path: str | Path | None = None) -> Scenario:
     """Load a scenario file (``None``: the default scenario shipped with the package)."""
     if path is None:
-        text = resources.files("model.scenarios").joinpath(DEFAULT_SCENARIO).read_text()
+        text = resources.files("exohil.model.scenarios").joinpath(DEFAULT_SCENARIO).read_text()
         source = DEFAULT_SCENARIO
     else:
         p = Path(path)

@@ -1,4 +1,4 @@
-"""The control period under the drives' timing: ``python -m tools.timing_study [--json FILE]``.
+"""The control period under the drives' timing: ``python -m exohil.tools.timing_study [--json FILE]``.
 
 For each Ts (2, 5, 10 ms; Np scaled to keep the 50 ms prediction horizon of Np = 5 at 10 ms,
 Nc = 2) and each drive timing (``ideal``, ``next_sync``), the delay-aware ``eso_mpc`` design is
@@ -20,15 +20,15 @@ import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
-from design.gains_builder import compute_gains
-from design.stability import stable_interval
-from firmware.registry import CONTROLLERS
-from model.metrics import classify_run
-from plant.mismatch import MismatchParams
-from tools.beta_ranges import beta_ranges
-from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
-from tools.experiments import with_noise, with_timing
-from tools.scenario_file import load_scenario
+from exohil.design.gains_builder import compute_gains
+from exohil.design.stability import stable_interval
+from exohil.firmware.registry import CONTROLLERS
+from exohil.model.metrics import classify_run
+from exohil.plant.mismatch import MismatchParams
+from exohil.tools.beta_ranges import beta_ranges
+from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.tools.experiments import with_noise, with_timing
+from exohil.tools.scenario_file import load_scenario
 
 PERIODS_S = (0.002, 0.005, 0.01)
 HORIZON_S = 0.05
@@ -99,7 +99,7 @@ def format_row(r: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tools.timing_study", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m exohil.tools.timing_study", description=__doc__.splitlines()[0])
     ap.add_argument("--json", metavar="FILE", help="write the rows as JSON")
     ap.add_argument("--draws", type=int, default=len(HELD_OUT_SEEDS), help="held-out draws per row (default 20)")
     args = ap.parse_args(argv)

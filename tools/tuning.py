@@ -25,15 +25,15 @@ import math
 import os
 from concurrent.futures import ProcessPoolExecutor
 
-from design.gains_builder import compute_gains
-from design.stability import worst_rho
-from tools.beta_ranges import beta_ranges
-from firmware.registry import CONTROLLERS
-from model.metrics import classify_run
-from plant.mismatch import MismatchParams
-from plant.sensors import SensorParams
-from tools.closed_loop import make_controller, run_closed_loop, trace_metrics
-from tools.scenario_file import Scenario
+from exohil.design.gains_builder import compute_gains
+from exohil.design.stability import worst_rho
+from exohil.tools.beta_ranges import beta_ranges
+from exohil.firmware.registry import CONTROLLERS
+from exohil.model.metrics import classify_run
+from exohil.plant.mismatch import MismatchParams
+from exohil.plant.sensors import SensorParams
+from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.tools.scenario_file import Scenario
 
 def _log_grid(lo: float, hi: float, per_decade: int) -> tuple[float, ...]:
     n = int(round(math.log10(hi / lo) * per_decade))

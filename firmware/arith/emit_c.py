@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import hashlib
 
-from firmware.arith.program import (Assign, Program, accumulator_frac, check_int64, needs_saturation, signed_sum,
+from exohil.firmware.arith.program import (Assign, Program, accumulator_frac, check_int64, needs_saturation, signed_sum,
                                     term_frac, walk)
-from firmware.arith.tables import (ENTRIES, FRACTION_SHIFT, INDEX_BITS, PHASE_GAIN, PHASE_SHIFT,
+from exohil.firmware.arith.tables import (ENTRIES, FRACTION_SHIFT, INDEX_BITS, PHASE_GAIN, PHASE_SHIFT,
                                    table_values)
 
 PRELUDE = f"""#include <stdint.h>
@@ -132,7 +132,7 @@ class _Emitter:
 
 def program_hash(program: Program) -> str:
     """Hash of everything the generated code depends on (statements, formats, raw constants)."""
-    from firmware.arith.emit_python import python_source
+    from exohil.firmware.arith.emit_python import python_source
     return hashlib.sha256(python_source(program, "fixed").encode()).hexdigest()[:16]
 
 

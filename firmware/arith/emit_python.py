@@ -7,9 +7,9 @@ source is kept on the function as ``step.source`` for inspection.
 """
 from __future__ import annotations
 
-from firmware.arith.program import (INT32_MAX, INT32_MIN, Assign, Program, accumulator_frac, check_int64, signed_sum,
+from exohil.firmware.arith.program import (INT32_MAX, INT32_MIN, Assign, Program, accumulator_frac, check_int64, signed_sum,
                                     needs_saturation, term_frac)
-from firmware.arith.tables import FRACTION_SHIFT, INDEX_BITS, PHASE_GAIN, PHASE_SHIFT, table_values
+from exohil.firmware.arith.tables import FRACTION_SHIFT, INDEX_BITS, PHASE_GAIN, PHASE_SHIFT, table_values
 
 COUNTER_MAX = 2 ** 32 - 1
 MODES = ("float", "fixed")

@@ -35,7 +35,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Callable
 
-from firmware.qformats import GUARD_BITS, FormatError, QFormat, lookup
+from exohil.firmware.qformats import GUARD_BITS, FormatError, QFormat, lookup
 
 INT32_MIN, INT32_MAX = -(2 ** 31), 2 ** 31 - 1
 INT64_MAX = 2 ** 63 - 1

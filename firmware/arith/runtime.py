@@ -6,9 +6,9 @@ table entries become Q words), and leaves it as raw · LSB.
 """
 from __future__ import annotations
 
-from firmware.arith.emit_python import compile_step
-from firmware.arith.program import INT32_MAX, INT32_MIN, Program
-from firmware.qformats import QFormat
+from exohil.firmware.arith.emit_python import compile_step
+from exohil.firmware.arith.program import INT32_MAX, INT32_MIN, Program
+from exohil.firmware.qformats import QFormat
 
 
 class CompiledProgram:

@@ -1,0 +1,6 @@
+"""``python -m exohil``: the command line, as ``exohil``."""
+import sys
+
+from exohil.tools.cli import main
+
+sys.exit(main())
