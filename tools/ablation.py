@@ -7,13 +7,15 @@ Markdown table (used in docs/paper-notes.md).
 """
 from __future__ import annotations
 
+import argparse
+
 import dataclasses
 import sys
 
 from exohil.design.gains_builder import compute_gains
 from exohil.firmware.registry import CONTROLLERS
 from exohil.tools.experiments import run_one, with_noise
-from exohil.tools.scenario_file import load_scenario
+from exohil.tools.scenario_file import ScenarioError, load_scenario
 
 PAPER = CONTROLLERS["eso_mpc_paper"].default_params()
 ROWS = (
@@ -45,8 +47,15 @@ def row(scenario, changes: dict) -> dict:
             "noisy": noisy["verdict"], "rho": st["hip"]["rho_implemented"], "rho22": st["hip"]["rho_eq22"]}
 
 
-def main() -> int:
-    scenario = load_scenario()
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m exohil.tools.ablation", description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    args = ap.parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     print(f"Weights q = {PAPER.q_hip:g}, ω_o = {PAPER.omega_o_rad_s:g} rad/s unless the row says otherwise.\n")
     print("| variant | μ hip (°) | μ knee (°) | verdict | with 0.01° noise | ρ implemented | ρ eq. (22) |")
     print("|---|---|---|---|---|---|---|")

@@ -6,6 +6,7 @@ import importlib
 import os
 import sys
 
+from exohil import __version__
 from exohil.bus.connect import BusConfigError
 from exohil.tools.cmd_processes import delegate
 from exohil.tools.errors import RunError, UserError
@@ -19,8 +20,10 @@ SUBCOMMANDS = ("exohil.tools.cmd_rehearse", "exohil.tools.cmd_processes", "exohi
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="exohil", description=__doc__.splitlines()[0].strip("`: "))
+    parser = argparse.ArgumentParser(prog="exohil", description="exohil: hardware-in-the-loop rehearsal of "
+                                     "exoskeleton firmware over (virtual) CAN")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    parser.add_argument("--version", action="version", version=f"exohil {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module_name in SUBCOMMANDS:
         importlib.import_module(module_name).add_subparser(sub)

@@ -1,0 +1,105 @@
+"""Every command the README and docs/ show, run as a user would (a short variant where the full
+one takes minutes), in one working directory in the order documented: each ends with exit 0,
+or, where it needs what this machine has not (SocketCAN, a display), with a one-line error and
+exit 2; never a traceback. And every option docs/cli.md lists exists on its command."""
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+SHORT = "short.toml"                      # one gait cycle
+#: extra arguments that make a documented command short, by subcommand
+SHORTER = {"rehearse": ["--cycles", "30"], "simulate": ["--cycles", "30"], "compare": ["--scenario", SHORT],
+           "step": ["--scenario", SHORT], "sweep": ["--scenario", SHORT], "bench": ["--repeats", "1"],
+           "fixed-check": ["--random-steps", "200"], "faults": ["--only", "emcy_over_current"],
+           "ablation": ["--scenario", SHORT], "timing_study": ["--scenario", SHORT, "--draws", "1"]}
+REPLACE = {("sweep", "--draws"): "1", ("timing_study", "--draws"): "1"}
+#: documented commands this test does not run in full, and why
+NOT_RUN = {"tune": "about 9 minutes of tuning runs; its procedure is tested in tests/test_cli_experiments.py"}
+#: what this machine lacks for a command: the one-line error it must give instead
+NEEDS = [("socketcan", "cannot open socketcan"), ("can0", "cannot open socketcan"), ("view", "no display"),
+         ("firmware", "no bus configured")]
+
+
+def documented_commands() -> list[tuple[str, str]]:
+    """(document, command line) of every indented code line that runs exohil or python -m exohil."""
+    found = []
+    for doc in DOCS:
+        for line in doc.read_text().splitlines():
+            m = re.match(r"^    (?:bash scripts/setup.sh && )?(?:\.venv/bin/)?(exohil .*|python -m exohil\.\S+.*)$", line)
+            if m:
+                found.append((doc.name, m.group(1).split("  #")[0].split(" # ")[0].strip()))
+    return found
+
+
+def argv_for(command: str) -> tuple[list[str], str]:
+    words = shlex.split(re.sub(r"\[[^\]]*\]", "", command))     # optional parts left out
+    if words[0] == "exohil":
+        sub = words[1]
+        argv = [sys.executable, "-m", "exohil", *words[1:]]
+    else:
+        sub = words[2].rsplit(".", 1)[-1]
+        argv = [sys.executable, *words[1:]]
+    argv = [str(ROOT / a) if a.startswith("model/scenarios/") else a for a in argv]
+    for i, a in enumerate(argv[:-1]):
+        if (sub, a) in REPLACE:
+            argv[i + 1] = REPLACE[(sub, a)]
+    if sub in SHORTER and not set(SHORTER[sub][::2]) & set(argv):
+        argv += SHORTER[sub]
+    return argv, sub
+
+
+def test_the_docs_show_the_main_commands():
+    subs = {argv_for(c)[1] for _, c in documented_commands()}
+    assert {"rehearse", "compare", "view", "step", "sweep", "faults", "gains", "firmware", "ablation"} <= subs
+
+
+def documented_check_file() -> str:
+    """The checks file of docs/cli.md's CI example (the block that starts ``# ci.toml``)."""
+    block = (ROOT / "docs" / "cli.md").read_text().split("    # ci.toml\n")[1].split("\n\n")[0]
+    return "\n".join(line[4:] for line in block.splitlines()) + "\n"
+
+
+def test_every_documented_command_runs_without_a_traceback(tmp_path):
+    (tmp_path / SHORT).write_text("[gait]\ncycles = 1\n")
+    (tmp_path / "ci.toml").write_text(documented_check_file())
+    ran = set()
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    problems = []
+    for doc, command in documented_commands():
+        argv, sub = argv_for(command)
+        if sub in NOT_RUN or any(set(argv) <= set(earlier) for earlier in ran):
+            continue                # the same command (or one with fewer options) ran already
+        ran.add(tuple(argv))
+        run = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
+        lacking = next((why for need, why in NEEDS if need in command.split() or need == sub), None)
+        if "Traceback" in run.stderr:
+            problems.append(f"{doc}: {command}: traceback:\n{run.stderr[-2000:]}")
+        elif run.returncode != 0 and not (lacking and run.returncode == 2 and lacking in run.stderr
+                                          and run.stderr.count("\n") == 1):
+            problems.append(f"{doc}: {command}: exit {run.returncode}: {run.stderr.strip()[-500:]}")
+    assert not problems, "\n".join(problems)
+
+
+def cli_table_rows() -> list[tuple[str, set[str]]]:
+    text = (ROOT / "docs" / "cli.md").read_text()
+    rows = []
+    for cells in re.findall(r"^\| `([^|]*?(?:\\\|[^|]*?)*)` \|", text, re.M):
+        for part in cells.split("`, `"):
+            words = part.split()
+            rows.append((words[0], set(re.findall(r"(?<![\w-])(--?[a-zA-Z][\w-]*)", part))))
+    return rows
+
+
+@pytest.mark.parametrize("command, options", cli_table_rows())
+def test_every_option_in_the_cli_table_exists(command, options):
+    helptext = subprocess.run([sys.executable, "-m", "exohil", command, "-h"], capture_output=True, text=True,
+                              timeout=60).stdout
+    missing = {o for o in options if not re.search(rf"(?<![\w-]){re.escape(o)}(?![\w-])", helptext)}
+    assert not missing, f"docs/cli.md lists {sorted(missing)} for {command}; exohil {command} -h has no such option"
