@@ -77,6 +77,9 @@ def test_every_documented_command_runs_without_a_traceback(tmp_path):
         if sub in NOT_RUN or any(set(argv) <= set(earlier) for earlier in ran):
             continue                # the same command (or one with fewer options) ran already
         ran.add(tuple(argv))
+        if "--web" in argv:                           # a server: it must say where it serves, then is stopped
+            problems += serves(argv, tmp_path, env, f"{doc}: {command}")
+            continue
         run = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
         lacking = next((why for need, why in NEEDS if need in command.split() or need == sub), None)
         if "Traceback" in run.stderr:
@@ -85,6 +88,25 @@ def test_every_documented_command_runs_without_a_traceback(tmp_path):
                                           and run.stderr.count("\n") == 1):
             problems.append(f"{doc}: {command}: exit {run.returncode}: {run.stderr.strip()[-500:]}")
     assert not problems, "\n".join(problems)
+
+
+def serves(argv, cwd, env, what: str, timeout_s: float = 60.0) -> list[str]:
+    """Start a serving command; it must print a 127.0.0.1 URL within ``timeout_s``."""
+    import time
+    out = Path(cwd) / "served.txt"
+    with open(out, "w") as sink:
+        server = subprocess.Popen(argv, cwd=cwd, stdout=sink, stderr=subprocess.PIPE, text=True, env=env)
+        try:
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end and server.poll() is None and "http://127.0.0.1:" not in out.read_text():
+                time.sleep(0.2)
+        finally:
+            server.terminate()
+            _, err = server.communicate(timeout=30)
+    text = out.read_text()
+    if "http://127.0.0.1:" not in text or "Traceback" in err:
+        return [f"{what}: no URL served on 127.0.0.1 within {timeout_s:g} s: {text.strip()} {err.strip()[-500:]}"]
+    return []
 
 
 def cli_table_rows() -> list[tuple[str, set[str]]]:
