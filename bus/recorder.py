@@ -8,6 +8,17 @@ from typing import Iterator
 import can
 
 SYNC_ID = 0x080
+LOG_FORMATS = ("log", "blf", "asc")      # candump, Vector BLF, Vector ASC: python-can's Logger by suffix
+
+
+def log_path(out: Path, log_format: str = "log") -> Path:
+    """The run's bus log in ``out``: ``bus.log``, ``bus.blf`` or ``bus.asc``."""
+    return Path(out) / f"bus.{log_format}"
+
+
+def find_log(out: Path) -> Path | None:
+    """The bus log a run wrote into ``out`` (whichever format), or None."""
+    return next((log_path(out, f) for f in LOG_FORMATS if log_path(out, f).exists()), None)
 
 
 class _SyncCounter(can.Listener):
@@ -50,8 +61,7 @@ class BusRecorder:
         return self._counter.error
 
     def __exit__(self, *exc) -> None:
-        self._notifier.stop()
-        self._logger.stop()          # flushes and closes the file
+        self._notifier.stop()        # stops its listeners too: the logger flushes and closes the file
 
 
 def read_log(path: str | Path) -> Iterator[can.Message]:

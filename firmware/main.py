@@ -684,6 +684,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def controller_for(scenario, gains, arith: str):
+    """The scenario's controller as this process runs it (also what ``exohil replay`` runs)."""
+    name = scenario.controller.name
+    return build_controller(name, scenario.controller.params_for(name), scenario.leg, build_reference(scenario),
+                            scenario.run.ts_s, scenario.actuators.limits_nm, gains, arith,
+                            scenario.drives.rpdo_apply, scenario.run.start_blend_s)
+
+
+def reference_for(scenario) -> list:
+    """The planned joint angles (rad) of every cycle of the run."""
+    reference = build_reference(scenario)
+    return [reference.sample(k * scenario.run.ts_s)[:2] for k in range(scenario.run.periods(reference.duration_s))]
+
+
 def main(argv=None) -> int:
     from exohil.tools.scenario_file import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
@@ -696,10 +710,7 @@ def main(argv=None) -> int:
         gains = load_gains(args.gains) if args.gains else None
         if gains is None and CONTROLLERS[name].needs_gains:
             raise GainsError(f"controller {name!r} runs on a gains file: pass --gains FILE (exohil gains)")
-        controller = build_controller(name, scenario.controller.params_for(name), scenario.leg,
-                                      build_reference(scenario), scenario.run.ts_s, scenario.actuators.limits_nm,
-                                      gains, args.arith, scenario.drives.rpdo_apply,
-                                      scenario.run.start_blend_s)
+        controller = controller_for(scenario, gains, args.arith)
         config = resolve(args.interface, args.channel, args.bitrate)
         bus = open_bus(config)
     except (ScenarioError, GainsError, BusConfigError, FormatError, ArithError) as err:
@@ -708,9 +719,8 @@ def main(argv=None) -> int:
     log.info("bus %s, scenario %s, controller %s (%s), %s", config.describe(), scenario.source, name, args.arith,
              "real time" if args.realtime else "lock-step")
     node = FirmwareNode(scenario, controller, Codec(), bus.send)
-    reference = build_reference(scenario)
-    cycles = scenario.run.periods(reference.duration_s)
-    reference_rad = [reference.sample(k * scenario.run.ts_s)[:2] for k in range(cycles)]
+    reference_rad = reference_for(scenario)
+    cycles = len(reference_rad)
     node.reference_rad = reference_rad
     recorder = NullRecorder()
     if args.rrd:

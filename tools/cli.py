@@ -16,7 +16,8 @@ from exohil.firmware.registry import ArithError
 from exohil.tools.scenario_file import ScenarioError
 
 SUBCOMMANDS = ("exohil.tools.cmd_rehearse", "exohil.tools.cmd_processes", "exohil.tools.cmd_simulate", "exohil.tools.cmd_compare", "exohil.tools.cmd_step", "exohil.tools.cmd_sweep",
-               "exohil.tools.cmd_gains", "exohil.tools.cmd_fixed_check", "exohil.tools.cmd_tune", "exohil.tools.cmd_bench", "exohil.tools.cmd_view", "exohil.tools.cmd_faults")
+               "exohil.tools.cmd_gains", "exohil.tools.cmd_fixed_check", "exohil.tools.cmd_tune", "exohil.tools.cmd_bench", "exohil.tools.cmd_view", "exohil.tools.cmd_faults",
+               "exohil.tools.cmd_replay")
 
 
 def build_parser() -> argparse.ArgumentParser:

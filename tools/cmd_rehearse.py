@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from exohil.bus.connect import BusConfigError, add_bus_arguments, resolve
+from exohil.bus.recorder import LOG_FORMATS
 from exohil.firmware.registry import check_arith
 from exohil.tools.closed_loop import control_steps
 from exohil.tools.errors import UserError
@@ -21,6 +22,8 @@ def add_subparser(sub) -> None:
     p.add_argument("--no-rerun", action="store_true", help="do not record the run for the Rerun viewer")
     p.add_argument("--out", default="out/rehearse", metavar="DIR",
                    help="run directory: bus.log, metrics.json, summary.txt, traces (default out/rehearse)")
+    p.add_argument("--log-format", choices=LOG_FORMATS, default="log",
+                   help="bus log format: candump .log (default), Vector .blf or .asc (python-can's Logger)")
     add_length_options(p)
     add_check_options(p)
     p.set_defaults(run=run)
@@ -42,9 +45,9 @@ def run(args) -> int:
     result = rehearse(scenario, args.scenario, config, out, args.realtime,
                       progress_bar(control_steps(scenario), "rehearse"), rerun=not args.no_rerun,
                       arith=args.arith, announce=lambda line: print(line, flush=True),
-                      fail_on_ending=checks is None)
+                      fail_on_ending=checks is None, log_format=args.log_format)
     print(summary_text(result))
-    print(f"wrote {out}/metrics.json, {out}/summary.txt, {out}/bus.log")
+    print(f"wrote {out}/metrics.json, {out}/summary.txt, {out}/bus.{args.log_format}")
     if result.get("recording"):
         print(f"recording: {', '.join(result['recording']['files'])} in {out}; open with: exohil view {out}")
     return finish_checks(args, "rehearse", checks, result)

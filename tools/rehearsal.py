@@ -25,7 +25,7 @@ from exohil.bus.codec import Codec
 from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_quietly
 from exohil.bus.embedded import EmbeddedBus
 from exohil.bus.load import load_from_dbc, load_from_log
-from exohil.bus.recorder import BusRecorder, read_log
+from exohil.bus.recorder import LOG_FORMATS, BusRecorder, find_log, log_path, read_log
 from exohil.design.gains_builder import compute_gains
 from exohil.firmware.arith.program import check_int64
 from exohil.firmware.registry import CONTROLLERS
@@ -35,9 +35,9 @@ from exohil.model.metrics import classify_run, run_metrics
 from exohil.model.reference import build_reference
 from exohil.tools.closed_loop import control_steps
 from exohil.tools.errors import RunError, UserError
+from exohil.tools.scenario_file import default_scenario_text
 from exohil.tools.run_overview import write_overview
 
-LOG_NAME = "bus.log"
 
 
 def _child_bus_args(config: BusConfig, embedded: EmbeddedBus | None) -> list[str]:
@@ -68,7 +68,8 @@ def _last_line(path: Path) -> str:
 
 def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, realtime: bool = False,
              progress=None, budget_s: float | None = None, rerun: bool = True, arith: str = "float",
-             linger_s: float = 0.0, during=None, announce=None, fail_on_ending: bool = True) -> dict:
+             linger_s: float = 0.0, during=None, announce=None, fail_on_ending: bool = True,
+             log_format: str = "log") -> dict:
     """Run the scenario over the bus with the firmware in arithmetic ``arith``; return the
     result document (also written to ``out``). With ``rerun`` both processes record into
     ``out/*.rrd`` under one recording id. ``linger_s``: keep the plant running this long after
@@ -77,7 +78,8 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     both processes are started (``exohil faults`` injects its faults from there). ``announce``:
     called with a line saying which bus is in use, once it is open (with the embedded bus's URL
     and a python-can logger command to attach to it). ``fail_on_ending``: raise :class:`RunError`
-    when the run did not complete (off when ``--check`` judges the ending)."""
+    when the run did not complete (off when ``--check`` judges the ending). ``log_format``: the
+    bus log's format (``bus.log`` candump, ``bus.blf``, ``bus.asc``; python-can's Logger)."""
     out.mkdir(parents=True, exist_ok=True)
     recording_id = uuid.uuid4().hex
     name = scenario.controller.name
@@ -97,9 +99,10 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         gains = None
     cycles = control_steps(scenario)
     budget_s = budget_s or 60.0 + cycles * (0.05 + (scenario.run.ts_s if realtime else 0.0))
+    scenario_text = (Path(scenario_path).read_text(encoding="utf-8") if scenario_path else default_scenario_text())
     with _interrupts() as signals, run_directory_lock(out):
         return _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
-                         linger_s, signals, during, gains, announce, fail_on_ending)
+                         linger_s, signals, during, gains, announce, fail_on_ending, log_format, scenario_text)
 
 
 class _Signals:
@@ -165,7 +168,8 @@ def run_directory_lock(out: Path):
 
 
 def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
-              linger_s, signals: _Signals, during, gains, announce, fail_on_ending) -> dict:
+              linger_s, signals: _Signals, during, gains, announce, fail_on_ending, log_format,
+              scenario_text) -> dict:
     status = {"plant": None, "firmware": None, "interrupted": False}
     with contextlib.ExitStack() as stack:
         embedded = stack.enter_context(EmbeddedBus()) if config.is_embedded else None
@@ -178,7 +182,10 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
             old.unlink()
         if gains is not None:
             (out / "gains.json").write_text(gains.to_json())
-        recorder = stack.enter_context(BusRecorder(log_bus, out / LOG_NAME))
+        (out / "scenario.toml").write_text(scenario_text)      # what ran, for exohil replay
+        for fmt in LOG_FORMATS:                  # this run's log, in the format asked for
+            log_path(out, fmt).unlink(missing_ok=True)
+        recorder = stack.enter_context(BusRecorder(log_bus, log_path(out, log_format)))
         bus_args = _child_bus_args(config, embedded)
         procs = {}
         try:
@@ -277,7 +284,8 @@ def bus_statistics(out: Path, bitrate: int, simulated_s: float) -> dict:
     reported apart)."""
     codec = Codec()
     frames, per_message, last_arith = [], {}, None
-    for msg in read_log(out / LOG_NAME):
+    log = find_log(out)
+    for msg in read_log(log):
         frames.append((msg.timestamp, msg.arbitration_id, len(msg.data)))
         decoded = codec.decode(msg)
         key = decoded[0] if decoded else "(not in the DBC)"
@@ -285,7 +293,7 @@ def bus_statistics(out: Path, bitrate: int, simulated_s: float) -> dict:
         if key == "DIAG_Arith":
             last_arith = decoded[1]
     wall = load_from_log(frames, bitrate)
-    return {"log": LOG_NAME, "frames": len(frames), "frames_per_message": dict(sorted(per_message.items())),
+    return {"log": log.name, "frames": len(frames), "frames_per_message": dict(sorted(per_message.items())),
             "undecodable_frames": codec.ignored_total,
             "from_log": {k: v for k, v in load_from_log(frames, bitrate, simulated_s).items() if k != "frames_by_id"},
             "from_dbc": load_from_dbc(codec.db, bitrate),
@@ -318,7 +326,7 @@ def analyse(scenario, out: Path, config: BusConfig) -> dict:
         doc["plant"] = {**plant_doc, "cycles": int(cycles)}
     bitrate = config.bitrate or DEFAULT_BITRATE
     simulated_s = doc.get("plant", {}).get("cycles", 0) * scenario.run.ts_s or None
-    doc["bus"].update(bus_statistics(out, bitrate, simulated_s) if (out / LOG_NAME).exists() else {})
+    doc["bus"].update(bus_statistics(out, bitrate, simulated_s) if find_log(out) else {})
     return doc
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from exohil.bus.load import frame_bits
-from exohil.bus.recorder import SYNC_ID, read_log
+from exohil.bus.recorder import SYNC_ID, find_log, read_log
 from exohil.model.reference import build_reference
 from exohil.record.blueprint import run_blueprint
 from exohil.record.leg_figure import log_leg
@@ -49,8 +49,9 @@ def write_overview(scenario, out: Path, recording_id: str, bitrate: int, summary
         for k, measured in zip(fw["k"], fw["measured_rad"]):
             if np.all(np.isfinite(measured)):
                 log_leg(rec, int(k), k * ts, leg.thigh_length_m, leg.shank_length_m, measured, reference[k])
-    if (out / "bus.log").exists():
-        frames, bits = per_cycle_traffic(out / "bus.log", bitrate)
+    log = find_log(out)
+    if log is not None:
+        frames, bits = per_cycle_traffic(log, bitrate)
         cycles = len(plant["k"]) if plant is not None else len(frames)
         for k in range(min(cycles, len(frames))):
             rec.scalars(k, k * ts, {"/bus/frames_per_s": frames[k] / ts, "/bus/load_pct": 100 * bits[k] / ts / bitrate})

@@ -190,10 +190,15 @@ def check_consistent(s: Scenario) -> None:
                             f"than [drives] heartbeat_period_s = {period:g} (the drives' heartbeat period)")
 
 
+def default_scenario_text() -> str:
+    """The packaged default scenario's TOML text."""
+    return resources.files("exohil.model.scenarios").joinpath(DEFAULT_SCENARIO).read_text(encoding="utf-8")
+
+
 def load_scenario(path: str | Path | None = None) -> Scenario:
     """Load a scenario file (``None``: the default scenario shipped with the package)."""
     if path is None:
-        text = resources.files("exohil.model.scenarios").joinpath(DEFAULT_SCENARIO).read_text()
+        text = default_scenario_text()
         source = DEFAULT_SCENARIO
     else:
         p = Path(path)

@@ -1,0 +1,24 @@
+"""``rehearse --log-format``: the bus log in python-can's other formats, read back by python-can
+and analysed as the candump log is."""
+import json
+
+import can
+import pytest
+
+from exohil.bus.codec import Codec
+from exohil.tools.cli import main
+
+
+@pytest.mark.parametrize("fmt", ["blf", "asc"])
+def test_the_bus_log_in_another_format_is_read_back_and_analysed(tmp_path, capsys, fmt):
+    out = tmp_path / "run"
+    (out).mkdir()
+    (out / "bus.log").write_text("(0.0) vcan0 080#\n")                    # an earlier run's log
+    assert main(["rehearse", "--cycles", "30", "--no-rerun", "--log-format", fmt, "--out", str(out)]) == 0
+    assert not (out / "bus.log").exists()
+    doc = json.loads((out / "metrics.json").read_text())
+    frames = list(can.LogReader(str(out / f"bus.{fmt}")))
+    assert doc["bus"]["log"] == f"bus.{fmt}" and doc["bus"]["frames"] == len(frames) > 30 * 5
+    assert doc["bus"]["undecodable_frames"] == 0
+    codec = Codec()
+    assert all(codec.decode(f) is not None for f in frames)

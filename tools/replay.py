@@ -1,0 +1,121 @@
+"""Replay: the firmware's control cycle run again on the frames a rehearsal recorded, its
+commands compared with the recorded ones (the regression test a firmware change needs).
+
+The same :class:`FirmwareNode` as the firmware process (supervisor, missed-sample handling,
+the control law in float or the fixed-point integer model, the ‰ quantisation) is fed, window
+by window, the frames the other nodes sent: each SYNC of a control cycle (a window whose
+DIAG_Status says RUNNING) opens a window, the drives' frames before the firmware's first RPDO1
+of that window are handed to it, then the cycle runs and its RPDO1 frames are compared byte
+for byte with the recorded ones. The drives' rated torque and encoder resolution come from the
+SDO answers in the log, as the firmware read them. Pure but for reading the log.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from exohil.bus.codec import Codec
+from exohil.bus.units import permille_to_torque
+from exohil.dbc.cia402 import JOINTS, ControllerState
+from exohil.firmware.main import FirmwareNode, controller_for, reference_for
+
+SENT_BY_FIRMWARE = ("SYNC", "NMT", "HB_Controller")
+
+
+@dataclass
+class ReplayResult:
+    cycles: int = 0                           # control cycles replayed
+    first_difference: dict | None = None      # cycle, joint, recorded and replayed ‰
+    differences: int = 0                      # cycles whose commands differ
+    drive_units: dict = field(default_factory=dict)
+
+    @property
+    def identical(self) -> bool:
+        return self.cycles > 0 and self.differences == 0
+
+
+def windows(frames, codec: Codec):
+    """The log as SYNC windows: [(SYNC frame, [(frame, name, values)], running)] in order."""
+    out, current = [], None
+    for frame in frames:
+        decoded = codec.decode(frame)
+        if decoded is None:
+            continue
+        name, values = decoded
+        if name == "SYNC":
+            current = (frame, [], [False])
+            out.append(current)
+        elif current is not None:
+            current[1].append((frame, name, values))
+            if name == "DIAG_Status" and int(values["DiagState"]) == ControllerState.RUNNING:
+                current[2][0] = True
+    return [(sync, items, running[0]) for sync, items, running in out]
+
+
+def drive_units(frames, codec: Codec) -> dict:
+    """{joint: {"rated_nm", "counts_per_rev"}} from the SDO upload answers of 6076h and 608Fh."""
+    seen: dict = {j: {} for j in JOINTS}
+    for frame in frames:
+        decoded = codec.decode(frame)
+        if decoded is None or not decoded[0].startswith("SDO_Tx_"):
+            continue
+        j, v = decoded[0][7:], decoded[1]
+        if int(v[f"SdoCommand_{j}"]) & 0xE0 == 0x40:                  # upload answer
+            seen[j][(int(v[f"SdoIndex_{j}"]), int(v[f"SdoSubindex_{j}"]))] = int(v[f"SdoData_{j}"])
+    units = {}
+    for j, objects in seen.items():
+        if (0x6076, 0) in objects and (0x608F, 1) in objects:
+            units[j] = {"rated_nm": objects[(0x6076, 0)] / 1000.0,
+                        "counts_per_rev": objects[(0x608F, 1)] // max(1, objects.get((0x608F, 2), 1))}
+    return units
+
+
+def replay(frames: list, scenario, gains, arith: str) -> ReplayResult:
+    codec = Codec()
+    cycles = sum(running for _, _, running in windows(frames, codec))
+    scenario = scenario.with_cycles(max(1, cycles))         # as long as the recorded run
+    sent: list = []
+    node = FirmwareNode(scenario, controller_for(scenario, gains, arith), codec, sent.append)
+    node.reference_rad = reference_for(scenario)
+    node.state = "RUNNING"
+    result = ReplayResult(drive_units=drive_units(frames, codec))
+    for j, units in result.drive_units.items():
+        node.rated[j], node.cpr[j] = units["rated_nm"], units["counts_per_rev"]
+    k = 0
+    for sync, items, running in windows(frames, codec):
+        if not running:
+            if k:                                # the control phase is over (orderly end or safe state)
+                break
+            continue
+        node.send_sync()
+        recorded, cycle_ran = {}, False
+        for frame, name, values in items:
+            if name.startswith("RPDO1_"):
+                if not cycle_ran:
+                    sent.clear()
+                    node.cycle(k, sync.timestamp)
+                    cycle_ran = True
+                recorded[name[6:]] = bytes(frame.data)
+            elif name not in SENT_BY_FIRMWARE and not name.startswith("DIAG_"):
+                node.on_frame(frame, frame.timestamp)
+        if not cycle_ran:
+            break
+        replayed = {codec.decode(f)[0][6:]: bytes(f.data) for f in sent if codec.decode(f)[0].startswith("RPDO1_")}
+        if replayed != recorded:
+            result.differences += 1
+            if result.first_difference is None:
+                j = next(j for j in JOINTS if replayed.get(j) != recorded.get(j))
+                was, now = (_permille(codec, j, d) for d in (recorded.get(j), replayed.get(j)))
+                result.first_difference = {
+                    "cycle": k, "joint": j, "recorded_permille": was, "replayed_permille": now,
+                    "recorded_nm": None if was is None else permille_to_torque(was, node.rated[j]),
+                    "replayed_nm": None if now is None else permille_to_torque(now, node.rated[j])}
+        k += 1
+    result.cycles = k
+    return result
+
+
+def _permille(codec: Codec, joint: str, data: bytes | None) -> int | None:
+    """The target torque (‰) of an RPDO1 payload."""
+    if data is None:
+        return None
+    return int(codec.db.get_message_by_name(f"RPDO1_{joint}").decode(data)[f"TargetTorque_{joint}"])
