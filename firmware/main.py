@@ -699,7 +699,7 @@ def reference_for(scenario) -> list:
 
 
 def main(argv=None) -> int:
-    from exohil.tools.scenario_file import ScenarioError, load_scenario
+    from exohil.scenario.loader import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="firmware: %(message)s")
     try:

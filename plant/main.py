@@ -369,7 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from exohil.tools.scenario_file import ScenarioError, load_scenario
+    from exohil.scenario.loader import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="plant: %(message)s")
     try:

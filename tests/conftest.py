@@ -2,7 +2,7 @@ import dataclasses
 
 import pytest
 
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 
 @pytest.fixture

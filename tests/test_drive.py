@@ -141,7 +141,7 @@ def test_heartbeats_queued_during_a_plant_stall_are_counted_before_the_consumer_
     from exohil.bus.codec import Codec
     from conftest import configure_plant
     from exohil.plant.main import PlantNode, serve
-    from exohil.tools.scenario_file import load_scenario
+    from exohil.scenario.loader import load_scenario
     codec = Codec()
     s = load_scenario(None)
     node = PlantNode(s, codec, lambda f: None)

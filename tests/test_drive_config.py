@@ -125,7 +125,7 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
     from exohil.bus.eds import eds_path
     from exohil.bus.embedded import EmbeddedBus
     from exohil.design.gains_builder import compute_gains
-    from exohil.tools.scenario_file import load_scenario
+    from exohil.scenario.loader import load_scenario
 
     scenario = tmp_path / "s.toml"
     scenario.write_text("[gait]\ncycles = 1\n[supervisor]\nenable_timeout_s = 0.3\n")

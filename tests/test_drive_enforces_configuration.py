@@ -10,7 +10,7 @@ from exohil.bus.codec import Codec
 from conftest import configure_plant
 from exohil.dbc.cia402 import DriveState, EmcyCode, NmtCommand, NmtState
 from exohil.plant.main import PlantNode
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 
 class Rig:

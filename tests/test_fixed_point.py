@@ -134,7 +134,7 @@ def test_the_float_program_computes_the_model_equations():
 def make_controller_for(gains, leg, arith="float"):
     from exohil.firmware.observer_mpc import ObserverMpc
     from exohil.model.reference import build_reference
-    from exohil.tools.scenario_file import load_scenario
+    from exohil.scenario.loader import load_scenario
     return ObserverMpc(gains, leg, build_reference(load_scenario()), 0.01, (50.0, 25.0), arith)
 
 

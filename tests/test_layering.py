@@ -6,12 +6,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 IO_LIBRARIES = {"can", "cantools", "rerun", "socket", "subprocess", "tqdm", "time"}
-PURE_PACKAGES = ("model", "plant", "firmware")
+PURE_PACKAGES = ("model", "plant", "firmware", "scenario")
 EDGE_MODULES = {"main.py"}   # the process entry modules do the I/O
 
 
 PACKAGE = "exohil"
-SUBPACKAGES = ("bus", "dbc", "design", "firmware", "model", "plant", "record", "tools")
+SUBPACKAGES = ("bus", "dbc", "design", "firmware", "model", "plant", "record", "scenario", "tools")
 
 
 def raw_imports(path: Path) -> set[str]:
@@ -58,7 +58,8 @@ def test_pure_modules_import_no_io_library(package):
 
 @pytest.mark.parametrize("package, forbidden", [("firmware", "plant"), ("plant", "firmware"),
                                                 ("model", "plant"), ("model", "firmware"),
-                                                ("model", "tools")])
+                                                ("model", "tools"), ("firmware", "tools"), ("plant", "tools"),
+                                                ("scenario", "tools"), ("bus", "tools"), ("model", "scenario")])
 def test_packages_do_not_import_each_other(package, forbidden):
     for path in modules(package):
         bad = {n for n in imports(path) if n.split(".")[0] == forbidden}

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from exohil.tools.closed_loop import make_controller, run_closed_loop
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 SKIP_AT = 120        # mid-swing of the first gait cycle
 

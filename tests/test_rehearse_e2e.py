@@ -20,7 +20,7 @@ from exohil.design.gains_builder import compute_gains
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from exohil.tools.errors import RunError
 from exohil.tools.rehearsal import rehearse
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -7,7 +7,7 @@ import pytest
 
 from exohil.design.gains_builder import compute_gains
 from exohil.tools.cli import main
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 
 @pytest.fixture(scope="module", params=["float", "fixed"])

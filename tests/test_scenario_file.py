@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from exohil.model.fields import describe_range
-from exohil.tools.scenario_file import SECTIONS, ControllerChoice, ScenarioError, load_scenario
+from exohil.scenario.loader import SECTIONS, ControllerChoice, ScenarioError, load_scenario
 from exohil.firmware.registry import CONTROLLERS
 from exohil.plant.mismatch import MismatchParams, mismatch_factors, true_leg_params
 

@@ -85,7 +85,7 @@ def test_high_observer_bandwidth_breaks_the_papers_one_sample_late_loop():
 
 
 def run_and_measure(name, **changes):
-    from exohil.tools.scenario_file import load_scenario
+    from exohil.scenario.loader import load_scenario
     s = load_scenario()
     s = s.with_section(gait=dataclasses.replace(s.gait, cycles=2),
                        controller=dataclasses.replace(s.controller, name=name, params={

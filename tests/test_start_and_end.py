@@ -12,7 +12,7 @@ from exohil.dbc.cia402 import NmtCommand
 from exohil.model.reference import build_reference
 from exohil.tools.closed_loop import make_controller, run_closed_loop
 from exohil.tools.rehearsal import rehearse
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 POSES = {"30deg-off": dict(hip_offset_deg=-30.0, knee_offset_deg=30.0), "hanging": dict(start="hanging")}
 

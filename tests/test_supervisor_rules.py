@@ -14,7 +14,7 @@ from exohil.firmware.main import FirmwareNode, Loop
 from exohil.firmware.registry import build_controller
 from exohil.firmware.supervisor import Fault
 from exohil.model.reference import build_reference
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 ENABLED = statusword(DriveState.OPERATION_ENABLED)
 CPR = 2 ** 20

@@ -80,7 +80,7 @@ def test_the_processes_take_their_own_options(capsys, process):
 
 def gains_doc(tmp_path):
     from exohil.design.gains_builder import compute_gains
-    from exohil.tools.scenario_file import load_scenario
+    from exohil.scenario.loader import load_scenario
     s = load_scenario(None)
     return json.loads(compute_gains("eso_mpc", s.controller.params_for("eso_mpc"), 0.01,
                                     timing=s.drives.timing).to_json())

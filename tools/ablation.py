@@ -15,7 +15,7 @@ import sys
 from exohil.design.gains_builder import compute_gains
 from exohil.firmware.registry import CONTROLLERS
 from exohil.tools.experiments import run_one, with_noise
-from exohil.tools.scenario_file import ScenarioError, load_scenario
+from exohil.scenario.loader import ScenarioError, load_scenario
 
 PAPER = CONTROLLERS["eso_mpc_paper"].default_params()
 ROWS = (

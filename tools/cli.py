@@ -13,7 +13,7 @@ from exohil.tools.errors import RunError, UserError
 from exohil.firmware.gains import GainsError
 from exohil.firmware.qformats import FormatError
 from exohil.firmware.registry import ArithError
-from exohil.tools.scenario_file import ScenarioError
+from exohil.scenario.loader import ScenarioError
 
 SUBCOMMANDS = ("exohil.tools.cmd_rehearse", "exohil.tools.cmd_processes", "exohil.tools.cmd_simulate", "exohil.tools.cmd_compare", "exohil.tools.cmd_step", "exohil.tools.cmd_sweep",
                "exohil.tools.cmd_gains", "exohil.tools.cmd_fixed_check", "exohil.tools.cmd_tune", "exohil.tools.cmd_bench", "exohil.tools.cmd_view", "exohil.tools.cmd_faults",

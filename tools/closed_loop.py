@@ -25,7 +25,7 @@ from exohil.model.limits import clamp
 from exohil.model.metrics import run_metrics
 from exohil.model.reference import GaitReference, build_reference
 from exohil.plant.setup import build_plant
-from exohil.tools.scenario_file import Scenario
+from exohil.scenario.loader import Scenario
 
 
 def control_steps(scenario: Scenario) -> int:

@@ -11,7 +11,7 @@ from exohil.tools.closed_loop import build_plant, build_reference, make_controll
 from exohil.tools.numpy_law import NumpyObserverMpc
 from exohil.tools.errors import UserError
 from exohil.tools.output import add_json_option, add_scenario_option, write_json
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 
 FIRMWARE_SIGNALS = 22      # what firmware/main.py records per cycle for an ESO controller

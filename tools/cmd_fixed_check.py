@@ -11,7 +11,7 @@ from exohil.tools.errors import RunError, UserError
 from exohil.tools.fixed_check import (CompilerError, build_host_step, cross_compile, nominal_vectors, random_vectors, replay,
                                run_on_cortex_m4)
 from exohil.tools.output import add_json_option, add_scenario_option, write_json
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 
 #: random steps also run on the emulated Cortex-M4 (they are compiled into its image)

@@ -16,7 +16,7 @@ from exohil.tools.beta_ranges import beta_ranges
 from exohil.firmware.registry import CONTROLLERS
 from exohil.tools.errors import UserError
 from exohil.tools.output import add_scenario_option
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 
 def add_subparser(sub) -> None:

@@ -10,7 +10,7 @@ from exohil.tools.closed_loop import control_steps
 from exohil.tools.errors import UserError
 from exohil.tools.output import add_length_options, with_length, add_check_options, finish_checks, load_check_file, add_arith_option, add_scenario_option, progress_bar
 from exohil.tools.rehearsal import rehearse, summary_text
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 
 def add_subparser(sub) -> None:

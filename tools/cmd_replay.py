@@ -11,7 +11,7 @@ from exohil.firmware.registry import CONTROLLERS, check_arith
 from exohil.tools.errors import UserError
 from exohil.tools.output import add_json_option, write_json
 from exohil.tools.replay import replay
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 
 def add_subparser(sub) -> None:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from exohil.tools.experiments import step_test
 from exohil.tools.output import progress_bar, add_json_option, add_record_options, add_scenario_option, output_dir, write_json
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 
 def add_subparser(sub) -> None:

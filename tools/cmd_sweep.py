@@ -6,7 +6,7 @@ from exohil.tools.errors import UserError
 from exohil.tools.experiments import sweep
 from exohil.tools.output import (add_arith_option, add_check_options, add_json_option, add_scenario_option,
                           finish_checks, load_check_file, progress_bar, write_json)
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 
 def add_subparser(sub) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 from exohil.firmware.registry import COMPARED
 from exohil.tools.errors import UserError
 from exohil.tools.output import add_json_option, add_scenario_option, progress_bar, write_json
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 from exohil.tools.tuning import candidates, tune
 
 

@@ -15,7 +15,7 @@ from exohil.model.metrics import classify_run
 from exohil.plant.mismatch import MismatchParams
 from exohil.plant.sensors import SensorParams
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
-from exohil.tools.scenario_file import Scenario
+from exohil.scenario.loader import Scenario
 from exohil.tools.tuning import TUNING_NOISE_DEG
 from exohil.design.gains_builder import compute_gains
 from exohil.tools.beta_ranges import beta_ranges

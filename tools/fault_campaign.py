@@ -22,7 +22,7 @@ from exohil.tools.errors import RunError
 from exohil.tools.fault_injector import Injector
 from exohil.tools.fault_matrix import AT_CYCLE, ZERO_WITHIN_CYCLES, FaultCase
 from exohil.tools.rehearsal import rehearse
-from exohil.tools.scenario_file import load_scenario
+from exohil.scenario.loader import load_scenario
 
 
 

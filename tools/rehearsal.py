@@ -35,7 +35,7 @@ from exohil.model.metrics import classify_run, run_metrics
 from exohil.model.reference import build_reference
 from exohil.tools.closed_loop import control_steps
 from exohil.tools.errors import RunError, UserError
-from exohil.tools.scenario_file import default_scenario_text
+from exohil.scenario.loader import default_scenario_text
 from exohil.tools.run_overview import write_overview
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from exohil.firmware.registry import CONTROLLERS
 from exohil.model.fields import describe_range
 from exohil.plant.mismatch import FACTOR_META, MismatchParams
-from exohil.tools.scenario_file import SECTIONS, ControllerChoice
+from exohil.scenario.loader import SECTIONS, ControllerChoice
 
 INTRO = """# Scenario files
 

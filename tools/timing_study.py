@@ -28,7 +28,7 @@ from exohil.plant.mismatch import MismatchParams
 from exohil.tools.beta_ranges import beta_ranges
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from exohil.tools.experiments import with_noise, with_timing
-from exohil.tools.scenario_file import ScenarioError, load_scenario
+from exohil.scenario.loader import ScenarioError, load_scenario
 
 PERIODS_S = (0.002, 0.005, 0.01)
 HORIZON_S = 0.05

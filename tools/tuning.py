@@ -33,7 +33,7 @@ from exohil.model.metrics import classify_run
 from exohil.plant.mismatch import MismatchParams
 from exohil.plant.sensors import SensorParams
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
-from exohil.tools.scenario_file import Scenario
+from exohil.scenario.loader import Scenario
 
 def _log_grid(lo: float, hi: float, per_decade: int) -> tuple[float, ...]:
     n = int(round(math.log10(hi / lo) * per_decade))
