@@ -24,6 +24,8 @@ class RunRecorder:
         self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
         rr.set_log_time_enabled(False, recording=self.rec)
         self.rec.save(str(path), default_blueprint=blueprint)
+        if blueprint is not None:          # the viewer applies a blueprint file opened with the recordings,
+            blueprint.save(APP_ID, str(Path(path).with_suffix(".rbl")))    # not one inside one of several .rrd
         self.flush_every, self.wall_time = flush_every, wall_time
         self._rows: dict[tuple, list] = defaultdict(list)     # paths -> [(k, t, wall, *values)]
         self._pending = 0

@@ -25,18 +25,19 @@ def add_subparser(sub) -> None:
 
 
 def recordings(path: str) -> list[Path]:
-    """The .rrd files to open: every one in a directory (one recording), or the file itself."""
+    """The files to open: every .rrd in a directory (one recording) and its blueprint (.rbl), or
+    the file itself (with the blueprint saved beside it, if any)."""
     p = Path(path)
     if p.is_dir():
         files = sorted(p.glob("*.rrd"))
         if not files:
             raise UserError(f"{path}: no .rrd files in this directory (was the run made with --no-rerun?)")
-        return files
+        return files + sorted(p.glob("*.rbl"))        # the run's blueprint: its layout applies
     if p.suffix != ".rrd":
         raise UserError(f"{path}: expected a run directory or an .rrd file")
     if not p.exists():
         raise UserError(f"{path}: no such file")
-    return [p]
+    return [p] + ([p.with_suffix(".rbl")] if p.with_suffix(".rbl").exists() else [])
 
 
 def viewer_command(files: list[Path]) -> list[str]:

@@ -178,7 +178,7 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
         if announce:
             announce(f"bus: embedded python-can-remote server at {embedded.url} (attach: python -m can.logger "
                      f"-i remote -c {embedded.url})" if embedded else f"bus: {config.describe()}")
-        for old in out.glob("*.rrd"):            # the bus is open: this run replaces the last one
+        for old in [*out.glob("*.rrd"), *out.glob("*.rbl")]:    # the bus is open: this run replaces the last
             old.unlink()
         if gains is not None:
             (out / "gains.json").write_text(gains.to_json())
@@ -236,7 +236,7 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
     result["recording"] = {"id": recording_id, "files": []} if rerun else None
     if rerun:
         write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))
-        result["recording"]["files"] = sorted(p.name for p in out.glob("*.rrd"))
+        result["recording"]["files"] = sorted(p.name for p in [*out.glob("*.rrd"), *out.glob("*.rbl")])
     (out / "metrics.json").write_text(strict_json.dumps(result))
     (out / "summary.txt").write_text(summary_text(result) + "\n")
     if status["interrupted"] or signals.received:
