@@ -39,16 +39,61 @@ class _SyncCounter(can.Listener):
         time.sleep(0.05)
 
 
-class BusRecorder:
-    """Context manager: log every frame of ``bus`` to ``path``; ``syncs`` counts SYNC frames."""
+class SimulatedTime:
+    """Stamps a frame with simulated time instead of the wall clock, for a lock-step run (which
+    runs faster than real time): the boot by the wall clock from the first frame, then SYNC n at
+    boot + n·Ts, and each frame of a period at its SYNC plus its wall-clock offset, clipped to
+    0.9·Ts so the stamps stay in order and inside their period."""
 
-    def __init__(self, bus: can.BusABC, path: str | Path):
-        self._bus, self._path = bus, str(path)
+    def __init__(self, ts_s: float):
+        self.ts_s = ts_s
+        self.start = self.boot = self.last_sync_wall = None
+        self.syncs = 0
+
+    def stamp(self, msg: can.Message) -> float:
+        wall = msg.timestamp
+        if self.start is None:
+            self.start = wall
+        if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
+            if self.boot is None:
+                self.boot = wall - self.start
+            self.syncs += 1
+            self.last_sync_wall = wall
+        if self.boot is None:
+            return wall - self.start
+        offset = min(max(wall - self.last_sync_wall, 0.0), 0.9 * self.ts_s)
+        return self.boot + (self.syncs - 1) * self.ts_s + offset
+
+
+class _Restamped(can.Listener):
+    """Hands ``listener`` each frame with its timestamp from ``clock``."""
+
+    def __init__(self, listener: can.Listener, clock: SimulatedTime):
+        self.listener, self.clock = listener, clock
+
+    def on_message_received(self, msg: can.Message) -> None:
+        copy = can.Message(timestamp=self.clock.stamp(msg), arbitration_id=msg.arbitration_id,
+                           is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                           is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data, channel=msg.channel)
+        self.listener.on_message_received(copy)
+
+    def stop(self) -> None:
+        self.listener.stop()
+
+
+class BusRecorder:
+    """Context manager: log every frame of ``bus`` to ``path``; ``syncs`` counts SYNC frames.
+    ``simulated_ts_s``: stamp the log in simulated time with this period (lock-step runs; the
+    default is the wall clock the frames were received at)."""
+
+    def __init__(self, bus: can.BusABC, path: str | Path, simulated_ts_s: float | None = None):
+        self._bus, self._path, self._ts = bus, str(path), simulated_ts_s
 
     def __enter__(self) -> "BusRecorder":
         self._counter = _SyncCounter()
         self._logger = can.Logger(self._path)
-        self._notifier = can.Notifier(self._bus, [self._logger, self._counter], timeout=0.05)
+        writer = self._logger if self._ts is None else _Restamped(self._logger, SimulatedTime(self._ts))
+        self._notifier = can.Notifier(self._bus, [writer, self._counter], timeout=0.05)
         return self
 
     @property

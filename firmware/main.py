@@ -680,6 +680,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="arithmetic of the observer + MPC law: float64 or the bit-accurate fixed-point "
                         "integer model (default float)")
     p.add_argument("--recording-id", help="Rerun recording id shared with the plant's file (default: new)")
+    p.add_argument("--rerun-url", metavar="URL", help="with --rrd: also stream to the Rerun viewer at this URL, "
+                                                      "with the run's blueprint")
     add_bus_arguments(p)
     return p
 
@@ -726,7 +728,9 @@ def main(argv=None) -> int:
     if args.rrd:
         from exohil.record.blueprint import apply_styles
         from exohil.record.recorder import RunRecorder
-        recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, wall_time=args.realtime)
+        from exohil.record.blueprint import run_blueprint
+        recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, wall_time=args.realtime,
+                               live_url=args.rerun_url, blueprint=run_blueprint() if args.rerun_url else None)
         recorder.states("/state/controller", [s.name for s in ControllerState])
         apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
             ("angle", "reference"), ("velocity", "reference"), ("angle", "measured"), ("angle", "estimated"),

@@ -364,6 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="write plant_trace.npz and plant.json here when stopping")
     p.add_argument("--rrd", metavar="FILE", help="record the plant's ground truth to this Rerun file")
     p.add_argument("--recording-id", help="Rerun recording id shared with the firmware's file (default: new)")
+    p.add_argument("--rerun-url", metavar="URL", help="with --rrd: also stream to the Rerun viewer at this URL")
     add_bus_arguments(p)
     return p
 
@@ -386,7 +387,7 @@ def main(argv=None) -> int:
     if args.rrd:
         from exohil.record.blueprint import apply_styles
         from exohil.record.recorder import RunRecorder
-        recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex)
+        recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url)
         for j in JOINTS:
             recorder.states(f"/state/drive_{j.lower()}", [s.value for s in DriveState])
         apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (

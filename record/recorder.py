@@ -20,11 +20,18 @@ APP_ID = "exohil"
 
 class RunRecorder:
     def __init__(self, path: str | Path, recording_id: str, blueprint=None, flush_every: int = 25,
-                 wall_time: bool = False):
+                 wall_time: bool = False, live_url: str | None = None):
+        """``live_url``: also stream to the viewer at this gRPC URL (``rerun+http://…/proxy``)
+        while the run goes on (``exohil rehearse --live``)."""
         self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
         rr.set_log_time_enabled(False, recording=self.rec)
-        self.rec.save(str(path), default_blueprint=blueprint)
-        if blueprint is not None:          # the viewer applies a blueprint file opened with the recordings,
+        if live_url:
+            self.rec.set_sinks(rr.FileSink(str(path)), rr.GrpcSink(live_url), default_blueprint=blueprint)
+            if blueprint is not None:       # a default one is not applied over the viewer's own layout
+                rr.send_blueprint(blueprint, make_active=True, make_default=True, recording=self.rec)
+        else:
+            self.rec.save(str(path), default_blueprint=blueprint)
+        if blueprint is not None and not live_url:   # the viewer applies a blueprint file opened with the recordings,
             blueprint.save(APP_ID, str(Path(path).with_suffix(".rbl")))    # not one inside one of several .rrd
         self.flush_every, self.wall_time = flush_every, wall_time
         self._rows: dict[tuple, list] = defaultdict(list)     # paths -> [(k, t, wall, *values)]

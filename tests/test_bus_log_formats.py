@@ -22,3 +22,17 @@ def test_the_bus_log_in_another_format_is_read_back_and_analysed(tmp_path, capsy
     assert doc["bus"]["undecodable_frames"] == 0
     codec = Codec()
     assert all(codec.decode(f) is not None for f in frames)
+
+
+def test_a_lock_step_log_in_simulated_time_spans_the_run_s_own_seconds(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["rehearse", "--cycles", "200", "--no-rerun", "--log-time", "sim", "--out", str(out)]) == 0
+    frames = list(can.LogReader(str(out / "bus.log")))
+    syncs = [f.timestamp for f in frames if f.arbitration_id == 0x080]
+    stamps = [f.timestamp for f in frames]
+    assert stamps == sorted(stamps)                                   # in order, as cantools plot needs
+    gaps = [b - a for a, b in zip(syncs, syncs[1:])]
+    assert min(gaps) == pytest.approx(0.01, abs=1e-9) and max(gaps) == pytest.approx(0.01, abs=1e-9)
+    assert syncs[-1] - syncs[0] == pytest.approx(0.01 * (len(syncs) - 1), rel=1e-9)   # 2 s of run, not wall
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["bus"]["log_time"] == "sim" and "wall_frames_per_s" not in doc["bus"]

@@ -20,10 +20,16 @@ def add_subparser(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="SYNC every Ts by the wall clock (default: lock-step)")
     add_arith_option(p)
     p.add_argument("--no-rerun", action="store_true", help="do not record the run for the Rerun viewer")
+    p.add_argument("--live", action="store_true", help="stream the recording to a Rerun viewer while the run goes "
+                                                       "on (a window, or without a display the web viewer on "
+                                                       "127.0.0.1, whose URL is printed); it keeps running after")
     p.add_argument("--out", default="out/rehearse", metavar="DIR",
                    help="run directory: bus.log, metrics.json, summary.txt, traces (default out/rehearse)")
     p.add_argument("--log-format", choices=LOG_FORMATS, default="log",
                    help="bus log format: candump .log (default), Vector .blf or .asc (python-can's Logger)")
+    p.add_argument("--log-time", choices=("wall", "sim"), default="wall",
+                   help="bus log timestamps: wall clock as received (default), or simulated time (lock-step "
+                        "runs faster than real time; sim makes cantools plot show the run's own seconds)")
     add_length_options(p)
     add_check_options(p)
     p.set_defaults(run=run)
@@ -31,6 +37,8 @@ def add_subparser(sub) -> None:
 
 def run(args) -> int:
     checks = load_check_file(args, "rehearse")
+    if args.log_time == "sim" and args.realtime:
+        raise UserError("--log-time sim: a real-time run's wall clock is its simulated time; expected --log-time wall")
     scenario = with_length(args, load_scenario(args.scenario))
     check_arith(scenario.controller.name, args.arith)
     try:
@@ -42,10 +50,18 @@ def run(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise UserError(f"--out {args.out}: cannot create: {err.strerror}") from None
+    live_url = None
+    if args.live:
+        if args.no_rerun:
+            raise UserError("--live: expected a recording (leave out --no-rerun)")
+        from exohil.tools.live_viewer import start_live_viewer
+        live_url, where, pid = start_live_viewer(out)
+        print(f"live: streaming to {where} (viewer pid {pid}; it keeps running after the run)", flush=True)
     result = rehearse(scenario, args.scenario, config, out, args.realtime,
                       progress_bar(control_steps(scenario), "rehearse"), rerun=not args.no_rerun,
                       arith=args.arith, announce=lambda line: print(line, flush=True),
-                      fail_on_ending=checks is None, log_format=args.log_format)
+                      fail_on_ending=checks is None, log_format=args.log_format,
+                      log_time=args.log_time, live_url=live_url)
     print(summary_text(result))
     print(f"wrote {out}/metrics.json, {out}/summary.txt, {out}/bus.{args.log_format}")
     if result.get("recording"):

@@ -69,7 +69,7 @@ def _last_line(path: Path) -> str:
 def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, realtime: bool = False,
              progress=None, budget_s: float | None = None, rerun: bool = True, arith: str = "float",
              linger_s: float = 0.0, during=None, announce=None, fail_on_ending: bool = True,
-             log_format: str = "log") -> dict:
+             log_format: str = "log", log_time: str = "wall", live_url: str | None = None) -> dict:
     """Run the scenario over the bus with the firmware in arithmetic ``arith``; return the
     result document (also written to ``out``). With ``rerun`` both processes record into
     ``out/*.rrd`` under one recording id. ``linger_s``: keep the plant running this long after
@@ -79,7 +79,10 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     called with a line saying which bus is in use, once it is open (with the embedded bus's URL
     and a python-can logger command to attach to it). ``fail_on_ending``: raise :class:`RunError`
     when the run did not complete (off when ``--check`` judges the ending). ``log_format``: the
-    bus log's format (``bus.log`` candump, ``bus.blf``, ``bus.asc``; python-can's Logger)."""
+    bus log's format (``bus.log`` candump, ``bus.blf``, ``bus.asc``; python-can's Logger).
+    ``log_time``: the log's timestamps, ``wall`` (as received) or ``sim`` (simulated time, for
+    plotting a lock-step run with ``cantools plot``). ``live_url``: both processes also stream
+    their recordings to the Rerun viewer there (``tools/live_viewer.py``)."""
     out.mkdir(parents=True, exist_ok=True)
     recording_id = uuid.uuid4().hex
     name = scenario.controller.name
@@ -102,7 +105,8 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     scenario_text = (Path(scenario_path).read_text(encoding="utf-8") if scenario_path else default_scenario_text())
     with _interrupts() as signals, run_directory_lock(out):
         return _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
-                         linger_s, signals, during, gains, announce, fail_on_ending, log_format, scenario_text)
+                         linger_s, signals, during, gains, announce, fail_on_ending, log_format, scenario_text,
+                         log_time, live_url)
 
 
 class _Signals:
@@ -169,7 +173,7 @@ def run_directory_lock(out: Path):
 
 def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
               linger_s, signals: _Signals, during, gains, announce, fail_on_ending, log_format,
-              scenario_text) -> dict:
+              scenario_text, log_time, live_url) -> dict:
     status = {"plant": None, "firmware": None, "interrupted": False}
     with contextlib.ExitStack() as stack:
         embedded = stack.enter_context(EmbeddedBus()) if config.is_embedded else None
@@ -185,13 +189,16 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
         (out / "scenario.toml").write_text(scenario_text)      # what ran, for exohil replay
         for fmt in LOG_FORMATS:                  # this run's log, in the format asked for
             log_path(out, fmt).unlink(missing_ok=True)
-        recorder = stack.enter_context(BusRecorder(log_bus, log_path(out, log_format)))
+        recorder = stack.enter_context(BusRecorder(log_bus, log_path(out, log_format),
+                                                   scenario.run.ts_s if log_time == "sim" else None))
         bus_args = _child_bus_args(config, embedded)
         procs = {}
         try:
             for role, module, extra in (("plant", "exohil.plant.main", []), ("firmware", "exohil.firmware.main", fw_extra)):
                 if rerun:
                     extra = [*extra, "--rrd", str(out / f"{role}.rrd"), "--recording-id", recording_id]
+                    if live_url:
+                        extra += ["--rerun-url", live_url]
                 err = open(out / f"{role}.stderr.txt", "w")
                 stack.callback(err.close)
                 procs[role] = subprocess.Popen([sys.executable, "-m", module, *child, *bus_args, *extra],
@@ -229,6 +236,9 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
                     status["plant"] = procs["plant"].returncode
     status["interrupted"] |= signals.received
     result = analyse(scenario, out, config)
+    if log_time == "sim" and "wall_frames_per_s" in result.get("bus", {}):
+        del result["bus"]["wall_frames_per_s"], result["bus"]["wall_duration_s"]   # the log has no wall clock
+    result.setdefault("bus", {})["log_time"] = log_time
     result["exit_codes"] = {"plant": status["plant"], "firmware": status["firmware"]}
     result["ending"] = ending(status, result.get("firmware", {}))
     if recorder.error:
@@ -365,5 +375,8 @@ def summary_text(result: dict) -> str:
         lines.append(f"  load at {d['bitrate']} bit/s: {d['load_nominal_pct']:.1f} % nominal, {d['load_worst_pct']:.1f} % "
                      f"worst case (bit stuffing) from the DBC cycle times; {lg['load_nominal_pct']:.1f} % / "
                      f"{lg['load_worst_pct']:.1f} % from the log over {lg['duration_s']:.2f} s of simulated time")
-        lines.append(f"  wall clock: {b['wall_frames_per_s']:.0f} frames/s over {b['wall_duration_s']:.2f} s")
+        if "wall_frames_per_s" in b:
+            lines.append(f"  wall clock: {b['wall_frames_per_s']:.0f} frames/s over {b['wall_duration_s']:.2f} s")
+        else:
+            lines.append("  log stamped in simulated time (--log-time sim)")
     return "\n".join(lines)
