@@ -73,6 +73,24 @@ def wait_for_line(path: Path, marker: str, timeout_s: float = 60) -> str:
     raise AssertionError(f"no {marker!r} in {path}: {path.read_text() if path.exists() else ''}")
 
 
+def viewers_of(out: Path, timeout_s: float = 10.0) -> list[str]:
+    """Command lines of live viewer processes serving files of ``out`` (after ``timeout_s``)."""
+    end = time.monotonic() + timeout_s
+    while True:
+        found = []
+        for proc in Path("/proc").iterdir():
+            try:
+                cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+                state = next(l for l in (proc / "status").read_text().splitlines() if l.startswith("State:"))
+            except (OSError, StopIteration):
+                continue
+            if "rerun" in cmd and str(out) in cmd and "zombie" not in state:
+                found.append(cmd)
+        if not found or time.monotonic() > end:
+            return found
+        time.sleep(0.2)
+
+
 def test_the_web_viewer_shows_the_run_with_its_blueprint(tmp_path):
     env = private_env(tmp_path)
     out = tmp_path / "run"
@@ -88,6 +106,7 @@ def test_the_web_viewer_shows_the_run_with_its_blueprint(tmp_path):
         server.terminate()
         server.wait(30)
         served.close()
+    assert viewers_of(out) == []                      # ending exohil view ends the viewer it started
     missing_views = [v for v in VIEWS if v not in state]
     assert not missing_views, f"the run's blueprint did not apply: {missing_views} not in the viewer's state"
     assert all(e in state for e in ENTITIES), state[:2000]
@@ -115,7 +134,7 @@ def test_a_live_rehearsal_streams_both_processes_to_the_viewer(tmp_path):
             run.kill()
         printed.close()
         if viewer_pid:
-            os.kill(viewer_pid, 15)
+            os.killpg(viewer_pid, 15)                     # the viewer and the binary its entry script started
     recording_id = json.loads((out / "metrics.json").read_text())["recording"]["id"]
     assert all(v in state for v in VIEWS) and f"Recording:exohil:{recording_id}" in state and panicked is False
     assert (out / "firmware.rrd").stat().st_size > 10_000                     # and the files as without --live

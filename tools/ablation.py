@@ -15,7 +15,8 @@ import sys
 from exohil.design.gains_builder import compute_gains
 from exohil.firmware.registry import CONTROLLERS
 from exohil.tools.experiments import run_one, with_noise
-from exohil.scenario.loader import ScenarioError, load_scenario
+from exohil.scenario.loader import load_scenario
+from exohil.tools.output import add_scenario_option, run_script
 
 PAPER = CONTROLLERS["eso_mpc_paper"].default_params()
 ROWS = (
@@ -49,13 +50,8 @@ def row(scenario, changes: dict) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m exohil.tools.ablation", description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
-    args = ap.parse_args(argv)
-    try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    add_scenario_option(ap)
+    scenario = load_scenario(ap.parse_args(argv).scenario)
     print(f"Weights q = {PAPER.q_hip:g}, ω_o = {PAPER.omega_o_rad_s:g} rad/s unless the row says otherwise.\n")
     print("| variant | μ hip (°) | μ knee (°) | verdict | with 0.01° noise | ρ implemented | ρ eq. (22) |")
     print("|---|---|---|---|---|---|---|")
@@ -67,4 +63,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

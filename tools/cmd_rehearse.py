@@ -56,7 +56,8 @@ def run(args) -> int:
             raise UserError("--live: expected a recording (leave out --no-rerun)")
         from exohil.tools.live_viewer import start_live_viewer
         live_url, where, pid = start_live_viewer(out)
-        print(f"live: streaming to {where} (viewer pid {pid}; it keeps running after the run)", flush=True)
+        print(f"live: streaming to {where} (viewer pid {pid}; it keeps running after the run: "
+              f"stop it with kill -- -{pid})", flush=True)
     result = rehearse(scenario, args.scenario, config, out, args.realtime,
                       progress_bar(control_steps(scenario), "rehearse"), rerun=not args.no_rerun,
                       arith=args.arith, announce=lambda line: print(line, flush=True),

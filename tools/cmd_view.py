@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import urllib.parse
 import subprocess
@@ -96,16 +97,37 @@ def run(args) -> int:
     log_path = (Path(args.path) if Path(args.path).is_dir() else Path(args.path).parent) / "viewer.log"
     try:
         with open(log_path, "w") as log:
-            viewer = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
-            if url:
-                url = served_url(log_path, viewer) or url
-                print(f"Rerun web viewer: {url}  (served from 127.0.0.1; viewer log {log_path}; Ctrl-C ends it)",
-                      flush=True)
-            try:
-                return viewer.wait()
-            except KeyboardInterrupt:
-                viewer.terminate()
-                viewer.wait(10)
-                return 0
+            # its own process group: the `rerun` entry script starts the viewer binary as a child,
+            # and ending this command (Ctrl-C, SIGTERM) must end both
+            viewer = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     except FileNotFoundError:
         raise UserError("the Rerun viewer (rerun, from rerun-sdk) is not installed in this environment") from None
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        if url:
+            url = served_url(log_path, viewer) or url
+            print(f"Rerun web viewer: {url}  (served from 127.0.0.1; viewer log {log_path}; Ctrl-C ends it)",
+                  flush=True)
+        return viewer.wait()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        stop_group(viewer)
+
+
+def _interrupt(*_):
+    raise KeyboardInterrupt
+
+
+def stop_group(proc, timeout_s: float = 10.0) -> None:
+    """End a process started with ``start_new_session`` and everything it started."""
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        return
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()

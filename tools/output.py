@@ -76,6 +76,17 @@ def output_dir(path: str) -> "Path":
     return out
 
 
+def run_script(main, argv=None) -> int:
+    """``python -m exohil.tools.X``: ``main(argv)``, with a user's mistake (a bad scenario or
+    value) as one line and exit code 2, as on the ``exohil`` commands."""
+    from exohil.scenario.loader import ScenarioError
+    try:
+        return main(argv)
+    except (ScenarioError, UserError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
 def add_length_options(parser) -> None:
     """``--cycles N`` / ``--duration S``: a run of that length instead of the scenario's."""
     group = parser.add_mutually_exclusive_group()

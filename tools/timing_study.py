@@ -28,7 +28,8 @@ from exohil.plant.mismatch import MismatchParams
 from exohil.tools.beta_ranges import beta_ranges
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from exohil.tools.experiments import with_noise, with_timing
-from exohil.scenario.loader import ScenarioError, load_scenario
+from exohil.scenario.loader import load_scenario
+from exohil.tools.output import add_scenario_option, run_script
 
 PERIODS_S = (0.002, 0.005, 0.01)
 HORIZON_S = 0.05
@@ -102,13 +103,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m exohil.tools.timing_study", description=__doc__.splitlines()[0])
     ap.add_argument("--json", metavar="FILE", help="write the rows as JSON")
     ap.add_argument("--draws", type=int, default=len(HELD_OUT_SEEDS), help="held-out draws per row (default 20)")
-    ap.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    add_scenario_option(ap)
     args = ap.parse_args(argv)
-    try:
-        base = load_scenario(args.scenario)
-    except ScenarioError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    base = load_scenario(args.scenario)
     family = beta_ranges(base)["parameters_20pct"]
     print(f"eso_mpc, scenario {base.source}, 0.01 deg encoder noise; beta range of the ±20 % family "
           f"[{family[0]:.2f}, {family[1]:.2f}]")
@@ -120,4 +117,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))
