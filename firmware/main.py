@@ -44,6 +44,7 @@ from exohil.firmware.observer_mpc import ARITH_MODES
 from exohil.firmware.qformats import FormatError
 from exohil.firmware.supervisor import (Fault, angle_faults, describe, joint_acceleration_bounds, plausible_step,
                                  torque_matches)
+from exohil.model import strict_json
 from exohil.model.reference import build_reference
 from exohil.record.recorder import NullRecorder
 
@@ -749,7 +750,7 @@ def main(argv=None) -> int:
         if args.out:
             out = Path(args.out)
             np.savez(out / "firmware_trace.npz", **node.trace())
-            (out / "firmware.json").write_text(json.dumps({"exit_code": code, "controller": name,
+            (out / "firmware.json").write_text(strict_json.dumps({"exit_code": code, "controller": name,
                                                            "realtime": args.realtime,
                                                            "arith": arith_summary(controller),
                                                            **node.summary(loop.jitter_us)}, indent=2))

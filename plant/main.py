@@ -26,6 +26,7 @@ from exohil.bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permill
 from exohil.dbc.cia402 import (CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtCommand,
                         NmtState, next_sync_counter)
 from exohil.dbc.drive_objects import COB_ID_INVALID, PDOS, interpolation_period_s
+from exohil.model import strict_json
 from exohil.model.drive_timing import TorqueSchedule, substeps_for
 from exohil.plant.drive import Drive
 from exohil.plant.end_sequence import EndSequence
@@ -406,7 +407,7 @@ def main(argv=None) -> int:
         if args.out:
             out = Path(args.out)
             np.savez(out / "plant_trace.npz", **node.trace())
-            (out / "plant.json").write_text(json.dumps(node.report(), indent=2))
+            (out / "plant.json").write_text(strict_json.dumps(node.report()))
         recorder.close()
         shutdown_quietly(bus)
     return code

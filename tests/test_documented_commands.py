@@ -18,7 +18,7 @@ SHORT = "short.toml"                      # one gait cycle
 SHORTER = {"rehearse": ["--cycles", "30"], "simulate": ["--cycles", "30"], "compare": ["--scenario", SHORT],
            "step": ["--scenario", SHORT], "sweep": ["--scenario", SHORT], "bench": ["--repeats", "1"],
            "fixed-check": ["--random-steps", "200"], "faults": ["--only", "emcy_over_current"],
-           "ablation": ["--scenario", SHORT], "timing_study": ["--scenario", SHORT, "--draws", "1"]}
+           "ablation": ["--scenario", SHORT], "timing_study": ["--scenario", SHORT, "--draws", "1", "--periods-ms", "10"]}
 REPLACE = {("sweep", "--draws"): "1", ("timing_study", "--draws"): "1"}
 #: documented commands this test does not run in full, and why
 NOT_RUN = {"tune": "about 9 minutes of tuning runs; its procedure is tested in tests/test_cli_experiments.py"}

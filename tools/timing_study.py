@@ -29,6 +29,7 @@ from exohil.tools.beta_ranges import beta_ranges
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from exohil.tools.experiments import with_noise, with_timing
 from exohil.scenario.loader import load_scenario
+from exohil.tools.errors import UserError
 from exohil.tools.output import add_scenario_option, run_script
 
 PERIODS_S = (0.002, 0.005, 0.01)
@@ -103,13 +104,21 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m exohil.tools.timing_study", description=__doc__.splitlines()[0])
     ap.add_argument("--json", metavar="FILE", help="write the rows as JSON")
     ap.add_argument("--draws", type=int, default=len(HELD_OUT_SEEDS), help="held-out draws per row (default 20)")
+    ap.add_argument("--periods-ms", default=",".join(f"{1000 * t:g}" for t in PERIODS_S), metavar="LIST",
+                    help="control periods to study, ms, comma-separated (default %(default)s)")
     add_scenario_option(ap)
     args = ap.parse_args(argv)
+    try:
+        periods = tuple(float(x) / 1000 for x in args.periods_ms.split(","))
+    except ValueError:
+        raise UserError(f"--periods-ms {args.periods_ms}: expected comma-separated numbers of ms, e.g. 2,5,10") from None
+    if not all(1e-4 <= t <= 0.1 for t in periods):
+        raise UserError(f"--periods-ms {args.periods_ms}: expected periods from 0.1 to 100 ms")
     base = load_scenario(args.scenario)
     family = beta_ranges(base)["parameters_20pct"]
     print(f"eso_mpc, scenario {base.source}, 0.01 deg encoder noise; beta range of the ±20 % family "
           f"[{family[0]:.2f}, {family[1]:.2f}]")
-    rows = study(base, draws=max(1, min(args.draws, len(HELD_OUT_SEEDS))))
+    rows = study(base, periods=periods, draws=max(1, min(args.draws, len(HELD_OUT_SEEDS))))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)
