@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 from exohil.tools.experiments import FIXED_MU_TOLERANCE_PCT, compare
-from exohil.tools.output import add_check_options, finish_checks, load_check_file, progress_bar, add_json_option, add_record_options, add_scenario_option, output_dir, table2, write_json
+from exohil.tools.output import (add_check_options, add_json_option, add_record_options, add_scenario_option,
+                                 finish_checks, load_check_file, output_dir, progress_bar, table2, write_json)
 from exohil.scenario.loader import load_scenario
 
 

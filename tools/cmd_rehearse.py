@@ -8,7 +8,9 @@ from exohil.bus.recorder import LOG_FORMATS
 from exohil.firmware.registry import check_arith
 from exohil.tools.closed_loop import control_steps
 from exohil.tools.errors import UserError
-from exohil.tools.output import add_length_options, with_length, add_check_options, finish_checks, load_check_file, add_arith_option, add_scenario_option, progress_bar
+from exohil.tools.output import (add_arith_option, add_check_options, add_length_options,
+                                 add_scenario_option, finish_checks, load_check_file, progress_bar,
+                                 with_length)
 from exohil.tools.rehearsal import rehearse, summary_text
 from exohil.scenario.loader import load_scenario
 

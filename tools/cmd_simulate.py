@@ -5,7 +5,9 @@ from exohil.model.metrics import classify_run
 
 from exohil.firmware.registry import check_arith
 from exohil.tools.closed_loop import control_steps, make_controller, run_closed_loop, trace_metrics
-from exohil.tools.output import add_length_options, with_length, add_check_options, finish_checks, load_check_file, add_arith_option, add_json_option, add_scenario_option, progress_bar, table2, write_json
+from exohil.tools.output import (add_arith_option, add_check_options, add_json_option, add_length_options,
+                                 add_scenario_option, finish_checks, load_check_file, progress_bar, table2,
+                                 with_length, write_json)
 from exohil.scenario.loader import load_scenario
 
 

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 from exohil.tools.experiments import step_test
-from exohil.tools.output import progress_bar, add_json_option, add_record_options, add_scenario_option, output_dir, write_json
+from exohil.tools.output import (add_json_option, add_record_options, add_scenario_option, output_dir,
+                                 progress_bar, write_json)
 from exohil.scenario.loader import load_scenario
 
 
