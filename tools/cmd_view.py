@@ -86,8 +86,8 @@ def run(args) -> int:
         if not 0 <= args.port <= 65535:
             raise UserError(f"--port {args.port}: expected 0 (any free port) to 65535")
         command, url = web_command(files, args.port or free_port(), free_port())
-    else:
-        command, url = viewer_command(files), None
+    else:                                         # its servers on 127.0.0.1 too, not on every interface
+        command, url = [viewer_command([])[0], "--bind", "127.0.0.1", *map(str, files)], None
     if args.print_only:
         print(" ".join(command) + (f"\nthen open {url}" if url else ""))
         return 0
