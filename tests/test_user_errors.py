@@ -162,3 +162,18 @@ def test_view_without_a_display_points_to_the_web_viewer(capsys, tmp_path, monke
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     (tmp_path / "a.rrd").write_bytes(b"")
     assert "use exohil view --web" in one_line_error(capsys, ["view", str(tmp_path)])
+
+
+def test_simulate_warns_when_the_design_is_unstable_and_runs_it_anyway(tmp_path, capsys):
+    # mpc_fd at Ts = 10 ms under next_sync: its Euler model and finite-difference rate with a
+    # period of input delay give rho > 1 at beta = 1 (docs/paper-notes.md, drive timing)
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('[gait]\ncycles = 1\n[controller]\nname = "mpc_fd"\n')
+    assert main(["simulate", "--scenario", str(scenario), "--json", str(tmp_path / "r.json")]) == 0
+    err = capsys.readouterr().err
+    assert "warning: controller mpc_fd's implemented loop is unstable on the nominal plant (" in err
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert len(doc["warnings"]) == 1 and doc["metrics"]["verdict"] == "unstable"
+    assert main(["simulate", "--cycles", "30", "--json", str(tmp_path / "ok.json")]) == 0    # eso_mpc: stable
+    assert "warning" not in capsys.readouterr().err
+    assert json.loads((tmp_path / "ok.json").read_text())["warnings"] == []

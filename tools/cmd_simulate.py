@@ -1,9 +1,12 @@
 """``exohil simulate``: one scenario, one controller, in process (no bus)."""
 from __future__ import annotations
 
-from exohil.model.metrics import classify_run
+import sys
 
-from exohil.firmware.registry import check_arith
+from exohil.design.gains_builder import compute_gains
+from exohil.design.stability import implemented_matrix, spectral_radius
+from exohil.firmware.registry import CONTROLLERS, check_arith
+from exohil.model.metrics import classify_run
 from exohil.tools.closed_loop import control_steps, make_controller, run_closed_loop, trace_metrics
 from exohil.tools.output import (add_arith_option, add_check_options, add_json_option, add_length_options,
                                  add_scenario_option, finish_checks, load_check_file, progress_bar, table2,
@@ -24,7 +27,18 @@ def add_subparser(sub) -> None:
 def simulate(scenario, arith: str = "float") -> dict:
     """Run the scenario in arithmetic ``arith``; return the JSON document of ``exohil simulate``
     (in fixed point with the sticky saturation counts by signal)."""
-    controller = make_controller(scenario, arith=arith)
+    name = scenario.controller.name
+    gains, warnings = None, []
+    if CONTROLLERS[name].needs_gains:
+        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s, with_stability=False,
+                              timing=scenario.drives.timing)
+        rho = {j: spectral_radius(implemented_matrix(gains, getattr(gains, j))) for j in ("hip", "knee")}
+        unstable = [f"{j} ρ = {r:.4f}" for j, r in rho.items() if r >= 1.0]
+        if unstable:        # the run still goes: it shows how the design fails (exohil gains shows why)
+            warnings.append(f"controller {name}'s implemented loop is unstable on the nominal plant "
+                            f"({', '.join(unstable)}): expect the run to diverge")
+            print(f"warning: {warnings[-1]}", file=sys.stderr, flush=True)
+    controller = make_controller(scenario, gains=gains, arith=arith)
     trace = run_closed_loop(scenario, controller, progress=progress_bar(control_steps(scenario), "simulate"))
     doc = {
         "scenario": scenario.source,
@@ -36,6 +50,7 @@ def simulate(scenario, arith: str = "float") -> dict:
         "metrics": trace_metrics(trace, scenario),
     }
     doc["metrics"]["verdict"] = classify_run({j: doc["metrics"][j] for j in ("hip", "knee")})
+    doc["warnings"] = warnings
     if arith == "fixed":
         doc["saturations"] = controller.run.saturations()
     return doc
