@@ -37,8 +37,9 @@ def simulate(scenario, arith: str = "float") -> dict:
         if unstable:        # the run still goes: it shows how the design fails (exohil gains shows why)
             warnings.append(f"controller {name}'s implemented loop is unstable on the nominal plant "
                             f"({', '.join(unstable)}): expect the run to diverge")
-            print(f"warning: {warnings[-1]}", file=sys.stderr, flush=True)
-    controller = make_controller(scenario, gains=gains, arith=arith)
+    controller = make_controller(scenario, gains=gains, arith=arith)      # may refuse it (one line) first
+    for warning in warnings:
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
     trace = run_closed_loop(scenario, controller, progress=progress_bar(control_steps(scenario), "simulate"))
     doc = {
         "scenario": scenario.source,
