@@ -41,7 +41,6 @@ class DriveDictionary:
         self.node = self.network.create_node(node_id, str(eds_path()))
         self.node._write_callbacks.clear()     # canopen's NMT slave would start its own heartbeat on 1017h
         self.node.add_write_callback(self._check_write)
-        self.sdo_rx_id = 0x600 + node_id
         self.writes: list[tuple[int, int, int]] = []      # (index, subindex, value) accepted by SDO
 
     def on_sdo_request(self, frame) -> None:

@@ -1,6 +1,7 @@
 """Recording the bus: every frame to a candump ``.log`` (python-can's Logger), and reading it back."""
 from __future__ import annotations
 
+import copy
 import time
 from pathlib import Path
 from typing import Iterator
@@ -72,10 +73,9 @@ class _Restamped(can.Listener):
         self.listener, self.clock = listener, clock
 
     def on_message_received(self, msg: can.Message) -> None:
-        copy = can.Message(timestamp=self.clock.stamp(msg), arbitration_id=msg.arbitration_id,
-                           is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                           is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data, channel=msg.channel)
-        self.listener.on_message_received(copy)
+        restamped = copy.copy(msg)                # every field of the frame, only the time changed
+        restamped.timestamp = self.clock.stamp(msg)
+        self.listener.on_message_received(restamped)
 
     def stop(self) -> None:
         self.listener.stop()

@@ -39,7 +39,7 @@ from exohil.firmware.cia402_master import DISABLE, SAFE_STOP, SHUTDOWN, next_con
 from exohil.firmware.decoupling import disturbance_torque
 from exohil.firmware.drive_config import ConfigError, configure, settings_for
 from exohil.firmware.gains import GainsError, load_gains
-from exohil.firmware.registry import CONTROLLERS, ArithError, build_controller
+from exohil.firmware.registry import CONTROLLERS, ArithError, scenario_controller
 from exohil.firmware.observer_mpc import ARITH_MODES
 from exohil.firmware.qformats import FormatError
 from exohil.firmware.supervisor import (Fault, angle_faults, describe, joint_acceleration_bounds, plausible_step,
@@ -687,14 +687,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def controller_for(scenario, gains, arith: str):
-    """The scenario's controller as this process runs it (also what ``exohil replay`` runs)."""
-    name = scenario.controller.name
-    return build_controller(name, scenario.controller.params_for(name), scenario.leg, build_reference(scenario),
-                            scenario.run.ts_s, scenario.actuators.limits_nm, gains, arith,
-                            scenario.drives.rpdo_apply, scenario.run.start_blend_s)
-
-
 def reference_for(scenario) -> list:
     """The planned joint angles (rad) of every cycle of the run."""
     reference = build_reference(scenario)
@@ -713,7 +705,7 @@ def main(argv=None) -> int:
         gains = load_gains(args.gains) if args.gains else None
         if gains is None and CONTROLLERS[name].needs_gains:
             raise GainsError(f"controller {name!r} runs on a gains file: pass --gains FILE (exohil gains)")
-        controller = controller_for(scenario, gains, args.arith)
+        controller = scenario_controller(scenario, gains, args.arith)
         config = resolve(args.interface, args.channel, args.bitrate)
         bus = open_bus(config)
     except (ScenarioError, GainsError, BusConfigError, FormatError, ArithError) as err:

@@ -71,6 +71,16 @@ FIXED_POINT = tuple(n for n, s in CONTROLLERS.items() if s.needs_gains)
 COMPARED = ("pid", "fuzzy_pid", "mpc_fd", "mpc_observer", "eso_mpc_paper", "eso_mpc")
 
 
+def scenario_controller(scenario, gains, arith: str, name: str | None = None):
+    """Controller ``name`` (default: the scenario's) built from the scenario as the firmware
+    process runs it: in process (``tools/closed_loop.py``), in the firmware, in ``replay``."""
+    from exohil.model.reference import build_reference
+    name = name or scenario.controller.name
+    return build_controller(name, scenario.controller.params_for(name), scenario.leg, build_reference(scenario),
+                            scenario.run.ts_s, scenario.actuators.limits_nm, gains, arith,
+                            scenario.drives.rpdo_apply, scenario.run.start_blend_s)
+
+
 class ArithError(ValueError):
     """An arithmetic the controller has no form for (one line)."""
 

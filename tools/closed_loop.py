@@ -18,7 +18,7 @@ import numpy as np
 
 from exohil.bus.units import permille_to_torque, torque_to_permille
 from exohil.design.gains_builder import compute_gains
-from exohil.firmware.registry import CONTROLLERS, build_controller
+from exohil.firmware.registry import CONTROLLERS, scenario_controller
 from exohil.model.drive_timing import TorqueSchedule, substeps_for
 from exohil.model.leg_dynamics import inverse_dynamics, motor_from_generalized, absolute_from_joint
 from exohil.model.limits import clamp
@@ -42,9 +42,7 @@ def make_controller(scenario: Scenario, name: str | None = None, gains=None, ari
     if gains is None and CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, params, scenario.run.ts_s, with_stability=False,
                               timing=scenario.drives.timing)
-    return build_controller(name, params, scenario.leg, build_reference(scenario), scenario.run.ts_s,
-                            scenario.actuators.limits_nm, gains, arith, scenario.drives.rpdo_apply,
-                            scenario.run.start_blend_s)
+    return scenario_controller(scenario, gains, arith, name)
 
 
 @dataclass

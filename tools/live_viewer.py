@@ -3,12 +3,10 @@ when there is a display, else the web viewer served to a browser; either way its
 listens on 127.0.0.1 only. It keeps running after the rehearsal, for the user to look at."""
 from __future__ import annotations
 
-import re
 import subprocess
-import time
 from pathlib import Path
 
-from exohil.tools.cmd_view import free_port, has_display, viewer_command
+from exohil.tools.cmd_view import free_port, has_display, served_url, viewer_command
 from exohil.tools.errors import UserError
 
 
@@ -26,15 +24,9 @@ def start_live_viewer(out: Path, timeout_s: float = 30.0) -> tuple[str, str, int
     except FileNotFoundError:
         raise UserError("--live: the Rerun viewer (rerun, from rerun-sdk) is not installed") from None
     grpc = f"rerun+http://127.0.0.1:{port}/proxy"
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end and viewer.poll() is None:
-        text = re.sub(r"\x1b\[[0-9;]*m", "", log_path.read_text(errors="replace"))
-        found = re.search(r"connect at (http://\S+)", text) if "--serve-web" in command else None
-        if found:
-            return grpc, found.group(1).replace("localhost", "127.0.0.1"), viewer.pid
-        if "--serve-web" not in command and re.search(r"(Listening|Hosting|serving).*%d" % port, text, re.I):
-            return grpc, "the Rerun viewer window", viewer.pid
-        time.sleep(0.1)
-    if viewer.poll() is None and "--serve-web" not in command:
+    if "--serve-web" not in command:                       # a window: nothing to open
         return grpc, "the Rerun viewer window", viewer.pid
+    url = served_url(log_path, viewer, timeout_s)
+    if url:
+        return grpc, url, viewer.pid
     raise UserError(f"--live: the Rerun viewer did not start within {timeout_s:g} s (see {log_path})")

@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 from exohil.bus.codec import Codec
 from exohil.bus.units import permille_to_torque
 from exohil.dbc.cia402 import JOINTS, ControllerState
-from exohil.firmware.main import FirmwareNode, controller_for, reference_for
+from exohil.firmware.main import FirmwareNode, reference_for
+from exohil.firmware.registry import scenario_controller
 
 SENT_BY_FIRMWARE = ("SYNC", "NMT", "HB_Controller")
 
@@ -74,7 +75,7 @@ def replay(frames: list, scenario, gains, arith: str) -> ReplayResult:
     cycles = sum(running for _, _, running in windows(frames, codec))
     scenario = scenario.with_cycles(max(1, cycles))         # as long as the recorded run
     sent: list = []
-    node = FirmwareNode(scenario, controller_for(scenario, gains, arith), codec, sent.append)
+    node = FirmwareNode(scenario, scenario_controller(scenario, gains, arith), codec, sent.append)
     node.reference_rad = reference_for(scenario)
     node.state = "RUNNING"
     result = ReplayResult(drive_units=drive_units(frames, codec))
