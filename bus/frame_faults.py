@@ -71,9 +71,9 @@ class DelayedFrames:
         return ready
 
 
-def frame_id_sent_by(codec, params: FaultParams, sender_prefix: str) -> int | None:
+def frame_id_sent_by(codec, params: FaultParams, sender_prefix: str | tuple[str, ...]) -> int | None:
     """The frame ID a frame fault hits, if the message's sender in the DBC starts with
-    ``sender_prefix`` ("Controller" or "Drive"), else ``None``."""
+    ``sender_prefix`` ("Controller", or the plant's "Drive" and "TorqueSensor"), else ``None``."""
     if params.kind not in FRAME_FAULTS:
         return None
     m = codec.message(params.message_name)

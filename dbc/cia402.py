@@ -122,6 +122,8 @@ class EmcyCode(enum.IntEnum):
 
 SYNC_COUNTER_OVERFLOW = 240     # 1019h synchronous counter overflow value (CiA 301: 2..240)
 CONTROLLER_NODE_ID = 0x10       # the firmware's node id (its heartbeat is 0x700 + this)
+SENSOR_NODE_ID = 3               # the interaction-torque sensor (plant/torque_sensor.py)
+SENSOR_SATURATED = 0x01          # TPDO1_Sensor SensorStatus bit: a reading at the end of its range
 
 
 def next_sync_counter(counter: int) -> int:

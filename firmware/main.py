@@ -33,7 +33,7 @@ from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, op
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
 from exohil.bus.sdo_master import SdoMaster
 from exohil.bus.units import counts_to_rad, torque_to_permille
-from exohil.dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
+from exohil.dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, SENSOR_SATURATED, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
                        next_sync_counter, state_from_statusword)
 from exohil.firmware.cia402_master import DISABLE, SAFE_STOP, SHUTDOWN, next_controlword
 from exohil.firmware.decoupling import disturbance_torque
@@ -52,6 +52,8 @@ log = logging.getLogger("exohil.firmware")
 EXIT_SAFE_STOP = 3
 EXIT_BUS_LOST = 4
 EXIT_CONFIG = 5
+SENSOR_GRACE_S = 0.05       # lock-step: after both TPDO1, wait at most this much longer (wall clock, s) for
+                            # the torque sensor's TPDO1; real time: until the feedback window's end
 RESET_REPEAT_S = 1.0        # boot: NMT reset communication again after this long without both boot-ups
 EXIT_STOPPED = 130
 ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
@@ -80,6 +82,12 @@ class FirmwareNode:
         self.window_open = False                  # between a SYNC and the cycle that uses its answers
         self.late_frames = 0
         self.drive_hb = {j: None for j in JOINTS}
+        self.reads_sensor = getattr(controller, "uses_torque_sensor", False)
+        self.sensor_sample = None                 # this window's TPDO1_Sensor (a SensorReading)
+        self.sensor_hb = None                     # wall time of the sensor's last heartbeat
+        self.sensor_nmt = None
+        self.sensor_late = 0                      # TPDO1_Sensor frames after their window
+        self.sensor_state_sent = None             # DIAG_Sensor: the state last reported
         self.drive_nmt = {j: None for j in JOINTS}
         self.booted = set()
         self.emcy = Fault.NONE
@@ -135,7 +143,7 @@ class FirmwareNode:
         if decoded is None:
             return
         name, v = decoded
-        if name.startswith("TPDO1_"):
+        if name.startswith("TPDO1_") and name != "TPDO1_Sensor":
             j = name[6:]
             if not self.window_open:                      # after this period's cycle ran: too late, drop
                 self.late_frames += 1
@@ -146,6 +154,14 @@ class FirmwareNode:
                 return
             self.feedback[j] = {"statusword": int(v[f"Statusword_{j}"]), "counts": int(v[f"PositionActual_{j}"]),
                                 "torque_permille": v[f"TorqueActual_{j}"], "t": now}
+        elif name == "TPDO1_Sensor":
+            if not self.window_open:
+                self.sensor_late += 1
+            else:            # a second one in a window: the first was a late answer to the last SYNC
+                self.sensor_sample = SensorReading(v["InteractionTorqueHip"], v["InteractionTorqueKnee"],
+                                                   bool(int(v["SensorStatus"]) & SENSOR_SATURATED))
+        elif name == "HB_Sensor":
+            self.sensor_hb, self.sensor_nmt = now, int(v["NmtState_Sensor"])
         elif name.startswith("HB_") and name != "HB_Controller":
             j = name[3:]
             self.drive_hb[j] = now
@@ -184,6 +200,7 @@ class FirmwareNode:
 
     def send_sync(self) -> None:
         self.feedback = {}
+        self.sensor_sample = None
         self.window_surplus = False
         self.window_open = True
         self.sync_count += 1
@@ -222,6 +239,15 @@ class FirmwareNode:
             "DiagCycle": k}))
         if final or k % self.arith_every == 0:
             self.send(self.codec.encode("DIAG_Arith", arith_diagnostics(self.controller)))
+        if self.reads_sensor:
+            status = self.controller.sensor.status
+            if final or k % self.arith_every == 0 or status.state != self.sensor_state_sent:
+                self.sensor_state_sent = status.state
+                hip, knee = (max(-32.768, min(32.767, round(x, 3))) for x in (d.get("hip_sensor_ff_nm", 0.0),
+                                                                              d.get("knee_sensor_ff_nm", 0.0)))
+                self.send(self.codec.encode("DIAG_Sensor", {
+                    "DiagSensorState": int(status.state != "active"), "DiagSensorWeight": round(1000 * status.weight),
+                    "DiagSensorFfHip": hip, "DiagSensorFfKnee": knee, "DiagSensorLosses": min(status.losses, 255)}))
 
     # -- the control cycle -----------------------------------------------------------------
     def cycle(self, k: int, now: float) -> bool:
@@ -240,7 +266,11 @@ class FirmwareNode:
             self.controller.reset(self.last_measurement)
             self.started = True
         if self.started:       # a missing sample: the law advances on its own prediction
-            command = self.controller.step(k, self.last_measurement if fresh else None)
+            measured = self.last_measurement if fresh else None
+            if self.reads_sensor:
+                command = self.controller.step(k, measured, self.sensor_reading(now))
+            else:
+                command = self.controller.step(k, measured)
             self.last_command = command
             limits = self.s.actuators.limits_nm
             self.saturation = sum(1 << i for i, c in enumerate(command) if abs(c) >= limits[i] - 1e-9)
@@ -250,6 +280,20 @@ class FirmwareNode:
         self.append_row(k, fresh)
         self.send_diagnostics(k)
         return True
+
+    def sensor_reading(self, now: float):
+        """This window's torque sensor sample, or None: none came, or the sensor's heartbeat is
+        older than ``drive_heartbeat_timeout_s`` or reports it stopped
+        (``firmware/torque_feedforward.py`` decides what that costs: a hold, then ESO-only)."""
+        hb_ok = (self.sensor_hb is not None and now - self.sensor_hb <= self.s.supervisor.drive_heartbeat_timeout_s
+                 and self.sensor_nmt != NmtState.STOPPED)
+        return self.sensor_sample if hb_ok else None
+
+    def expects_sensor_sample(self) -> bool:
+        """The window waits a little for the sensor: the controller reads it, it is not lost,
+        and this window's sample has not come yet (the drives' have)."""
+        return (self.reads_sensor and self.state in ("ENABLING", "RUNNING") and self.sensor_sample is None
+                and self.have_feedback() and self.controller.sensor.status.state == "active")
 
     def check_feedback(self, k: int, now: float) -> Fault:
         """The supervisor's rules on this period's frames (``docs/bus.md``, "Supervision"). Sets
@@ -366,6 +410,14 @@ class FirmwareNode:
                           self.compute_us[-1] if self.compute_us and self.state != "SAFE_STOP" else math.nan,
                           self.latency_us[-1] if fresh and self.latency_us else math.nan))
 
+    def sensor_summary(self) -> dict | None:
+        """The torque sensor's feed-forward over the run (for firmware.json), or None."""
+        if not self.reads_sensor:
+            return None
+        s = self.controller.sensor.status
+        return {"state": s.state, "weight": s.weight, "losses": s.losses, "rejected_samples": s.rejected,
+                "missing_samples": s.missing, "late_frames": self.sensor_late}
+
     def trace(self) -> dict:
         a = np.array(self.rows, dtype=float).reshape(-1, 10)
         return {"k": a[:, 0].astype(int), "fresh": a[:, 1].astype(bool), "measured_rad": a[:, 2:4],
@@ -386,9 +438,18 @@ class FirmwareNode:
                 "rejected_samples": self.rejected_samples, "surplus_feedback_frames": self.surplus_frames,
                 "fault": {"kind": self.s.fault.kind, "hits": self.frame_faults.log.hits,
                           "hit_cycles": self.frame_faults.log.cycles, "first_hit_wall_s": self.fault_wall_s},
-                "late_feedback_frames": self.late_frames, "ignored_frames": dict(self.codec.ignored), "compute_us": stats(self.compute_us),
+                "late_feedback_frames": self.late_frames,
+                "torque_sensor": self.sensor_summary(), "ignored_frames": dict(self.codec.ignored), "compute_us": stats(self.compute_us),
                 "feedback_latency_us": stats(self.latency_us), "sync_jitter_us": stats(realtime_jitter_us),
                 "sync_jitter_trace_us": [round(x) for x in realtime_jitter_us]}
+
+
+class SensorReading:
+    """A TPDO1_Sensor as the firmware read it (N·m; the sensor's saturated flag)."""
+    __slots__ = ("hip_nm", "knee_nm", "saturated")
+
+    def __init__(self, hip_nm: float, knee_nm: float, saturated: bool):
+        self.hip_nm, self.knee_nm, self.saturated = float(hip_nm), float(knee_nm), saturated
 
 
 def arith_diagnostics(controller) -> dict:
@@ -503,6 +564,9 @@ class Loop:
         if self.realtime:
             wait = min(wait, 0.8 * self.s.run.ts_s)
         self.pump(now + wait, lambda: self.node.have_feedback() or bool(self.node.alarms))
+        if self.node.expects_sensor_sample():      # it may queue behind the drives' frames
+            until = now + wait if self.realtime else min(now + wait, time.monotonic() + SENSOR_GRACE_S)
+            self.pump(until, lambda: self.node.sensor_sample is not None)
         return now
 
     def run(self, cycles: int) -> int:

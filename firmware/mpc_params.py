@@ -43,6 +43,9 @@ class MpcParams:
     delay_aware: bool = param(True, doc="design for the drives' RPDO timing ([drives] rpdo_apply): the MPC "
                                         "predicts with the delayed input as a state and the observer is driven "
                                         "by the input in force (beyond the paper)")
+    torque_sensor_ff: bool = param(False, doc="feed the interaction torque measured by the torque sensor node "
+                                              "forward at the joints; the ESO then estimates what it does not "
+                                              "see (needs [torque_sensor] present; beyond the paper)")
     prefilter_s: float = param(0.0, doc="duration of the minimum-jerk shaping of reference steps (s), 0 = off",
                                lo=0, hi=5)
     torque_rate_limit_nm: float = param(0.0, doc="largest motor-torque change per control period (N·m), "

@@ -11,6 +11,10 @@ extrapolation), so the observer and the MPC advance one period on prediction onl
 last correction, and the command continues smoothly; the next real sample re-joins without a
 kick (``docs/bus.md``, "Missed cycles").
 
+With ``torque_sensor_ff``, each step also takes the torque sensor's sample (or None); what
+it adds at the joints is decided by :class:`firmware.torque_feedforward.SensorFeedForward`
+(held through a short loss, faded out on a long one, faded back in on return).
+
 Start (``reset``): the reference table starts at the measured pose and joins the planned one
 by a minimum-jerk blend of ``start_blend_s`` (``firmware/reference_table.py``).
 """
@@ -21,6 +25,8 @@ from exohil.firmware.gains import ControllerGains
 from exohil.firmware.qformats import SIGNALS, FormatError
 from exohil.firmware.reference_table import blend_from, midpoint_accelerations, rates, reference_table
 from exohil.firmware.step_program import JOINTS, controller_program
+from exohil.firmware.supervisor import SupervisorLimits
+from exohil.firmware.torque_feedforward import SensorFeedForward
 from exohil.model.leg_dynamics import absolute_from_joint
 
 ANGLE, RATE, ACC, TORQUE = (SIGNALS[n] for n in ("angle", "rate", "acceleration", "torque"))
@@ -31,7 +37,8 @@ DIAGNOSTIC_ROLES = ("theta_hat", "theta_rate_hat", "d_hat_theta", "phi_hat", "ph
 
 class ObserverMpc:
     def __init__(self, gains: ControllerGains, nominal, reference, ts_s: float, limits_nm,
-                 arith: str = "float", anti_windup: bool = True, start_blend_s: float = 0.0):
+                 arith: str = "float", anti_windup: bool = True, start_blend_s: float = 0.0,
+                 limits: SupervisorLimits | None = None):
         if arith not in ARITH_MODES:
             raise ValueError(f"arith: expected one of {', '.join(ARITH_MODES)}, got {arith!r}")
         self.name = gains.controller
@@ -48,6 +55,9 @@ class ObserverMpc:
                             outputs.index(self.program.roles["pred_y_knee"]))
         self.plan = reference_table(reference, ts_s, p.horizon_np, p.prefilter_s)
         self._set_reference(*self.plan)
+        self.uses_torque_sensor = p.torque_sensor_ff
+        self.sensor = SensorFeedForward(limits or SupervisorLimits(), ts_s) if p.torque_sensor_ff else None
+        self._sensor_in = ()
         self._out = self._diag = self._predicted = None
 
     def _set_reference(self, theta, phi) -> None:
@@ -74,16 +84,22 @@ class ObserverMpc:
         for j, y0, r in zip(JOINTS, (theta, phi), self.r0):
             start.update({f"{j}_z1": y0, f"{j}_y_prev": y0, f"{j}_x1_prev": y0 - r})
         self.run.set_state(start)
+        if self.sensor is not None:
+            self.sensor.reset()
         self._out = self._diag = self._predicted = None
 
-    def step(self, k, measured_joint_rad):
+    def step(self, k, measured_joint_rad, torque_sample=None):
         """Torques (N·m) for period k from the measured joint angles (rad), or, with ``None``
-        (a missing sample), from the angles the last step predicted."""
+        (a missing sample), from the angles the last step predicted; ``torque_sample``: the
+        torque sensor's reading this period (None: none), used with ``torque_sensor_ff``."""
+        m = self.run.to_machine
         if measured_joint_rad is None:
             y = self._predicted
         else:
-            m = self.run.to_machine
             y = (m(measured_joint_rad[0], ANGLE), m(measured_joint_rad[1], ANGLE))
+        if self.sensor is not None:
+            self._sensor_in = self.sensor.update(torque_sample)
+            y = y + (m(self._sensor_in[0], TORQUE), m(self._sensor_in[1], TORQUE))
         out = self.run.run(y + self.rows[k])
         self._out, self._diag = out, None
         self._predicted = (out[self._pred_index[0]], out[self._pred_index[1]])
@@ -104,5 +120,9 @@ class ObserverMpc:
             d["saturated"] = float(values["hip_out"] != values["hip_cmd"] or values["knee_out"] != values["knee_cmd"])
             if self.run.fixed:
                 d["arith_saturations"] = float(self.run.total_saturations())
+            if self.sensor is not None:
+                s = self.sensor.status
+                d["sensor_weight"], d["sensor_lost"] = s.weight, float(s.state != "active")
+                d["hip_sensor_ff_nm"], d["knee_sensor_ff_nm"] = self._sensor_in
             self._diag = d
         return self._diag

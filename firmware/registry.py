@@ -43,7 +43,14 @@ TUNED = {
     "mpc_observer": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=15.8),
     "eso_mpc_paper": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=10.8),
     "eso_mpc": dict(q_hip=1e-3, q_knee=1e-3, omega_o_rad_s=15.8),
+    "mpc_ff": dict(q_hip=1e-3, q_knee=1e-3, omega_o_rad_s=15.8),
+    "eso_mpc_sensor": dict(q_hip=1e-3, q_knee=1e-3, omega_o_rad_s=15.8),
 }
+
+#: the improved design (``eso_mpc``) without its tuned values: ``mpc_ff`` and ``eso_mpc_sensor`` differ
+#: from it in one respect each
+IMPROVED = dict(discretisation="zoh", observer="eso", observer_form="current", use_delta_d=False,
+                compensate_disturbance=True, feedforward=True, prefilter_s=0.5)
 
 CONTROLLERS: dict[str, ControllerSpec] = {
     "ct_pd": ControllerSpec(ComputedTorqueParams, {}, "computed-torque PD on the nominal model (demo)"),
@@ -57,18 +64,28 @@ CONTROLLERS: dict[str, ControllerSpec] = {
     "eso_mpc_paper": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="eso", use_delta_d=True,
                                                     **TUNED["eso_mpc_paper"]),
                                     "the paper's ESO-MPC: Euler model, one-sample-late ESO (eq. 11)", True),
-    "eso_mpc": ControllerSpec(MpcParams, dict(discretisation="zoh", observer="eso", observer_form="current",
-                                              use_delta_d=False, compensate_disturbance=True,
-                                              feedforward=True, prefilter_s=0.5, **TUNED["eso_mpc"]),
+    "eso_mpc": ControllerSpec(MpcParams, dict(IMPROVED, **TUNED["eso_mpc"]),
                               "improved ESO-MPC: ZOH model, current ESO, full d̂ compensation, "
                               "gravity/Coriolis feed-forward, step prefilter", True),
+    "mpc_ff": ControllerSpec(MpcParams, dict(IMPROVED, observer="plain", compensate_disturbance=False,
+                                             **TUNED["mpc_ff"]),
+                             "conventional MPC built like eso_mpc (ZOH, current observer, feed-forward, "
+                             "prefilter) without the disturbance state: what the ESO itself adds", True),
+    "eso_mpc_sensor": ControllerSpec(MpcParams, dict(IMPROVED, torque_sensor_ff=True, **TUNED["eso_mpc_sensor"]),
+                                     "eso_mpc with the measured interaction torque fed forward (torque "
+                                     "sensor node); ESO-only while the sensor is lost", True),
 }
 
 #: the controllers that run in both arithmetic modes (float64 and the integer model)
 FIXED_POINT = tuple(n for n, s in CONTROLLERS.items() if s.needs_gains)
 
 #: the controllers of ``exohil compare``, in the order of the table
-COMPARED = ("pid", "fuzzy_pid", "mpc_fd", "mpc_observer", "eso_mpc_paper", "eso_mpc")
+COMPARED = ("pid", "fuzzy_pid", "mpc_fd", "mpc_observer", "eso_mpc_paper", "mpc_ff", "eso_mpc", "eso_mpc_sensor")
+
+
+def uses_torque_sensor(params) -> bool:
+    """Whether a controller with ``params`` reads the torque sensor node."""
+    return bool(getattr(params, "torque_sensor_ff", False))
 
 
 def scenario_controller(scenario, gains, arith: str, name: str | None = None):
@@ -78,7 +95,7 @@ def scenario_controller(scenario, gains, arith: str, name: str | None = None):
     name = name or scenario.controller.name
     return build_controller(name, scenario.controller.params_for(name), scenario.leg, build_reference(scenario),
                             scenario.run.ts_s, scenario.actuators.limits_nm, gains, arith,
-                            scenario.drives.rpdo_apply, scenario.run.start_blend_s)
+                            scenario.drives.rpdo_apply, scenario.run.start_blend_s, scenario.supervisor)
 
 
 class ArithError(ValueError):
@@ -93,7 +110,8 @@ def check_arith(name: str, arith: str) -> None:
 
 
 def build_controller(name: str, params, nominal, reference, ts_s: float, limits_nm: tuple[float, float],
-                     gains=None, arith: str = "float", rpdo_apply: str | None = None, start_blend_s: float = 0.0):
+                     gains=None, arith: str = "float", rpdo_apply: str | None = None, start_blend_s: float = 0.0,
+                     limits=None):
     """A ready controller ``name``; ``gains`` (a :class:`firmware.gains.ControllerGains`) is
     required for the observer + MPC controllers, which run in ``arith`` ("float" or "fixed",
     the bit-accurate integer model); the others are float only. Gains designed for another drive
@@ -108,4 +126,4 @@ def build_controller(name: str, params, nominal, reference, ts_s: float, limits_
     if gains is None:
         raise ValueError(f"controller {name!r} needs a gains file (exohil gains)")
     gains.check_matches(name, ts_s, params, rpdo_apply=rpdo_apply)
-    return ObserverMpc(gains, nominal, reference, ts_s, limits_nm, arith, start_blend_s=start_blend_s)
+    return ObserverMpc(gains, nominal, reference, ts_s, limits_nm, arith, start_blend_s=start_blend_s, limits=limits)

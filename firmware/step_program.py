@@ -277,6 +277,9 @@ def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: 
 
     b.input("y_hip", "angle")                   # measured hip flexion = θ
     b.input("y_knee", "angle")                  # measured knee flexion = θ − φ
+    if p.torque_sensor_ff:                      # measured interaction torques at the joints (N·m),
+        b.input("hip_tau_meas", "torque")       # the motor torques that cancel the human
+        b.input("knee_tau_meas", "torque")      # (plant/torque_sensor.py; firmware/torque_feedforward.py)
     for j in JOINTS:
         joint_inputs(b, f"{j}_", o)
     for j in JOINTS:
@@ -298,8 +301,12 @@ def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: 
         t2 = b.let("tau2_ff", "torque", f"{tau2} + {h2}")
     else:
         t1, t2 = tau1, tau2
-    b.let("hip_cmd", "torque", f"{t1} + {t2}")               # T_h = τ1 + τ2 (model.leg_dynamics)
-    b.let("knee_cmd", "torque", f"-{t2}")                    # T_k = −τ2
+    if p.torque_sensor_ff:                      # the measured human torque fed forward at the joints
+        b.let("hip_cmd", "torque", f"{t1} + {t2} + hip_tau_meas")     # T_h = τ1 + τ2 (model.leg_dynamics)
+        b.let("knee_cmd", "torque", f"knee_tau_meas - {t2}")           # T_k = −τ2
+    else:
+        b.let("hip_cmd", "torque", f"{t1} + {t2}")           # T_h = τ1 + τ2 (model.leg_dynamics)
+        b.let("knee_cmd", "torque", f"-{t2}")                # T_k = −τ2
     for j in JOINTS:
         cmd = f"{j}_cmd"
         if rate_limited:
@@ -313,9 +320,13 @@ def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: 
     va_knee = b.let("knee_va", "acceleration", knee["v"])
     if anti_windup:
         with b.when("hip_out != hip_cmd or knee_out != knee_cmd"):    # v the clamped torques give
-            # τ1 = T_h + T_k, τ2 = −T_k (model.leg_dynamics), less the feed-forward
-            r1 = b.let("tau1_applied", "torque", "hip_out + knee_out" + (" - h1" if p.feedforward else ""))
-            r2 = b.let("tau2_applied", "torque", "-knee_out" + (" - h2" if p.feedforward else ""))
+            # τ1 = T_h + T_k, τ2 = −T_k (model.leg_dynamics), less the feed-forward terms
+            hip_out, knee_out = "hip_out", "knee_out"
+            if p.torque_sensor_ff:
+                hip_out = b.let("hip_out_law", "torque", "hip_out - hip_tau_meas")
+                knee_out = b.let("knee_out_law", "torque", "knee_out - knee_tau_meas")
+            r1 = b.let("tau1_applied", "torque", f"{hip_out} + {knee_out}" + (" - h1" if p.feedforward else ""))
+            r2 = b.let("tau2_applied", "torque", f"-{knee_out}" + (" - h2" if p.feedforward else ""))
             recouple(b, rel, m12, r1, r2, va_hip, va_knee)
     joint_applied(b, "hip_", theta, va_hip, hip, o)
     joint_applied(b, "knee_", phi, va_knee, knee, o)

@@ -108,6 +108,15 @@ class SupervisorLimits:
                                                    "report (‰ of rated torque)", lo=1, hi=2000)
     torque_mismatch_cycles: int = param(3, doc="consecutive cycles beyond torque_tolerance_permille before the "
                                                "safe state", lo=1, hi=1000)
+    sensor_timeout_cycles: int = param(3, doc="torque sensor: consecutive SYNC periods without a sample before its "
+                                              "feed-forward is withdrawn (ESO-only control, no stop)", lo=1, hi=1000)
+    sensor_max_rate_nm_s: float = param(1000.0, doc="torque sensor plausibility: a reading that changed faster "
+                                                    "than this since the last accepted one is rejected (N·m/s)",
+                                        lo=1, hi=1e6)
+    sensor_fade_s: float = param(0.3, doc="torque sensor: its feed-forward fades out (on loss) or in (on "
+                                          "return) linearly over this long (s)", lo=0, hi=10)
+    sensor_recover_cycles: int = param(20, doc="torque sensor: good samples in a row before a lost sensor's "
+                                               "feed-forward fades back in", lo=1, hi=100000)
     safe_hold_s: float = param(0.5, doc="in the safe state, keep SYNC and the heartbeat going with quick stop "
                                         "(zero torque) this long before releasing the drives (s)", lo=0, hi=60)
 

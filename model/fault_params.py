@@ -9,10 +9,11 @@ from dataclasses import dataclass
 from exohil.model.fields import check_ranges, param
 
 FRAME_FAULTS = ("drop", "delay", "duplicate", "corrupt", "wrong_dlc")
-PLANT_FAULTS = ("encoder_freeze", "encoder_jump", "drive_emcy", "drive_fault")
+PLANT_FAULTS = ("encoder_freeze", "encoder_jump", "drive_emcy", "drive_fault", "sensor_saturated")
 FAULT_KINDS = ("none", *FRAME_FAULTS, *PLANT_FAULTS)
 JOINT_MESSAGES = ("TPDO1", "TPDO2", "HB", "EMCY", "RPDO1")      # per joint: the joint's name is appended
-MESSAGES = (*JOINT_MESSAGES, "SYNC", "HB_Controller")
+SENSOR_MESSAGES = ("TPDO1_Sensor", "HB_Sensor")                 # the torque sensor's, by their DBC names
+MESSAGES = (*JOINT_MESSAGES, "SYNC", "HB_Controller", *SENSOR_MESSAGES)
 
 
 @dataclass(frozen=True)
@@ -23,7 +24,8 @@ class FaultParams:
     cycles: int = param(0, doc="how many cycles it lasts (0: to the end of the run)", lo=0, hi=10_000_000)
     joint: str = param("knee", doc="the joint whose drive, encoder or frames are hit", choices=("hip", "knee"))
     message: str = param("TPDO1", doc="frame faults: the message that is hit (TPDO1, TPDO2, HB, EMCY, RPDO1 "
-                                      "of the joint; SYNC, HB_Controller)", choices=MESSAGES)
+                                      "of the joint; SYNC, HB_Controller; TPDO1_Sensor, HB_Sensor)",
+                      choices=MESSAGES)
     probability: float = param(1.0, doc="drop: probability that one frame is lost", lo=0, hi=1)
     delay_s: float = param(0.02, doc="delay: how much later each frame is sent (s, wall clock)", lo=0, hi=10)
     jump_deg: float = param(20.0, doc="encoder_jump: offset of the position from at_cycle on (deg)",

@@ -48,7 +48,11 @@ def torque_metrics(torque_nm: np.ndarray, limit_nm: float, at_limit_tol_nm: floa
 
 CHATTER_CUTOFF_HZ = 15.0     # above the gait harmonics that carry torque and the human's band
 CHATTER_FRACTION = 0.05      # a torque with more of its variation above the cut-off chatters
-DIVERGED_ERROR_DEG = 20.0    # a run whose tracking error exceeds this has lost the reference
+DIVERGED_ERROR_DEG = 20.0    # a tracking error beyond this has lost the reference
+SATURATED_PCT = 20.0         # more of the cycles than this at a torque limit: the loop is not in control
+FINAL_WINDOW_S = 1.0         # the end of the run that decides whether a loss of the reference recovered
+STARTUP_SETTLE_S = 0.5       # after the start blend: the start-up transient left out of the chattering measure
+VERDICTS = ("ok", "chattering", "transient", "diverged")
 
 
 def high_frequency_fraction(torque_nm: np.ndarray, ts_s: float, cutoff_hz: float = CHATTER_CUTOFF_HZ) -> float:
@@ -65,26 +69,51 @@ def high_frequency_fraction(torque_nm: np.ndarray, ts_s: float, cutoff_hz: float
 
 
 def classify_run(metrics: dict[str, dict[str, float]]) -> str:
-    """``"unstable"`` (error beyond DIVERGED_ERROR_DEG, not finite, or > 20 % of cycles at a torque
-    limit), ``"chattering"`` (a joint's hf_fraction above CHATTER_FRACTION) or ``"ok"``."""
-    for m in metrics.values():
-        if not np.isfinite(m["Me_deg"]) or m["Me_deg"] > DIVERGED_ERROR_DEG or m["at_limit_pct"] > 20.0:
-            return "unstable"
-    if any(m["hf_fraction"] > CHATTER_FRACTION for m in metrics.values()):
+    """The verdict of a run (``VERDICTS``), from the per-joint metrics of :func:`run_metrics`:
+
+    * ``"diverged"``: an error or torque not finite, or over the last ``FINAL_WINDOW_S`` an
+      error beyond ``DIVERGED_ERROR_DEG`` or more than ``SATURATED_PCT`` % of cycles at a limit;
+    * ``"transient"``: the error exceeded ``DIVERGED_ERROR_DEG``, or more than ``SATURATED_PCT`` %
+      of all cycles were at a limit, but the run's end is back in control;
+    * ``"chattering"``: a joint's ``hf_fraction`` (after the start-up transient) above
+      ``CHATTER_FRACTION``;
+    * ``"ok"``.
+    """
+    values = metrics.values()
+    if any(not np.isfinite(m["Me_deg"]) or not np.isfinite(m["final_Me_deg"]) or m["final_Me_deg"] > DIVERGED_ERROR_DEG
+           or m["final_at_limit_pct"] > SATURATED_PCT for m in values):
+        return "diverged"
+    if any(m["Me_deg"] > DIVERGED_ERROR_DEG or m["at_limit_pct"] > SATURATED_PCT for m in values):
+        return "transient"
+    if any(m["hf_fraction"] > CHATTER_FRACTION for m in values):
         return "chattering"
     return "ok"
 
 
+def startup_samples(start_blend_s: float, ts_s: float) -> int:
+    """Control periods of the start-up transient: the start blend plus ``STARTUP_SETTLE_S``."""
+    return int(round((start_blend_s + STARTUP_SETTLE_S) / ts_s))
+
+
 def run_metrics(error_rad: np.ndarray, torque_nm: np.ndarray, limits_nm: tuple[float, float],
-                skip_samples: int = 0, ts_s: float = 0.01) -> dict[str, dict[str, float]]:
+                skip_samples: int = 0, ts_s: float = 0.01, startup: int = 0) -> dict[str, dict[str, float]]:
     """Per-joint metrics: ``{"hip": {...}, "knee": {...}}``.
 
     ``error_rad`` and ``torque_nm`` are (N, 2) arrays in joint order ``JOINTS``; the first
-    ``skip_samples`` rows are left out of the tracking metrics (not of the torque metrics).
+    ``skip_samples`` rows are left out of the tracking metrics (not of the torque metrics), the
+    first ``startup`` rows out of the chattering measure ``hf_fraction`` (all rows are used when
+    the run is no longer than that). ``final_Me_deg`` and ``final_at_limit_pct`` cover the last
+    ``FINAL_WINDOW_S``.
     """
     out = {}
+    n = len(torque_nm)
+    final = max(1, min(n, int(round(FINAL_WINDOW_S / ts_s))))
+    settled = startup if startup < n - 1 else 0
     for j, name in enumerate(JOINTS):
+        end = torque_metrics(torque_nm[n - final:, j], limits_nm[j])
         out[name] = {**tracking_metrics_deg(error_rad[skip_samples:, j]),
                      **torque_metrics(torque_nm[:, j], limits_nm[j]),
-                     "hf_fraction": high_frequency_fraction(torque_nm[:, j], ts_s)}
+                     "hf_fraction": high_frequency_fraction(torque_nm[settled:, j], ts_s),
+                     "final_Me_deg": tracking_metrics_deg(error_rad[max(skip_samples, n - final):, j])["Me_deg"],
+                     "final_at_limit_pct": end["at_limit_pct"]}
     return out

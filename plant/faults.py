@@ -3,7 +3,8 @@ acted on in the plant: ``encoder_freeze`` (the joint's position stays at its val
 ``at_cycle``), ``encoder_jump`` (it is offset by ``jump_deg`` from ``at_cycle`` on, as a slipped
 encoder), ``drive_emcy`` (the drive faults with ``emcy_code`` and sends the EMCY: 0x2310
 over-current, 0x8611 following error), ``drive_fault`` (the drive faults with no EMCY on the
-bus). Frame faults on the drives' frames are ``bus/frame_faults.py``'s.
+bus), ``sensor_saturated`` (the torque sensor reports every reading saturated). Frame faults
+on the drives' and the sensor's frames are ``bus/frame_faults.py``'s.
 """
 from __future__ import annotations
 
@@ -37,3 +38,10 @@ class PlantFaults:
         self.fired = True
         self.log.hit(k)
         return p.joint, p.emcy_code, p.kind == "drive_emcy"
+
+    def sensor_saturated(self, k: int) -> bool:
+        """The torque sensor reports its readings saturated in cycle ``k``."""
+        if self.p.kind != "sensor_saturated" or not self.p.active(k):
+            return False
+        self.log.hit(k)
+        return True

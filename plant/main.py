@@ -1,4 +1,5 @@
-"""``exohil plant``: the leg, the human and two emulated CiA 402 drives, as one process on the bus.
+"""``exohil plant``: the leg, the human and two emulated CiA 402 drives (and, with ``[torque_sensor]
+present``, the interaction-torque sensor node), as one process on the bus.
 
 The only loop of the plant side. Each frame in: NMT → drives; RPDO1 → controlword and target
 torque; SYNC → (lock-step) integrate one Ts with the torques in force, then TPDO1/TPDO2 of both
@@ -33,7 +34,9 @@ from exohil.plant.end_sequence import EndSequence
 from exohil.bus.drive_dictionary import DriveDictionary
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
 from exohil.plant.faults import PlantFaults
+from exohil.plant.sensor_node import SensorNode
 from exohil.plant.setup import build_plant
+from exohil.plant.torque_sensor import build_torque_sensor
 from exohil.record.recorder import NullRecorder
 
 log = logging.getLogger("exohil.plant")
@@ -75,7 +78,9 @@ class PlantNode:
         for j in JOINTS:
             self.reset_dictionary(j)
         self.sync_length_reported = {j: False for j in JOINTS}
-        self.frame_faults = FrameFaults(scenario.fault, frame_id_sent_by(codec, scenario.fault, "Drive"))
+        self.frame_faults = FrameFaults(scenario.fault, frame_id_sent_by(codec, scenario.fault, ("Drive", "TorqueSensor")))
+        sensor = build_torque_sensor(scenario, self.plant.human, self.plant_duration_s())
+        self.sensor = SensorNode(sensor, codec, self.send) if sensor is not None else None
         self.faults = PlantFaults(scenario.fault)
         self.delayed = DelayedFrames()
         self.fault_wall_s = None
@@ -84,12 +89,18 @@ class PlantNode:
         self.torque_off: list[dict] = []    # when each drive stopped producing torque, and why
         self._enabled = {j: False for j in JOINTS}
 
+    def plant_duration_s(self) -> float:
+        from exohil.model.reference import build_reference
+        return build_reference(self.s).duration_s
+
     # -- frames in ---------------------------------------------------------------------
     def on_frame(self, frame, now: float) -> None:
         decoded = self.codec.decode(frame)
         if decoded is None:
             return
         name, v = decoded
+        if name == "NMT" and self.sensor is not None:
+            self.sensor.nmt_command(int(v["NmtCommand"]), int(v["NmtNodeId"]))
         if name == "NMT":
             for j, d in self.drives.items():
                 command, node = int(v["NmtCommand"]), int(v["NmtNodeId"])
@@ -294,6 +305,8 @@ class PlantNode:
                     f"TorqueActual_{j}": torque_permille}))
             if self.pdo_valid[j]["TPDO2"]:
                 self.send(self.codec.encode(f"TPDO2_{j}", {f"VelocityActual_{j}": round(rad_s_to_rpm(rates[i]), 3)}))
+        if self.sensor is not None:
+            self.sensor.on_sync(self.k, self.plant.t_s, self.faults.sensor_saturated(self.k))
 
     def integrate(self, segments) -> None:
         """Integrate [k, k+1] with the torques in force (``segments``: (s, targets)), record row k."""
@@ -349,6 +362,7 @@ class PlantNode:
                 "timing": self.timing.to_dict(), "end_sequence": self.end.report(),
                 "sync_counter_errors": self.sync_counter_errors, "torque_off": self.torque_off,
                 "start_refused": self.start_refused,
+                "torque_sensor": self.sensor.report() if self.sensor is not None else None,
                 "fault": {"kind": self.s.fault.kind, "at_cycle": self.s.fault.at_cycle,
                           "hits": self.frame_faults.log.hits + self.faults.log.hits,
                           "hit_cycles": sorted(set(self.frame_faults.log.cycles + self.faults.log.cycles)),
@@ -418,7 +432,10 @@ def serve(node: PlantNode, bus, scenario, stop: dict) -> None:
     clock, so a stall does not make queued heartbeats look late), heartbeats out, consumer."""
     for j in JOINTS:
         node.send_heartbeat(j, NmtState.BOOT_UP)
+    if node.sensor is not None:
+        node.sensor.boot_up()
     next_hb = {j: 0.0 for j in JOINTS}      # each drive's next heartbeat, by its 1017h
+    next_sensor_hb = 0.0
     while not stop["now"]:
         frame = bus.recv(timeout=0.01)
         for _ in range(DRAIN_MAX):          # bounded: a babbling node must not starve the timers
@@ -433,6 +450,9 @@ def serve(node: PlantNode, bus, scenario, stop: dict) -> None:
             if period and now >= next_hb[j]:
                 node.send_heartbeat(j, d.nmt)
                 next_hb[j] = now + period
+        if node.sensor is not None and now >= next_sensor_hb:
+            node.sensor.heartbeat()
+            next_sensor_hb = now + scenario.torque_sensor.heartbeat_period_s
         node.check_controller(now)
 
 

@@ -12,7 +12,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from exohil.firmware.registry import CONTROLLERS
+from exohil.firmware.registry import CONTROLLERS, uses_torque_sensor
 from exohil.model.fields import ParamError, check_ranges, describe_range, param
 from exohil.model.fault_params import FaultParams
 from exohil.model.leg_params import MISMATCH_PARAMETERS, LegParams
@@ -23,6 +23,7 @@ from exohil.plant.human import HumanTorqueParams
 from exohil.plant.leg import FrictionParams
 from exohil.plant.mismatch import FACTOR_META, MismatchParams
 from exohil.plant.sensors import ActuatorParams, SensorParams
+from exohil.plant.torque_sensor import TorqueSensorParams
 from exohil.plant.setup import StartPose
 
 DEFAULT_SCENARIO = "default.toml"
@@ -79,6 +80,7 @@ class Scenario:
     mismatch: MismatchParams = MismatchParams()
     plant: StartPose = StartPose()
     sensors: SensorParams = SensorParams()
+    torque_sensor: TorqueSensorParams = TorqueSensorParams()
     actuators: ActuatorParams = ActuatorParams()
     drives: DriveParams = DriveParams()
     supervisor: SupervisorLimits = SupervisorLimits()
@@ -98,7 +100,7 @@ class Scenario:
 SECTIONS: dict[str, type] = {
     "run": RunParams, "gait": GaitParams, "step": StepParams, "leg": LegParams,
     "friction": FrictionParams, "plant": StartPose, "human": HumanTorqueParams, "sensors": SensorParams,
-    "actuators": ActuatorParams, "drives": DriveParams, "supervisor": SupervisorLimits,
+    "torque_sensor": TorqueSensorParams, "actuators": ActuatorParams, "drives": DriveParams, "supervisor": SupervisorLimits,
     "fault": FaultParams,
 }
 
@@ -179,7 +181,12 @@ def parse_scenario(data: dict, source: str) -> Scenario:
 
 def check_consistent(s: Scenario) -> None:
     """Rules that span sections. CiA 301: a heartbeat consumer time (1016h) not longer than the
-    producer's period (1017h) faults between two good heartbeats, both ways round."""
+    producer's period (1017h) faults between two good heartbeats, both ways round. A controller
+    that reads the torque sensor needs one on the bus."""
+    name = s.controller.name
+    if uses_torque_sensor(s.controller.params_for(name)) and not s.torque_sensor.present:
+        raise ScenarioError(f"{s.source}: [controller] name = {name!r} reads the torque sensor: expected "
+                            f"[torque_sensor] present = true")
     period, consumer = s.supervisor.heartbeat_period_s, s.drives.controller_timeout_s
     if not period < consumer:
         raise ScenarioError(f"{s.source}: [supervisor] heartbeat_period_s = {period:g}: expected less than "

@@ -103,14 +103,14 @@ def test_strict_json_has_no_nan_and_says_why_a_value_is_null():
     assert set(doc["null_reasons"]) == {"sweep.eso_mpc.hip_mu_mean_deg", "sweep.eso_mpc.runs[1]"}
 
 
-def test_a_sweep_where_every_draw_is_unstable_fails_its_check(tmp_path, capsys, monkeypatch):
+def test_a_sweep_where_every_draw_diverges_fails_its_check(tmp_path, capsys, monkeypatch):
     import exohil.tools.cmd_sweep as cmd
-    rows = {"eso_mpc": {"draws": 2, "unstable": 2, "chattering": 0, "hip_mu_mean_deg": math.nan,
+    rows = {"eso_mpc": {"draws": 2, "diverged": 2, "transient": 0, "chattering": 0, "hip_mu_mean_deg": math.nan,
                         "hip_mu_worst_deg": math.nan, "knee_mu_mean_deg": math.nan, "knee_mu_worst_deg": math.nan,
                         "runs": []}}
     monkeypatch.setattr(cmd, "sweep", lambda *a, **k: {"first_seed": 1000, "controllers": rows})
-    bounds = checks_file(tmp_path, "[sweep]\nunstable_draws = 0\nhip_mu_worst_deg = 1\n")
+    bounds = checks_file(tmp_path, "[sweep]\ndiverged_draws = 0\nhip_mu_worst_deg = 1\n")
     assert main(["sweep", "--draws", "2", "--check", bounds, "--json", str(tmp_path / "s.json")]) == 1
     out = capsys.readouterr().out
-    assert "sweep.eso_mpc.unstable_draws" in out and "ERROR (not measured in this run)" in out
+    assert "sweep.eso_mpc.diverged_draws" in out and "ERROR (not measured in this run)" in out
     assert json.loads((tmp_path / "s.json").read_text())["controllers"]["eso_mpc"]["hip_mu_worst_deg"] is None

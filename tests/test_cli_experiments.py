@@ -4,6 +4,7 @@ import json
 import pytest
 
 from exohil.firmware.registry import COMPARED, FIXED_POINT
+from exohil.model.metrics import VERDICTS
 from exohil.tools import tuning
 from exohil.tools.experiments import FIXED_ROWS, fixed_row, timing_row
 from exohil.tools.cli import main
@@ -27,8 +28,8 @@ def test_compare_writes_table2_json(one_cycle, tmp_path, capsys):
     assert ideal != doc["controllers"]["eso_mpc"]["hip"]["mu_deg"]      # the drive timing shows
     for name, c in doc["controllers"].items():
         assert JOINT_KEYS <= set(c["hip"]) and JOINT_KEYS <= set(c["knee"])
-        assert c["verdict"] in ("ok", "chattering", "unstable")
-        assert c["noise_check"]["verdict"] in ("ok", "chattering", "unstable")
+        assert c["verdict"] in VERDICTS
+        assert c["noise_check"]["verdict"] in VERDICTS
     ratio = doc["improvement_pct"]["eso_mpc"]["pid"]["hip"]
     mu = {n: doc["controllers"][n]["hip"]["mu_deg"] for n in ("pid", "eso_mpc")}
     assert ratio == pytest.approx(100 * (mu["pid"] - mu["eso_mpc"]) / mu["pid"])
@@ -68,7 +69,7 @@ def test_sweep_counts_draws(one_cycle, tmp_path):
     doc = json.loads(out.read_text())
     for r in doc["controllers"].values():
         assert r["draws"] == 2 and len(r["runs"]) == 2
-        assert r["unstable"] + r["chattering"] <= 2
+        assert r["diverged"] + r["transient"] + r["chattering"] <= 2
 
 
 def test_sweep_in_fixed_point_counts_the_draws_that_saturate(one_cycle, tmp_path):

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from exohil.model.metrics import run_metrics, torque_metrics, tracking_metrics_deg
+from exohil.model.metrics import classify_run, run_metrics, startup_samples, torque_metrics, tracking_metrics_deg
 
 
 def test_tracking_metrics_match_hand_computed_values():
@@ -33,3 +33,48 @@ def test_run_metrics_skips_samples_per_joint():
 def test_empty_error_is_refused():
     with pytest.raises(ValueError, match="at least one"):
         tracking_metrics_deg(np.array([]))
+
+
+TS = 0.01
+
+
+def verdict_of(error_deg: np.ndarray, torque_nm: np.ndarray, startup: int = 0) -> str:
+    e = np.radians(np.column_stack([error_deg, np.zeros_like(error_deg)]))
+    u = np.column_stack([torque_nm, np.zeros_like(torque_nm)])
+    return classify_run(run_metrics(e, u, (50.0, 25.0), ts_s=TS, startup=startup))
+
+
+def test_a_loss_of_the_reference_that_recovers_is_a_transient_and_one_that_does_not_diverged():
+    n = 500                                            # 5 s; the verdict's final window is the last 1 s
+    error = np.full(n, 0.5)
+    error[100:130] = 25.0                              # 0.3 s beyond 20° at t = 1 s, then back
+    assert verdict_of(error, np.zeros(n)) == "transient"
+    error[-50:] = 25.0                                 # beyond 20° in the last second
+    assert verdict_of(error, np.zeros(n)) == "diverged"
+    assert verdict_of(np.full(n, 0.5), np.zeros(n)) == "ok"
+    nan = np.full(n, 0.5)
+    nan[300:] = np.nan
+    assert verdict_of(nan, np.zeros(n)) == "diverged"
+
+
+def test_saturation_at_the_end_diverges_and_early_saturation_is_a_transient():
+    n = 500
+    torque = np.zeros(n)
+    torque[:150] = 50.0                                # 30 % of the cycles at the hip limit, early
+    assert verdict_of(np.full(n, 0.5), torque) == "transient"
+    torque[:] = 0.0
+    torque[-30:] = 50.0                                # 30 % of the last second at the limit
+    assert verdict_of(np.full(n, 0.5), torque) == "diverged"
+
+
+def test_chattering_is_measured_after_the_start_up_transient():
+    n = 500
+    t = np.arange(n) * TS
+    torque = 5.0 * np.sin(2 * np.pi * 0.5 * t)         # the gait band
+    torque[:50] += 10.0 * (-1.0) ** np.arange(50)      # 50 Hz ringing in the first 0.5 s only
+    start = startup_samples(0.0, TS)
+    assert start == 50
+    assert verdict_of(np.full(n, 0.5), torque) == "chattering"
+    assert verdict_of(np.full(n, 0.5), torque, startup=start) == "ok"
+    torque[300:] += 1.0 * (-1.0) ** np.arange(200)     # ringing after the start-up still counts
+    assert verdict_of(np.full(n, 0.5), torque, startup=start) == "chattering"

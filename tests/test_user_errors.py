@@ -173,7 +173,7 @@ def test_simulate_warns_when_the_design_is_unstable_and_runs_it_anyway(tmp_path,
     err = capsys.readouterr().err
     assert "warning: controller mpc_fd's implemented loop is unstable on the nominal plant (" in err
     doc = json.loads((tmp_path / "r.json").read_text())
-    assert len(doc["warnings"]) == 1 and doc["metrics"]["verdict"] == "unstable"
+    assert len(doc["warnings"]) == 1 and doc["metrics"]["verdict"] == "diverged"
     assert main(["simulate", "--cycles", "30", "--json", str(tmp_path / "ok.json")]) == 0    # eso_mpc: stable
     assert "warning" not in capsys.readouterr().err
     assert json.loads((tmp_path / "ok.json").read_text())["warnings"] == []

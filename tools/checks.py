@@ -15,7 +15,7 @@ file). Layout and an example: docs/cli.md, "Checks in CI".
     kind = "completed"
     faults = []                # the firmware's fault list, exactly
     [sweep]                    # sweep, per controller
-    unstable_draws = 0
+    diverged_draws = 0
 
 Each check is ``at most`` a number, ``one of`` a list of strings, ``equal to`` a string, or
 ``exactly`` a set of names. A check whose value the run did not measure (e.g. SYNC jitter in
@@ -38,7 +38,7 @@ TIMING = {"deadline_misses": ("deadline_misses",), "compute_p99_us": ("compute_u
           "late_feedback_frames": ("late_feedback_frames",), "rejected_samples": ("rejected_samples",)}
 BUS = {"load_worst_pct": ("from_log", "load_worst_pct"), "load_nominal_pct": ("from_log", "load_nominal_pct"),
        "undecodable_frames": ("undecodable_frames",)}
-SWEEP = {"unstable_draws": "unstable", "chattering_draws": "chattering", "hip_mu_worst_deg": "hip_mu_worst_deg",
+SWEEP = {"diverged_draws": "diverged", "transient_draws": "transient", "chattering_draws": "chattering", "hip_mu_worst_deg": "hip_mu_worst_deg",
          "knee_mu_worst_deg": "knee_mu_worst_deg", "saturating_draws": "saturating_draws"}
 SECTIONS = {"rehearse": ("tracking", "timing", "bus", "ending"), "simulate": ("tracking",),
             "compare": ("tracking",), "sweep": ("sweep",)}

@@ -22,9 +22,10 @@ from exohil.firmware.registry import CONTROLLERS, scenario_controller
 from exohil.model.drive_timing import TorqueSchedule, substeps_for
 from exohil.model.leg_dynamics import inverse_dynamics, motor_from_generalized, absolute_from_joint
 from exohil.model.limits import clamp
-from exohil.model.metrics import run_metrics
+from exohil.model.metrics import run_metrics, startup_samples
 from exohil.model.reference import GaitReference, build_reference
 from exohil.plant.setup import build_plant
+from exohil.plant.torque_sensor import build_torque_sensor
 from exohil.scenario.loader import Scenario
 
 
@@ -76,6 +77,10 @@ def run_closed_loop(scenario: Scenario, controller=None,
     controller = controller or make_controller(scenario)
     reference = build_reference(scenario)
     plant, encoders = build_plant(scenario)
+    sensor = build_torque_sensor(scenario, plant.human, reference.duration_s)
+    reads_sensor = getattr(controller, "uses_torque_sensor", False)
+    if reads_sensor and sensor is None:
+        raise ValueError(f"controller {controller.name} reads the torque sensor: expected [torque_sensor] present")
     ts, n = scenario.run.ts_s, control_steps(scenario)
     limits = scenario.actuators.limits_nm
     schedule = TorqueSchedule(scenario.drives.timing)
@@ -88,7 +93,10 @@ def run_closed_loop(scenario: Scenario, controller=None,
             measured = encoders.angles_from_counts(*counts)
             if k == 0:
                 controller.reset(measured)
-            command = controller.step(k, measured)
+            if reads_sensor:
+                command = controller.step(k, measured, sensor.sample(k, plant.t_s))
+            else:
+                command = controller.step(k, measured)
             wire = command
             if permille_torque:
                 wire = tuple(permille_to_torque(torque_to_permille(c, r), r)
@@ -124,8 +132,9 @@ def run_closed_loop(scenario: Scenario, controller=None,
 
 
 def trace_metrics(trace: Trace, scenario: Scenario) -> dict:
-    """Per-joint metrics of a trace (``model.metrics.run_metrics``)."""
-    return run_metrics(trace.error_rad, trace.applied_nm, scenario.actuators.limits_nm, ts_s=scenario.run.ts_s)
+    """Per-joint metrics of a trace (``model.metrics.run_metrics``; chattering after the start-up)."""
+    return run_metrics(trace.error_rad, trace.applied_nm, scenario.actuators.limits_nm, ts_s=scenario.run.ts_s,
+                       startup=startup_samples(scenario.run.start_blend_s, scenario.run.ts_s))
 
 
 def reference_torque_demand_nm(scenario: Scenario, samples: int = 400) -> tuple[float, float]:

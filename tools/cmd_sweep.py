@@ -39,10 +39,10 @@ def run(args) -> int:
           f"{args.arith}")
     fixed = args.arith == "fixed"
     print(f"{'controller':<16}{'hip mu mean':>12}{'worst':>9}{'knee mu mean':>14}{'worst':>9}"
-          f"{'unstable':>10}{'chattering':>12}" + (f"{'saturating':>12}" if fixed else ""))
+          f"{'diverged':>10}{'transient':>11}{'chattering':>12}" + (f"{'saturating':>12}" if fixed else ""))
     for name, r in result["controllers"].items():
         print(f"{name:<16}{r['hip_mu_mean_deg']:>12.4f}{r['hip_mu_worst_deg']:>9.4f}{r['knee_mu_mean_deg']:>14.4f}"
-              f"{r['knee_mu_worst_deg']:>9.4f}{r['unstable']:>10d}{r['chattering']:>12d}"
+              f"{r['knee_mu_worst_deg']:>9.4f}{r['diverged']:>10d}{r['transient']:>11d}{r['chattering']:>12d}"
               + (f"{r['saturating_draws']:>12d}" if fixed else ""))
     if args.json:
         write_json(args.json, result)

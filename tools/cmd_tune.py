@@ -30,8 +30,11 @@ def run(args) -> int:
         rejected = sum(not c["admissible"] for c in result["candidates"])
         best = result["best"]
         note = "" if result["best_admissible"] else " (NOT admissible: chatters; no candidate met the constraints)"
+        interval = result["best_stable_beta_interval"]
+        beta = f"; stable beta {interval[0]:.2f}…{interval[1]:.2f}" if interval else ""
         print(f"{name:<14} best {best} mean(mu_hip + mu_knee) = "
-              f"{result['best_cost_deg']:.4f} deg; {rejected}/{len(result['candidates'])} rejected{note}"
+              f"{result['best_cost_deg']:.4f} deg; fails on {result['best_corner_failures']}/2 corner plants"
+              f"{beta}; {rejected}/{len(result['candidates'])} rejected{note}"
               if best else f"{name:<14} no usable candidate ({len(result['candidates'])} rejected)")
     if args.json:
         write_json(args.json, report)

@@ -11,7 +11,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 import numpy as np
 
 from exohil.firmware.registry import COMPARED, CONTROLLERS, FIXED_POINT
-from exohil.model.metrics import classify_run
+from exohil.model.metrics import VERDICTS, classify_run
 from exohil.plant.mismatch import MismatchParams
 from exohil.plant.sensors import SensorParams
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
@@ -201,10 +201,8 @@ def sweep(scenario: Scenario, draws: int, percent: float = 20.0, names=None, fir
     out = {}
     for name in names:
         rows = [r for (n, _), r in zip(jobs, results) if n == name]
-        finite = [r for r in rows if r["verdict"] != "unstable"]
-        summary = {"draws": len(rows),
-                   "unstable": sum(r["verdict"] == "unstable" for r in rows),
-                   "chattering": sum(r["verdict"] == "chattering" for r in rows)}
+        finite = [r for r in rows if r["verdict"] != "diverged"]
+        summary = {"draws": len(rows), **{v: sum(r["verdict"] == v for r in rows) for v in VERDICTS if v != "ok"}}
         for j in ("hip", "knee"):
             values = [r[f"{j}_mu_deg"] for r in finite]
             summary[f"{j}_mu_mean_deg"] = float(np.mean(values)) if values else math.nan

@@ -6,7 +6,8 @@ The message set follows a Kollmorgen AKD in CiA 402 cyclic synchronous torque mo
 controlword 6040h and target torque 6071h (‰ of rated torque), TPDO1 with statusword 6041h,
 position actual 6064h (counts, 2^20 per revolution) and torque actual 6077h (‰), TPDO2 with
 velocity actual 606Ch, EMCY and heartbeat; the controller (node 0x10) produces SYNC, NMT, its
-heartbeat and three diagnostics messages. CANopen is little-endian throughout.
+heartbeat and four diagnostics messages; the interaction-torque sensor (node 3) answers SYNC with
+TPDO1_Sensor and sends its heartbeat. CANopen is little-endian throughout.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import cantools
 from cantools.database.can import Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
-from exohil.dbc.cia402 import (CONTROLLER_NODE_ID, NO_SATURATED_SIGNAL, SYNC_COUNTER_OVERFLOW, ArithMode, ControllerState, Controlword, EmcyCode, NmtCommand,
+from exohil.dbc.cia402 import (CONTROLLER_NODE_ID, SENSOR_NODE_ID, SENSOR_SATURATED, NO_SATURATED_SIGNAL, SYNC_COUNTER_OVERFLOW, ArithMode, ControllerState, Controlword, EmcyCode, NmtCommand,
                        NmtState, value_table)
 
 DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "exohil.dbc"
@@ -103,6 +104,31 @@ def drive_messages(joint: str, node: int) -> list[Message]:
     ]
 
 
+def sensor_messages() -> list[Message]:
+    """The interaction-torque sensor: a CiA 301 node with a fixed TPDO1 answering SYNC
+    (transmission type 1) and its heartbeat; it takes no SDO configuration."""
+    n, me = SENSOR_NODE_ID, "TorqueSensor"
+    return [
+        Message(0x180 + n, "TPDO1_Sensor", 6, [
+            sig("InteractionTorqueHip", 0, 16, signed=True, scale=0.001, lo=-32.768, hi=32.767, unit="N.m",
+                comment="measured human torque at the hip: the motor torque that cancels it",
+                receivers=["Controller"]),
+            sig("InteractionTorqueKnee", 16, 16, signed=True, scale=0.001, lo=-32.768, hi=32.767, unit="N.m",
+                comment="measured human torque at the knee: the motor torque that cancels it",
+                receivers=["Controller"]),
+            sig("SensorStatus", 32, 8, lo=0, hi=255, unit="",
+                comment=f"bit 0 (0x{SENSOR_SATURATED:02X}): a reading is at the end of the measuring range",
+                receivers=["Controller"]),
+            sig("SensorCounter", 40, 8, lo=0, hi=255, unit="", comment="rolling sample counter",
+                receivers=["Controller"]),
+        ], senders=[me], cycle_time=CYCLE_MS, comment="TPDO1 on every SYNC: the interaction torques sampled at it"),
+        Message(0x700 + n, "HB_Sensor", 1, [
+            sig("NmtState_Sensor", 0, 8, lo=0, hi=127, unit="", choices=NMT_STATE,
+                comment="NMT state (CiA 301 heartbeat)", receivers=["Controller"]),
+        ], senders=[me], cycle_time=HEARTBEAT_MS, comment="torque sensor heartbeat"),
+    ]
+
+
 def controller_messages() -> list[Message]:
     drives = [f"Drive{j}" for j in DRIVES]
     n = CONTROLLER_NODE
@@ -155,6 +181,20 @@ def controller_messages() -> list[Message]:
                 comment="sum of the sticky saturation counters since start"),
         ], senders=["Controller"], cycle_time=SLOW_DIAG_MS,
             comment="controller diagnostics: fixed-point saturations (every 10th period and on stopping)"),
+        Message(0x4A0, "DIAG_Sensor", 8, [
+            sig("DiagSensorState", 0, 2, lo=0, hi=3, unit="", choices={0: "active", 1: "lost"},
+                comment="torque sensor feed-forward: active, or withdrawn (ESO-only control)"),
+            sig("DiagSensorWeight", 8, 16, lo=0, hi=1000, unit="permille",
+                comment="share of the (held) reading fed forward"),
+            sig("DiagSensorFfHip", 24, 16, signed=True, scale=0.001, lo=-32.768, hi=32.767, unit="N.m",
+                comment="hip torque fed forward this period"),
+            sig("DiagSensorFfKnee", 40, 16, signed=True, scale=0.001, lo=-32.768, hi=32.767, unit="N.m",
+                comment="knee torque fed forward this period"),
+            sig("DiagSensorLosses", 56, 8, lo=0, hi=255, unit="", comment="times the sensor was lost"),
+        ], senders=["Controller"], cycle_time=SLOW_DIAG_MS,
+            comment="controller diagnostics: the torque sensor's feed-forward (only with a controller that "
+                    "reads it; every 10th period, on a change of state and on stopping; ID 0x4A0, "
+                    "TPDO4 of the absent node 0x20)"),
     ]
 
 
@@ -162,9 +202,11 @@ def build() -> Database:
     messages = controller_messages()
     for joint, node in DRIVES.items():
         messages += drive_messages(joint, node)
+    messages += sensor_messages()
     nodes = [Node("Controller", comment=f"exohil firmware, NMT master and SYNC producer, node 0x{CONTROLLER_NODE:02X}")]
     nodes += [Node(f"Drive{j}", comment=f"Kollmorgen-style CiA 402 drive, {j.lower()} joint, node {n}")
               for j, n in DRIVES.items()]
+    nodes.append(Node("TorqueSensor", comment=f"interaction-torque sensor (cuffs), node {SENSOR_NODE_ID}"))
     return Database(messages=sorted(messages, key=lambda m: m.frame_id), nodes=nodes, version="1.0")
 
 

@@ -31,7 +31,7 @@ from exohil.firmware.arith.program import check_int64
 from exohil.firmware.registry import CONTROLLERS
 from exohil.firmware.step_program import controller_program
 from exohil.model import strict_json
-from exohil.model.metrics import classify_run, run_metrics
+from exohil.model.metrics import classify_run, run_metrics, startup_samples
 from exohil.model.reference import build_reference
 from exohil.tools.closed_loop import control_steps
 from exohil.tools.errors import RunError, UserError
@@ -331,7 +331,8 @@ def analyse(scenario, out: Path, config: BusConfig) -> dict:
         cycles = min(len(k), control_steps(scenario))
         if cycles:
             m = run_metrics(reference[:cycles] - t["true_rad"][:cycles], t["applied_nm"][:cycles],
-                            scenario.actuators.limits_nm, ts_s=scenario.run.ts_s)
+                            scenario.actuators.limits_nm, ts_s=scenario.run.ts_s,
+                            startup=startup_samples(scenario.run.start_blend_s, scenario.run.ts_s))
             doc["controllers"] = {name: {**m, "verdict": classify_run(m)}}
         doc["plant"] = {**plant_doc, "cycles": int(cycles)}
     bitrate = config.bitrate or DEFAULT_BITRATE

@@ -84,7 +84,8 @@ def study(base, periods=PERIODS_S, modes=("ideal", "next_sync"), draws=len(HELD_
             rows.append({"ts_s": ts, "rpdo_apply": mode, "horizon_np": p.horizon_np, "q": p.q_hip,
                          "omega_o_rad_s": p.omega_o_rad_s, "covers_family": bool(covering),
                          "family_beta": list(family), "stable_beta_interval": interval(chosen),
-                         "nominal": nominal, "unstable_draws": sum(r["verdict"] == "unstable" for r in drawn),
+                         "nominal": nominal, "diverged_draws": sum(r["verdict"] == "diverged" for r in drawn),
+                         "transient_draws": sum(r["verdict"] == "transient" for r in drawn),
                          "chattering_draws": sum(r["verdict"] == "chattering" for r in drawn), "draws": len(drawn)})
             print(format_row(rows[-1]), flush=True)
     return rows
@@ -97,7 +98,8 @@ def format_row(r: dict) -> str:
     return (f"Ts {1000 * r['ts_s']:4.0f} ms {r['rpdo_apply']:<9} Np {r['horizon_np']:>2}  q {r['q']:.3g}  "
             f"w_o {r['omega_o_rad_s']:5.1f}  beta {ivs:<14}{'' if r['covers_family'] else ' (does not cover)'}  "
             f"mu {n['hip_mu_deg']:.3f}/{n['knee_mu_deg']:.3f} deg {n['verdict']:<10}  "
-            f"unstable {r['unstable_draws']}/{r['draws']}  chattering {r['chattering_draws']}")
+            f"diverged {r['diverged_draws']}/{r['draws']}  transient {r['transient_draws']}  "
+            f"chattering {r['chattering_draws']}")
 
 
 def main(argv=None) -> int:

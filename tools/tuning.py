@@ -3,18 +3,25 @@
 1. Tuning runs use a scenario of their own: the default gait, 2 cycles, with a human-torque
    seed (101) and encoder noise (0.01°, seed 13) that the evaluation (seed 7, no noise) does not
    use; on 23 plants: nominal, every mass and inertia × 0.8 and × 1.2, and 20 draws of every
-   leg parameter in ±20 % with seeds 500–519 (``exohil sweep`` evaluates on seeds 1000 on).
+   leg parameter in ±20 % with seeds 500–519 (``exohil sweep`` evaluates on seeds 1000 on). A
+   controller that reads the torque sensor tunes with one (its documented defaults, seed 23).
 2. One grid per controller over its main knobs, the same grid for shared knobs:
    PID/fuzzy PID: bandwidth ω_c; MPC: the move weight q (R = 1, so q is the Q/R ratio); and,
    for observer-based MPC, the observer bandwidth ω_o.
-3. A candidate is admissible only if on all three plants it is neither unstable nor chattering
+3. A candidate is admissible only if on every plant it neither diverges, loses the reference for a while (transient) nor chatters
    (``model.metrics.classify_run``) and no joint spends more than 1 % of the cycles at its
    torque limit; for MPC candidates also the implemented loop must have ρ < 1 over the
    input-gain range β of ±20 % inertia (``design.stability``). (Over the far wider range that
-   ±20 % draws of every parameter produce, β in about [0.34, 3.1], only designs with ω_o of a
-   few rad/s are stable, at a large loss of tracking; the random training plants stand in.)
-4. The admissible candidate with the lowest mean (μ_hip + μ_knee) over the 23 plants wins.
-   If no candidate is admissible, the best one whose only fault is chattering is taken and the
+   ±20 % of every parameter produces, β in about [0.34, 3.1] over random draws and [0.27, 4.4]
+   at the box's corners, only designs with ω_o of a few rad/s are stable at 10 ms, at a large
+   loss of tracking; the two corner plants and the random ones stand in, in simulation.)
+4. Every admissible candidate also runs on two stress plants: the corners of the ±20 % box of
+   every leg parameter where the input gain β is smallest and largest
+   (``tools.beta_ranges.beta_extremes``; β from 0.27 to 4.4 on the default leg, wider than any
+   random draw). The admissible candidate that diverges or loses the reference on the fewest
+   corners wins, and among those the lowest mean (μ_hip + μ_knee) over the 23 plants
+   (``cheapest`` reports the lowest cost regardless of the corners).
+   If no candidate is admissible, the cheapest one whose only fault is chattering is taken and the
    result says so (``best_admissible: false``): the controller cannot meet the constraints.
 """
 from __future__ import annotations
@@ -27,8 +34,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 from exohil.design.gains_builder import compute_gains
 from exohil.design.stability import worst_rho
-from exohil.tools.beta_ranges import beta_ranges
-from exohil.firmware.registry import CONTROLLERS
+from exohil.tools.beta_ranges import beta_extremes, beta_ranges
+from exohil.firmware.registry import CONTROLLERS, uses_torque_sensor
 from exohil.model.metrics import classify_run
 from exohil.plant.mismatch import MismatchParams
 from exohil.plant.sensors import SensorParams
@@ -48,12 +55,16 @@ TRAINING_DRAW_SEEDS = tuple(range(500, 520))
 TRAINING_DRAW_PERCENT = 20.0
 TUNING_HUMAN_SEED = 101
 TUNING_NOISE_DEG = 0.01
+TUNING_SENSOR_SEED = 23
 MAX_AT_LIMIT_PCT = 1.0
 INERTIAL = ("thigh_mass_kg", "shank_mass_kg", "thigh_inertia_kg_m2", "shank_inertia_kg_m2")
 
 
-def tuning_scenarios(base: Scenario) -> list[Scenario]:
-    """The 23 plants of step 1."""
+def tuning_scenarios(base: Scenario, torque_sensor: bool = False) -> list[Scenario]:
+    """The 23 plants of step 1 (with a torque sensor of its own seed for a controller that reads one)."""
+    if torque_sensor:
+        base = base.with_section(torque_sensor=dataclasses.replace(base.torque_sensor, present=True,
+                                                                   seed=TUNING_SENSOR_SEED))
     s = base.with_section(
         run=dataclasses.replace(base.run, reference="gait"),
         gait=dataclasses.replace(base.gait, cycles=2),
@@ -64,6 +75,13 @@ def tuning_scenarios(base: Scenario) -> list[Scenario]:
     drawn = [s.with_section(mismatch=MismatchParams(percent=TRAINING_DRAW_PERCENT, seed=seed))
              for seed in TRAINING_DRAW_SEEDS]
     return scaled + drawn
+
+
+def corner_scenarios(plant: Scenario) -> list[Scenario]:
+    """The stress plants of step 4: the tuning scenario ``plant`` (any of :func:`tuning_scenarios`)
+    on the two corners of the ±20 % box of every leg parameter where β is smallest and largest."""
+    return [plant.with_section(mismatch=MismatchParams(factors=factors))
+            for _, factors in beta_extremes(plant.leg, plant.gait).values()]
 
 
 def candidates(name: str):
@@ -78,17 +96,20 @@ def candidates(name: str):
             for q, w in itertools.product(MOVE_WEIGHTS, OBSERVER_BANDWIDTHS_RAD_S)]
 
 
-def evaluate(name: str, overrides: dict, plants: list[Scenario]) -> dict:
-    """Cost, verdicts and admissibility of one candidate (steps 3 and 4)."""
+def evaluate(name: str, overrides: dict, plants: list[Scenario], corners: list[Scenario] = ()) -> dict:
+    """Cost, verdicts and admissibility of one candidate (steps 3 and 4); an admissible one
+    also runs on the ``corners`` and counts the corners where it diverges or loses the
+    reference (``corner_failures``)."""
     params = dataclasses.replace(CONTROLLERS[name].default_params(), **overrides)
     result = {"params": overrides, "admissible": False, "reason": "", "cost_deg": float("inf"),
-              "verdicts": []}
+              "verdicts": [], "corner_verdicts": [], "corner_failures": len(corners)}
     gains = None
     if CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, params, plants[0].run.ts_s, beta_ranges=beta_ranges(plants[0]),
                               timing=plants[0].drives.timing)
         worst = worst_rho(gains.stability, "inertia_20pct")
         result["rho_worst"] = worst
+        result["stable_beta_interval"] = gains.stability["hip"]["stable_beta_interval"]
         if worst >= 1.0:
             return {**result, "reason": f"rho {worst:.3f} >= 1 over the beta range"}
     costs, reasons = [], []
@@ -99,31 +120,44 @@ def evaluate(name: str, overrides: dict, plants: list[Scenario]) -> dict:
         verdict = classify_run(m)
         at_limit = max(m[j]["at_limit_pct"] for j in m)
         result["verdicts"].append(verdict)
-        if verdict == "unstable":
-            return {**result, "reason": "unstable"}
+        if verdict in ("diverged", "transient"):
+            return {**result, "reason": verdict}
         if verdict != "ok":
             reasons.append(verdict)
         if at_limit > MAX_AT_LIMIT_PCT:
             reasons.append(f"{at_limit:.1f} % of cycles at the limit")
         costs.append(m["hip"]["mu_deg"] + m["knee"]["mu_deg"])
+    if not reasons:
+        for plant in corners:
+            s = plant.with_section(controller=dataclasses.replace(plant.controller, name=name, params={name: params}))
+            result["corner_verdicts"].append(classify_run(trace_metrics(run_closed_loop(s, make_controller(s, name, gains)), s)))
+        result["corner_failures"] = sum(v in ("diverged", "transient") for v in result["corner_verdicts"])
     return {**result, "admissible": not reasons, "reason": ", ".join(dict.fromkeys(reasons)),
             "cost_deg": sum(costs) / len(costs)}
 
 
 def tune(name: str, base: Scenario, progress=None) -> dict:
     """All candidates of ``name`` evaluated; ``best`` is the winner's overrides (or None)."""
-    plants = tuning_scenarios(base)
+    plants = tuning_scenarios(base, uses_torque_sensor(CONTROLLERS[name].default_params()))
+    corners = corner_scenarios(plants[0])
     grid = candidates(name)
     results = []
     with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        for i, result in enumerate(pool.map(evaluate, itertools.repeat(name), grid, itertools.repeat(plants))):
+        for i, result in enumerate(pool.map(evaluate, itertools.repeat(name), grid, itertools.repeat(plants),
+                                            itertools.repeat(corners))):
             results.append(result)
             if progress:
                 progress(i + 1, len(grid))
     admissible = [r for r in results if r["admissible"]]
     fallback = [r for r in results if r["reason"] == "chattering"]
     pool_ = admissible or fallback
-    best = min(pool_, key=lambda r: r["cost_deg"]) if pool_ else None
+    best = min(pool_, key=lambda r: (r["corner_failures"], r["cost_deg"])) if pool_ else None
+    cheapest = min(pool_, key=lambda r: r["cost_deg"]) if pool_ else None
     return {"controller": name, "best": best["params"] if best else None,
             "best_cost_deg": best["cost_deg"] if best else None, "best_admissible": bool(admissible),
+            "best_corner_failures": best["corner_failures"] if best else None,
+            "best_stable_beta_interval": best.get("stable_beta_interval") if best else None,
+            "cheapest": cheapest["params"] if cheapest else None,
+            "cheapest_cost_deg": cheapest["cost_deg"] if cheapest else None,
+            "cheapest_corner_failures": cheapest["corner_failures"] if cheapest else None,
             "candidates": results}
