@@ -23,10 +23,16 @@ def load_from_rates(frames: list[tuple[str, int, float]], bitrate: int) -> dict:
             "frames_per_s": sum(rate for _, _, rate in frames)}
 
 
-def load_from_dbc(database, bitrate: int, cycle_scale: float = 1.0) -> dict:
-    """Load of every periodic DBC message at its GenMsgCycleTime (× ``cycle_scale``)."""
+#: the DBC messages of the torque sensor node and of the firmware's report on it: on the bus only
+#: when the scenario has the sensor (``[torque_sensor] present``)
+SENSOR_MESSAGES = ("TPDO1_Sensor", "HB_Sensor", "DIAG_Sensor")
+
+
+def load_from_dbc(database, bitrate: int, cycle_scale: float = 1.0, exclude=()) -> dict:
+    """Load of every periodic DBC message at its GenMsgCycleTime (× ``cycle_scale``), but those
+    named in ``exclude``."""
     frames = [(m.name, m.length, 1000.0 / (m.cycle_time * cycle_scale))
-              for m in database.messages if m.cycle_time]
+              for m in database.messages if m.cycle_time and m.name not in exclude]
     return load_from_rates(frames, bitrate)
 
 

@@ -11,13 +11,9 @@ pose into the plan (``blend_from``).
 from __future__ import annotations
 
 from exohil.model.leg_dynamics import absolute_from_joint
+from exohil.model.reference import min_jerk
 
 JUMP_RATE_RAD_S = 20.0   # faster than any gait the scenario accepts (period >= 0.5 s)
-
-
-def min_jerk(x: float) -> float:
-    """s(x) = 10x³ − 15x⁴ + 6x⁵: 0 → 1 over x in [0, 1] with zero rate and acceleration at both ends."""
-    return 10 * x ** 3 - 15 * x ** 4 + 6 * x ** 5
 
 
 def blend_from(values: list[float], start: float, ts_s: float, duration_s: float) -> list[float]:

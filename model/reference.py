@@ -5,7 +5,8 @@
   least-squares fitted to the 51 samples of one cycle (the 100 % row is a second sample of phase
   0, so the fit averages the two).
   The series is periodic by construction and its first and second derivatives are exact.
-* :class:`StepReference`: the step test of the paper's Fig. 4, hip 5° → 37°, knee held.
+* :class:`StepReference`: the step test of the paper's Fig. 4, hip 5° → 37°, knee held; with
+  ``shaping_s`` the step itself is a minimum-jerk transition (the same for every controller).
 
 Both return ``(angles, rates, accelerations)``, each a ``(hip, knee)`` tuple in rad, rad/s, rad/s².
 """
@@ -81,6 +82,9 @@ class StepParams:
     knee_deg: float = param(10.0, doc="knee flexion held during the step test (deg)", lo=0, hi=120)
     step_time_s: float = param(0.5, doc="time of the step (s)", lo=0.0, hi=60.0)
     duration_s: float = param(3.0, doc="length of the step test (s)", lo=0.1, hi=600.0)
+    shaping_s: float = param(0.0, doc="the step as a minimum-jerk transition of this length, the same reference "
+                                      "for every controller (s); 0 = a true step (exohil step shows both)",
+                             lo=0.0, hi=5.0)
 
     def __post_init__(self):
         check_ranges(self)
@@ -100,8 +104,21 @@ class StepReference:
 
     def sample(self, t_s: float):
         p = self.params
-        hip = p.hip_to_deg if t_s >= p.step_time_s else p.hip_from_deg
-        return (math.radians(hip), math.radians(p.knee_deg)), (0.0, 0.0), (0.0, 0.0)
+        knee = math.radians(p.knee_deg)
+        if p.shaping_s <= 0 or not p.step_time_s <= t_s <= p.step_time_s + p.shaping_s:
+            hip = p.hip_to_deg if t_s >= p.step_time_s else p.hip_from_deg
+            return (math.radians(hip), knee), (0.0, 0.0), (0.0, 0.0)
+        size, d = math.radians(p.hip_to_deg - p.hip_from_deg), p.shaping_s
+        x = (t_s - p.step_time_s) / d
+        hip = math.radians(p.hip_from_deg) + size * min_jerk(x)
+        rate = size * (30 * x ** 2 - 60 * x ** 3 + 30 * x ** 4) / d
+        acc = size * (60 * x - 180 * x ** 2 + 120 * x ** 3) / d ** 2
+        return (hip, knee), (rate, 0.0), (acc, 0.0)
+
+
+def min_jerk(x: float) -> float:
+    """s(x) = 10x³ − 15x⁴ + 6x⁵: 0 → 1 over x in [0, 1] with zero rate and acceleration at both ends."""
+    return 10 * x ** 3 - 15 * x ** 4 + 6 * x ** 5
 
 
 def build_reference(scenario):

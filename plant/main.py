@@ -291,6 +291,8 @@ class PlantNode:
         per_deg = self.s.sensors.encoder_counts_per_rev / 360.0
         counts = [self.faults.encoder(j.lower(), c, self.k, per_deg) for j, c in zip(JOINTS, counts)]
         rates = (self.plant.state[1], self.plant.state[1] - self.plant.state[3])
+        if self.sensor is not None:        # first: the firmware's window closes on the drives' TPDO1s
+            self.sensor.on_sync(self.k, self.plant.t_s, self.faults.sensor_saturated(self.k))
         for i, (j, d) in enumerate(self.drives.items()):
             torque_permille = torque_to_permille(d.torque_nm(), self.rated[j])
             od = self.dictionaries[j]                          # what an SDO read of them returns
@@ -305,8 +307,7 @@ class PlantNode:
                     f"TorqueActual_{j}": torque_permille}))
             if self.pdo_valid[j]["TPDO2"]:
                 self.send(self.codec.encode(f"TPDO2_{j}", {f"VelocityActual_{j}": round(rad_s_to_rpm(rates[i]), 3)}))
-        if self.sensor is not None:
-            self.sensor.on_sync(self.k, self.plant.t_s, self.faults.sensor_saturated(self.k))
+
 
     def integrate(self, segments) -> None:
         """Integrate [k, k+1] with the torques in force (``segments``: (s, targets)), record row k."""

@@ -89,6 +89,14 @@ class Scenario:
     def with_section(self, **changes) -> "Scenario":
         return dataclasses.replace(self, **changes)
 
+    def with_sensor_for(self, name: str) -> "Scenario":
+        """The scenario with a torque sensor on the bus (``[torque_sensor]`` as given, present)
+        when controller ``name`` reads one; unchanged otherwise (``compare`` and ``sweep`` run
+        such a controller on a scenario that has none)."""
+        if self.torque_sensor.present or not uses_torque_sensor(self.controller.params_for(name)):
+            return self
+        return self.with_section(torque_sensor=dataclasses.replace(self.torque_sensor, present=True))
+
     def with_cycles(self, cycles: int) -> "Scenario":
         """The scenario run for ``cycles`` control periods (``--cycles``); a one-line error if < 1."""
         if cycles < 1:

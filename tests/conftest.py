@@ -1,4 +1,7 @@
+import contextlib
 import dataclasses
+import subprocess
+import sys
 
 import pytest
 
@@ -41,3 +44,28 @@ def configure_plant(node, codec) -> None:
             node.on_frame(codec.encode(f"SDO_Rx_{j}", {f"SdoCommand_{j}": command, f"SdoIndex_{j}": index,
                                                      f"SdoSubindex_{j}": sub,
                                                      f"SdoData_{j}": int.from_bytes(data, "little")}), 0.0)
+
+
+@contextlib.contextmanager
+def plant_with_canopen_network(scenario_path):
+    """The plant process on a fresh embedded bus and a ``canopen`` Network connected to it
+    (a foreign master's view); both ended on exit."""
+    import canopen
+    from exohil.bus.embedded import EmbeddedBus
+    with EmbeddedBus() as server:
+        plant = subprocess.Popen([sys.executable, "-m", "exohil.plant.main", "--scenario", str(scenario_path),
+                                  "-i", "remote", "-c", server.url], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        network = canopen.Network()
+        network.connect(interface="remote", channel=server.url, ignore_config=True)
+        try:
+            yield network
+        finally:
+            network.disconnect()
+            plant.terminate()
+            plant.wait(10)
+
+
+@pytest.fixture
+def canopen_plant():
+    """:func:`plant_with_canopen_network`, for a test's ``with canopen_plant(path) as network``."""
+    return plant_with_canopen_network

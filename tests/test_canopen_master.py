@@ -1,8 +1,6 @@
 """A foreign CANopen master against exohil's plant: ``canopen``'s BaseNode402 with our EDS over
 the embedded bus drives the emulated drive through SDO, NMT, SYNC and PDOs with its own CiA 402
 logic."""
-import subprocess
-import sys
 import threading
 import time
 
@@ -10,36 +8,26 @@ import canopen
 import pytest
 
 from exohil.bus.eds import eds_path
-from exohil.bus.embedded import EmbeddedBus
 
 TS = 0.01
 
 
 @pytest.fixture
-def drive(tmp_path):
+def drive(tmp_path, canopen_plant):
     scenario = tmp_path / "s.toml"
     scenario.write_text("[gait]\ncycles = 1\n")
-    with EmbeddedBus() as server:
-        plant = subprocess.Popen([sys.executable, "-m", "exohil.plant.main", "--scenario", str(scenario), "-i", "remote",
-                                  "-c", server.url], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        network = canopen.Network()
-        network.connect(interface="remote", channel=server.url, ignore_config=True)
-        try:
-            nodes = [canopen.BaseNode402(n, str(eds_path())) for n in (1, 2)]
-            for node in nodes:
-                network.add_node(node)
-            end = time.monotonic() + 30
-            while time.monotonic() < end:                        # the plant is up when it answers SDO
-                try:
-                    nodes[0].sdo[0x1000].raw
-                    break
-                except canopen.SdoCommunicationError:
-                    time.sleep(0.2)
-            yield network, nodes
-        finally:
-            network.disconnect()
-            plant.terminate()
-            plant.wait(10)
+    with canopen_plant(scenario) as network:
+        nodes = [canopen.BaseNode402(n, str(eds_path())) for n in (1, 2)]
+        for node in nodes:
+            network.add_node(node)
+        end = time.monotonic() + 30
+        while time.monotonic() < end:                        # the plant is up when it answers SDO
+            try:
+                nodes[0].sdo[0x1000].raw
+                break
+            except canopen.SdoCommunicationError:
+                time.sleep(0.2)
+        yield network, nodes
 
 
 class Ticker:

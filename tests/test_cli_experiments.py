@@ -110,10 +110,50 @@ def test_tuning_rejects_unstable_and_picks_the_cheapest_admissible(scenario, mon
     unstable = tuning.evaluate("mpc_fd", {"q_hip": 1e-2, "q_knee": 1e-2}, plants)
     assert not unstable["admissible"] and unstable["reason"].startswith("rho")
     monkeypatch.setattr(tuning, "candidates", lambda name: [{"bandwidth_rad_s": 5.0}, {"bandwidth_rad_s": 12.6}])
-    monkeypatch.setattr(tuning, "tuning_scenarios", lambda base: plants)
+    monkeypatch.setattr(tuning, "tuning_scenarios", lambda base, sensor=False: plants)
+    monkeypatch.setattr(tuning, "corner_scenarios", lambda plant: [])
     result = tuning.tune("pid", scenario)
     costs = [c["cost_deg"] for c in result["candidates"]]
     assert result["best"] == result["candidates"][costs.index(min(costs))]["params"]
+
+
+def candidate(name, admissible, cost, corners=2, failed=0, reason=""):
+    return {"params": {"name": name}, "admissible": admissible, "cost_deg": cost, "corner_failures": corners,
+            "failed_plants": failed, "reason": reason}
+
+
+def test_tuning_prefers_the_design_that_survives_the_corner_plants_then_the_fewest_failures(scenario, monkeypatch):
+    monkeypatch.setattr(tuning, "tuning_scenarios", lambda base, sensor=False: [scenario])
+    monkeypatch.setattr(tuning, "corner_scenarios", lambda plant: [])
+    pool = {"admissible": [candidate("cheap", True, 1.0, corners=1), candidate("robust", True, 2.0, corners=0),
+                           candidate("bad", False, 0.5, failed=1, reason="diverged")],
+            "none": [candidate("fails", False, 1.0, failed=1, reason="diverged"),
+                     candidate("chatters", False, 3.0, reason="chattering"),
+                     candidate("rho", False, float("inf"), reason="rho 1.2 >= 1 over the beta range")]}
+    for case, expected_best, expected_cheapest in (("admissible", "robust", "cheap"), ("none", "chatters", "fails")):
+        results = iter(pool[case])
+        monkeypatch.setattr(tuning, "candidates", lambda name, n=len(pool[case]): [{}] * n)
+        monkeypatch.setattr(tuning, "evaluate", lambda *a, it=results: next(it))
+        monkeypatch.setattr(tuning, "ProcessPoolExecutor", InlinePool)
+        result = tuning.tune("pid", scenario)
+        assert result["best"] == {"name": expected_best} and result["cheapest"] == {"name": expected_cheapest}
+        assert result["best_admissible"] == (case == "admissible")
+
+
+class InlinePool:
+    """``ProcessPoolExecutor`` stand-in that maps in this process (for monkeypatched functions)."""
+
+    def __init__(self, max_workers=None):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def map(self, fn, *iterables):
+        return map(fn, *iterables)
 
 
 def test_bench_prints_scalar_and_numpy_figures(capsys):

@@ -17,7 +17,8 @@ from exohil.tools.numpy_law import NumpyObserverMpc
 # μ bounds (deg) on two cycles of the default gait: an order of magnitude above what each
 # controller measures (docs/paper-notes.md), far below what an untracked gait gives (> 5°)
 BOUNDS = {"pid": (2.0, 4.0), "fuzzy_pid": (2.0, 4.0), "mpc_fd": (0.5, 1.0), "mpc_observer": (2.0, 4.0),
-          "eso_mpc_paper": (2.0, 4.0), "eso_mpc": (0.5, 1.5)}
+          "eso_mpc_paper": (2.0, 4.0), "eso_mpc": (0.5, 1.5), "mpc_ff": (1.0, 3.0),
+          "eso_mpc_sensor": (0.25, 0.75)}
 
 
 #: under next_sync (the drives' one-period delay) at Ts = 10 ms no move weight stabilises the
@@ -28,7 +29,7 @@ DIVERGES_UNDER_NEXT_SYNC = {"mpc_fd"}
 @pytest.mark.parametrize("timing", ["ideal", "next_sync"])
 @pytest.mark.parametrize("name", COMPARED)
 def test_each_controller_tracks_the_default_gait(short_gait, name, timing):
-    s = short_gait.with_section(drives=dataclasses.replace(short_gait.drives, rpdo_apply=timing))
+    s = short_gait.with_section(drives=dataclasses.replace(short_gait.drives, rpdo_apply=timing)).with_sensor_for(name)
     m = trace_metrics(run_closed_loop(s, make_controller(s, name)), s)
     hip, knee = BOUNDS[name]
     if timing == "next_sync" and name in DIVERGES_UNDER_NEXT_SYNC:

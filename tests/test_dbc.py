@@ -4,7 +4,7 @@ import pytest
 
 from exohil.bus.codec import Codec, load_database
 from exohil.bus.load import frame_bits, load_from_dbc, load_from_rates
-from exohil.dbc.cia402 import JOINTS
+from exohil.dbc.cia402 import JOINTS, SENSOR_NODE_ID
 from exohil.tools.gen_dbc import DBC_PATH, render
 
 
@@ -22,7 +22,8 @@ def test_dbc_loads_strict_and_has_the_canopen_ids():
         assert ids[f"TPDO2_{joint}"] == 0x280 + node
         assert ids[f"EMCY_{joint}"] == 0x080 + node
         assert ids[f"HB_{joint}"] == 0x700 + node
-    assert {n.name for n in db.nodes} == {"Controller", "DriveHip", "DriveKnee"}
+    assert ids["TPDO1_Sensor"] == 0x180 + SENSOR_NODE_ID and ids["HB_Sensor"] == 0x700 + SENSOR_NODE_ID
+    assert {n.name for n in db.nodes} == {"Controller", "DriveHip", "DriveKnee", "TorqueSensor"}
 
 
 def test_units_match_the_cia_objects():

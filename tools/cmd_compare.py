@@ -19,11 +19,14 @@ def add_subparser(sub) -> None:
 def format_comparison(result: dict) -> str:
     c = result["controllers"]
     lines = [f"scenario {result['scenario']}", table2(c), "",
-             f"{'controller':<20}| verdict    | with {c[next(iter(c))]['noise_check']['noise_std_deg']}° encoder noise"]
+             f"{'controller':<22}| verdict    | with {c[next(iter(c))]['noise_check']['noise_std_deg']}° encoder noise"
+             f"{'':<28}| stable beta (implemented loop, its drive timing)"]
     for name, m in c.items():
         n = m["noise_check"]
-        lines.append(f"{name:<20}| {m['verdict']:<10} | {n['verdict']:<10} mu hip {n['hip_mu_deg']:.4f} "
-                     f"knee {n['knee_mu_deg']:.4f}")
+        interval = (m.get("stability") or {}).get("hip", {}).get("stable_beta_interval")
+        beta = f"[{interval[0]:.2f}, {interval[1]:.2f}]" if interval else "-"
+        lines.append(f"{name:<22}| {m['verdict']:<10} | {n['verdict']:<10} mu hip {n['hip_mu_deg']:.4f} "
+                     f"knee {n['knee_mu_deg']:.4f} | {beta}")
     if result.get("fixed_vs_float"):
         lines.append("")
         lines.append(f"fixed point (integer model) vs float: targets mu within {FIXED_MU_TOLERANCE_PCT:g} %, "

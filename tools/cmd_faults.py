@@ -14,7 +14,7 @@ from exohil.tools.output import add_json_option, write_json
 
 def add_subparser(sub) -> None:
     p = sub.add_parser("faults", help="fault-injection campaign: every fault, its reaction, a safe-state table")
-    p.add_argument("--only", nargs="+", metavar="NAME", help="run these rows only (names: --list)")
+    p.add_argument("--only", nargs="+", action="extend", metavar="NAME", help="run these rows only (names: --list)")
     p.add_argument("--ci", action="store_true", help="the fast subset that CI runs")
     p.add_argument("--list", action="store_true", help="list the rows and exit")
     p.add_argument("--out", default="out/faults", metavar="DIR", help="one run directory per row (default out/faults)")

@@ -21,11 +21,12 @@ def run(args) -> int:
     result, traces = step_test(scenario, progress=progress_bar(None, "step", "run"))
     st = result["step"]
     print(f"hip step {st['hip_from_deg']:g}° → {st['hip_to_deg']:g}° at {st['step_time_s']:g} s "
-          f"(settling band ±2 % of the step)")
-    print(f"{'controller':<16}{'rise (s)':>10}{'overshoot (%)':>15}{'settling (s)':>14}"
+          f"(settling band ±2 % of the step); rows ':shaped': every controller on the same reference, the step "
+          f"shaped over {result['same_shaping_s']:g} s, no prefilter of its own")
+    print(f"{'controller':<22}{'rise (s)':>10}{'overshoot (%)':>15}{'settling (s)':>14}"
           f"{'terminal |e| (deg)':>20}{'max |T_hip| (N·m)':>19}")
     for name, r in result["controllers"].items():
-        print(f"{name:<16}{r['rise_time_s']:>10.3f}{r['overshoot_pct']:>15.1f}{r['settling_time_s']:>14.3f}"
+        print(f"{name:<22}{r['rise_time_s']:>10.3f}{r['overshoot_pct']:>15.1f}{r['settling_time_s']:>14.3f}"
               f"{r['terminal_error_deg']:>20.4f}{r['max_abs_torque_nm']:>19.1f}")
     if args.json:
         write_json(args.json, result)

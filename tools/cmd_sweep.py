@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from exohil.firmware.registry import COMPARED, FIXED_POINT
 from exohil.tools.errors import UserError
-from exohil.tools.experiments import sweep
+from exohil.tools.experiments import STRESS_HUMAN_SCALE, STRESS_SPASM_RATE_HZ, stressed, sweep
 from exohil.tools.output import (add_arith_option, add_check_options, add_json_option, add_scenario_option,
                           finish_checks, load_check_file, progress_bar, write_json)
 from exohil.scenario.loader import load_scenario
@@ -18,6 +18,11 @@ def add_subparser(sub) -> None:
     add_scenario_option(p)
     p.add_argument("--first-seed", type=int, default=1000, metavar="SEED",
                    help="seed of the first draw; draw i uses SEED + i (default 1000)")
+    p.add_argument("--stress", action="store_true",
+                   help=f"saturation recovery: the human torques ×{STRESS_HUMAN_SCALE:g} with spasms at "
+                        f"{STRESS_SPASM_RATE_HZ:g} Hz on top of the scenario's")
+    p.add_argument("--controller", action="append", metavar="NAME",
+                   help="sweep this controller only (repeatable; default: every compared one)")
     add_json_option(p, "every draw's result")
     add_check_options(p)
     p.set_defaults(run=run)
@@ -32,11 +37,18 @@ def run(args) -> int:
         raise UserError(f"--first-seed: expected an integer >= 0, got {args.first_seed}")
     checks = load_check_file(args, "sweep")
     scenario = load_scenario(args.scenario)
+    if args.stress:
+        scenario = stressed(scenario)
     names = COMPARED if args.arith == "float" else FIXED_POINT
+    for name in args.controller or ():
+        if name not in names:
+            raise UserError(f"--controller {name}: expected one of {', '.join(names)}")
+    names = tuple(args.controller or names)
     result = sweep(scenario, args.draws, args.percent, names, first_seed=args.first_seed,
                    progress=progress_bar(args.draws * len(names), "sweep", "run"), arith=args.arith)
     print(f"{args.draws} draws of every leg parameter in ±{args.percent:g} % (seeds {result['first_seed']}…), "
-          f"{args.arith}")
+          f"{args.arith}, drives {scenario.drives.rpdo_apply}, Ts {1000 * scenario.run.ts_s:g} ms"
+          + (f"; stress: human ×{STRESS_HUMAN_SCALE:g}, spasms {STRESS_SPASM_RATE_HZ:g} Hz" if args.stress else ""))
     fixed = args.arith == "fixed"
     print(f"{'controller':<16}{'hip mu mean':>12}{'worst':>9}{'knee mu mean':>14}{'worst':>9}"
           f"{'diverged':>10}{'transient':>11}{'chattering':>12}" + (f"{'saturating':>12}" if fixed else ""))
@@ -44,6 +56,8 @@ def run(args) -> int:
         print(f"{name:<16}{r['hip_mu_mean_deg']:>12.4f}{r['hip_mu_worst_deg']:>9.4f}{r['knee_mu_mean_deg']:>14.4f}"
               f"{r['knee_mu_worst_deg']:>9.4f}{r['diverged']:>10d}{r['transient']:>11d}{r['chattering']:>12d}"
               + (f"{r['saturating_draws']:>12d}" if fixed else ""))
+    result["stress"] = ({"human_scale": STRESS_HUMAN_SCALE, "spasm_rate_hz": STRESS_SPASM_RATE_HZ}
+                        if args.stress else None)
     if args.json:
         write_json(args.json, result)
     return finish_checks(args, "sweep", checks, result)

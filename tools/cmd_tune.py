@@ -29,7 +29,9 @@ def run(args) -> int:
         report[name] = result
         rejected = sum(not c["admissible"] for c in result["candidates"])
         best = result["best"]
-        note = "" if result["best_admissible"] else " (NOT admissible: chatters; no candidate met the constraints)"
+        note = "" if result["best_admissible"] else (f" (NOT admissible: {result['best_reason']}, fails on "
+                                                      f"{result['best_failed_plants']} plants; no candidate met "
+                                                      f"the constraints)")
         interval = result["best_stable_beta_interval"]
         beta = f"; stable beta {interval[0]:.2f}…{interval[1]:.2f}" if interval else ""
         print(f"{name:<14} best {best} mean(mu_hip + mu_knee) = "

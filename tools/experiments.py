@@ -36,6 +36,7 @@ def run_one(scenario: Scenario, name: str, with_trace: bool = False, arith: str 
     """Metrics, verdict and (for MPC) stability of controller ``name`` on ``scenario`` in
     arithmetic ``arith`` (and the trace, with ``with_trace``); in fixed point also the sticky
     saturation counts by signal."""
+    scenario = scenario.with_sensor_for(name)
     gains = None
     if CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
@@ -44,6 +45,8 @@ def run_one(scenario: Scenario, name: str, with_trace: bool = False, arith: str 
     trace = run_closed_loop(scenario, controller)
     m = trace_metrics(trace, scenario)
     out = {**m, "verdict": classify_run(m), "arith": arith}
+    if scenario.torque_sensor.present:
+        out["torque_sensor"] = dataclasses.asdict(scenario.torque_sensor)
     if gains is not None:
         out["stability"] = gains.stability
     if arith == "fixed":
@@ -164,15 +167,50 @@ def _step_one(scenario: Scenario, name: str) -> dict:
     return result, trace
 
 
+#: the reference shaping ``step`` gives every controller alike: the step prefilter of eso_mpc's design
+SAME_SHAPING_S = CONTROLLERS["eso_mpc"].defaults["prefilter_s"]
+
+
+def same_shaping_row(name: str) -> str:
+    return f"{name}:shaped"
+
+
+def without_prefilter(scenario: Scenario, name: str) -> Scenario:
+    """Controller ``name`` with its own step prefilter off (the controllers that have one)."""
+    params = scenario.controller.params_for(name)
+    if not hasattr(params, "prefilter_s"):
+        return scenario
+    return scenario.with_section(controller=dataclasses.replace(
+        scenario.controller, params={**scenario.controller.params, name: dataclasses.replace(params, prefilter_s=0.0)}))
+
+
 def step_test(scenario: Scenario, names=COMPARED, progress=None) -> tuple[dict, dict]:
-    """The Fig. 4 test: hip 5° → 37°, every controller, same scenario and seed.
-    Returns the JSON document and the traces."""
+    """The Fig. 4 test: hip 5° → 37°, every controller, same scenario and seed; twice: each
+    controller as designed (``eso_mpc`` shapes the step by its own prefilter, the others see the
+    true step), and every controller on the same reference, the step shaped by a minimum-jerk
+    transition of ``SAME_SHAPING_S`` with every controller's own prefilter off (rows
+    ``name:shaped``). Returns the JSON document and the traces."""
     s = scenario.with_section(run=dataclasses.replace(scenario.run, reference="step"))
+    shaped = s.with_section(step=dataclasses.replace(s.step, shaping_s=SAME_SHAPING_S))
     names = list(names)
-    results = _parallel(_step_one, itertools.repeat(s, len(names)), names, progress=progress)
-    return ({"scenario": scenario.source, "step": dataclasses.asdict(s.step),
-             "controllers": {n: r for n, (r, _) in zip(names, results)}},
-            {n: t for n, (_, t) in zip(names, results)})
+    jobs = [(s.with_sensor_for(n), n, n) for n in names]
+    jobs += [(without_prefilter(shaped, n).with_sensor_for(n), n, same_shaping_row(n)) for n in names]
+    results = _parallel(_step_one, [j[0] for j in jobs], [j[1] for j in jobs], progress=progress)
+    return ({"scenario": scenario.source, "step": dataclasses.asdict(s.step), "same_shaping_s": SAME_SHAPING_S,
+             "controllers": {label: r for (_, _, label), (r, _) in zip(jobs, results)}},
+            {label: t for (_, _, label), (_, t) in zip(jobs, results)})
+
+
+STRESS_HUMAN_SCALE = 2.0        # sweep --stress: the human torques doubled …
+STRESS_SPASM_RATE_HZ = 0.5      # … with spasm pulses at this mean rate (plant/human.py)
+
+
+def stressed(scenario: Scenario) -> Scenario:
+    """The scenario under saturation stress: human torques × ``STRESS_HUMAN_SCALE`` and spasms at
+    ``STRESS_SPASM_RATE_HZ`` (when the scenario has none)."""
+    h = scenario.human
+    return scenario.with_section(human=dataclasses.replace(
+        h, scale=h.scale * STRESS_HUMAN_SCALE, spasm_rate_hz=h.spasm_rate_hz or STRESS_SPASM_RATE_HZ))
 
 
 def _sweep_one(scenario: Scenario, name: str, seed: int, percent: float, arith: str = "float") -> dict:

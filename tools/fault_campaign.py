@@ -63,7 +63,7 @@ def scenario_text(case: FaultCase) -> str:
         lines.append("[fault]")
         for key, value in case.plant_fault.items():
             lines.append(f"{key} = {json.dumps(value)}")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + case.scenario_extra
 
 
 def start_bus_server():
@@ -174,6 +174,10 @@ def judge(r: RowResult, ts: float, fw: dict) -> None:
         r.problems.append(f"{r.tracebacks} traceback(s) in the processes' stderr")
     if not r.outputs_complete:
         r.problems.append(f"outputs incomplete: {', '.join(r.missing_outputs)}")
+    losses = (fw.get("torque_sensor") or {}).get("losses", 0)
+    if losses < case.sensor_losses:
+        r.problems.append(f"the torque sensor's feed-forward was withdrawn {losses} times, expected at least "
+                          f"{case.sensor_losses}")
     if r.ending == "completed" or r.fault_cycle is None:
         return
     if case.plant_dead:                    # no drives left to measure: the firmware must have seen it

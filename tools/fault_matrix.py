@@ -17,6 +17,7 @@ completed, torque is zero within ``ZERO_WITHIN_CYCLES`` cycles of the fault beco
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 from dataclasses import dataclass, field
@@ -44,6 +45,8 @@ class FaultCase:
     linger_s: float = 0.0              # keep the plant up this long after the firmware ended
     gait_cycles: int = 2               # run length (gait cycles of 200 periods)
     observable_by_detection: bool = False   # only the reaction is judged: from the firmware's detection
+    scenario_extra: str = ""           # TOML added to the row's scenario (e.g. the torque sensor)
+    sensor_losses: int = 0             # the torque sensor's feed-forward must be withdrawn at least this often
 
     @property
     def plant_dead(self) -> bool:
@@ -175,4 +178,21 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
                 f"through, or a heartbeat timeout ({min(consumer_s, drive_hb_s):g} s) → safe state", SAFE_OR_RIDE,
                 "bus", signal.SIGSTOP, 0.5, detect_s=min(consumer_s, drive_hb_s)),
     ]
+    sensor = dict(scenario_extra=SENSOR_SCENARIO, sensor_losses=1, endings=RIDE)
+    rows += [
+        dataclasses.replace(_plant("sensor_silent", "the torque sensor's TPDO1 lost for 100 cycles", "feed-forward "
+                                   "held, withdrawn after 3 missing samples (ESO-only, faded, no stop), back after "
+                                   "20 good ones", RIDE, kind="drop", message="TPDO1_Sensor", cycles=100, ci=True),
+                            **sensor),
+        dataclasses.replace(_plant("sensor_heartbeat_loss", "the torque sensor's heartbeat stops", f"sensor heartbeat "
+                                   f"older than {drive_hb_s:g} s: feed-forward withdrawn, no stop", RIDE, kind="drop",
+                                   message="HB_Sensor"), gait_cycles=8, **sensor),
+        dataclasses.replace(_plant("sensor_saturated", "the torque sensor reports every reading saturated",
+                                   "readings rejected: feed-forward withdrawn after 3, no stop", RIDE,
+                                   kind="sensor_saturated"), **sensor),
+    ]
     return rows
+
+
+SENSOR_SCENARIO = '[controller]\nname = "eso_mpc_sensor"\n[torque_sensor]\npresent = true\n'
+

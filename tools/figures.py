@@ -14,16 +14,24 @@ def _plt():
 
 
 def step_figure(traces: dict, path: Path) -> Path:
-    """Fig. 4: the hip step and each controller's response."""
+    """Fig. 4: the hip step and each controller's response; with rows ``name:shaped`` a second
+    panel: every controller on the same shaped reference."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
-    first = next(iter(traces.values()))
-    ax.plot(first.t_s, np.degrees(first.reference_rad[:, 0]), "k-", lw=2, label="reference")
-    for name, tr in traces.items():
-        ax.plot(tr.t_s, np.degrees(tr.true_rad[:, 0]), lw=1.2, label=name)
-    ax.set(xlabel="time (s)", ylabel="hip flexion (deg)", title="Hip step 5° → 37° (paper Fig. 4), as measured")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    shaped = {n.split(":")[0]: tr for n, tr in traces.items() if n.endswith(":shaped")}
+    designed = {n: tr for n, tr in traces.items() if not n.endswith(":shaped")}
+    panels = [("as designed (the true step; eso_mpc shapes it itself)", designed)]
+    if shaped:
+        panels.append(("the same shaped step for every controller", shaped))
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 4.5 * len(panels)), dpi=110, sharex=True, squeeze=False)
+    for ax, (title, group) in zip(axes[:, 0], panels):
+        first = next(iter(group.values()))
+        ax.plot(first.t_s, np.degrees(first.reference_rad[:, 0]), "k-", lw=2, label="reference")
+        for name, tr in group.items():
+            ax.plot(tr.t_s, np.degrees(tr.true_rad[:, 0]), lw=1.2, label=name)
+        ax.set(ylabel="hip flexion (deg)", title=f"Hip step 5° → 37° (paper Fig. 4), {title}", ylim=(-10, 60))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1, 0].set_xlabel("time (s)")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -24,7 +24,7 @@ import numpy as np
 from exohil.bus.codec import Codec
 from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_quietly
 from exohil.bus.embedded import EmbeddedBus
-from exohil.bus.load import load_from_dbc, load_from_log
+from exohil.bus.load import SENSOR_MESSAGES, load_from_dbc, load_from_log
 from exohil.bus.recorder import LOG_FORMATS, BusRecorder, find_log, log_path, read_log
 from exohil.design.gains_builder import compute_gains
 from exohil.firmware.arith.program import check_int64
@@ -288,10 +288,10 @@ def ending(status: dict, firmware: dict) -> dict:
     return {"kind": kind, "cause": cause}
 
 
-def bus_statistics(out: Path, bitrate: int, simulated_s: float) -> dict:
-    """Frames per message and load: from the DBC's cycle times, and from the log over the
-    simulated time it covers (lock-step runs faster than real time: the wall-clock rate is
-    reported apart)."""
+def bus_statistics(out: Path, bitrate: int, simulated_s: float, sensor: bool = False) -> dict:
+    """Frames per message and load: from the DBC's cycle times (the torque sensor's messages
+    only with ``sensor``), and from the log over the simulated time it covers (lock-step runs
+    faster than real time: the wall-clock rate is reported apart)."""
     codec = Codec()
     frames, per_message, last_arith = [], {}, None
     log = find_log(out)
@@ -306,7 +306,7 @@ def bus_statistics(out: Path, bitrate: int, simulated_s: float) -> dict:
     return {"log": log.name, "frames": len(frames), "frames_per_message": dict(sorted(per_message.items())),
             "undecodable_frames": codec.ignored_total,
             "from_log": {k: v for k, v in load_from_log(frames, bitrate, simulated_s).items() if k != "frames_by_id"},
-            "from_dbc": load_from_dbc(codec.db, bitrate),
+            "from_dbc": load_from_dbc(codec.db, bitrate, exclude=() if sensor else SENSOR_MESSAGES),
             "last_diag_arith": {k: (v if isinstance(v, (int, float)) else str(v)) for k, v in last_arith.items()}
             if last_arith else None,
             "wall_frames_per_s": wall["frames_per_s"], "wall_duration_s": wall["duration_s"]}
@@ -337,7 +337,8 @@ def analyse(scenario, out: Path, config: BusConfig) -> dict:
         doc["plant"] = {**plant_doc, "cycles": int(cycles)}
     bitrate = config.bitrate or DEFAULT_BITRATE
     simulated_s = doc.get("plant", {}).get("cycles", 0) * scenario.run.ts_s or None
-    doc["bus"].update(bus_statistics(out, bitrate, simulated_s) if find_log(out) else {})
+    doc["bus"].update(bus_statistics(out, bitrate, simulated_s, scenario.torque_sensor.present)
+                      if find_log(out) else {})
     return doc
 
 

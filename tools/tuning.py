@@ -21,8 +21,11 @@
    random draw). The admissible candidate that diverges or loses the reference on the fewest
    corners wins, and among those the lowest mean (μ_hip + μ_knee) over the 23 plants
    (``cheapest`` reports the lowest cost regardless of the corners).
-   If no candidate is admissible, the cheapest one whose only fault is chattering is taken and the
-   result says so (``best_admissible: false``): the controller cannot meet the constraints.
+5. If no candidate is admissible, the one with ρ < 1 that fails (diverges or loses the
+   reference) on the fewest plants is taken, then the one with the fewest kinds of fault
+   (chattering, time at the limit), then the cheapest; the result says so
+   (``best_admissible: false``, ``best_failed_plants``, ``best_reason``): the controller
+   cannot meet the constraints.
 """
 from __future__ import annotations
 
@@ -57,6 +60,7 @@ TUNING_HUMAN_SEED = 101
 TUNING_NOISE_DEG = 0.01
 TUNING_SENSOR_SEED = 23
 MAX_AT_LIMIT_PCT = 1.0
+FAILED = ("diverged", "transient")      # verdicts of a plant the candidate failed on
 INERTIAL = ("thigh_mass_kg", "shank_mass_kg", "thigh_inertia_kg_m2", "shank_inertia_kg_m2")
 
 
@@ -97,12 +101,13 @@ def candidates(name: str):
 
 
 def evaluate(name: str, overrides: dict, plants: list[Scenario], corners: list[Scenario] = ()) -> dict:
-    """Cost, verdicts and admissibility of one candidate (steps 3 and 4); an admissible one
-    also runs on the ``corners`` and counts the corners where it diverges or loses the
-    reference (``corner_failures``)."""
+    """Cost, verdicts and admissibility of one candidate (steps 3 to 5): every plant is run;
+    ``failed_plants`` counts those it diverges or loses the reference on, ``cost_deg`` is the
+    mean (μ_hip + μ_knee) over the others. An admissible one also runs on the ``corners`` and
+    counts the corners where it diverges or loses the reference (``corner_failures``)."""
     params = dataclasses.replace(CONTROLLERS[name].default_params(), **overrides)
     result = {"params": overrides, "admissible": False, "reason": "", "cost_deg": float("inf"),
-              "verdicts": [], "corner_verdicts": [], "corner_failures": len(corners)}
+              "verdicts": [], "failed_plants": len(plants), "corner_verdicts": [], "corner_failures": len(corners)}
     gains = None
     if CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, params, plants[0].run.ts_s, beta_ranges=beta_ranges(plants[0]),
@@ -120,20 +125,21 @@ def evaluate(name: str, overrides: dict, plants: list[Scenario], corners: list[S
         verdict = classify_run(m)
         at_limit = max(m[j]["at_limit_pct"] for j in m)
         result["verdicts"].append(verdict)
-        if verdict in ("diverged", "transient"):
-            return {**result, "reason": verdict}
         if verdict != "ok":
             reasons.append(verdict)
+        if verdict in FAILED:
+            continue
         if at_limit > MAX_AT_LIMIT_PCT:
             reasons.append(f"{at_limit:.1f} % of cycles at the limit")
         costs.append(m["hip"]["mu_deg"] + m["knee"]["mu_deg"])
+    result["failed_plants"] = sum(v in FAILED for v in result["verdicts"])
     if not reasons:
         for plant in corners:
             s = plant.with_section(controller=dataclasses.replace(plant.controller, name=name, params={name: params}))
             result["corner_verdicts"].append(classify_run(trace_metrics(run_closed_loop(s, make_controller(s, name, gains)), s)))
-        result["corner_failures"] = sum(v in ("diverged", "transient") for v in result["corner_verdicts"])
+        result["corner_failures"] = sum(v in FAILED for v in result["corner_verdicts"])
     return {**result, "admissible": not reasons, "reason": ", ".join(dict.fromkeys(reasons)),
-            "cost_deg": sum(costs) / len(costs)}
+            "cost_deg": sum(costs) / len(costs) if costs else float("inf")}
 
 
 def tune(name: str, base: Scenario, progress=None) -> dict:
@@ -149,13 +155,17 @@ def tune(name: str, base: Scenario, progress=None) -> dict:
             if progress:
                 progress(i + 1, len(grid))
     admissible = [r for r in results if r["admissible"]]
-    fallback = [r for r in results if r["reason"] == "chattering"]
+    fallback = [r for r in results if not r["reason"].startswith("rho") and r["cost_deg"] < float("inf")]
     pool_ = admissible or fallback
-    best = min(pool_, key=lambda r: (r["corner_failures"], r["cost_deg"])) if pool_ else None
+    rank = ((lambda r: (r["corner_failures"], r["cost_deg"])) if admissible else
+            (lambda r: (r["failed_plants"], len(r["reason"].split(", ")), r["cost_deg"])))
+    best = min(pool_, key=rank) if pool_ else None
     cheapest = min(pool_, key=lambda r: r["cost_deg"]) if pool_ else None
     return {"controller": name, "best": best["params"] if best else None,
             "best_cost_deg": best["cost_deg"] if best else None, "best_admissible": bool(admissible),
             "best_corner_failures": best["corner_failures"] if best else None,
+            "best_failed_plants": best["failed_plants"] if best else None,
+            "best_reason": best["reason"] if best else None,
             "best_stable_beta_interval": best.get("stable_beta_interval") if best else None,
             "cheapest": cheapest["params"] if cheapest else None,
             "cheapest_cost_deg": cheapest["cost_deg"] if cheapest else None,

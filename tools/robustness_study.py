@@ -1,0 +1,124 @@
+"""The targets of the torque-sensor and robustness issue, side by side in one run:
+``python -m exohil.tools.robustness_study [--json FILE] [--draws N]``.
+
+For each configuration (Ts = 10 ms under ``ideal`` and ``next_sync`` timing, and the rig's
+2 ms design of ``model/scenarios/fast_2ms.toml`` under ``next_sync``) and each controller
+(``eso_mpc`` encoder only, ``eso_mpc_sensor`` with the torque sensor), on the default scenario
+with 0.01° encoder noise and the sensor's documented 0.1 N·m noise:
+
+* the nominal plant: μ hip / knee, verdict and the chattering measure;
+* the stable input-gain interval β of the design (the implemented loop under that timing);
+* ``draws`` held-out draws of every leg parameter in ±20 % (seeds 1000 on; the tuning uses
+  500–519): diverged, transient and chattering counts and the worst μ;
+* the same draws under stress (``exohil sweep --stress``: human ×2 with spasms at 0.5 Hz).
+
+Every run is one of ``tools/experiments.py`` (``run_one``), so ``exohil sweep`` gives the same
+numbers row by row.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from importlib import resources
+
+from exohil.model import strict_json
+from exohil.plant.mismatch import MismatchParams
+from exohil.scenario.loader import load_scenario
+from exohil.tools.experiments import run_one, stressed, with_noise, with_timing
+from exohil.tools.output import progress_bar, run_script
+
+CONTROLLER_NAMES = ("eso_mpc", "eso_mpc_sensor")
+FIRST_SEED = 1000
+
+
+def configurations(base_10ms, base_2ms) -> list[tuple[str, object]]:
+    return [("10 ms ideal", with_timing(base_10ms, "ideal")), ("10 ms next_sync", with_timing(base_10ms, "next_sync")),
+            ("2 ms next_sync", with_timing(base_2ms, "next_sync"))]
+
+
+def _one(scenario, name: str) -> dict:
+    r = run_one(with_noise(scenario).with_sensor_for(name), name)
+    return {"verdict": r["verdict"], "hip_mu_deg": r["hip"]["mu_deg"], "knee_mu_deg": r["knee"]["mu_deg"],
+            "hf_fraction": max(r["hip"]["hf_fraction"], r["knee"]["hf_fraction"]),
+            "stable_beta_interval": (r.get("stability") or {}).get("hip", {}).get("stable_beta_interval")}
+
+
+def summary(rows: list[dict]) -> dict:
+    finite = [r for r in rows if r["verdict"] != "diverged"]
+    out = {v: sum(r["verdict"] == v for r in rows) for v in ("diverged", "transient", "chattering")}
+    for j in ("hip", "knee"):
+        out[f"{j}_mu_worst_deg"] = max((r[f"{j}_mu_deg"] for r in finite), default=float("nan"))
+    return {**out, "draws": len(rows)}
+
+
+def study(draws: int, progress=None) -> list[dict]:
+    base_2ms = load_scenario(resources.files("exohil.model.scenarios").joinpath("fast_2ms.toml"))
+    configs = configurations(load_scenario(), base_2ms)
+    jobs = []
+    for (label, s), name in itertools.product(configs, CONTROLLER_NAMES):
+        if name == "eso_mpc_sensor" and s.run.ts_s != 0.01:      # the 2 ms design of fast_2ms.toml, with the sensor
+            s = s.with_section(controller=dataclasses.replace(
+                s.controller, params={**s.controller.params, name: _fast(s, name)}))
+        drawn = [s.with_section(mismatch=MismatchParams(percent=20.0, seed=FIRST_SEED + i)) for i in range(draws)]
+        jobs.append((label, name, [s] + drawn + [stressed(d) for d in drawn]))
+    flat = [(s, name) for _, name, group in jobs for s in group]
+    with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        results = []
+        for i, r in enumerate(pool.map(_one, [s for s, _ in flat], [n for _, n in flat])):
+            results.append(r)
+            if progress:
+                progress(i + 1, len(flat))
+    rows, at = [], 0
+    for label, name, group in jobs:
+        chunk = results[at:at + len(group)]
+        at += len(group)
+        rows.append({"config": label, "controller": name, "nominal": chunk[0],
+                     "draws": summary(chunk[1:1 + draws]), "stress": summary(chunk[1 + draws:])})
+    return rows
+
+
+def _fast(s, name: str):
+    """``name`` with the 2 ms scenario's eso_mpc design (horizon, q, ω_o)."""
+    fast, own = s.controller.params_for("eso_mpc"), s.controller.params_for(name)
+    return dataclasses.replace(own, horizon_np=fast.horizon_np, q_hip=fast.q_hip, q_knee=fast.q_knee,
+                               omega_o_rad_s=fast.omega_o_rad_s)
+
+
+def format_row(r: dict) -> str:
+    n, d, st = r["nominal"], r["draws"], r["stress"]
+    iv = n["stable_beta_interval"]
+    beta = f"[{iv[0]:.2f}, {iv[1]:.2f}]" if iv else "none"
+    return (f"{r['config']:<16}{r['controller']:<16}{n['hip_mu_deg']:>7.3f}{n['knee_mu_deg']:>7.3f} "
+            f"{n['verdict']:<11}{n['hf_fraction']:>6.3f} {beta:<14}"
+            f"{d['diverged']:>4}{d['transient']:>4}{d['chattering']:>4}  {d['hip_mu_worst_deg']:>6.3f}/"
+            f"{d['knee_mu_worst_deg']:<6.3f}{st['diverged']:>5}{st['transient']:>4}")
+
+
+HEADER = (f"{'config':<16}{'controller':<16}{'mu hip':>7}{' knee':>7} {'verdict':<11}{'hf':>6} {'stable beta':<14}"
+          f"{'div':>4}{'tr':>4}{'ch':>4}  {'worst mu h/k':<13}{'S:div':>5}{'tr':>4}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m exohil.tools.robustness_study", description=__doc__.splitlines()[0])
+    ap.add_argument("--json", metavar="FILE", help="write the rows as JSON")
+    ap.add_argument("--draws", type=int, default=20, help="held-out draws per row (default 20)")
+    args = ap.parse_args(argv)
+    rows = study(max(1, args.draws), progress_bar(None, "study", "run"))
+    print("default scenario, 0.01 deg encoder noise, sensor noise 0.1 N.m; draws: seeds "
+          f"{FIRST_SEED}..{FIRST_SEED + args.draws - 1} (div diverged, tr transient, ch chattering); "
+          "S: the same draws with human x2 and spasms")
+    print(HEADER)
+    for r in rows:
+        print(format_row(r))
+    if args.json:
+        with open(args.json, "w") as f:
+            f.write(strict_json.dumps({"rows": rows}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_script(main))
