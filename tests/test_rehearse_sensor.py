@@ -14,6 +14,7 @@ from exohil.bus.connect import BusConfig
 from exohil.dbc.cia402 import SENSOR_NODE_ID
 from exohil.scenario.loader import load_scenario
 from exohil.tools.closed_loop import make_controller, run_closed_loop
+from exohil.tools.cli import main
 from exohil.tools.rehearsal import rehearse
 
 SENSOR_SCENARIO = '[gait]\ncycles = 1\n[controller]\nname = "eso_mpc_sensor"\n[torque_sensor]\npresent = true\n'
@@ -39,6 +40,7 @@ def test_the_firmware_reads_the_sensor_on_the_bus_as_the_in_process_loop_does(tm
     codec = Codec()
     names = [d[0] for d in (codec.decode(m) for m in can.LogReader(str(tmp_path / "bus.log"))) if d]
     assert names.count("TPDO1_Sensor") >= 200 and "HB_Sensor" in names and "DIAG_Sensor" in names
+    assert main(["replay", str(tmp_path)]) == 0                      # the sensor's frames replay bit for bit
 
 
 def test_a_sensor_that_goes_silent_mid_run_costs_its_feed_forward_not_the_run(tmp_path):

@@ -86,6 +86,9 @@ def replay(frames: list, scenario, gains, arith: str) -> ReplayResult:
         if not running:
             if k:                                # the control phase is over (orderly end or safe state)
                 break
+            for frame, name, _ in items:         # the torque sensor's heartbeat before the run: it is up
+                if name == "HB_Sensor":
+                    node.on_frame(frame, frame.timestamp)
             continue
         node.send_sync()
         recorded, cycle_ran = {}, False
