@@ -41,11 +41,14 @@ def program_for(label):
 
 
 @NEEDS_GCC
-@pytest.mark.parametrize("name", ["eso_mpc", "eso_mpc_paper"])
+@pytest.mark.parametrize("name", ["eso_mpc", "eso_mpc_paper", "eso_mpc_sensor"])
 def test_generated_c_is_bit_exact_on_the_nominal_gait(short_gait, tmp_path, name):
-    program, initial, inputs = nominal_vectors(short_gait, name)
+    program, initial, inputs = nominal_vectors(short_gait.with_sensor_for(name), name)
     result = replay(program, build_host_step(program, tmp_path), initial, inputs)
     assert result["steps"] == 400 and result["first_mismatch"] is None, result
+    if name == "eso_mpc_sensor":                            # the measured torques are inputs that move
+        at = [n for n, _ in program.inputs].index("hip_tau_meas")
+        assert len({v[at] for v in inputs}) > 100
 
 
 @NEEDS_GCC
@@ -201,11 +204,11 @@ def test_float_only_controllers_refuse_fixed_point_in_one_line(write_toml, capsy
     assert err.startswith("error: --arith fixed: controller 'pid' runs in float only") and err.count("\n") == 1
 
 
-@pytest.mark.parametrize("name", ["eso_mpc", "eso_mpc_paper"])
+@pytest.mark.parametrize("name", ["eso_mpc", "eso_mpc_paper", "eso_mpc_sensor"])
 def test_on_identical_inputs_the_integer_model_stays_below_one_permille_of_torque(short_gait, name):
     # the arithmetic's own error, without the closed loop's encoder-count flips: every torque of
     # the integer model within the drives' 1 ‰ command step of the float model's
-    program, initial, inputs = nominal_vectors(short_gait, name)
+    program, initial, inputs = nominal_vectors(short_gait.with_sensor_for(name), name)
     fmts = program.formats()
     fixed, floating = compile_step(program, "fixed"), compile_step(program, "float")
     s_fixed = list(initial)
