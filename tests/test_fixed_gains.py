@@ -49,7 +49,8 @@ def test_a_design_outside_the_formats_is_refused_naming_the_constant():
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
 def test_the_header_compiles_and_holds_every_constant(tmp_path):
-    g = compute_gains("eso_mpc", CONTROLLERS["eso_mpc"].default_params(), 0.01, with_stability=False)
+    params = CONTROLLERS["eso_mpc"].default_params()
+    g = compute_gains("eso_mpc", params, 0.01, with_stability=False)
     header = tmp_path / "gains.h"
     header.write_text(c_header(g, program_of(g)))
     source = tmp_path / "use.c"
@@ -61,7 +62,7 @@ def test_the_header_compiles_and_holds_every_constant(tmp_path):
     text = header.read_text()
     for r in check(program_of(g)):
         assert f"static const int32_t {r['name']} = {r['raw']};" in text
-    assert "EXOHIL_GAINS_CONFIG_HASH" in text and "omega_o_rad_s = 15.8" in text
+    assert "EXOHIL_GAINS_CONFIG_HASH" in text and f"omega_o_rad_s = {params.omega_o_rad_s}" in text
 
 
 def test_gains_header_refusal_is_one_line(tmp_path, capsys, monkeypatch):
