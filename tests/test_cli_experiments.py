@@ -8,6 +8,7 @@ from exohil.model.metrics import VERDICTS
 from exohil.tools import tuning
 from exohil.tools.experiments import FIXED_ROWS, fixed_row, timing_row
 from exohil.tools.cli import main
+from exohil.tools.task_pool import TaskPool
 
 JOINT_KEYS = {"Me_deg", "mu_deg", "sigma_deg"}
 
@@ -134,29 +135,13 @@ def test_tuning_prefers_the_design_that_survives_the_corner_plants_then_the_fewe
         results = iter(pool[case])
         monkeypatch.setattr(tuning, "candidates", lambda name, n=len(pool[case]): [{}] * n)
         monkeypatch.setattr(tuning, "evaluate", lambda *a, it=results: next(it))
-        monkeypatch.setattr(tuning, "ProcessPoolExecutor", InlinePool)
-        result = tuning.tune("pid", scenario)
+        result = tuning.tune("pid", scenario, pool=TaskPool(workers=1))
         assert result["best"] == {"name": expected_best} and result["cheapest"] == {"name": expected_cheapest}
         assert result["best_admissible"] == (case == "admissible")
 
 
-class InlinePool:
-    """``ProcessPoolExecutor`` stand-in that maps in this process (for monkeypatched functions)."""
-
-    def __init__(self, max_workers=None):
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def map(self, fn, *iterables):
-        return map(fn, *iterables)
-
-
 def test_bench_prints_scalar_and_numpy_figures(capsys):
-    assert main(["bench", "--repeats", "1"]) == 0
+    assert main(["bench", "--repeats", "1", "--sweep-draws", "2"]) == 0
     out = capsys.readouterr().out
     assert "eso_mpc (numpy)" in out and "numpy / scalar for eso_mpc:" in out
+    assert "sweep of 2 draws (eso_mpc)" in out and "2 workers" in out and "results identical" in out

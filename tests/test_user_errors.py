@@ -147,6 +147,8 @@ def test_reference_feedforward_gains_are_computed_and_checked(tmp_path, capsys):
     (["rehearse", "--cycles", "0"], "--cycles 0: expected at least 1 control period"),
     (["simulate", "--duration", "-1"], "--duration -1: expected a number of seconds > 0"),
     (["sweep", "--first-seed", "-3"], "--first-seed: expected an integer >= 0, got -3"),
+    (["sweep", "--workers", "0"], "--workers: expected an integer in [1, 256], got 0"),
+    (["tune", "--scheduler", "localhost:8786"], "--scheduler: expected a Dask scheduler address such as tcp://HOST:8786"),
     (["view", "--port", "70000", "--web", "."], None),
 ])
 def test_bad_options_are_one_line(capsys, tmp_path, monkeypatch, argv, message):

@@ -21,6 +21,8 @@ def add_subparser(sub) -> None:
     p = sub.add_parser("bench", help="median µs per controller step: float64 vs fixed point, scalar vs numpy")
     add_scenario_option(p)
     p.add_argument("--repeats", type=int, default=7, help="timed repeats of 500 steps each (default 7)")
+    p.add_argument("--sweep-draws", type=int, default=16, metavar="N",
+                   help="draws of the sweep timed on 1 and 2 workers (default 16; 0: leave it out)")
     add_json_option(p, "the figures")
     p.set_defaults(run=run)
 
@@ -76,7 +78,10 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
 def run(args) -> int:
     if not 1 <= args.repeats <= 1000:
         raise UserError(f"--repeats: expected an integer in [1, 1000], got {args.repeats}")
-    result = bench(load_scenario(args.scenario), args.repeats)
+    if not 0 <= args.sweep_draws <= 1000:
+        raise UserError(f"--sweep-draws: expected an integer in [0, 1000], got {args.sweep_draws}")
+    scenario = load_scenario(args.scenario)
+    result = bench(scenario, args.repeats)
     ts_us = result["ts_s"] * 1e6
     print(f"µs per call, median of {args.repeats} runs (min … max); control period {ts_us:g} µs")
     for name, r in result["rows"].items():
@@ -86,6 +91,13 @@ def run(args) -> int:
         print(f"  numpy / scalar for {name}: {rows[f'{name} (numpy)']['median_us'] / rows[name]['median_us']:.1f}×")
     for name in FIXED_POINT:
         print(f"  fixed / float for {name}: {rows[f'{name} (fixed)']['median_us'] / rows[name]['median_us']:.1f}×")
+    if args.sweep_draws:
+        from exohil.tools.bench_sweep import bench_sweep
+        sw = result["sweep"] = bench_sweep(scenario, args.sweep_draws)
+        print(f"sweep of {sw['draws']} draws ({sw['controller']}), wall time with the worker start-up: "
+              + ", ".join(f"{n} worker{'s' if n != '1' else ''} {t:.1f} s ({sw['speedup'][n]:.2f}×)"
+                          for n, t in sw["wall_s"].items())
+              + f"; results {'identical' if sw['identical'] else 'DIFFERENT'}")
     if args.json:
         write_json(args.json, result)
     return 0

@@ -5,11 +5,13 @@ from exohil.tools.experiments import FIXED_MU_TOLERANCE_PCT, compare
 from exohil.tools.output import (add_check_options, add_json_option, add_record_options, add_scenario_option,
                                  finish_checks, load_check_file, output_dir, progress_bar, table2, write_json)
 from exohil.scenario.loader import load_scenario
+from exohil.tools.task_pool import add_pool_options, pool_from_args
 
 
 def add_subparser(sub) -> None:
     p = sub.add_parser("compare", help="run every controller on the same scenario; print Table 2")
     add_scenario_option(p)
+    add_pool_options(p)
     add_json_option(p, "the comparison")
     add_record_options(p, "out/compare")
     add_check_options(p)
@@ -47,7 +49,7 @@ def run(args) -> int:
     checks = load_check_file(args, "compare")
     scenario = load_scenario(args.scenario)
     out = output_dir(args.out)
-    result, traces = compare(scenario, progress=progress_bar(None, "compare", "run"))
+    result, traces = compare(scenario, progress=progress_bar(None, "compare", "run"), pool=pool_from_args(args))
     print(format_comparison(result))
     if args.json:
         write_json(args.json, result)

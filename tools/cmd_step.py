@@ -5,11 +5,13 @@ from exohil.tools.experiments import step_test
 from exohil.tools.output import (add_json_option, add_record_options, add_scenario_option, output_dir,
                                  progress_bar, write_json)
 from exohil.scenario.loader import load_scenario
+from exohil.tools.task_pool import add_pool_options, pool_from_args
 
 
 def add_subparser(sub) -> None:
     p = sub.add_parser("step", help="hip step 5° → 37° (Fig. 4): rise, overshoot, settling, terminal error")
     add_scenario_option(p)
+    add_pool_options(p)
     add_json_option(p, "the results")
     add_record_options(p, "out/step")
     p.set_defaults(run=run)
@@ -18,7 +20,7 @@ def add_subparser(sub) -> None:
 def run(args) -> int:
     scenario = load_scenario(args.scenario)
     out = output_dir(args.out)
-    result, traces = step_test(scenario, progress=progress_bar(None, "step", "run"))
+    result, traces = step_test(scenario, progress=progress_bar(None, "step", "run"), pool=pool_from_args(args))
     st = result["step"]
     print(f"hip step {st['hip_from_deg']:g}° → {st['hip_to_deg']:g}° at {st['step_time_s']:g} s "
           f"(settling band ±2 % of the step); rows ':shaped': every controller on the same reference, the step "

@@ -7,6 +7,7 @@ from exohil.tools.experiments import STRESS_HUMAN_SCALE, STRESS_SPASM_RATE_HZ, s
 from exohil.tools.output import (add_arith_option, add_check_options, add_json_option, add_scenario_option,
                           finish_checks, load_check_file, progress_bar, write_json)
 from exohil.scenario.loader import load_scenario
+from exohil.tools.task_pool import add_pool_options, pool_from_args
 
 
 def add_subparser(sub) -> None:
@@ -23,6 +24,7 @@ def add_subparser(sub) -> None:
                         f"{STRESS_SPASM_RATE_HZ:g} Hz on top of the scenario's")
     p.add_argument("--controller", action="append", metavar="NAME",
                    help="sweep this controller only (repeatable; default: every compared one)")
+    add_pool_options(p)
     add_json_option(p, "every draw's result")
     add_check_options(p)
     p.set_defaults(run=run)
@@ -35,6 +37,7 @@ def run(args) -> int:
         raise UserError(f"--percent: expected a number in [0, 90], got {args.percent:g}")
     if args.first_seed < 0:
         raise UserError(f"--first-seed: expected an integer >= 0, got {args.first_seed}")
+    pool = pool_from_args(args)
     checks = load_check_file(args, "sweep")
     scenario = load_scenario(args.scenario)
     if args.stress:
@@ -45,7 +48,7 @@ def run(args) -> int:
             raise UserError(f"--controller {name}: expected one of {', '.join(names)}")
     names = tuple(args.controller or names)
     result = sweep(scenario, args.draws, args.percent, names, first_seed=args.first_seed,
-                   progress=progress_bar(args.draws * len(names), "sweep", "run"), arith=args.arith)
+                   progress=progress_bar(args.draws * len(names), "sweep", "run"), arith=args.arith, pool=pool)
     print(f"{args.draws} draws of every leg parameter in ±{args.percent:g} % (seeds {result['first_seed']}…), "
           f"{args.arith}, drives {scenario.drives.rpdo_apply}, Ts {1000 * scenario.run.ts_s:g} ms"
           + (f"; stress: human ×{STRESS_HUMAN_SCALE:g}, spasms {STRESS_SPASM_RATE_HZ:g} Hz" if args.stress else ""))

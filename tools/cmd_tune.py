@@ -5,6 +5,7 @@ from exohil.firmware.registry import COMPARED
 from exohil.tools.errors import UserError
 from exohil.tools.output import add_json_option, add_scenario_option, progress_bar, write_json
 from exohil.scenario.loader import load_scenario
+from exohil.tools.task_pool import add_pool_options, pool_from_args
 from exohil.tools.tuning import candidates, tune
 
 
@@ -13,6 +14,7 @@ def add_subparser(sub) -> None:
     add_scenario_option(p)
     p.add_argument("--controller", action="append", metavar="NAME",
                    help=f"controller to tune (repeatable; default: all of {', '.join(COMPARED)})")
+    add_pool_options(p)
     add_json_option(p, "every candidate's cost and verdict")
     p.set_defaults(run=run)
 
@@ -22,10 +24,11 @@ def run(args) -> int:
     for name in names:
         if name not in COMPARED:
             raise UserError(f"--controller {name}: expected one of {', '.join(COMPARED)}")
+    pool = pool_from_args(args)
     base = load_scenario(args.scenario)
     report = {}
     for name in names:
-        result = tune(name, base, progress_bar(len(candidates(name)), f"tune {name}", "design"))
+        result = tune(name, base, progress_bar(len(candidates(name)), f"tune {name}", "design"), pool)
         report[name] = result
         rejected = sum(not c["admissible"] for c in result["candidates"])
         best = result["best"]

@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
@@ -19,6 +17,7 @@ from exohil.scenario.loader import Scenario
 from exohil.tools.tuning import TUNING_NOISE_DEG
 from exohil.design.gains_builder import compute_gains
 from exohil.tools.beta_ranges import beta_ranges
+from exohil.tools.task_pool import TaskPool, map_tasks
 
 PAPER_CONTROLLERS = ("eso_mpc_paper", "eso_mpc")
 BASELINES = ("pid", "fuzzy_pid", "mpc_fd", "mpc_observer")
@@ -74,17 +73,11 @@ def with_noise(scenario: Scenario, noise_deg: float = TUNING_NOISE_DEG) -> Scena
     return scenario.with_section(sensors=SensorParams(s.encoder_counts_per_rev, noise_deg, s.noise_seed))
 
 
-def _parallel(fn, *iterables, progress=None, offset: int = 0, total: int | None = None) -> list:
-    """``fn`` over the zipped iterables in worker processes, results in order; ``progress(done,
-    total)`` after each one finishes (``offset``: runs done before this batch)."""
-    args = list(zip(*iterables))
-    total = total or offset + len(args)
-    with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        futures = [pool.submit(fn, *a) for a in args]
-        for done, _ in enumerate(as_completed(futures), offset + 1):
-            if progress:
-                progress(done, total)
-        return [f.result() for f in futures]
+def _parallel(fn, *iterables, progress=None, offset: int = 0, total: int | None = None,
+              pool: TaskPool | None = None) -> list:
+    """``fn`` over the zipped iterables as tasks on ``pool`` (``tools.task_pool``), results in
+    order; ``progress(done, total)`` after each one finishes (``offset``: runs done before)."""
+    return map_tasks(fn, zip(*iterables), pool, progress=progress, offset=offset, total=total)
 
 
 def improvement_pct(controllers: dict) -> dict:
@@ -107,7 +100,7 @@ def with_timing(scenario: Scenario, mode: str) -> Scenario:
     return scenario.with_section(drives=dataclasses.replace(scenario.drives, rpdo_apply=mode))
 
 
-def compare(scenario: Scenario, names=COMPARED, progress=None) -> tuple[dict, dict]:
+def compare(scenario: Scenario, names=COMPARED, progress=None, pool: TaskPool | None = None) -> tuple[dict, dict]:
     """Every controller on the same scenario and seed, plus its verdict under encoder noise;
     unless the scenario's drives already are ``ideal``, every controller also under the paper's
     zero-delay timing (rows ``name@ideal``), so the cost of the real drive timing shows.
@@ -120,11 +113,11 @@ def compare(scenario: Scenario, names=COMPARED, progress=None) -> tuple[dict, di
     job_names, ariths, scenarios = zip(*jobs)
     total = 2 * len(jobs)
     clean_and_traces = _parallel(run_one, scenarios, job_names, itertools.repeat(True), ariths,
-                                 progress=progress, total=total)
+                                 progress=progress, total=total, pool=pool)
     clean = [c for c, _ in clean_and_traces]
     traces = {n: t for n, (_, t) in zip(labels, clean_and_traces)}
     noisy = _parallel(run_one, [with_noise(s) for s in scenarios], job_names, itertools.repeat(False), ariths,
-                      progress=progress, offset=len(jobs), total=total)
+                      progress=progress, offset=len(jobs), total=total, pool=pool)
     controllers = {}
     for label, c, n in zip(labels, clean, noisy):
         controllers[label] = {**c, "noise_check": {"noise_std_deg": TUNING_NOISE_DEG, "verdict": n["verdict"],
@@ -184,7 +177,7 @@ def without_prefilter(scenario: Scenario, name: str) -> Scenario:
         scenario.controller, params={**scenario.controller.params, name: dataclasses.replace(params, prefilter_s=0.0)}))
 
 
-def step_test(scenario: Scenario, names=COMPARED, progress=None) -> tuple[dict, dict]:
+def step_test(scenario: Scenario, names=COMPARED, progress=None, pool: TaskPool | None = None) -> tuple[dict, dict]:
     """The Fig. 4 test: hip 5° → 37°, every controller, same scenario and seed; twice: each
     controller as designed (``eso_mpc`` shapes the step by its own prefilter, the others see the
     true step), and every controller on the same reference, the step shaped by a minimum-jerk
@@ -195,7 +188,7 @@ def step_test(scenario: Scenario, names=COMPARED, progress=None) -> tuple[dict, 
     names = list(names)
     jobs = [(s.with_sensor_for(n), n, n) for n in names]
     jobs += [(without_prefilter(shaped, n).with_sensor_for(n), n, same_shaping_row(n)) for n in names]
-    results = _parallel(_step_one, [j[0] for j in jobs], [j[1] for j in jobs], progress=progress)
+    results = _parallel(_step_one, [j[0] for j in jobs], [j[1] for j in jobs], progress=progress, pool=pool)
     return ({"scenario": scenario.source, "step": dataclasses.asdict(s.step), "same_shaping_s": SAME_SHAPING_S,
              "controllers": {label: r for (_, _, label), (r, _) in zip(jobs, results)}},
             {label: t for (_, _, label), (_, t) in zip(jobs, results)})
@@ -223,19 +216,14 @@ def _sweep_one(scenario: Scenario, name: str, seed: int, percent: float, arith: 
 
 
 def sweep(scenario: Scenario, draws: int, percent: float = 20.0, names=None, first_seed: int = 1000,
-          progress=None, arith: str = "float") -> dict:
+          progress=None, arith: str = "float", pool: TaskPool | None = None) -> dict:
     """``draws`` seeded ±``percent`` % parameter draws for every controller (in fixed point:
-    every controller that has a fixed-point form, with its saturation count per draw)."""
+    every controller that has a fixed-point form, with its saturation count per draw); the runs
+    are tasks on ``pool``, draw i seeded ``first_seed + i`` whatever worker runs it."""
     names = names or (COMPARED if arith == "float" else FIXED_POINT)
     jobs = [(name, first_seed + i) for name in names for i in range(draws)]
-    results = []
-    with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        futures = pool.map(_sweep_one, itertools.repeat(scenario), [j[0] for j in jobs], [j[1] for j in jobs],
-                           itertools.repeat(percent), itertools.repeat(arith))
-        for i, r in enumerate(futures):
-            results.append(r)
-            if progress:
-                progress(i + 1, len(jobs))
+    results = map_tasks(_sweep_one, [(scenario, name, seed, percent, arith) for name, seed in jobs], pool,
+                        progress=progress)
     out = {}
     for name in names:
         rows = [r for (n, _), r in zip(jobs, results) if n == name]

@@ -20,9 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
-import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from importlib import resources
 
 from exohil.model import strict_json
@@ -30,6 +28,7 @@ from exohil.plant.mismatch import MismatchParams
 from exohil.scenario.loader import load_scenario
 from exohil.tools.experiments import run_one, stressed, with_noise, with_timing
 from exohil.tools.output import progress_bar, run_script
+from exohil.tools.task_pool import add_pool_options, map_tasks, pool_from_args
 
 CONTROLLER_NAMES = ("eso_mpc", "eso_mpc_sensor")
 FIRST_SEED = 1000
@@ -55,7 +54,7 @@ def summary(rows: list[dict]) -> dict:
     return {**out, "draws": len(rows)}
 
 
-def study(draws: int, progress=None) -> list[dict]:
+def study(draws: int, progress=None, pool=None) -> list[dict]:
     base_2ms = load_scenario(resources.files("exohil.model.scenarios").joinpath("fast_2ms.toml"))
     configs = configurations(load_scenario(), base_2ms)
     jobs = []
@@ -66,12 +65,7 @@ def study(draws: int, progress=None) -> list[dict]:
         drawn = [s.with_section(mismatch=MismatchParams(percent=20.0, seed=FIRST_SEED + i)) for i in range(draws)]
         jobs.append((label, name, [s] + drawn + [stressed(d) for d in drawn]))
     flat = [(s, name) for _, name, group in jobs for s in group]
-    with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        results = []
-        for i, r in enumerate(pool.map(_one, [s for s, _ in flat], [n for _, n in flat])):
-            results.append(r)
-            if progress:
-                progress(i + 1, len(flat))
+    results = map_tasks(_one, flat, pool, progress=progress)
     rows, at = [], 0
     for label, name, group in jobs:
         chunk = results[at:at + len(group)]
@@ -106,8 +100,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m exohil.tools.robustness_study", description=__doc__.splitlines()[0])
     ap.add_argument("--json", metavar="FILE", help="write the rows as JSON")
     ap.add_argument("--draws", type=int, default=20, help="held-out draws per row (default 20)")
+    add_pool_options(ap)
     args = ap.parse_args(argv)
-    rows = study(max(1, args.draws), progress_bar(None, "study", "run"))
+    rows = study(max(1, args.draws), progress_bar(None, "study", "run"), pool_from_args(args))
     print("default scenario, 0.01 deg encoder noise, sensor noise 0.1 N.m; draws: seeds "
           f"{FIRST_SEED}..{FIRST_SEED + args.draws - 1} (div diverged, tr transient, ch chattering); "
           "S: the same draws with human x2 and spasms")

@@ -16,9 +16,7 @@ import dataclasses
 import itertools
 import json
 import math
-import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 
 from exohil.design.gains_builder import compute_gains
 from exohil.design.stability import stable_interval
@@ -28,6 +26,7 @@ from exohil.plant.mismatch import MismatchParams
 from exohil.tools.beta_ranges import beta_ranges
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from exohil.tools.experiments import with_noise, with_timing
+from exohil.tools.task_pool import add_pool_options, map_tasks, pool_from_args
 from exohil.scenario.loader import load_scenario
 from exohil.tools.errors import UserError
 from exohil.tools.output import add_scenario_option, run_script
@@ -61,33 +60,32 @@ def run(s) -> dict:
     return {"hip_mu_deg": m["hip"]["mu_deg"], "knee_mu_deg": m["knee"]["mu_deg"], "verdict": classify_run(m)}
 
 
-def study(base, periods=PERIODS_S, modes=("ideal", "next_sync"), draws=len(HELD_OUT_SEEDS)) -> list[dict]:
+def study(base, periods=PERIODS_S, modes=("ideal", "next_sync"), draws=len(HELD_OUT_SEEDS), pool=None) -> list[dict]:
     family = beta_ranges(base)["parameters_20pct"]
     rows = []
-    with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        for ts, mode in itertools.product(periods, modes):
-            grid = [scenario_for(base, ts, mode, q, w) for q, w in itertools.product(MOVE_WEIGHTS,
-                                                                                    OBSERVER_BANDWIDTHS_RAD_S)]
-            ivs = list(pool.map(interval, grid))
-            covering = [s for s, iv in zip(grid, ivs) if iv and iv[0] <= family[0] and iv[1] >= family[1]]
-            if covering:
-                scores = list(pool.map(run, [with_noise(s) for s in covering]))
-                ok = [(r["hip_mu_deg"] + r["knee_mu_deg"], i) for i, r in enumerate(scores) if r["verdict"] == "ok"]
-                chosen = covering[min(ok)[1]] if ok else covering[0]
-            else:
-                width = [math.log(iv[1] / iv[0]) if iv else -1.0 for iv in ivs]
-                chosen = grid[max(range(len(grid)), key=width.__getitem__)]
-            p = chosen.controller.params_for(NAME)
-            nominal = run(with_noise(chosen))
-            drawn = list(pool.map(run, [with_noise(chosen).with_section(mismatch=MismatchParams(percent=20.0, seed=seed))
-                                        for seed in HELD_OUT_SEEDS[:draws]]))
-            rows.append({"ts_s": ts, "rpdo_apply": mode, "horizon_np": p.horizon_np, "q": p.q_hip,
-                         "omega_o_rad_s": p.omega_o_rad_s, "covers_family": bool(covering),
-                         "family_beta": list(family), "stable_beta_interval": interval(chosen),
-                         "nominal": nominal, "diverged_draws": sum(r["verdict"] == "diverged" for r in drawn),
-                         "transient_draws": sum(r["verdict"] == "transient" for r in drawn),
-                         "chattering_draws": sum(r["verdict"] == "chattering" for r in drawn), "draws": len(drawn)})
-            print(format_row(rows[-1]), flush=True)
+    for ts, mode in itertools.product(periods, modes):
+        grid = [scenario_for(base, ts, mode, q, w) for q, w in itertools.product(MOVE_WEIGHTS,
+                                                                                OBSERVER_BANDWIDTHS_RAD_S)]
+        ivs = map_tasks(interval, [(g,) for g in grid], pool)
+        covering = [s for s, iv in zip(grid, ivs) if iv and iv[0] <= family[0] and iv[1] >= family[1]]
+        if covering:
+            scores = map_tasks(run, [(with_noise(s),) for s in covering], pool)
+            ok = [(r["hip_mu_deg"] + r["knee_mu_deg"], i) for i, r in enumerate(scores) if r["verdict"] == "ok"]
+            chosen = covering[min(ok)[1]] if ok else covering[0]
+        else:
+            width = [math.log(iv[1] / iv[0]) if iv else -1.0 for iv in ivs]
+            chosen = grid[max(range(len(grid)), key=width.__getitem__)]
+        p = chosen.controller.params_for(NAME)
+        nominal = run(with_noise(chosen))
+        drawn = map_tasks(run, [(with_noise(chosen).with_section(mismatch=MismatchParams(percent=20.0, seed=seed)),)
+                               for seed in HELD_OUT_SEEDS[:draws]], pool)
+        rows.append({"ts_s": ts, "rpdo_apply": mode, "horizon_np": p.horizon_np, "q": p.q_hip,
+                     "omega_o_rad_s": p.omega_o_rad_s, "covers_family": bool(covering),
+                     "family_beta": list(family), "stable_beta_interval": interval(chosen),
+                     "nominal": nominal, "diverged_draws": sum(r["verdict"] == "diverged" for r in drawn),
+                     "transient_draws": sum(r["verdict"] == "transient" for r in drawn),
+                     "chattering_draws": sum(r["verdict"] == "chattering" for r in drawn), "draws": len(drawn)})
+        print(format_row(rows[-1]), flush=True)
     return rows
 
 
@@ -109,6 +107,7 @@ def main(argv=None) -> int:
     ap.add_argument("--periods-ms", default=",".join(f"{1000 * t:g}" for t in PERIODS_S), metavar="LIST",
                     help="control periods to study, ms, comma-separated (default %(default)s)")
     add_scenario_option(ap)
+    add_pool_options(ap)
     args = ap.parse_args(argv)
     try:
         periods = tuple(float(x) / 1000 for x in args.periods_ms.split(","))
@@ -120,7 +119,7 @@ def main(argv=None) -> int:
     family = beta_ranges(base)["parameters_20pct"]
     print(f"eso_mpc, scenario {base.source}, 0.01 deg encoder noise; beta range of the ±20 % family "
           f"[{family[0]:.2f}, {family[1]:.2f}]")
-    rows = study(base, periods=periods, draws=max(1, min(args.draws, len(HELD_OUT_SEEDS))))
+    rows = study(base, periods=periods, draws=max(1, min(args.draws, len(HELD_OUT_SEEDS))), pool=pool_from_args(args))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)

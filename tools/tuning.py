@@ -32,8 +32,6 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor
 
 from exohil.design.gains_builder import compute_gains
 from exohil.design.stability import worst_rho
@@ -44,6 +42,7 @@ from exohil.plant.mismatch import MismatchParams
 from exohil.plant.sensors import SensorParams
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from exohil.scenario.loader import Scenario
+from exohil.tools.task_pool import TaskPool, map_tasks
 
 def _log_grid(lo: float, hi: float, per_decade: int) -> tuple[float, ...]:
     n = int(round(math.log10(hi / lo) * per_decade))
@@ -142,18 +141,13 @@ def evaluate(name: str, overrides: dict, plants: list[Scenario], corners: list[S
             "cost_deg": sum(costs) / len(costs) if costs else float("inf")}
 
 
-def tune(name: str, base: Scenario, progress=None) -> dict:
-    """All candidates of ``name`` evaluated; ``best`` is the winner's overrides (or None)."""
+def tune(name: str, base: Scenario, progress=None, pool: TaskPool | None = None) -> dict:
+    """All candidates of ``name`` evaluated, one task per candidate on ``pool``; ``best`` is the
+    winner's overrides (or None)."""
     plants = tuning_scenarios(base, uses_torque_sensor(CONTROLLERS[name].default_params()))
     corners = corner_scenarios(plants[0])
     grid = candidates(name)
-    results = []
-    with ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        for i, result in enumerate(pool.map(evaluate, itertools.repeat(name), grid, itertools.repeat(plants),
-                                            itertools.repeat(corners))):
-            results.append(result)
-            if progress:
-                progress(i + 1, len(grid))
+    results = map_tasks(evaluate, [(name, params, plants, corners) for params in grid], pool, progress=progress)
     admissible = [r for r in results if r["admissible"]]
     fallback = [r for r in results if not r["reason"].startswith("rho") and r["cost_deg"] < float("inf")]
     pool_ = admissible or fallback

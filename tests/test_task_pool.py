@@ -1,0 +1,40 @@
+"""Runs as tasks (tools/task_pool.py): the same results serially and on a local Dask cluster,
+and the serial path never imports Dask."""
+import dataclasses
+import subprocess
+import sys
+
+from exohil.tools.bench_sweep import same
+from exohil.tools.experiments import sweep
+from exohil.tools.task_pool import TaskPool, map_tasks
+
+
+def test_a_sweep_on_two_workers_equals_the_serial_sweep(short_gait):
+    s = short_gait.with_section(gait=dataclasses.replace(short_gait.gait, cycles=1))
+    done = []
+    serial = sweep(s, 3, names=("eso_mpc", "pid"), first_seed=1010, pool=TaskPool(workers=1))
+    parallel = sweep(s, 3, names=("eso_mpc", "pid"), first_seed=1010, pool=TaskPool(workers=2),
+                     progress=lambda d, t: done.append((d, t)))
+    assert same(parallel, serial)
+    assert done[-1] == (6, 6) and len(done) == 6
+    mus = [r["hip_mu_deg"] for r in serial["controllers"]["eso_mpc"]["runs"]]
+    assert len(set(mus)) == 3                        # three different draws, not one seed three times
+
+
+def test_the_serial_path_does_not_import_dask():
+    code = ("import sys, math; from exohil.tools.task_pool import TaskPool, map_tasks; "
+            "assert map_tasks(math.sqrt, [(4.0,), (9.0,)], TaskPool(workers=1)) == [2.0, 3.0]; "
+            "import exohil.tools.cli, exohil.tools.experiments, exohil.tools.tuning; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_an_existing_scheduler_runs_the_tasks():
+    import math
+    from distributed import LocalCluster
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        pool = TaskPool(scheduler=cluster.scheduler_address)
+        assert not pool.serial and pool.describe() == f"Dask scheduler {cluster.scheduler_address}"
+        assert map_tasks(math.sqrt, [(16.0,), (25.0,)], pool) == [4.0, 5.0]
