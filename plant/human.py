@@ -19,7 +19,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from exohil.model.fields import check_ranges, param
 
@@ -63,6 +62,7 @@ class HumanTorque:
         self._grid = np.arange(0.0, duration_s + 1.0, GRID_S)
         extra = np.zeros((2, self._grid.size))
         if params.noise_std_nm > 0:
+            from scipy import signal            # here, not at import: scipy.signal costs ~1 s to import
             sos = signal.butter(2, params.noise_bandwidth_hz, fs=1.0 / GRID_S, output="sos")
             white = rng.standard_normal((2, self._grid.size + 2000))
             coloured = signal.sosfilt(sos, white, axis=1)[:, 2000:]   # drop the filter's start-up

@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from exohil.model.fields import check_ranges, param
 from exohil.model.leg_dynamics import motor_from_generalized
@@ -63,6 +62,7 @@ class TorqueSensor:
         self.params = params
         grid = np.arange(0.0, duration_s + 1.0, GRID_S)
         joint = np.array([motor_from_generalized(*human(float(t))) for t in grid]).T      # (2, N)
+        from scipy import signal            # here, not at import: scipy.signal costs ~1 s to import
         b, a = signal.butter(1, params.bandwidth_hz, fs=1.0 / GRID_S)
         zi = signal.lfilter_zi(b, a)
         self._filtered = np.vstack([signal.lfilter(b, a, x, zi=zi * x[0])[0] for x in joint])
