@@ -392,11 +392,9 @@ def main(argv=None) -> int:
     try:
         scenario = load_scenario(args.scenario)
         config = resolve(args.interface, args.channel, args.bitrate)
-        bus = open_bus(config)
     except (ScenarioError, BusConfigError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    log.info("bus %s, scenario %s", config.describe(), scenario.source)
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
     recorder = NullRecorder()
@@ -408,7 +406,16 @@ def main(argv=None) -> int:
             recorder.states(f"/state/drive_{j.lower()}", [s.value for s in DriveState])
         apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
             ("angle", "true"), ("torque", "applied"), ("disturbance", "human"))])
-    node = PlantNode(scenario, Codec(), bus.send, recorder)
+    # the node is built before it joins the bus (as a drive boots before it listens): frames sent
+    # while it builds (its human-torque tables take a second) are not queued for it
+    node = PlantNode(scenario, Codec(), lambda frame: bus.send(frame), recorder)
+    try:
+        bus = open_bus(config)
+    except BusConfigError as err:
+        recorder.close()
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    log.info("bus %s, scenario %s", config.describe(), scenario.source)
     code = 0
     try:
         serve(node, bus, scenario, stop)

@@ -134,20 +134,24 @@ def test_with_zero_delay_the_delay_aware_design_reproduces_the_undelayed_gains()
 
 
 def test_the_undelayed_design_is_flagged_unstable_under_next_sync_and_the_leg_diverges(short_gait):
+    # the earlier tuned design (q = 1e-3, ω_o = 15.8 rad/s): stable under ideal, not when the
+    # drives apply it a period late (the retuned default, ω_o = 10.8, happens to stay below 1)
     name = "eso_mpc"
-    undelayed = dataclasses.replace(CONTROLLERS[name].default_params(), delay_aware=False)
+    earlier = dataclasses.replace(CONTROLLERS[name].default_params(), q_hip=1e-3, q_knee=1e-3, omega_o_rad_s=15.8)
+    undelayed = dataclasses.replace(earlier, delay_aware=False)
+    aware_params = dataclasses.replace(earlier, delay_aware=True)
     ideal = compute_gains(name, undelayed, 0.01, timing=DriveTiming("ideal"))
     sync = compute_gains(name, undelayed, 0.01, timing=DriveTiming("next_sync"))
-    aware = compute_gains(name, CONTROLLERS[name].default_params(), 0.01, timing=DriveTiming("next_sync"))
+    aware = compute_gains(name, aware_params, 0.01, timing=DriveTiming("next_sync"))
     assert ideal.stability["hip"]["rho_implemented"] < 1.0
     assert sync.stability["hip"]["rho_implemented"] > 1.0            # measured: 1.019
     assert aware.stability["hip"]["rho_implemented"] < 1.0
     s = with_timing(short_gait, "next_sync")
-    s = s.with_section(controller=dataclasses.replace(s.controller, params={name: undelayed}))
-    m = trace_metrics(run_closed_loop(s, make_controller(s, name, sync)), s)
+    bad = s.with_section(controller=dataclasses.replace(s.controller, params={name: undelayed}))
+    m = trace_metrics(run_closed_loop(bad, make_controller(bad, name, sync)), bad)
     assert not m["hip"]["Me_deg"] < 5.0                              # diverges (or NaN)
-    good = trace_metrics(run_closed_loop(with_timing(short_gait, "next_sync"),
-                                         make_controller(with_timing(short_gait, "next_sync"), name, aware)), s)
+    fine = s.with_section(controller=dataclasses.replace(s.controller, params={name: aware_params}))
+    good = trace_metrics(run_closed_loop(fine, make_controller(fine, name, aware)), fine)
     assert good["hip"]["Me_deg"] < 2.0 and good["knee"]["Me_deg"] < 5.0
 
 

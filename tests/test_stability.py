@@ -66,14 +66,16 @@ def test_the_tuned_default_design_is_stable_and_converges():
     assert g.stability["hip"]["rho_implemented"] < 1.0
     assert g.stability["hip"]["rho_worst_inertia_20pct"] < 1.0
     assert simulate_linear_loop(g, 1.0)[-1] < 1e-6
-    # under next_sync at Ts = 10 ms the delay-aware design is stable at β = 1 and converges, but
-    # the delay narrows its stable β interval to about [0.55, 1.07], inside ±20 % inertia's
-    # [0.83, 1.25] only in part (docs/paper-notes.md, "Drive timing": Ts = 2 ms covers it)
+    ideal_lo, ideal_hi = g.stability["hip"]["stable_beta_interval"]
+    # under next_sync at Ts = 10 ms the delay-aware design is stable at β = 1 and converges, and
+    # covers ±20 % inertia's [0.83, 1.25], but the delay narrows its stable β interval (about
+    # [0.37, 2.37] → [0.37, 1.39]) far inside the ±20 % parameter family's [0.34, 3.08]
+    # (docs/paper-notes.md, "Drive timing": Ts = 2 ms covers it)
     g = gains_for("eso_mpc", "next_sync")
     assert g.stability["hip"]["rho_implemented"] < 1.0
     assert simulate_linear_loop(g, 1.0)[-1] < 1e-6
     lo, hi = g.stability["hip"]["stable_beta_interval"]
-    assert lo < 0.83 and 1.0 < hi < 1.25 < g.stability["hip"]["beta_worst_inertia_20pct"] + 1e-9
+    assert lo < 0.83 and 1.25 < hi < 0.8 * ideal_hi and hi < 2.0
 
 
 def test_high_observer_bandwidth_breaks_the_papers_one_sample_late_loop():

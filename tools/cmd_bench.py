@@ -23,6 +23,8 @@ def add_subparser(sub) -> None:
     p.add_argument("--repeats", type=int, default=7, help="timed repeats of 500 steps each (default 7)")
     p.add_argument("--sweep-draws", type=int, default=16, metavar="N",
                    help="draws of the sweep timed on 1 and 2 workers (default 16; 0: leave it out)")
+    p.add_argument("--startup-repeats", type=int, default=3, metavar="N",
+                   help="rehearsals of 100 cycles timed phase by phase, in fresh processes (default 3; 0: leave it out)")
     add_json_option(p, "the figures")
     p.set_defaults(run=run)
 
@@ -80,6 +82,8 @@ def run(args) -> int:
         raise UserError(f"--repeats: expected an integer in [1, 1000], got {args.repeats}")
     if not 0 <= args.sweep_draws <= 1000:
         raise UserError(f"--sweep-draws: expected an integer in [0, 1000], got {args.sweep_draws}")
+    if not 0 <= args.startup_repeats <= 100:
+        raise UserError(f"--startup-repeats: expected an integer in [0, 100], got {args.startup_repeats}")
     scenario = load_scenario(args.scenario)
     result = bench(scenario, args.repeats)
     ts_us = result["ts_s"] * 1e6
@@ -98,6 +102,14 @@ def run(args) -> int:
               + ", ".join(f"{n} worker{'s' if n != '1' else ''} {t:.1f} s ({sw['speedup'][n]:.2f}×)"
                           for n, t in sw["wall_s"].items())
               + f"; results {'identical' if sw['identical'] else 'DIFFERENT'}")
+    if args.startup_repeats:
+        from exohil.tools.bench_startup import bench_startup
+        st = result["startup"] = bench_startup(100, args.startup_repeats)
+        print(f"rehearse --cycles {st['cycles']} (default scenario, embedded bus, recording on), median of "
+              f"{st['repeats']}: {st['total_s']:.2f} s wall (min {st['total_min_s']:.2f} s)")
+        for phase, t in st["phases_s"].items():
+            print(f"  {phase:<56}{t:6.2f} s")
+        print(f"  (of which the firmware waited for the plant's boot-up   {st['firmware_waited_for_the_plant_s']:6.2f} s)")
     if args.json:
         write_json(args.json, result)
     return 0

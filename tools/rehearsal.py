@@ -25,7 +25,7 @@ from exohil.bus.codec import Codec
 from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_quietly
 from exohil.bus.embedded import EmbeddedBus
 from exohil.bus.load import SENSOR_MESSAGES, load_from_dbc, load_from_log
-from exohil.bus.recorder import LOG_FORMATS, BusRecorder, find_log, log_path, read_log
+from exohil.bus.recorder import LOG_FORMATS, SYNC_ID, BusRecorder, find_log, log_path, read_log
 from exohil.design.gains_builder import compute_gains
 from exohil.firmware.arith.program import check_int64
 from exohil.firmware.registry import CONTROLLERS
@@ -83,6 +83,7 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     ``log_time``: the log's timestamps, ``wall`` (as received) or ``sim`` (simulated time, for
     plotting a lock-step run with ``cantools plot``). ``live_url``: both processes also stream
     their recordings to the Rerun viewer there (``tools/live_viewer.py``)."""
+    timeline = {"rehearse_called": time.time()}      # wall clock (s) of each phase: where the time goes
     out.mkdir(parents=True, exist_ok=True)
     recording_id = uuid.uuid4().hex
     name = scenario.controller.name
@@ -100,13 +101,14 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         fw_extra += ["--gains", str(out / "gains.json")]
     else:
         gains = None
+    timeline["gains_computed"] = time.time()
     cycles = control_steps(scenario)
     budget_s = budget_s or 60.0 + cycles * (0.05 + (scenario.run.ts_s if realtime else 0.0))
     scenario_text = (Path(scenario_path).read_text(encoding="utf-8") if scenario_path else default_scenario_text())
     with _interrupts() as signals, run_directory_lock(out):
         return _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
                          linger_s, signals, during, gains, announce, fail_on_ending, log_format, scenario_text,
-                         log_time, live_url)
+                         log_time, live_url, timeline)
 
 
 class _Signals:
@@ -173,7 +175,7 @@ def run_directory_lock(out: Path):
 
 def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
               linger_s, signals: _Signals, during, gains, announce, fail_on_ending, log_format,
-              scenario_text, log_time, live_url) -> dict:
+              scenario_text, log_time, live_url, timeline: dict) -> dict:
     status = {"plant": None, "firmware": None, "interrupted": False}
     with contextlib.ExitStack() as stack:
         embedded = stack.enter_context(EmbeddedBus()) if config.is_embedded else None
@@ -192,6 +194,7 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
         recorder = stack.enter_context(BusRecorder(log_bus, log_path(out, log_format),
                                                    scenario.run.ts_s if log_time == "sim" else None))
         bus_args = _child_bus_args(config, embedded)
+        timeline["bus_open"] = time.time()
         procs = {}
         try:
             for role, module, extra in (("plant", "exohil.plant.main", []), ("firmware", "exohil.firmware.main", fw_extra)):
@@ -204,6 +207,7 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
                 procs[role] = subprocess.Popen([sys.executable, "-m", module, *child, *bus_args, *extra],
                                                stdout=err, stderr=subprocess.STDOUT)
                 stack.callback(_stop, procs[role])
+            timeline["children_started"] = time.time()
             if during:                         # e.g. a fault injector: a node of its own on the same bus
                 client = config if embedded is None else BusConfig("remote", embedded.url, None, "flags")
                 hook = threading.Thread(target=during, args=(RunHandle(procs, client, out),), daemon=True)
@@ -219,6 +223,7 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
                     progress(min(max(recorder.syncs - 1, 0), cycles), cycles)
                 time.sleep(0.05)
             status["firmware"] = procs["firmware"].returncode
+            timeline["firmware_exited"] = time.time()
             time.sleep(linger_s)
             if progress:
                 progress(cycles, cycles)
@@ -235,7 +240,9 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
                 if status["plant"] is None:
                     status["plant"] = procs["plant"].returncode
     status["interrupted"] |= signals.received
+    timeline["children_stopped"] = time.time()
     result = analyse(scenario, out, config)
+    timeline["analysed"] = time.time()
     if log_time == "sim" and "wall_frames_per_s" in result.get("bus", {}):
         del result["bus"]["wall_frames_per_s"], result["bus"]["wall_duration_s"]   # the log has no wall clock
     result.setdefault("bus", {})["log_time"] = log_time
@@ -247,6 +254,9 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
     if rerun:
         write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))
         result["recording"]["files"] = sorted(p.name for p in [*out.glob("*.rrd"), *out.glob("*.rbl")])
+    timeline["overview_written"] = time.time()
+    from_log = result.get("bus", {}).pop("timeline", {})            # the log's stamps: wall clock only with
+    result["timeline"] = {**timeline, **(from_log if log_time == "wall" else {})}    # --log-time wall
     (out / "metrics.json").write_text(strict_json.dumps(result))
     (out / "summary.txt").write_text(summary_text(result) + "\n")
     if status["interrupted"] or signals.received:
@@ -303,7 +313,9 @@ def bus_statistics(out: Path, bitrate: int, simulated_s: float, sensor: bool = F
         if key == "DIAG_Arith":
             last_arith = decoded[1]
     wall = load_from_log(frames, bitrate)
-    return {"log": log.name, "frames": len(frames), "frames_per_message": dict(sorted(per_message.items())),
+    syncs = [t for t, i, _ in frames if i == SYNC_ID]
+    timeline = {"first_frame": frames[0][0], "first_sync": syncs[0], "last_sync": syncs[-1]} if syncs else {}
+    return {"timeline": timeline, "log": log.name, "frames": len(frames), "frames_per_message": dict(sorted(per_message.items())),
             "undecodable_frames": codec.ignored_total,
             "from_log": {k: v for k, v in load_from_log(frames, bitrate, simulated_s).items() if k != "frames_by_id"},
             "from_dbc": load_from_dbc(codec.db, bitrate, exclude=() if sensor else SENSOR_MESSAGES),
