@@ -4,7 +4,8 @@
 Clients connect with ``interface="remote"``, ``channel=server.url`` and ``ignore_config=True``
 (without it python-can forwards the user's CAN_* settings to the server's bus).
 Pitfalls measured on this kind of machine (``../shared/reference/virtual-can-options.md``): the
-server must be told 127.0.0.1 (it listens on 0.0.0.0 otherwise); ``shutdown`` takes ~0.5 s.
+server must be told 127.0.0.1 (it listens on 0.0.0.0 otherwise); ``shutdown`` waits for the
+server's poll interval (0.5 s unless told otherwise: ``SHUTDOWN_POLL_S``).
 """
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ import uuid
 
 import can
 from can_remote.server import RemoteServer
+
+SHUTDOWN_POLL_S = 0.02
 
 
 class EmbeddedBus:
@@ -25,7 +28,10 @@ class EmbeddedBus:
 
     def __enter__(self) -> "EmbeddedBus":
         self._server = RemoteServer("127.0.0.1", 0, interface="virtual", channel=self.channel)
-        self._thread = threading.Thread(target=self._server.serve_forever, name="can-remote", daemon=True)
+        # socketserver polls for shutdown every poll_interval (0.5 s by default: half a second
+        # added to every rehearsal's end)
+        self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": SHUTDOWN_POLL_S},
+                                        name="can-remote", daemon=True)
         self._thread.start()
         return self
 

@@ -36,19 +36,16 @@ def load_from_dbc(database, bitrate: int, cycle_scale: float = 1.0, exclude=()) 
     return load_from_rates(frames, bitrate)
 
 
-def load_from_log(frames: list[tuple[float, int, int]], bitrate: int, duration_s: float | None = None) -> dict:
-    """Load of a recorded log: ``frames`` = [(timestamp s, arbitration id, data bytes)].
-
-    ``duration_s`` defaults to the span of the timestamps. Also returns frames per ID.
-    """
-    if not frames:
+def load_from_counts(count: Counter, span_s: float, bitrate: int) -> dict:
+    """Load of a recorded log from its frame counts by (arbitration id, data bytes) over
+    ``span_s`` (what a single pass over a long log keeps, instead of every frame); also the
+    frames per ID."""
+    if not count:
         return {**load_from_rates([], bitrate), "duration_s": 0.0, "frames": 0, "frames_by_id": {}}
-    span = duration_s if duration_s is not None else max(t for t, _, _ in frames) - min(t for t, _, _ in frames)
-    span = span if span > 0 else 1.0
-    count = Counter((i, n) for _, i, n in frames)
+    span = span_s if span_s > 0 else 1.0
     rates = [(f"0x{i:03X}", n, c / span) for (i, n), c in count.items()]
     by_id = Counter()
     for (i, _), c in count.items():
         by_id[f"0x{i:03X}"] += c
-    return {**load_from_rates(rates, bitrate), "duration_s": span, "frames": len(frames),
+    return {**load_from_rates(rates, bitrate), "duration_s": span, "frames": sum(count.values()),
             "frames_by_id": dict(sorted(by_id.items()))}

@@ -19,7 +19,6 @@ import json
 import logging
 import math
 import signal
-import statistics
 import sys
 import threading
 import time
@@ -29,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from exohil.bus.codec import Codec
+from exohil.record.row_store import RowStore
 from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
 from exohil.bus.sdo_master import SdoMaster
@@ -48,6 +48,7 @@ from exohil.model import strict_json
 from exohil.model.reference import build_reference
 from exohil.record.recorder import NullRecorder
 
+ROW_WIDTH = 10      # k, fresh, measured hip/knee (rad), command hip/knee (N·m), d̂ θ/φ, compute µs, latency µs
 log = logging.getLogger("exohil.firmware")
 EXIT_SAFE_STOP = 3
 EXIT_BUS_LOST = 4
@@ -112,10 +113,13 @@ class FirmwareNode:
         self.faults = Fault.NONE
         self.deadline_misses = 0
         self.consecutive_misses = 0
-        self.rows: list[tuple] = []
-        self.compute_us: list[float] = []
+        # per cycle, in flat memory (record/row_store.py): a soak does not grow with its length
+        self.rows = RowStore(ROW_WIDTH)
+        self.compute_us = RowStore(1)             # supervisor + control law, µs, every computed cycle
+        self.last_compute_us = 0.0
         self.max_compute_us = 0.0
-        self.latency_us: list[float] = []
+        self.latency_us = RowStore(1)             # SYNC → last TPDO1 of the window, µs, fresh cycles
+        self.last_latency_us = 0.0
         self.counter = 0
         self.last_measurement = None
         self.last_sample_fresh = False
@@ -224,14 +228,14 @@ class FirmwareNode:
         counters) at its slower DBC cycle time, and always when the loop stops."""
         self.counter = (self.counter + 1) % 16
         d = self.controller.diagnostics()
-        last = self.compute_us[-1] if self.compute_us else 0.0
+        last = self.last_compute_us
         self.send(self.codec.encode("DIAG_Status", {
             "DiagState": int(ControllerState[self.state]), "DiagCounter": self.counter, "DiagFaultBits": int(self.faults),
             "DiagSaturation": self.saturation, "DiagDeadlineMisses": min(self.deadline_misses, 65535),
             "DiagBadFrames": min(self.codec.ignored_total, 65535)}))
         self.send(self.codec.encode("DIAG_Timing", {
             "DiagLastCycle": min(round(last), 65535), "DiagMaxCycle": min(round(self.max_compute_us), 65535),
-            "DiagFeedbackLatency": min(round(self.latency_us[-1] if self.latency_us else 0), 65535),
+            "DiagFeedbackLatency": min(round(self.last_latency_us), 65535),
             "DiagTimingCounter": k % 256}))
         clip = lambda x: max(-327.68, min(327.67, round(float(x), 2)))
         self.send(self.codec.encode("DIAG_Disturbance", {
@@ -274,8 +278,9 @@ class FirmwareNode:
             self.last_command = command
             limits = self.s.actuators.limits_nm
             self.saturation = sum(1 << i for i, c in enumerate(command) if abs(c) >= limits[i] - 1e-9)
-        self.compute_us.append(1e6 * (time.perf_counter() - t0))      # supervisor + control law
-        self.max_compute_us = max(self.max_compute_us, self.compute_us[-1])
+        self.last_compute_us = 1e6 * (time.perf_counter() - t0)      # supervisor + control law
+        self.compute_us.append((self.last_compute_us,))
+        self.max_compute_us = max(self.max_compute_us, self.last_compute_us)
         self.send_commands({j: next_controlword(DriveState.OPERATION_ENABLED, 0) for j in JOINTS}, self.last_command)
         self.append_row(k, fresh)
         self.send_diagnostics(k)
@@ -322,7 +327,8 @@ class FirmwareNode:
                 self.last_measurement, self.accepted_at = sample, k
         if fresh:
             self.consecutive_misses = 0
-            self.latency_us.append(1e6 * (max(f["t"] for f in self.feedback.values()) - now))
+            self.last_latency_us = 1e6 * (max(f["t"] for f in self.feedback.values()) - now)
+            self.latency_us.append((self.last_latency_us,))
         else:
             self.deadline_misses += 1
             self.consecutive_misses += 1
@@ -407,8 +413,8 @@ class FirmwareNode:
         d = self.controller.diagnostics()
         self.rows.append((k, fresh, *(self.last_measurement or (math.nan, math.nan)), *self.last_command,
                           d.get("d_hat_theta", 0.0), d.get("d_hat_phi", 0.0),
-                          self.compute_us[-1] if self.compute_us and self.state != "SAFE_STOP" else math.nan,
-                          self.latency_us[-1] if fresh and self.latency_us else math.nan))
+                          self.last_compute_us if len(self.compute_us) and self.state != "SAFE_STOP" else math.nan,
+                          self.last_latency_us if fresh and len(self.latency_us) else math.nan))
 
     def sensor_summary(self) -> dict | None:
         """The torque sensor's feed-forward over the run (for firmware.json), or None."""
@@ -419,16 +425,18 @@ class FirmwareNode:
                 "missing_samples": s.missing, "late_frames": self.sensor_late}
 
     def trace(self) -> dict:
-        a = np.array(self.rows, dtype=float).reshape(-1, 10)
+        a = self.rows.array()
         return {"k": a[:, 0].astype(int), "fresh": a[:, 1].astype(bool), "measured_rad": a[:, 2:4],
                 "command_nm": a[:, 4:6], "d_hat": a[:, 6:8], "compute_us": a[:, 8], "latency_us": a[:, 9]}
 
     def summary(self, realtime_jitter_us: list[float]) -> dict:
         def stats(values):
-            v = sorted(x for x in values if math.isfinite(x))
-            if not v:
+            values = np.asarray(values, dtype=float).ravel()
+            v = np.sort(values[np.isfinite(values)])
+            if not v.size:
                 return {}
-            return {"median": statistics.median(v), "p99": v[min(len(v) - 1, int(0.99 * len(v)))], "max": v[-1]}
+            return {"median": float(np.median(v)), "p99": float(v[min(v.size - 1, int(0.99 * v.size))]),
+                    "max": float(v[-1])}
         return {"state": self.state, "ending": ENDINGS.get(self.state, "did not start"),
                 "faults": describe(self.faults) if self.faults else "", "fault_list": [
                     f.name.lower() for f in Fault if f and f in self.faults],
@@ -439,8 +447,8 @@ class FirmwareNode:
                 "fault": {"kind": self.s.fault.kind, "hits": self.frame_faults.log.hits,
                           "hit_cycles": self.frame_faults.log.cycles, "first_hit_wall_s": self.fault_wall_s},
                 "late_feedback_frames": self.late_frames,
-                "torque_sensor": self.sensor_summary(), "ignored_frames": dict(self.codec.ignored), "compute_us": stats(self.compute_us),
-                "feedback_latency_us": stats(self.latency_us), "sync_jitter_us": stats(realtime_jitter_us),
+                "torque_sensor": self.sensor_summary(), "ignored_frames": dict(self.codec.ignored), "compute_us": stats(self.compute_us.array()),
+                "feedback_latency_us": stats(self.latency_us.array()), "sync_jitter_us": stats(realtime_jitter_us),
                 "sync_jitter_trace_us": [round(x) for x in realtime_jitter_us]}
 
 
@@ -478,12 +486,12 @@ def record_cycle(rec, node: FirmwareNode, k: int, reference) -> None:
     t = k * node.s.run.ts_s
     d = node.controller.diagnostics()
     (ref_h, ref_k), (rate_h, rate_k) = reference
-    values = {"/timing/compute_us": node.compute_us[-1] if node.compute_us else 0.0,
+    values = {"/timing/compute_us": node.last_compute_us,
               "/timing/deadline_misses": float(node.deadline_misses),
               "/hip/angle/reference": math.degrees(ref_h), "/knee/angle/reference": math.degrees(ref_k),
               "/hip/velocity/reference": math.degrees(rate_h), "/knee/velocity/reference": math.degrees(rate_k)}
-    if node.latency_us:
-        values["/timing/feedback_latency_us"] = node.latency_us[-1]
+    if len(node.latency_us):
+        values["/timing/feedback_latency_us"] = node.last_latency_us
     if node.last_measurement:
         values["/hip/angle/measured"] = math.degrees(node.last_measurement[0])
         values["/knee/angle/measured"] = math.degrees(node.last_measurement[1])
@@ -512,7 +520,8 @@ def record_cycle(rec, node: FirmwareNode, k: int, reference) -> None:
         joints = [j for i, j in enumerate(("hip", "knee")) if node.saturation & (1 << i)]
         rec.event(k, t, f"saturation: {', '.join(joints)} torque at its limit", "WARN")
     node.was_saturated = node.saturation
-    if node.rows and not node.rows[-1][1]:
+    last = node.rows.last()
+    if last is not None and not last[1]:               # column 1: the cycle's feedback was fresh
         rec.event(k, t, f"deadline miss: feedback incomplete ({node.deadline_misses} so far)", "WARN")
 
 

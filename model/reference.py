@@ -36,7 +36,7 @@ def load_normal_gait_deg() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 class GaitParams:
     period_s: float = param(2.0, doc="gait cycle period (s); slow treadmill rehabilitation walking",
                             lo=0.5, hi=10.0)
-    cycles: int = param(5, doc="number of gait cycles to run", lo=1, hi=1000)
+    cycles: int = param(5, doc="number of gait cycles to run", lo=1, hi=100_000)
     harmonics: int = param(8, doc="Fourier harmonics kept in the fit of the normative curve", lo=1, hi=24)
     phase_offset: float = param(0.0, doc="gait phase at t = 0 (fraction of a cycle)", lo=0.0, hi=1.0)
 

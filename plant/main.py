@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from exohil.record.row_store import RowStore
 from exohil.bus.codec import Codec
 from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from exohil.bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
@@ -66,7 +67,7 @@ class PlantNode:
         self.latched_cw: dict[str, int] = {}             # next_sync: controlwords acting at the next SYNC
         self.end = EndSequence(JOINTS)
         self.k = -1                        # -1: held at the initial pose
-        self.rows: list[tuple] = []
+        self.rows = RowStore(7)            # k, true hip/knee (rad), applied hip/knee (N·m), human hip/knee (N·m)
         self.last_controller_hb = None
         self.emcy_sent = 0
         self.dictionaries: dict[str, DriveDictionary] = {}
@@ -370,13 +371,15 @@ class PlantNode:
                           "first_hit_wall_s": self.fault_wall_s}}
 
     def trace(self) -> dict:
-        a = np.array(self.rows, dtype=float).reshape(-1, 7)
+        a = self.rows.array()
         return {"k": a[:, 0].astype(int), "true_rad": a[:, 1:3], "applied_nm": a[:, 3:5], "human_nm": a[:, 5:7]}
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="exohil plant", description="the leg and two CiA 402 drives on a CAN bus")
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    p.add_argument("--cycles", type=int, metavar="N", help="control periods the run lasts (default: [run] cycles); "
+                                                           "a run longer than the reference extends it")
     p.add_argument("--out", metavar="DIR", help="write plant_trace.npz and plant.json here when stopping")
     p.add_argument("--rrd", metavar="FILE", help="record the plant's ground truth to this Rerun file")
     p.add_argument("--recording-id", help="Rerun recording id shared with the firmware's file (default: new)")
@@ -391,6 +394,8 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO, format="plant: %(message)s")
     try:
         scenario = load_scenario(args.scenario)
+        if args.cycles is not None:
+            scenario = scenario.with_cycles(args.cycles)
         config = resolve(args.interface, args.channel, args.bitrate)
     except (ScenarioError, BusConfigError) as err:
         print(f"error: {err}", file=sys.stderr)

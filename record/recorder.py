@@ -5,6 +5,12 @@ Signals are buffered in memory and sent in batches with ``send_columns`` (every
 and events are rare and logged as they happen. Timelines: ``cycle`` (sequence k), ``sim_time``
 (duration, s) and, in real-time runs, ``wall`` (timestamp). Every process of a run writes its own
 file with the run's recording id, so the viewer shows them as one recording.
+
+Long runs (soaks) are written in segments: every ``segment_cycles`` cycles the stream is closed
+and a new one opened on ``NAME.001.rrd``, ``NAME.002.rrd``, … with the same recording id (the
+viewer and ``record.reader`` merge them). rerun-sdk 0.41 keeps memory per open stream that
+grows with what it has sent (measured: about 0.6 MB per 1000 cycles for the firmware's
+signals, without bound; upstream rerun-io/rerun#12623); a new stream starts from zero.
 """
 from __future__ import annotations
 
@@ -18,26 +24,54 @@ import rerun as rr
 APP_ID = "exohil"
 
 
+#: cycles per recording segment of a long run (200 s at 100 Hz): bounds rerun-sdk's per-stream memory
+SEGMENT_CYCLES = 20_000
+
+
+def segment_path(path: Path, segment: int) -> Path:
+    """Segment 0 is ``path`` itself; segment n is ``NAME.nnn.rrd`` beside it."""
+    return path if segment == 0 else path.with_name(f"{path.stem}.{segment:03d}{path.suffix}")
+
+
 class RunRecorder:
     def __init__(self, path: str | Path, recording_id: str, blueprint=None, flush_every: int = 25,
-                 wall_time: bool = False, live_url: str | None = None):
+                 wall_time: bool = False, live_url: str | None = None, segment_cycles: int | None = SEGMENT_CYCLES):
         """``live_url``: also stream to the viewer at this gRPC URL (``rerun+http://…/proxy``)
-        while the run goes on (``exohil rehearse --live``)."""
-        self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
-        rr.set_log_time_enabled(False, recording=self.rec)
-        if live_url:
-            self.rec.set_sinks(rr.FileSink(str(path)), rr.GrpcSink(live_url), default_blueprint=blueprint)
-            if blueprint is not None:       # a default one is not applied over the viewer's own layout
-                rr.send_blueprint(blueprint, make_active=True, make_default=True, recording=self.rec)
-        else:
-            self.rec.save(str(path), default_blueprint=blueprint)
+        while the run goes on (``exohil rehearse --live``; a live stream is not segmented).
+        ``segment_cycles``: start a new file every so many cycles (None: one file)."""
+        self.path, self.recording_id, self.live_url = Path(path), recording_id, live_url
+        self.segment, self.segment_cycles = 0, (None if live_url else segment_cycles)
+        self._segment_start = None            # first cycle of the open segment
+        self._open(blueprint)
         if blueprint is not None and not live_url:   # the viewer applies a blueprint file opened with the recordings,
-            blueprint.save(APP_ID, str(Path(path).with_suffix(".rbl")))    # not one inside one of several .rrd
+            blueprint.save(APP_ID, str(self.path.with_suffix(".rbl")))    # not one inside one of several .rrd
         self.flush_every, self.wall_time = flush_every, wall_time
         self._rows: dict[tuple, list] = defaultdict(list)     # paths -> [(k, t, wall, *values)]
         self._pending = 0
         self._states: dict[str, str] = {}
         self.closed = False
+
+    def _open(self, blueprint=None) -> None:
+        self.rec = rr.RecordingStream(APP_ID, recording_id=self.recording_id)
+        rr.set_log_time_enabled(False, recording=self.rec)
+        path = str(segment_path(self.path, self.segment))
+        if self.live_url:
+            self.rec.set_sinks(rr.FileSink(path), rr.GrpcSink(self.live_url), default_blueprint=blueprint)
+            if blueprint is not None:       # a default one is not applied over the viewer's own layout
+                rr.send_blueprint(blueprint, make_active=True, make_default=True, recording=self.rec)
+        else:
+            self.rec.save(path, default_blueprint=blueprint)
+
+    def _next_segment(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+        self.segment += 1
+        self._open()
+
+    @property
+    def files(self) -> list[Path]:
+        """Every file written so far, in order."""
+        return [segment_path(self.path, n) for n in range(self.segment + 1)]
 
     # -- set-up ------------------------------------------------------------------------
     def style(self, path: str, name: str, color: int | None = None) -> None:
@@ -92,6 +126,13 @@ class RunRecorder:
 
     # -- batches -----------------------------------------------------------------------
     def flush(self) -> None:
+        if self.segment_cycles and self._pending:
+            first = min(rows[0][0] for rows in self._rows.values() if rows)
+            if self._segment_start is None:
+                self._segment_start = first
+            elif first - self._segment_start >= self.segment_cycles:
+                self._next_segment()
+                self._segment_start = first
         for paths, rows in self._rows.items():
             if not rows:
                 continue

@@ -6,6 +6,7 @@ Error format: ``run.toml: [human] noise_std_nm: expected in [0, 20], got -1``.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -98,10 +99,21 @@ class Scenario:
         return self.with_section(torque_sensor=dataclasses.replace(self.torque_sensor, present=True))
 
     def with_cycles(self, cycles: int) -> "Scenario":
-        """The scenario run for ``cycles`` control periods (``--cycles``); a one-line error if < 1."""
+        """The scenario run for ``cycles`` control periods (``--cycles``); a one-line error if < 1.
+        A run longer than the scenario's reference extends it (a soak keeps walking): more gait
+        cycles, or a longer step test holding the step's target."""
         if cycles < 1:
             raise ScenarioError(f"--cycles {cycles}: expected at least 1 control period")
-        return self.with_section(run=dataclasses.replace(self.run, cycles=cycles))
+        needed_s = cycles * self.run.ts_s
+        try:
+            s = self.with_section(run=dataclasses.replace(self.run, cycles=cycles))
+            if self.run.reference == "gait" and needed_s > self.gait.period_s * self.gait.cycles:
+                s = s.with_section(gait=dataclasses.replace(self.gait, cycles=math.ceil(needed_s / self.gait.period_s)))
+            elif self.run.reference == "step" and needed_s > self.step.duration_s:
+                s = s.with_section(step=dataclasses.replace(self.step, duration_s=needed_s))
+        except (ScenarioError, ParamError) as err:
+            raise ScenarioError(f"--cycles {cycles}: longer than the reference can be made ({err})") from None
+        return s
 
 
 #: plain sections: TOML table name -> parameter dataclass

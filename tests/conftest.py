@@ -1,11 +1,16 @@
 import contextlib
 import dataclasses
+import os
 import subprocess
 import sys
 
 import pytest
 
 from exohil.scenario.loader import load_scenario
+
+# the suite's many short sweeps, comparisons and steps run serially (a local Dask cluster costs
+# 2-4 s to start); tests/test_task_pool.py and the bench test run the Dask paths explicitly
+os.environ.setdefault("EXOHIL_WORKERS", "1")
 
 
 @pytest.fixture

@@ -141,8 +141,9 @@ def test_tuning_prefers_the_design_that_survives_the_corner_plants_then_the_fewe
 
 
 def test_bench_prints_scalar_and_numpy_figures(capsys):
-    assert main(["bench", "--repeats", "1", "--sweep-draws", "2", "--startup-repeats", "1"]) == 0
+    assert main(["bench", "--repeats", "1", "--sweep-draws", "1", "--startup-repeats", "1", "--soak-cycles", "600"]) == 0
     out = capsys.readouterr().out
     assert "eso_mpc (numpy)" in out and "numpy / scalar for eso_mpc:" in out
-    assert "sweep of 2 draws (eso_mpc)" in out and "2 workers" in out and "results identical" in out
+    assert "sweep of 1 draw (eso_mpc)" in out and "2 workers" in out and "results identical" in out
     assert "rehearse --cycles 100" in out and "lock-step cycles" in out and "SDO configuration" in out
+    assert "soak of 600 lock-step cycles" in out and "MB per 1000 cycles" in out

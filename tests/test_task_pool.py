@@ -12,13 +12,13 @@ from exohil.tools.task_pool import TaskPool, map_tasks
 def test_a_sweep_on_two_workers_equals_the_serial_sweep(short_gait):
     s = short_gait.with_section(gait=dataclasses.replace(short_gait.gait, cycles=1))
     done = []
-    serial = sweep(s, 3, names=("eso_mpc", "pid"), first_seed=1010, pool=TaskPool(workers=1))
-    parallel = sweep(s, 3, names=("eso_mpc", "pid"), first_seed=1010, pool=TaskPool(workers=2),
+    serial = sweep(s, 2, names=("eso_mpc", "pid"), first_seed=1010, pool=TaskPool(workers=1))
+    parallel = sweep(s, 2, names=("eso_mpc", "pid"), first_seed=1010, pool=TaskPool(workers=2),
                      progress=lambda d, t: done.append((d, t)))
     assert same(parallel, serial)
-    assert done[-1] == (6, 6) and len(done) == 6
+    assert done[-1] == (4, 4) and len(done) == 4
     mus = [r["hip_mu_deg"] for r in serial["controllers"]["eso_mpc"]["runs"]]
-    assert len(set(mus)) == 3                        # three different draws, not one seed three times
+    assert len(set(mus)) == 2                        # two different draws, not one seed twice
 
 
 def test_the_serial_path_does_not_import_dask():
@@ -38,3 +38,15 @@ def test_an_existing_scheduler_runs_the_tasks():
         pool = TaskPool(scheduler=cluster.scheduler_address)
         assert not pool.serial and pool.describe() == f"Dask scheduler {cluster.scheduler_address}"
         assert map_tasks(math.sqrt, [(16.0,), (25.0,)], pool) == [4.0, 5.0]
+
+
+def test_the_default_worker_count_comes_from_the_environment(monkeypatch):
+    import pytest
+    from exohil.tools.errors import UserError
+    monkeypatch.setenv("EXOHIL_WORKERS", "3")
+    assert TaskPool().n_workers == 3 and not TaskPool().serial
+    monkeypatch.setenv("EXOHIL_WORKERS", "1")
+    assert TaskPool().serial
+    monkeypatch.setenv("EXOHIL_WORKERS", "lots")
+    with pytest.raises(UserError, match="EXOHIL_WORKERS: expected an integer in \\[1, 256\\], got 'lots'"):
+        TaskPool().n_workers

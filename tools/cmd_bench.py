@@ -23,6 +23,9 @@ def add_subparser(sub) -> None:
     p.add_argument("--repeats", type=int, default=7, help="timed repeats of 500 steps each (default 7)")
     p.add_argument("--sweep-draws", type=int, default=16, metavar="N",
                    help="draws of the sweep timed on 1 and 2 workers (default 16; 0: leave it out)")
+    p.add_argument("--soak-cycles", type=int, default=3000, metavar="N",
+                   help="a lock-step soak of N cycles: memory at start, middle and end, cycles/s over time "
+                        "(default 3000; 0: leave it out)")
     p.add_argument("--startup-repeats", type=int, default=3, metavar="N",
                    help="rehearsals of 100 cycles timed phase by phase, in fresh processes (default 3; 0: leave it out)")
     add_json_option(p, "the figures")
@@ -84,6 +87,8 @@ def run(args) -> int:
         raise UserError(f"--sweep-draws: expected an integer in [0, 1000], got {args.sweep_draws}")
     if not 0 <= args.startup_repeats <= 100:
         raise UserError(f"--startup-repeats: expected an integer in [0, 100], got {args.startup_repeats}")
+    if args.soak_cycles and not 500 <= args.soak_cycles <= 10_000_000:
+        raise UserError(f"--soak-cycles: expected 0 or an integer in [500, 10000000], got {args.soak_cycles}")
     scenario = load_scenario(args.scenario)
     result = bench(scenario, args.repeats)
     ts_us = result["ts_s"] * 1e6
@@ -98,7 +103,8 @@ def run(args) -> int:
     if args.sweep_draws:
         from exohil.tools.bench_sweep import bench_sweep
         sw = result["sweep"] = bench_sweep(scenario, args.sweep_draws)
-        print(f"sweep of {sw['draws']} draws ({sw['controller']}), wall time with the worker start-up: "
+        print(f"sweep of {sw['draws']} draw{'s' if sw['draws'] != 1 else ''} ({sw['controller']}), wall time with the "
+              "worker start-up: "
               + ", ".join(f"{n} worker{'s' if n != '1' else ''} {t:.1f} s ({sw['speedup'][n]:.2f}×)"
                           for n, t in sw["wall_s"].items())
               + f"; results {'identical' if sw['identical'] else 'DIFFERENT'}")
@@ -110,6 +116,16 @@ def run(args) -> int:
         for phase, t in st["phases_s"].items():
             print(f"  {phase:<56}{t:6.2f} s")
         print(f"  (of which the firmware waited for the plant's boot-up   {st['firmware_waited_for_the_plant_s']:6.2f} s)")
+    if args.soak_cycles:
+        from exohil.tools.bench_soak import bench_soak
+        sk = result["soak"] = bench_soak(args.soak_cycles)
+        m = sk["memory_mb"]
+        print(f"soak of {sk['cycles']} lock-step cycles: {sk['cycles_per_s']:.0f} cycles/s ("
+              + ", ".join(f"{r:.0f}" for r in sk["cycles_per_s_over_time"]) + " over time); resident memory of "
+              f"the three processes {m['start']:.1f} / {m['middle']:.1f} / {m['end']:.1f} MB at start / middle / end; "
+              f"slope {sk['slope_mb_per_1000_cycles']:.3f} MB per 1000 cycles ("
+              + ", ".join(f"{k} {v:.3f}" for k, v in sk["slope_mb_per_1000_cycles_by_process"].items())
+              + f"), {sk['hour_at_100hz_growth_mb']:.0f} MB over an hour at 100 Hz if it stayed linear")
     if args.json:
         write_json(args.json, result)
     return 0

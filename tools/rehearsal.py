@@ -8,6 +8,7 @@ truth, the bus statistics from the log, and writes ``metrics.json`` and ``summar
 from __future__ import annotations
 
 import contextlib
+from collections import Counter
 import json
 import os
 import signal
@@ -24,7 +25,7 @@ import numpy as np
 from exohil.bus.codec import Codec
 from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_quietly
 from exohil.bus.embedded import EmbeddedBus
-from exohil.bus.load import SENSOR_MESSAGES, load_from_dbc, load_from_log
+from exohil.bus.load import SENSOR_MESSAGES, load_from_counts, load_from_dbc
 from exohil.bus.recorder import LOG_FORMATS, SYNC_ID, BusRecorder, find_log, log_path, read_log
 from exohil.design.gains_builder import compute_gains
 from exohil.firmware.arith.program import check_int64
@@ -89,8 +90,8 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     name = scenario.controller.name
     child = ["--out", str(out)] + (["--scenario", str(Path(scenario_path).resolve())] if scenario_path else [])
     fw_extra = (["--realtime"] if realtime else []) + ["--arith", arith]
-    if scenario.run.cycles:
-        fw_extra += ["--cycles", str(scenario.run.cycles)]
+    if scenario.run.cycles:                  # both: a run longer than the reference extends it
+        child += ["--cycles", str(scenario.run.cycles)]
     if CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
                               timing=scenario.drives.timing)
@@ -303,21 +304,30 @@ def bus_statistics(out: Path, bitrate: int, simulated_s: float, sensor: bool = F
     only with ``sensor``), and from the log over the simulated time it covers (lock-step runs
     faster than real time: the wall-clock rate is reported apart)."""
     codec = Codec()
-    frames, per_message, last_arith = [], {}, None
+    counts, per_message, last_arith = Counter(), {}, None     # one pass, nothing kept per frame
+    first = last = first_sync = last_sync = None
     log = find_log(out)
     for msg in read_log(log):
-        frames.append((msg.timestamp, msg.arbitration_id, len(msg.data)))
+        t = msg.timestamp
+        first = t if first is None else min(first, t)
+        last = t if last is None else max(last, t)
+        counts[(msg.arbitration_id, len(msg.data))] += 1
+        if msg.arbitration_id == SYNC_ID:
+            first_sync = t if first_sync is None else first_sync
+            last_sync = t
         decoded = codec.decode(msg)
         key = decoded[0] if decoded else "(not in the DBC)"
         per_message[key] = per_message.get(key, 0) + 1
         if key == "DIAG_Arith":
             last_arith = decoded[1]
-    wall = load_from_log(frames, bitrate)
-    syncs = [t for t, i, _ in frames if i == SYNC_ID]
-    timeline = {"first_frame": frames[0][0], "first_sync": syncs[0], "last_sync": syncs[-1]} if syncs else {}
-    return {"timeline": timeline, "log": log.name, "frames": len(frames), "frames_per_message": dict(sorted(per_message.items())),
+    span = (last - first) if counts else 0.0                 # of the log's own stamps
+    wall = load_from_counts(counts, span, bitrate)
+    timeline = {"first_frame": first, "first_sync": first_sync, "last_sync": last_sync} if first_sync else {}
+    frames = sum(counts.values())
+    return {"timeline": timeline, "log": log.name, "frames": frames, "frames_per_message": dict(sorted(per_message.items())),
             "undecodable_frames": codec.ignored_total,
-            "from_log": {k: v for k, v in load_from_log(frames, bitrate, simulated_s).items() if k != "frames_by_id"},
+            "from_log": {k: v for k, v in load_from_counts(counts, span if simulated_s is None else simulated_s,
+                                                           bitrate).items() if k != "frames_by_id"},
             "from_dbc": load_from_dbc(codec.db, bitrate, exclude=() if sensor else SENSOR_MESSAGES),
             "last_diag_arith": {k: (v if isinstance(v, (int, float)) else str(v)) for k, v in last_arith.items()}
             if last_arith else None,

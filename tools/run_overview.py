@@ -30,6 +30,10 @@ def per_cycle_traffic(log_path: Path, bitrate: int) -> tuple[np.ndarray, np.ndar
     return np.array(frames[1:], dtype=float), np.array(bits[1:], dtype=float)
 
 
+#: at most this many stick figures per run (every cycle of a 200 s run at 100 Hz; a longer soak is decimated)
+STICK_FIGURES_MAX = 20_000
+
+
 def write_overview(scenario, out: Path, recording_id: str, bitrate: int, summary: str) -> Path:
     path = out / OVERVIEW
     rec = RunRecorder(path, recording_id, blueprint=run_blueprint())
@@ -46,7 +50,8 @@ def write_overview(scenario, out: Path, recording_id: str, bitrate: int, summary
                                          "/knee/error": math.degrees(r[1] - true[1])})
     if fw is not None:
         leg = scenario.leg
-        for k, measured in zip(fw["k"], fw["measured_rad"]):
+        step = max(1, math.ceil(len(fw["k"]) / STICK_FIGURES_MAX))     # a soak: every step-th cycle
+        for k, measured in zip(fw["k"][::step], fw["measured_rad"][::step]):
             if np.all(np.isfinite(measured)):
                 log_leg(rec, int(k), k * ts, leg.thigh_length_m, leg.shank_length_m, measured, reference[k])
     log = find_log(out)

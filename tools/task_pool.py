@@ -5,7 +5,7 @@ the order the runs finish in; a run's seed is part of its arguments (its scenari
 the scheduling, so every path gives the same results (``tests/test_task_pool.py``).
 
 * ``TaskPool(workers=1)``: serial, in this process; ``dask`` is not imported.
-* ``TaskPool(workers=N)`` (default N = the machine's cores): a ``dask.distributed.LocalCluster``
+* ``TaskPool(workers=N)`` (default N: ``$EXOHIL_WORKERS``, else the machine's cores): a ``dask.distributed.LocalCluster``
   of N single-threaded worker processes on 127.0.0.1, started for the call and closed after it
   (embedded: nothing to start; no dashboard).
 * ``TaskPool(scheduler="tcp://HOST:8786")``: the workers of an existing Dask scheduler
@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from exohil.tools.errors import UserError
 
 MAX_WORKERS = 256
+WORKERS_ENV = "EXOHIL_WORKERS"
 
 
 @dataclass(frozen=True)
@@ -43,7 +44,7 @@ class TaskPool:
 
     @property
     def n_workers(self) -> int:
-        return self.workers or os.cpu_count() or 1
+        return self.workers or default_workers()
 
     def describe(self) -> str:
         if self.scheduler:
@@ -51,11 +52,25 @@ class TaskPool:
         return "1 worker (serial)" if self.serial else f"{self.n_workers} workers (local Dask cluster)"
 
 
+def default_workers() -> int:
+    """``$EXOHIL_WORKERS`` (e.g. 1 on a CI runner that must stay serial), else the machine's cores."""
+    text = os.environ.get(WORKERS_ENV, "").strip()
+    if not text:
+        return os.cpu_count() or 1
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= MAX_WORKERS:
+        raise UserError(f"{WORKERS_ENV}: expected an integer in [1, {MAX_WORKERS}], got {text!r}")
+    return n
+
+
 def add_pool_options(parser) -> None:
     """``--workers N`` and ``--scheduler ADDRESS``, the same on every subcommand that runs tasks."""
     parser.add_argument("--workers", type=int, metavar="N",
-                        help="worker processes of a local Dask cluster (default: the machine's cores; "
-                             "1: serial in this process, without Dask)")
+                        help="worker processes of a local Dask cluster (default: $EXOHIL_WORKERS, else the "
+                             "machine's cores; 1: serial in this process, without Dask)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="run on the workers of an existing Dask scheduler, e.g. tcp://HOST:8786 "
                              "(docs/cli.md, 'Sweeps on several machines')")
