@@ -21,8 +21,8 @@ def add_subparser(sub) -> None:
     p = sub.add_parser("bench", help="median µs per controller step: float64 vs fixed point, scalar vs numpy")
     add_scenario_option(p)
     p.add_argument("--repeats", type=int, default=7, help="timed repeats of 500 steps each (default 7)")
-    p.add_argument("--sweep-draws", type=int, default=16, metavar="N",
-                   help="draws of the sweep timed on 1 and 2 workers (default 16; 0: leave it out)")
+    p.add_argument("--sweep-draws", type=int, default=48, metavar="N",
+                   help="draws of the sweep timed on 1 and 2 workers (default 48; 0: leave it out)")
     p.add_argument("--soak-cycles", type=int, default=3000, metavar="N",
                    help="a lock-step soak of N cycles: memory at start, middle and end, cycles/s over time "
                         "(default 3000; 0: leave it out)")
