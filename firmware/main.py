@@ -28,7 +28,6 @@ from pathlib import Path
 import numpy as np
 
 from exohil.bus.codec import Codec
-from exohil.record.row_store import RowStore
 from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
 from exohil.bus.sdo_master import SdoMaster
@@ -47,6 +46,7 @@ from exohil.firmware.supervisor import (Fault, angle_faults, describe, joint_acc
 from exohil.model import strict_json
 from exohil.model.reference import build_reference
 from exohil.record.recorder import NullRecorder
+from exohil.record.row_store import RowStore
 
 ROW_WIDTH = 10      # k, fresh, measured hip/knee (rad), command hip/knee (N·m), d̂ θ/φ, compute µs, latency µs
 log = logging.getLogger("exohil.firmware")

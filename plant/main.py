@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from exohil.record.row_store import RowStore
 from exohil.bus.codec import Codec
 from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from exohil.bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
@@ -39,6 +38,7 @@ from exohil.plant.sensor_node import SensorNode
 from exohil.plant.setup import build_plant
 from exohil.plant.torque_sensor import build_torque_sensor
 from exohil.record.recorder import NullRecorder
+from exohil.record.row_store import RowStore
 
 log = logging.getLogger("exohil.plant")
 DRAIN_MAX = 1000        # frames handled before the timers run again

@@ -44,8 +44,7 @@ class RowStore:
         if self._file is not None:
             self._file.flush()
             self._file.seek(0)
-            parts.append(np.frombuffer(self._file.read(), dtype=float).reshape(-1, self.width))
-            self._file.seek(0, 2)
+            parts.append(np.frombuffer(self._file.read(), dtype=float).reshape(-1, self.width))   # leaves it at the end
         parts.append(self._block[:self._in_block])
         return np.concatenate(parts) if len(parts) > 1 else parts[0].copy()
 

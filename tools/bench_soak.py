@@ -49,26 +49,33 @@ def children(pid: int) -> dict[str, int]:
     return out
 
 
+def sample_memory(proc, deadline: float) -> list[tuple[float, dict[str, float]]]:
+    """(wall s, {process: MB}) every ``SAMPLE_S`` until ``proc`` ends; killed at ``deadline`` (monotonic s)."""
+    samples = []
+    while proc.poll() is None and time.monotonic() < deadline:
+        kids = children(proc.pid)
+        samples.append((time.time(), {"rehearse": rss_mb(proc.pid), **{role: rss_mb(c) for role, c in kids.items()}}))
+        time.sleep(SAMPLE_S)
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+        raise RunError("bench: the soak did not end in time")
+    return samples
+
+
 def bench_soak(cycles: int = 3000, buckets: int = 5, recording: bool = True) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         started = time.time()
-        proc = subprocess.Popen([sys.executable, "-m", "exohil", "rehearse", "--cycles", str(cycles), "--out", str(out),
-                                 *([] if recording else ["--no-rerun"])],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        samples = []                    # (wall s, {role: MB})
-        deadline = time.monotonic() + 120 + cycles * 0.05
-        while proc.poll() is None and time.monotonic() < deadline:
-            kids = children(proc.pid)
-            samples.append((time.time(), {"rehearse": rss_mb(proc.pid), **{role: rss_mb(c) for role, c in kids.items()}}))
-            time.sleep(SAMPLE_S)
-        if proc.poll() is None:
-            proc.kill()
-            raise RunError(f"bench: the {cycles}-cycle soak did not end in time")
-        ended = time.time()
-        err = proc.stderr.read()
-        if proc.returncode != 0:
-            raise RunError(f"bench: the soak failed: {err.strip().splitlines()[-1:]}")
+        with open(Path(tmp) / "stderr.txt", "w+") as err:   # a file: a pipe read only at the end could fill up
+            proc = subprocess.Popen([sys.executable, "-m", "exohil", "rehearse", "--cycles", str(cycles), "--out",
+                                     str(out), *([] if recording else ["--no-rerun"])],
+                                    stdout=subprocess.DEVNULL, stderr=err)
+            samples = sample_memory(proc, time.monotonic() + 120 + cycles * 0.05)
+            ended = time.time()
+            err.seek(0)
+            if proc.returncode != 0:
+                raise RunError(f"bench: the soak failed: {err.read().strip().splitlines()[-1:]}")
         timeline = json.loads((out / "metrics.json").read_text())["timeline"]
         syncs = np.array([m.timestamp for m in read_log(out / "bus.log") if m.arbitration_id == SYNC_ID])
     first, last = timeline["first_sync"], timeline["last_sync"]

@@ -27,13 +27,13 @@ PHASES = (("interpreter and imports", "process_started", "rehearse_called"),
           ("exit", "overview_written", "process_ended"))
 
 
-def one_rehearsal(cycles: int, extra=()) -> dict:
+def one_rehearsal(cycles: int) -> dict:
     """Marks (wall s) of one ``exohil rehearse --cycles`` run in a fresh process."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         started = time.time()
-        done = subprocess.run([sys.executable, "-m", "exohil", "rehearse", "--cycles", str(cycles), "--out", str(out),
-                               *extra], capture_output=True, text=True, timeout=300)
+        done = subprocess.run([sys.executable, "-m", "exohil", "rehearse", "--cycles", str(cycles), "--out", str(out)],
+                              capture_output=True, text=True, timeout=300)
         ended = time.time()
         if done.returncode != 0:
             raise RunError(f"bench: the rehearsal failed: {done.stderr.strip().splitlines()[-1:]}")

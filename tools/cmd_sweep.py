@@ -51,7 +51,8 @@ def run(args) -> int:
                    progress=progress_bar(args.draws * len(names), "sweep", "run"), arith=args.arith, pool=pool)
     print(f"{args.draws} draws of every leg parameter in ±{args.percent:g} % (seeds {result['first_seed']}…), "
           f"{args.arith}, drives {scenario.drives.rpdo_apply}, Ts {1000 * scenario.run.ts_s:g} ms"
-          + (f"; stress: human ×{STRESS_HUMAN_SCALE:g}, spasms {STRESS_SPASM_RATE_HZ:g} Hz" if args.stress else ""))
+          + (f"; stress: human ×{STRESS_HUMAN_SCALE:g}, spasms {STRESS_SPASM_RATE_HZ:g} Hz" if args.stress else "")
+          + f"; ran on {pool.describe()}")
     fixed = args.arith == "fixed"
     print(f"{'controller':<16}{'hip mu mean':>12}{'worst':>9}{'knee mu mean':>14}{'worst':>9}"
           f"{'diverged':>10}{'transient':>11}{'chattering':>12}" + (f"{'saturating':>12}" if fixed else ""))
