@@ -30,6 +30,7 @@ import numpy as np
 from exohil.bus.codec import Codec
 from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
+from exohil.bus.node_process import DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, cpu_list, rt_priority
 from exohil.bus.sdo_master import SdoMaster
 from exohil.bus.units import counts_to_rad, torque_to_permille
 from exohil.dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, SENSOR_SATURATED, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
@@ -45,10 +46,12 @@ from exohil.firmware.supervisor import (Fault, angle_faults, describe, joint_acc
                                  torque_matches)
 from exohil.model import strict_json
 from exohil.model.reference import build_reference
+from exohil.model.timing_stats import LoopTiming, bin_edges_us
 from exohil.record.recorder import NullRecorder
 from exohil.record.row_store import RowStore
 
-ROW_WIDTH = 10      # k, fresh, measured hip/knee (rad), command hip/knee (N·m), d̂ θ/φ, compute µs, latency µs
+ROW_WIDTH = 11      # k, fresh, measured hip/knee (rad), command hip/knee (N·m), d̂ θ/φ, compute µs, latency µs,
+                    # SYNC lateness µs (real time)
 log = logging.getLogger("exohil.firmware")
 EXIT_SAFE_STOP = 3
 EXIT_BUS_LOST = 4
@@ -56,6 +59,9 @@ EXIT_CONFIG = 5
 SENSOR_GRACE_S = 0.05       # lock-step: after both TPDO1, wait at most this much longer (wall clock, s) for
                             # the torque sensor's TPDO1; real time: until the feedback window's end
 RESET_REPEAT_S = 1.0        # boot: NMT reset communication again after this long without both boot-ups
+SPIN_S = 0.0003             # real time: the last 0.3 ms before a SYNC instant spin on the clock instead of
+                            # sleeping in select (its wake-up comes 50-100 µs late, more under load)
+IDLE_GC_MARGIN_S = 0.002    # real time: collect garbage only when this much of the period is left
 EXIT_STOPPED = 130
 ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
            "BUS_LOST": "bus lost", "RUNNING": "ended while running", "ENABLING": "ended while enabling",
@@ -100,6 +106,10 @@ class FirmwareNode:
         self.implausible_run = 0
         self.mismatch_run = 0
         self.sent_permille = {j: 0 for j in JOINTS}     # the command of the last cycle (in force now)
+        self.previous_permille = dict(self.sent_permille)  # the one before it (in force if the last came late)
+        self.commands_sent_at = 0.0               # monotonic s: when the last RPDO1 pair left
+        self.command_late = False                 # real time: the last pair left after the next SYNC's slot
+        self.sync_lateness_us = math.nan          # real time: this cycle's SYNC after its slot (µs)
         self.accepted_at = -1                     # cycle of the last accepted position sample
         self.accepted_rate = (None, None)         # joint rates between the last two accepted samples (rad/s)
         self.accel_bounds = joint_acceleration_bounds(scenario.leg, scenario.actuators.limits_nm,
@@ -124,6 +134,7 @@ class FirmwareNode:
         self.last_measurement = None
         self.last_sample_fresh = False
         self.safe_since = None                    # cycle of the safe state's first quick stop
+        self.entry_faults = Fault.NONE            # the faults that caused the safe state
         self.escalated: set[str] = set()          # drives sent NMT pre-operational in the safe state
         self.started = False                      # the controller was reset at its first sample
         self.last_command = (0.0, 0.0)
@@ -212,11 +223,13 @@ class FirmwareNode:
         self.send(self.codec.encode("SYNC", {"SyncCounter": self.sync_counter}))
 
     def send_commands(self, words: dict, torques_nm: tuple[float, float]) -> None:
+        self.previous_permille = dict(self.sent_permille)
         for (j, cw), torque in zip(words.items(), torques_nm):
             self.last_cw[j] = int(cw)
             self.sent_permille[j] = torque_to_permille(torque, self.rated[j])
             self.send(self.codec.encode(f"RPDO1_{j}", {f"Controlword_{j}": int(cw),
                                                         f"TargetTorque_{j}": self.sent_permille[j]}))
+        self.commands_sent_at = time.monotonic()
 
     def send_heartbeat(self) -> None:
         state = (NmtState.OPERATIONAL if self.state in ("RUNNING", "ENABLING", "SAFE_STOP")
@@ -343,7 +356,11 @@ class FirmwareNode:
                     faults |= Fault.DRIVE_FAULT
                 elif state != DriveState.OPERATION_ENABLED:
                     faults |= Fault.DRIVE_NOT_ENABLED
+            # the command in force at this SYNC: the last one sent, or the one before it if the last
+            # left after this SYNC's slot (a synchronous RPDO acts at the SYNC after it arrives)
             mismatch = not all(torque_matches(self.feedback[j]["torque_permille"], self.sent_permille[j], sup)
+                               or (self.command_late and torque_matches(self.feedback[j]["torque_permille"],
+                                                                        self.previous_permille[j], sup))
                                for j in JOINTS)
             self.mismatch_run = self.mismatch_run + 1 if mismatch else 0
             if self.mismatch_run >= sup.torque_mismatch_cycles:
@@ -376,6 +393,7 @@ class FirmwareNode:
         if self.state != "SAFE_STOP":
             self.state = "SAFE_STOP"
             self.safe_since = k
+            self.entry_faults = self.faults        # what caused it (later ones are its aftermath)
         self.last_command = (0.0, 0.0)
         self.send_commands({j: SAFE_STOP for j in JOINTS}, (0.0, 0.0))
         self.send_diagnostics(k, final=True)
@@ -414,7 +432,8 @@ class FirmwareNode:
         self.rows.append((k, fresh, *(self.last_measurement or (math.nan, math.nan)), *self.last_command,
                           d.get("d_hat_theta", 0.0), d.get("d_hat_phi", 0.0),
                           self.last_compute_us if len(self.compute_us) and self.state != "SAFE_STOP" else math.nan,
-                          self.last_latency_us if fresh and len(self.latency_us) else math.nan))
+                          self.last_latency_us if fresh and len(self.latency_us) else math.nan,
+                          self.sync_lateness_us))
 
     def sensor_summary(self) -> dict | None:
         """The torque sensor's feed-forward over the run (for firmware.json), or None."""
@@ -427,9 +446,12 @@ class FirmwareNode:
     def trace(self) -> dict:
         a = self.rows.array()
         return {"k": a[:, 0].astype(int), "fresh": a[:, 1].astype(bool), "measured_rad": a[:, 2:4],
-                "command_nm": a[:, 4:6], "d_hat": a[:, 6:8], "compute_us": a[:, 8], "latency_us": a[:, 9]}
+                "command_nm": a[:, 4:6], "d_hat": a[:, 6:8], "compute_us": a[:, 8], "latency_us": a[:, 9],
+                "sync_lateness_us": a[:, 10]}
 
-    def summary(self, realtime_jitter_us: list[float]) -> dict:
+    def summary(self, timing: dict) -> dict:
+        """firmware.json. ``timing``: the loop's own timing figures (``LoopTiming.summary``, real
+        time; empty in lock-step)."""
         def stats(values):
             values = np.asarray(values, dtype=float).ravel()
             v = np.sort(values[np.isfinite(values)])
@@ -440,6 +462,7 @@ class FirmwareNode:
         return {"state": self.state, "ending": ENDINGS.get(self.state, "did not start"),
                 "faults": describe(self.faults) if self.faults else "", "fault_list": [
                     f.name.lower() for f in Fault if f and f in self.faults],
+                "entry_fault_list": [f.name.lower() for f in Fault if f and f in self.entry_faults],
                 "fault_bits": int(self.faults), "safe_since_cycle": self.safe_since,
                 "cycles": len(self.rows), "deadline_misses": self.deadline_misses,
                 "drive_config": self.drive_config, "config_error": self.config_error, "boot_ms": self.boot_ms,
@@ -448,8 +471,8 @@ class FirmwareNode:
                           "hit_cycles": self.frame_faults.log.cycles, "first_hit_wall_s": self.fault_wall_s},
                 "late_feedback_frames": self.late_frames,
                 "torque_sensor": self.sensor_summary(), "ignored_frames": dict(self.codec.ignored), "compute_us": stats(self.compute_us.array()),
-                "feedback_latency_us": stats(self.latency_us.array()), "sync_jitter_us": stats(realtime_jitter_us),
-                "sync_jitter_trace_us": [round(x) for x in realtime_jitter_us]}
+                "feedback_latency_us": stats(self.latency_us.array()),
+                "sync_jitter_us": timing.get("sync_lateness_us", {}), "timing": timing}
 
 
 class SensorReading:
@@ -534,7 +557,9 @@ class Loop:
         self.reference_rad = reference_rad
         self.next_hb = 0.0
         self.last_sync = time.monotonic()
-        self.jitter_us: list[float] = []
+        self.timing = LoopTiming(scenario.run.ts_s) if realtime else None
+        self.gc = IdleCollector() if realtime else None
+        self.gc_skipped = 0            # periods without the time left to collect garbage
         self.stop = False
 
     def pump(self, until: float, done=lambda: False) -> None:
@@ -559,15 +584,22 @@ class Loop:
         self.node.send_heartbeat()
         self.next_hb = time.monotonic() + self.s.supervisor.heartbeat_period_s
 
-    def sync_and_wait(self, scheduled: float | None, wait_s: float | None = None) -> float:
+    def wait_until(self, instant: float) -> None:
+        """Receive until ``SPIN_S`` before ``instant``, then spin on the clock to it."""
+        while time.monotonic() < instant - SPIN_S and not self.stop:
+            self.pump(instant - SPIN_S)
+        while time.monotonic() < instant:
+            pass
+
+    def sync_and_wait(self, scheduled: float | None, wait_s: float | None = None, slot: float | None = None) -> float:
         """SYNC (at ``scheduled`` in real time), then receive until both TPDO1 are in, an alarm
-        (EMCY, a foreign frame) ends the wait, or ``wait_s`` (default: the feedback window)."""
+        (EMCY, a foreign frame) ends the wait, or ``wait_s`` (default: the feedback window).
+        ``slot``: the instant this SYNC was due (its lateness is measured against it)."""
         if scheduled is not None:
-            while time.monotonic() < scheduled:
-                self.pump(scheduled)
+            self.wait_until(scheduled)
         now = time.monotonic()
-        if scheduled is not None:
-            self.jitter_us.append(1e6 * (now - scheduled))
+        if slot is not None:
+            self.node.sync_lateness_us = self.timing.sync_sent(now, slot)
         self.node.send_sync()
         wait = self.s.supervisor.feedback_timeout_s if wait_s is None else wait_s
         if self.realtime:
@@ -598,6 +630,9 @@ class Loop:
         node.send(node.codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}))
         node.state = "ENABLING"
         self.heartbeat_now()     # a drive that came up after our last heartbeat arms its consumer now
+        if self.gc:
+            self.gc.start()      # start-up is over: what exists now is never scanned again (before the
+                                 # enable sequence: the first full collection takes tens of ms)
         if not self.enable(time.monotonic() + sup.enable_timeout_s):
             return self.safe_stop(0) if node.faults else self.stopped_by_signal(-1)
         node.state = "RUNNING"
@@ -606,33 +641,52 @@ class Loop:
         self.rec.event(0, 0.0, "both drives in Operation enabled: control starts")
         log.info("both drives in Operation enabled; running %d cycles", cycles)
         ts = self.s.run.ts_s
-        start = time.monotonic()
+        start = self.last_sync        # real time: SYNC k is due at start + k·Ts (k = 0 opened the run)
         t_sync = self.last_sync
         for k in range(cycles):
+            misses_before = node.deadline_misses
             if k > 0:
-                scheduled = None
                 if self.realtime:
-                    scheduled = start + k * ts
-                    if time.monotonic() > scheduled + ts:      # overrun: re-anchor, no burst of SYNCs
-                        start = time.monotonic() - k * ts
-                        scheduled = start + k * ts
-                t_sync = self.sync_and_wait(scheduled)
+                    slot = start + k * ts
+                    if time.monotonic() > slot + ts:     # overrun: the slot is gone. Re-anchor (no burst
+                        start = time.monotonic() - k * ts     # of SYNCs); the lateness counts from the slot
+                    t_sync = self.sync_and_wait(start + k * ts, slot=slot)
+                else:
+                    t_sync = self.sync_and_wait(None)
             if self.stop:
                 return self.stopped_by_signal(k)
             running = node.cycle(k, t_sync)
+            if self.realtime:
+                node.command_late = node.commands_sent_at > start + (k + 1) * ts
+                if node.command_late:
+                    node.deadline_misses += 1                  # the command left after the next slot
             record_cycle(self.rec, node, k, self.reference_rad[k])
-            if self.realtime and self.jitter_us:
-                self.rec.scalars(k, k * ts, {"/timing/sync_jitter_us": self.jitter_us[-1]})
+            if self.realtime and k > 0:
+                self.rec.scalars(k, k * ts, {"/timing/sync_jitter_us": node.sync_lateness_us})
             if not running:
                 return self.safe_stop(k)
-            if self.realtime and time.monotonic() > start + (k + 1) * ts:
-                node.deadline_misses += 1                      # the command left after the next slot
+            if self.realtime:
+                self.timing.misses.add(node.deadline_misses > misses_before)
+                if time.monotonic() < start + (k + 1) * ts - IDLE_GC_MARGIN_S:
+                    self.gc.collect(k)
+                else:
+                    self.gc_skipped += 1
+        if self.gc:
+            self.gc.stop()
         self.sync_and_wait(None)      # closing SYNC: the plant integrates the last period
         node.state = "DONE"
         self.rec.state(cycles - 1, (cycles - 1) * ts, "/state/controller", "DONE")
         self.orderly_end()
         node.send_diagnostics(cycles, final=True)
         return 0
+
+    def timing_summary(self, os_policy: list[str]) -> dict:
+        """The real-time loop's own figures for firmware.json (empty in lock-step)."""
+        if not self.realtime:
+            return {}
+        return {**self.timing.summary(), "os_policy": os_policy, "spin_s": SPIN_S,
+                "gc": {"collections_by_generation": self.gc.runs, "periods_without_time_to_collect": self.gc_skipped},
+                "recording_dropped": getattr(self.rec, "dropped", 0)}
 
     def configure_drives(self, deadline: float) -> bool:
         """SDO configuration of both drives in pre-operational (``firmware/drive_config.py``),
@@ -748,6 +802,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gains", metavar="FILE", help="gains file (exohil gains); needed by the MPC controllers")
     p.add_argument("--out", metavar="DIR", help="write firmware_trace.npz and firmware.json here")
     p.add_argument("--realtime", action="store_true", help="SYNC every Ts by the wall clock (default: lock-step)")
+    p.add_argument("--rt-priority", type=rt_priority, default=DEFAULT_RT_PRIORITY, metavar="N",
+                   help=f"with --realtime: SCHED_FIFO priority 1-99 of the loop, 0 for the normal scheduler "
+                        f"(default {DEFAULT_RT_PRIORITY}; not permitted: one line, normal scheduler)")
+    p.add_argument("--cpus", type=cpu_list, metavar="LIST", help="with --realtime: run on these CPUs (e.g. 1 or 0,1; default any)")
     p.add_argument("--cycles", type=int, metavar="N", help="control periods to run (default: [run] cycles)")
     p.add_argument("--rrd", metavar="FILE", help="record the firmware's internals to this Rerun file")
     p.add_argument("--arith", choices=ARITH_MODES, default="float",
@@ -795,8 +853,13 @@ def main(argv=None) -> int:
         from exohil.record.blueprint import apply_styles
         from exohil.record.recorder import RunRecorder
         from exohil.record.blueprint import run_blueprint
-        recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, wall_time=args.realtime,
-                               live_url=args.rerun_url, blueprint=run_blueprint() if args.rerun_url else None)
+        if args.realtime:        # rerun-sdk in a process of its own: none of its work in the loop's
+            from exohil.record.writer_process import RecordingClient
+            recorder = RecordingClient(args.rrd, args.recording_id or uuid.uuid4().hex, wall_time=True,
+                                       live_url=args.rerun_url, run_blueprint=bool(args.rerun_url))
+        else:
+            recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url,
+                                   blueprint=run_blueprint() if args.rerun_url else None)
         recorder.states("/state/controller", [s.name for s in ControllerState])
         apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
             ("angle", "reference"), ("velocity", "reference"), ("angle", "measured"), ("angle", "estimated"),
@@ -804,11 +867,19 @@ def main(argv=None) -> int:
             ("torque", "saturated"), ("disturbance", "eso_estimate"))])
         recorder.state(0, 0.0, "/state/controller", "BOOT")
     loop = Loop(node, bus, scenario, args.realtime, recorder, reference_rad)
+    os_policy = []
+    if args.realtime:       # after the recorder's writer thread started: it stays on the normal scheduler
+        os_policy = apply_realtime_policy(args.rt_priority, args.cpus)
+        log.info("real time: %s", "; ".join(os_policy) or "normal scheduler (--rt-priority 0)")
     for sig in (signal.SIGTERM, signal.SIGINT):       # both end in order: zero torque, drives released
         signal.signal(sig, lambda *_: setattr(loop, "stop", True))
     code = 1
     try:
         code = loop.run(cycles)
+        if loop.timing is not None and loop.timing.lateness.n:
+            h = loop.timing.lateness
+            recorder.histogram(max(0, len(node.rows) - 1), (len(node.rows) - 1) * scenario.run.ts_s,
+                               "/timing/sync_lateness_histogram", bin_edges_us(), h.counts)
     except bus_errors() as err:
         code = bus_lost(node, err)
     finally:
@@ -818,7 +889,8 @@ def main(argv=None) -> int:
             (out / "firmware.json").write_text(strict_json.dumps({"exit_code": code, "controller": name,
                                                            "realtime": args.realtime,
                                                            "arith": arith_summary(controller),
-                                                           **node.summary(loop.jitter_us)}, indent=2))
+                                                           **node.summary(loop.timing_summary(os_policy))},
+                                                          indent=2))
         recorder.close()
         shutdown_quietly(bus)
     return code

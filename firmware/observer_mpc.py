@@ -60,26 +60,38 @@ class ObserverMpc:
         self._sensor_in = ()
         self._out = self._diag = self._predicted = None
 
-    def _set_reference(self, theta, phi) -> None:
-        """The program's reference inputs for every k from the tables (rad)."""
+    def _reference_rows(self, theta, phi) -> list[tuple]:
+        """The program's reference inputs for every k of the tables (rad)."""
         ts_s = self.ts_s
-        self.r0 = (theta[0], phi[0]) if self.ref_ff else (0.0, 0.0)   # the error regulated from k = 0
         m = self.run.to_machine
         if self.ref_ff:
             per_joint = [[(m(r[k], ANGLE), m(v[k], RATE), m(a[k], ACC)) for k in range(len(r))]
                          for r, v, a in ((theta, rates(theta, ts_s), midpoint_accelerations(theta, ts_s)),
                                          (phi, rates(phi, ts_s), midpoint_accelerations(phi, ts_s)))]
-            self.rows = [h + k for h, k in zip(*per_joint)]
-        else:                                                   # X_r(k+1 .. k+Np), eq. (16)
-            n = self.horizon
-            qt, qp = [m(x, ANGLE) for x in theta], [m(x, ANGLE) for x in phi]
-            self.rows = [tuple(qt[k + 1:k + 1 + n]) + tuple(qp[k + 1:k + 1 + n]) for k in range(len(theta) - n)]
+            return [h + k for h, k in zip(*per_joint)]
+        n = self.horizon                                        # X_r(k+1 .. k+Np), eq. (16)
+        qt, qp = [m(x, ANGLE) for x in theta], [m(x, ANGLE) for x in phi]
+        return [tuple(qt[k + 1:k + 1 + n]) + tuple(qp[k + 1:k + 1 + n]) for k in range(len(theta) - n)]
+
+    def _set_reference(self, theta, phi, changed_before: int | None = None) -> None:
+        """The reference inputs from the tables (rad). ``changed_before``: the tables differ from
+        the current ones only before this index (the start blend), so only the rows whose
+        stencil (rate and acceleration k-1 … k+2, or the horizon) reaches it are computed again:
+        the same arithmetic per row, in a cycle's time instead of the whole table's (33 ms for a
+        5 000-cycle run at 1 kHz, inside cycle 0)."""
+        self.r0 = (theta[0], phi[0]) if self.ref_ff else (0.0, 0.0)   # the error regulated from k = 0
+        prefix = None if changed_before is None else changed_before + self.horizon + 5
+        if prefix is None or prefix >= len(theta):
+            self.rows = self._reference_rows(theta, phi)
+            return
+        self.rows[:changed_before + 1] = self._reference_rows(theta[:prefix], phi[:prefix])[:changed_before + 1]
 
     def reset(self, measured_joint_rad):
         theta, phi = absolute_from_joint(*measured_joint_rad)
         if self.start_blend_s > 0:
             self._set_reference(blend_from(self.plan[0], theta, self.ts_s, self.start_blend_s),
-                                blend_from(self.plan[1], phi, self.ts_s, self.start_blend_s))
+                                blend_from(self.plan[1], phi, self.ts_s, self.start_blend_s),
+                                changed_before=int(round(self.start_blend_s / self.ts_s)))
         start = {}
         for j, y0, r in zip(JOINTS, (theta, phi), self.r0):
             start.update({f"{j}_z1": y0, f"{j}_y_prev": y0, f"{j}_x1_prev": y0 - r})

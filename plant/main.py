@@ -33,6 +33,7 @@ from exohil.plant.drive import Drive
 from exohil.plant.end_sequence import EndSequence
 from exohil.bus.drive_dictionary import DriveDictionary
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
+from exohil.bus.node_process import DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, cpu_list, rt_priority
 from exohil.plant.faults import PlantFaults
 from exohil.plant.sensor_node import SensorNode
 from exohil.plant.setup import build_plant
@@ -70,6 +71,10 @@ class PlantNode:
         self.rows = RowStore(7)            # k, true hip/knee (rad), applied hip/knee (N·m), human hip/knee (N·m)
         self.last_controller_hb = None
         self.emcy_sent = 0
+        self.syncs_seen = 0
+        self.speculation = None            # next_sync: the next period integrated ahead (see speculate)
+        self.speculated_periods = 0
+        self.os_policy: list[str] = []      # real time: what the OS granted (bus/node_process.py)
         self.dictionaries: dict[str, DriveDictionary] = {}
         self.producer_s: dict[str, float] = {}          # 1017h, s (0: no heartbeat)
         self.consumer_s: dict[str, float | None] = {}   # 1016h:1, s (None: not watching)
@@ -121,6 +126,7 @@ class PlantNode:
                 lost = (counter - next_sync_counter(self.sync_counter)) % SYNC_COUNTER_OVERFLOW
                 lost = lost if lost <= MAX_LOST_SYNCS else 0       # a counter reset, not lost SYNCs
             self.sync_counter = counter
+            self.syncs_seen += 1
             self.on_sync(lost)
         elif name == "HB_Controller":
             self.last_controller_hb = now
@@ -308,19 +314,48 @@ class PlantNode:
                     f"TorqueActual_{j}": torque_permille}))
             if self.pdo_valid[j]["TPDO2"]:
                 self.send(self.codec.encode(f"TPDO2_{j}", {f"VelocityActual_{j}": round(rad_s_to_rpm(rates[i]), 3)}))
+        self.speculate()
+
+    def pieces(self, segments) -> list[tuple[float, float, float]]:
+        """(duration s, hip N·m, knee N·m) the motors produce over ``segments`` (drive states now)."""
+        hip_drive, knee_drive = self.drives.values()
+        return [(dt, hip_drive.output_nm(t_hip), knee_drive.output_nm(t_knee)) for dt, (t_hip, t_knee) in segments]
+
+    def speculate(self) -> None:
+        """Under ``next_sync`` the torques of the period that starts now are known now (an RPDO
+        that arrives during it acts at the next SYNC): integrate it now, after the TPDOs are out,
+        so the next SYNC's answer does not wait for the integration (2-3 ms of RK4 in Python,
+        measured). ``integrate`` uses the result only if the next SYNC integrates exactly this
+        (same start state, same torques: no lost SYNC, no drive state change meanwhile);
+        otherwise it integrates again. Same arithmetic either way: the trace is bit for bit."""
+        self.speculation = None
+        if self.timing.mode != "next_sync" or self.k < 0:
+            return
+        pieces = self.pieces([(self.s.run.ts_s, self.schedule.in_force)])
+        start = (list(self.plant.state), self.plant.t_s)
+        self.step_pieces(pieces)
+        self.speculation = (start, pieces, (self.plant.state, self.plant.t_s))
+        self.plant.state, self.plant.t_s = start
+
+    def step_pieces(self, pieces) -> None:
+        ts = self.s.run.ts_s
+        for dt, t_hip, t_knee in pieces:
+            self.plant.step(t_hip, t_knee, dt, substeps_for(dt, ts, self.s.run.substeps))
 
 
     def integrate(self, segments) -> None:
         """Integrate [k, k+1] with the torques in force (``segments``: (s, targets)), record row k."""
-        ts = self.s.run.ts_s
-        hip_drive, knee_drive = self.drives.values()
-        pieces = [(dt, hip_drive.output_nm(t_hip), knee_drive.output_nm(t_knee)) for dt, (t_hip, t_knee) in segments]
+        pieces = self.pieces(segments)
         _, hip, knee = pieces[-1]
         human = self.plant.human(self.plant.t_s)
         self.rows.append((self.k, *self.plant.joint_angles_rad(), hip, knee, *human))
         self.record(hip, knee, human)
-        for dt, t_hip, t_knee in pieces:
-            self.plant.step(t_hip, t_knee, dt, substeps_for(dt, ts, self.s.run.substeps))
+        spec, self.speculation = self.speculation, None
+        if spec is not None and spec[0] == (self.plant.state, self.plant.t_s) and spec[1] == pieces:
+            self.plant.state, self.plant.t_s = spec[2]
+            self.speculated_periods += 1
+        else:
+            self.step_pieces(pieces)
         self.k += 1
 
     def record(self, hip_nm: float, knee_nm: float, human) -> None:
@@ -363,7 +398,9 @@ class PlantNode:
         return {"cycles": len(self.rows), "ignored_frames": dict(self.codec.ignored), "emcy_sent": self.emcy_sent,
                 "timing": self.timing.to_dict(), "end_sequence": self.end.report(),
                 "sync_counter_errors": self.sync_counter_errors, "torque_off": self.torque_off,
-                "start_refused": self.start_refused,
+                "start_refused": self.start_refused, "os_policy": self.os_policy,
+                "speculated_periods": self.speculated_periods,
+                "recording_dropped": getattr(self.rec, "dropped", 0),
                 "torque_sensor": self.sensor.report() if self.sensor is not None else None,
                 "fault": {"kind": self.s.fault.kind, "at_cycle": self.s.fault.at_cycle,
                           "hits": self.frame_faults.log.hits + self.faults.log.hits,
@@ -384,6 +421,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rrd", metavar="FILE", help="record the plant's ground truth to this Rerun file")
     p.add_argument("--recording-id", help="Rerun recording id shared with the firmware's file (default: new)")
     p.add_argument("--rerun-url", metavar="URL", help="with --rrd: also stream to the Rerun viewer at this URL")
+    p.add_argument("--realtime", action="store_true",
+                   help="the firmware runs in real time: the loop asks for the real-time policy (--rt-priority, "
+                        "--cpus), garbage is collected after each SYNC's answers, the recording goes through a "
+                        "writer thread")
+    p.add_argument("--rt-priority", type=rt_priority, default=DEFAULT_RT_PRIORITY, metavar="N",
+                   help=f"with --realtime: SCHED_FIFO priority 1-99, 0 for the normal scheduler (default "
+                        f"{DEFAULT_RT_PRIORITY})")
+    p.add_argument("--cpus", type=cpu_list, metavar="LIST", help="with --realtime: run on these CPUs (default any)")
     add_bus_arguments(p)
     return p
 
@@ -406,7 +451,11 @@ def main(argv=None) -> int:
     if args.rrd:
         from exohil.record.blueprint import apply_styles
         from exohil.record.recorder import RunRecorder
-        recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url)
+        if args.realtime:        # rerun-sdk in a process of its own: none of its work in the loop's
+            from exohil.record.writer_process import RecordingClient
+            recorder = RecordingClient(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url)
+        else:
+            recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url)
         for j in JOINTS:
             recorder.states(f"/state/drive_{j.lower()}", [s.value for s in DriveState])
         apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
@@ -421,9 +470,14 @@ def main(argv=None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     log.info("bus %s, scenario %s", config.describe(), scenario.source)
+    collector = None
+    if args.realtime:
+        node.os_policy = apply_realtime_policy(args.rt_priority, args.cpus)
+        log.info("real time: %s", "; ".join(node.os_policy) or "normal scheduler (--rt-priority 0)")
+        collector = IdleCollector()
     code = 0
     try:
-        serve(node, bus, scenario, stop)
+        serve(node, bus, scenario, stop, collector)
     except KeyboardInterrupt:
         pass
     except bus_errors() as err:             # the bus server went away, or the interface failed
@@ -440,9 +494,13 @@ def main(argv=None) -> int:
     return code
 
 
-def serve(node: PlantNode, bus, scenario, stop: dict) -> None:
+def serve(node: PlantNode, bus, scenario, stop: dict, collector: IdleCollector | None = None) -> None:
     """The plant's loop: frames in (the receive queue drained before the timers look at the
-    clock, so a stall does not make queued heartbeats look late), heartbeats out, consumer."""
+    clock, so a stall does not make queued heartbeats look late), heartbeats out, consumer.
+    ``collector`` (real time): garbage collected only once a SYNC's answers are out."""
+    if collector:
+        collector.start()
+    handled_syncs = node.syncs_seen
     for j in JOINTS:
         node.send_heartbeat(j, NmtState.BOOT_UP)
     if node.sensor is not None:
@@ -467,6 +525,9 @@ def serve(node: PlantNode, bus, scenario, stop: dict) -> None:
             node.sensor.heartbeat()
             next_sensor_hb = now + scenario.torque_sensor.heartbeat_period_s
         node.check_controller(now)
+        if collector and node.syncs_seen != handled_syncs:       # the TPDOs of this SYNC are out
+            handled_syncs = node.syncs_seen
+            collector.collect(max(node.k, 0))
 
 
 if __name__ == "__main__":

@@ -11,6 +11,8 @@ and a new one opened on ``NAME.001.rrd``, ``NAME.002.rrd``, … with the same re
 viewer and ``record.reader`` merge them). rerun-sdk 0.41 keeps memory per open stream that
 grows with what it has sent (measured: about 0.6 MB per 1000 cycles for the firmware's
 signals, without bound; upstream rerun-io/rerun#12623); a new stream starts from zero.
+
+Real-time runs keep rerun-sdk out of the loop's process: ``record/writer_process.py``.
 """
 from __future__ import annotations
 
@@ -26,6 +28,15 @@ APP_ID = "exohil"
 
 #: cycles per recording segment of a long run (200 s at 100 Hz): bounds rerun-sdk's per-stream memory
 SEGMENT_CYCLES = 20_000
+
+
+def segment_files(path: Path) -> list[Path]:
+    """The segments of ``path`` that exist on disk, in order."""
+    files, n = [], 0
+    while segment_path(Path(path), n).exists():
+        files.append(segment_path(Path(path), n))
+        n += 1
+    return files
 
 
 def segment_path(path: Path, segment: int) -> Path:
@@ -50,6 +61,7 @@ class RunRecorder:
         self._pending = 0
         self._states: dict[str, str] = {}
         self.closed = False
+        self.dropped = 0                    # nothing is dropped in-process (see writer_process.py)
 
     def _open(self, blueprint=None) -> None:
         self.rec = rr.RecordingStream(APP_ID, recording_id=self.recording_id)
@@ -95,45 +107,66 @@ class RunRecorder:
     def scalars(self, k: int, t_s: float, values: dict[str, float]) -> None:
         """Buffer one cycle's scalars (path -> value): one row per call, split into columns
         only when the batch is sent."""
-        wall = time.time() if self.wall_time else 0.0
+        self.scalars_at(k, t_s, time.time() if self.wall_time else 0.0, values)
+
+    def scalars_at(self, k: int, t_s: float, wall: float, values: dict[str, float]) -> None:
+        """``scalars`` with the wall-clock time (s) it was taken at."""
         self._rows[tuple(values)].append((k, t_s, wall, *values.values()))
         self._pending += 1
         if self._pending >= self.flush_every:
             self.flush()
 
-    def _set_time(self, k: int, t_s: float) -> None:
+    def _log(self, k: int, t_s: float, wall: float, path: str, make) -> None:
+        """``make()`` builds the archetype."""
         self.rec.set_time("cycle", sequence=k)
         self.rec.set_time("sim_time", duration=t_s)
         if self.wall_time:
-            self.rec.set_time("wall", timestamp=time.time())
+            self.rec.set_time("wall", timestamp=wall)
+        self.rec.log(path, make())
 
     def state(self, k: int, t_s: float, path: str, value: str) -> None:
         """A state-timeline transition (logged only when the value changes)."""
         if self._states.get(path) == value:
             return
         self._states[path] = value
-        self._set_time(k, t_s)
-        self.rec.log(path, rr.StateChange(state=value))
+        self._log(k, t_s, time.time(), path, lambda: rr.StateChange(state=value))
 
     def event(self, k: int, t_s: float, text: str, level: str = "INFO", path: str = "events") -> None:
-        self._set_time(k, t_s)
-        self.rec.log(path, rr.TextLog(text, level=level))
+        self._log(k, t_s, time.time(), path, lambda: rr.TextLog(text, level=level))
 
     def log_at(self, k: int, t_s: float, path: str, archetype) -> None:
         """Any archetype at one cycle (for the few things that are not scalars)."""
-        self._set_time(k, t_s)
-        self.rec.log(path, archetype)
+        self._log(k, t_s, time.time(), path, lambda: archetype)
+
+    def histogram(self, k: int, t_s: float, path: str, upper_edges, counts) -> None:
+        """A histogram as a bar chart over its bins' upper edges (only the bins from the first
+        to the last non-empty one)."""
+        counts = np.asarray(counts)
+        idx = np.flatnonzero(counts)
+        if not idx.size:
+            return
+        lo, hi = idx[0], idx[-1] + 1
+        edges = np.asarray(upper_edges, dtype=float)[lo:hi]
+        values = counts[lo:hi].astype(float)
+        self._log(k, t_s, time.time(), path, lambda: rr.BarChart(values, abscissa=edges))
 
     # -- batches -----------------------------------------------------------------------
     def flush(self) -> None:
-        if self.segment_cycles and self._pending:
-            first = min(rows[0][0] for rows in self._rows.values() if rows)
+        """Send the buffered rows."""
+        if not self._pending:
+            return
+        batch, self._rows, self._pending = self._rows, defaultdict(list), 0
+        self._send_batch(batch)
+
+    def _send_batch(self, batch: dict) -> None:
+        if self.segment_cycles:
+            first = min(rows[0][0] for rows in batch.values() if rows)
             if self._segment_start is None:
                 self._segment_start = first
             elif first - self._segment_start >= self.segment_cycles:
                 self._next_segment()
                 self._segment_start = first
-        for paths, rows in self._rows.items():
+        for paths, rows in batch.items():
             if not rows:
                 continue
             a = np.array(rows, dtype=float)
@@ -143,8 +176,6 @@ class RunRecorder:
                 indexes.append(rr.TimeColumn("wall", timestamp=a[:, 2]))
             for i, path in enumerate(paths):
                 self.rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=a[:, 3 + i]))
-            rows.clear()
-        self._pending = 0
 
     def close(self) -> None:
         if self.closed:
@@ -157,6 +188,7 @@ class RunRecorder:
 
 class NullRecorder:
     """``--no-rerun``: the same calls, nothing recorded."""
+    dropped = 0
 
     def __getattr__(self, name):
         return lambda *args, **kwargs: None

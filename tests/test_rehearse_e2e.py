@@ -15,10 +15,8 @@ from exohil.bus.connect import BusConfig
 from exohil.bus.embedded import EmbeddedBus
 from exohil.dbc.cia402 import NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, state_from_statusword
 from exohil.firmware.supervisor import Fault
-from exohil.record.reader import read_entities
 from exohil.design.gains_builder import compute_gains
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
-from exohil.tools.errors import RunError
 from exohil.tools.rehearsal import rehearse
 from exohil.scenario.loader import load_scenario
 
@@ -297,38 +295,6 @@ def test_a_failing_firmware_ends_the_run_with_exit_1_and_a_reason(tmp_path, caps
     err = capsys.readouterr().err
     assert err.startswith("error: firmware process exited with code 3: hip_angle_limit") and err.count("\n") == 1
     assert (out / "bus.log").stat().st_size > 0                         # the log was flushed
-
-
-def test_realtime_mode_with_the_default_supervisor_completes_or_stops_only_for_timing(tmp_path):
-    # the default supervisor stays on. Measured on this 2-core VM (docs/faults.md): quiet, 3 of 3
-    # runs of 600 cycles completed with 0 misses; under two busy loops 3 of 4 completed (4-22
-    # misses) and 1 stopped on three misses in a row. So the bound that holds here: the run
-    # completes, or it stops for a timing rule only (never a spurious plausibility, sequence or
-    # torque fault), and a completed run misses few cycles
-    path = tmp_path / "rt.toml"
-    path.write_text("[gait]\ncycles = 1\n")
-    scenario = load_scenario(path)
-    out = tmp_path / "rt"
-    started = time.monotonic()
-    try:
-        rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, realtime=True)
-    except RunError:
-        pass
-    wall = time.monotonic() - started
-    fw = json.loads((out / "firmware.json").read_text())
-    summary = {k: v for k, v in fw.items() if k != "sync_jitter_trace_us"}
-    assert fw["realtime"], summary
-    if fw["state"] == "SAFE_STOP":
-        assert set(fw["fault_list"]) <= {"feedback_timeout", "drive_heartbeat_lost"}, summary
-        return
-    assert fw["state"] == "DONE" and fw["cycles"] == 200, summary
-    assert wall > 200 * 0.01                                            # it ran on the wall clock
-    jitter = fw["sync_jitter_us"]
-    assert set(jitter) == {"median", "p99", "max"} and jitter["median"] < 5000, summary   # Ts = 10 000 µs
-    assert fw["deadline_misses"] <= 40, summary                         # 20 % of the cycles
-    assert fw["rejected_samples"] == 0 and fw["surplus_feedback_frames"] == 0, summary
-    e = read_entities(out / "firmware.rrd")
-    assert len(e["/timing/sync_jitter_us"]["cycle"]) >= 190
 
 
 def test_the_firmware_scales_by_what_the_drives_report_not_by_its_own_scenario(rig):

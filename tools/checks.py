@@ -35,7 +35,13 @@ TRACKING = {f"{j}_{m}": (m, j) for j in JOINTS for m in ("mu_deg", "me_deg", "si
 TRACKING_FIELD = {"mu_deg": "mu_deg", "me_deg": "Me_deg", "sigma_deg": "sigma_deg", "at_limit_pct": "at_limit_pct"}
 TIMING = {"deadline_misses": ("deadline_misses",), "compute_p99_us": ("compute_us", "p99"),
           "feedback_latency_p99_us": ("feedback_latency_us", "p99"), "sync_jitter_p99_us": ("sync_jitter_us", "p99"),
-          "late_feedback_frames": ("late_feedback_frames",), "rejected_samples": ("rejected_samples",)}
+          "late_feedback_frames": ("late_feedback_frames",), "rejected_samples": ("rejected_samples",),
+          # real time (docs/timing.md): the loop's own figures, overruns with their real lateness
+          "sync_lateness_p999_us": ("timing", "sync_lateness_us", "p99.9"),
+          "sync_lateness_max_us": ("timing", "sync_lateness_us", "max"),
+          "longest_stall_us": ("timing", "longest_stall_us"), "overruns": ("timing", "overruns"),
+          "missed_cycles": ("timing", "misses", "total"), "longest_miss_run": ("timing", "misses", "longest_run"),
+          "recording_dropped": ("timing", "recording_dropped")}
 BUS = {"load_worst_pct": ("from_log", "load_worst_pct"), "load_nominal_pct": ("from_log", "load_nominal_pct"),
        "undecodable_frames": ("undecodable_frames",)}
 SWEEP = {"diverged_draws": "diverged", "transient_draws": "transient", "chattering_draws": "chattering", "hip_mu_worst_deg": "hip_mu_worst_deg",

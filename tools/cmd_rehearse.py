@@ -13,6 +13,7 @@ from exohil.tools.output import (add_arith_option, add_check_options, add_length
                                  with_length)
 from exohil.tools.rehearsal import rehearse, summary_text
 from exohil.scenario.loader import load_scenario
+from exohil.bus.node_process import DEFAULT_RT_PRIORITY, rt_priority
 
 
 def add_subparser(sub) -> None:
@@ -20,6 +21,12 @@ def add_subparser(sub) -> None:
     add_scenario_option(p)
     add_bus_arguments(p)
     p.add_argument("--realtime", action="store_true", help="SYNC every Ts by the wall clock (default: lock-step)")
+    p.add_argument("--rt-priority", type=rt_priority, default=DEFAULT_RT_PRIORITY, metavar="N",
+                   help=f"with --realtime: SCHED_FIFO priority 1-99 of the firmware's and plant's loops and the "
+                        f"embedded bus's relay; 0 for the normal scheduler (default {DEFAULT_RT_PRIORITY}; where "
+                        f"not permitted, one line and the normal scheduler; docs/timing.md)")
+    p.add_argument("--pin-cpus", action="store_true",
+                   help="with --realtime: the firmware on the last CPU, the plant on the first")
     add_arith_option(p)
     p.add_argument("--no-rerun", action="store_true", help="do not record the run for the Rerun viewer")
     p.add_argument("--live", action="store_true", help="stream the recording to a Rerun viewer while the run goes "
@@ -64,7 +71,8 @@ def run(args) -> int:
                       progress_bar(control_steps(scenario), "rehearse"), rerun=not args.no_rerun,
                       arith=args.arith, announce=lambda line: print(line, flush=True),
                       fail_on_ending=checks is None, log_format=args.log_format,
-                      log_time=args.log_time, live_url=live_url)
+                      log_time=args.log_time, live_url=live_url, rt_priority=args.rt_priority,
+                      pin_cpus=args.pin_cpus)
     print(summary_text(result))
     print(f"wrote {out}/metrics.json, {out}/summary.txt, {out}/bus.{args.log_format}")
     if result.get("recording"):

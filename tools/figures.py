@@ -118,3 +118,25 @@ def fixed_vs_float_figure(traces: dict, pairs: dict[str, str], path: Path) -> Pa
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def lateness_histogram_figure(histograms: dict, ts_s: float, path: Path) -> Path:
+    """A real-time run's SYNC lateness histogram (``docs/timing.md``): ``histograms`` maps a
+    label to the ``lateness_histogram`` of firmware.json (bins' upper edges in µs, counts)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
+    for label, hist in histograms.items():
+        if hist.get("count"):
+            ax.step([e / 1000 for e in hist["upper_edge_us"]], hist["count"], where="post", label=label)
+    ax.axvline(ts_s * 1000, color="grey", ls="--", lw=1, label=f"one period ({ts_s * 1000:g} ms)")
+    ax.axvline(0.8 * ts_s * 1000, color="grey", ls=":", lw=1, label="feedback window (0.8·Ts)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("SYNC lateness after its slot (ms; upper edge of each bin)")
+    ax.set_ylabel("SYNCs")
+    ax.set_title("real time: how late each SYNC left")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -25,6 +25,8 @@ import numpy as np
 from exohil.bus.codec import Codec
 from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_quietly
 from exohil.bus.embedded import EmbeddedBus
+from exohil.bus.node_process import DEFAULT_RT_PRIORITY, realtime_threads
+from exohil.model.timing_stats import LogHistogram
 from exohil.bus.load import SENSOR_MESSAGES, load_from_counts, load_from_dbc
 from exohil.bus.recorder import LOG_FORMATS, SYNC_ID, BusRecorder, find_log, log_path, read_log
 from exohil.design.gains_builder import compute_gains
@@ -70,7 +72,8 @@ def _last_line(path: Path) -> str:
 def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, realtime: bool = False,
              progress=None, budget_s: float | None = None, rerun: bool = True, arith: str = "float",
              linger_s: float = 0.0, during=None, announce=None, fail_on_ending: bool = True,
-             log_format: str = "log", log_time: str = "wall", live_url: str | None = None) -> dict:
+             log_format: str = "log", log_time: str = "wall", live_url: str | None = None,
+             rt_priority: int = DEFAULT_RT_PRIORITY, pin_cpus: bool = False) -> dict:
     """Run the scenario over the bus with the firmware in arithmetic ``arith``; return the
     result document (also written to ``out``). With ``rerun`` both processes record into
     ``out/*.rrd`` under one recording id. ``linger_s``: keep the plant running this long after
@@ -83,13 +86,24 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     bus log's format (``bus.log`` candump, ``bus.blf``, ``bus.asc``; python-can's Logger).
     ``log_time``: the log's timestamps, ``wall`` (as received) or ``sim`` (simulated time, for
     plotting a lock-step run with ``cantools plot``). ``live_url``: both processes also stream
-    their recordings to the Rerun viewer there (``tools/live_viewer.py``)."""
+    their recordings to the Rerun viewer there (``tools/live_viewer.py``). ``rt_priority`` (real
+    time): SCHED_FIFO priority of the firmware's and plant's loops and the embedded bus's relay (0:
+    the normal scheduler); ``pin_cpus``: the firmware on the last CPU, the plant on the first
+    (``docs/timing.md``)."""
     timeline = {"rehearse_called": time.time()}      # wall clock (s) of each phase: where the time goes
     out.mkdir(parents=True, exist_ok=True)
     recording_id = uuid.uuid4().hex
     name = scenario.controller.name
     child = ["--out", str(out)] + (["--scenario", str(Path(scenario_path).resolve())] if scenario_path else [])
-    fw_extra = (["--realtime"] if realtime else []) + ["--arith", arith]
+    fw_extra = ["--arith", arith]
+    plant_extra = []
+    if realtime:
+        fw_extra += ["--realtime", "--rt-priority", str(rt_priority)]
+        plant_extra += ["--realtime", "--rt-priority", str(rt_priority)]
+        if pin_cpus:
+            cpus = sorted(os.sched_getaffinity(0))
+            fw_extra += ["--cpus", str(cpus[-1])]
+            plant_extra += ["--cpus", str(cpus[0])]
     if scenario.run.cycles:                  # both: a run longer than the reference extends it
         child += ["--cycles", str(scenario.run.cycles)]
     if CONTROLLERS[name].needs_gains:
@@ -107,9 +121,10 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     budget_s = budget_s or 60.0 + cycles * (0.05 + (scenario.run.ts_s if realtime else 0.0))
     scenario_text = (Path(scenario_path).read_text(encoding="utf-8") if scenario_path else default_scenario_text())
     with _interrupts() as signals, run_directory_lock(out):
-        return _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
-                         linger_s, signals, during, gains, announce, fail_on_ending, log_format, scenario_text,
-                         log_time, live_url, timeline)
+        return _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child,
+                         fw_extra, plant_extra, linger_s, signals, during, gains, announce, fail_on_ending,
+                         log_format, scenario_text, log_time, live_url, timeline,
+                         rt_priority if realtime else 0)
 
 
 class _Signals:
@@ -175,8 +190,8 @@ def run_directory_lock(out: Path):
 
 
 def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
-              linger_s, signals: _Signals, during, gains, announce, fail_on_ending, log_format,
-              scenario_text, log_time, live_url, timeline: dict) -> dict:
+              plant_extra, linger_s, signals: _Signals, during, gains, announce, fail_on_ending, log_format,
+              scenario_text, log_time, live_url, timeline: dict, relay_priority: int) -> dict:
     status = {"plant": None, "firmware": None, "interrupted": False}
     with contextlib.ExitStack() as stack:
         embedded = stack.enter_context(EmbeddedBus()) if config.is_embedded else None
@@ -194,11 +209,14 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
             log_path(out, fmt).unlink(missing_ok=True)
         recorder = stack.enter_context(BusRecorder(log_bus, log_path(out, log_format),
                                                    scenario.run.ts_s if log_time == "sim" else None))
+        if relay_priority:           # real time: this process relays (embedded bus) and logs the bus
+            timeline["os_policy"] = stack.enter_context(realtime_threads(relay_priority))
         bus_args = _child_bus_args(config, embedded)
         timeline["bus_open"] = time.time()
         procs = {}
         try:
-            for role, module, extra in (("plant", "exohil.plant.main", []), ("firmware", "exohil.firmware.main", fw_extra)):
+            for role, module, extra in (("plant", "exohil.plant.main", plant_extra),
+                                        ("firmware", "exohil.firmware.main", fw_extra)):
                 if rerun:
                     extra = [*extra, "--rrd", str(out / f"{role}.rrd"), "--recording-id", recording_id]
                     if live_url:
@@ -244,6 +262,10 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
     timeline["children_stopped"] = time.time()
     result = analyse(scenario, out, config)
     timeline["analysed"] = time.time()
+    hist = (result.get("firmware", {}).get("timing") or {}).get("lateness_histogram")
+    if hist and hist.get("count"):                    # real time: the lateness histogram, drawn
+        from exohil.tools.figures import lateness_histogram_figure
+        lateness_histogram_figure({"firmware's SYNCs": hist}, scenario.run.ts_s, out / "timing.png")
     if log_time == "sim" and "wall_frames_per_s" in result.get("bus", {}):
         del result["bus"]["wall_frames_per_s"], result["bus"]["wall_duration_s"]   # the log has no wall clock
     result.setdefault("bus", {})["log_time"] = log_time
@@ -299,16 +321,52 @@ def ending(status: dict, firmware: dict) -> dict:
     return {"kind": kind, "cause": cause}
 
 
-def bus_statistics(out: Path, bitrate: int, simulated_s: float, sensor: bool = False) -> dict:
+class BusSideTiming:
+    """A real-time run's timing as the bus stamped it (the embedded bus stamps each frame as it
+    relays it; SocketCAN as the kernel receives it): SYNC period, and SYNC to the last of the
+    drives' TPDO1 (the feedback latency on the bus), in bounded memory."""
+
+    def __init__(self, ts_s: float, codec: Codec):
+        self.ts_s = ts_s
+        self.feedback_ids = {codec.db.get_message_by_name(f"TPDO1_{j}").frame_id for j in ("Hip", "Knee")}
+        self.period_error, self.latency = LogHistogram(), LogHistogram()     # |period - Ts|, µs
+        self.gaps = 0                  # SYNC periods longer than 1.5·Ts
+        self.last_sync = None
+        self.waiting: set[int] = set()
+
+    def frame(self, msg) -> None:
+        t = msg.timestamp
+        if msg.arbitration_id == SYNC_ID:
+            if self.last_sync is not None:
+                period = t - self.last_sync
+                self.period_error.add(1e6 * abs(period - self.ts_s))
+                self.gaps += period > 1.5 * self.ts_s
+            self.last_sync, self.waiting = t, set(self.feedback_ids)
+        elif msg.arbitration_id in self.waiting:
+            self.waiting.discard(msg.arbitration_id)
+            if not self.waiting:
+                self.latency.add(1e6 * (t - self.last_sync))
+
+    def summary(self) -> dict:
+        return {"sync_period_error_us": self.period_error.summary(), "sync_to_feedback_us": self.latency.summary(),
+                "periods_over_1_5_ts": self.gaps}
+
+
+def bus_statistics(out: Path, bitrate: int, simulated_s: float, sensor: bool = False,
+                   realtime_ts_s: float | None = None) -> dict:
     """Frames per message and load: from the DBC's cycle times (the torque sensor's messages
     only with ``sensor``), and from the log over the simulated time it covers (lock-step runs
-    faster than real time: the wall-clock rate is reported apart)."""
+    faster than real time: the wall-clock rate is reported apart). ``realtime_ts_s``: a real-time
+    run's period; adds its timing from the log's stamps (``BusSideTiming``)."""
     codec = Codec()
     counts, per_message, last_arith = Counter(), {}, None     # one pass, nothing kept per frame
     first = last = first_sync = last_sync = None
+    bus_timing = BusSideTiming(realtime_ts_s, codec) if realtime_ts_s else None
     log = find_log(out)
     for msg in read_log(log):
         t = msg.timestamp
+        if bus_timing:
+            bus_timing.frame(msg)
         first = t if first is None else min(first, t)
         last = t if last is None else max(last, t)
         counts[(msg.arbitration_id, len(msg.data))] += 1
@@ -331,7 +389,8 @@ def bus_statistics(out: Path, bitrate: int, simulated_s: float, sensor: bool = F
             "from_dbc": load_from_dbc(codec.db, bitrate, exclude=() if sensor else SENSOR_MESSAGES),
             "last_diag_arith": {k: (v if isinstance(v, (int, float)) else str(v)) for k, v in last_arith.items()}
             if last_arith else None,
-            "wall_frames_per_s": wall["frames_per_s"], "wall_duration_s": wall["duration_s"]}
+            "wall_frames_per_s": wall["frames_per_s"], "wall_duration_s": wall["duration_s"],
+            **({"timing": bus_timing.summary()} if bus_timing else {})}
 
 
 def analyse(scenario, out: Path, config: BusConfig) -> dict:
@@ -359,9 +418,29 @@ def analyse(scenario, out: Path, config: BusConfig) -> dict:
         doc["plant"] = {**plant_doc, "cycles": int(cycles)}
     bitrate = config.bitrate or DEFAULT_BITRATE
     simulated_s = doc.get("plant", {}).get("cycles", 0) * scenario.run.ts_s or None
-    doc["bus"].update(bus_statistics(out, bitrate, simulated_s, scenario.torque_sensor.present)
-                      if find_log(out) else {})
+    realtime = doc["firmware"].get("realtime")
+    doc["bus"].update(bus_statistics(out, bitrate, simulated_s, scenario.torque_sensor.present,
+                                     scenario.run.ts_s if realtime else None) if find_log(out) else {})
     return doc
+
+
+def timing_lines(timing: dict, bus_timing: dict | None) -> list[str]:
+    """A real-time run's timing figures (docs/timing.md), for the summary."""
+    if not timing.get("sync_lateness_us"):
+        return []
+    fmt = lambda h: (f"p50 {h['p50']:.0f}, p99 {h['p99']:.0f}, p99.9 {h['p99.9']:.0f}, max {h['max']:.0f} µs"
+                     if h else "none")
+    m = timing["misses"]
+    stall = timing.get("longest_stall_us")
+    lines = [f"SYNC lateness (firmware): {fmt(timing['sync_lateness_us'])}; {timing['overruns']} overruns, "
+             f"longest stall {'-' if stall is None else f'{stall / 1000:.1f}'} ms",
+             f"missed cycles: {m['total']} ({m['isolated']} isolated, {m['in_runs']} in runs, longest run "
+             f"{m['longest_run']}); recording dropped {timing.get('recording_dropped', 0)}"]
+    if bus_timing:
+        lines.append(f"on the bus log: SYNC period error {fmt(bus_timing['sync_period_error_us'])}; SYNC to both TPDO1 "
+                     f"{fmt(bus_timing['sync_to_feedback_us'])}")
+    lines.append(f"real time: {'; '.join(timing.get('os_policy') or ['normal scheduler (--rt-priority 0)'])}")
+    return lines
 
 
 def summary_text(result: dict) -> str:
@@ -378,9 +457,7 @@ def summary_text(result: dict) -> str:
         lines.append(f"firmware: {fw.get('state')}, {fw.get('cycles')} cycles, {fw.get('deadline_misses')} deadline "
                      f"misses, compute median {ct.get('median', float('nan')):.1f} µs, p99 {ct.get('p99', float('nan')):.1f}"
                      f" µs, max {ct.get('max', float('nan')):.1f} µs")
-        if fw.get("sync_jitter_us"):
-            j = fw["sync_jitter_us"]
-            lines.append(f"SYNC jitter: median {j['median']:.0f} µs, p99 {j['p99']:.0f} µs, max {j['max']:.0f} µs")
+        lines += timing_lines(fw.get("timing") or {}, result.get("bus", {}).get("timing"))
         if fw.get("faults"):
             lines.append(f"faults: {fw['faults']}")
         arith = fw.get("arith", {})

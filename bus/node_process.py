@@ -1,0 +1,156 @@
+"""How a node's process runs in real time (the firmware, the plant, the embedded bus's relay):
+what the OS offers when it is allowed, and garbage collection kept out of the cycle.
+
+- ``SCHED_FIFO`` at a fixed priority (``os.sched_setscheduler``; Linux applies it to the calling
+  thread and the threads it starts later), CPU affinity (``os.sched_setaffinity``) and
+  ``mlockall(MCL_CURRENT | MCL_FUTURE)`` (libc, through ctypes: no page faults in the loop).
+  Each one that is not permitted (no CAP_SYS_NICE / CAP_IPC_LOCK, RLIMIT_RTPRIO 0, a container
+  without them) gives one line in the returned notes and the process goes on with the normal
+  scheduler: a rehearsal still runs, its timing figures say what it got.
+- Garbage collection: ``gc.freeze()`` once start-up is over (the objects built so far are never
+  scanned again), automatic collection off, and ``IdleCollector.collect`` called in the idle part
+  of a period (after the cycle's frames are out): the young generation every period, the middle
+  one every ``MIDDLE_EVERY`` periods, a full collection every ``FULL_EVERY`` (each timed).
+``docs/timing.md`` has the measured effect of each.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import ctypes.util
+import gc
+import os
+import sys
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+SWITCH_INTERVAL_S = 0.0005      # the GIL is handed between threads every 0.5 ms (Python's default 5 ms
+                                # would let the recorder's writer thread hold the control thread that long)
+DEFAULT_RT_PRIORITY = 20       # SCHED_FIFO priority of a real-time loop (0: the normal scheduler)
+MIDDLE_EVERY = 50
+FULL_EVERY = 6000
+
+
+def rt_priority(text: str) -> int:
+    """argparse type of ``--rt-priority``: 0 (normal scheduler) or a SCHED_FIFO priority 1-99."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected 0 (normal scheduler) or a SCHED_FIFO priority 1-99")
+    return value
+
+
+def cpu_list(text: str) -> set[int]:
+    """argparse type of ``--cpus``: ``1`` or ``0,1`` -> a set of CPU numbers."""
+    try:
+        cpus = {int(c) for c in text.split(",") if c.strip()}
+    except ValueError:
+        cpus = set()
+    if not cpus or min(cpus) < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected CPU numbers separated by commas, e.g. 1 or 0,1")
+    return cpus
+
+
+def _lock_memory() -> str:
+    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        return f"mlockall not permitted ({os.strerror(ctypes.get_errno())}): pages may fault in"
+    return "mlockall: memory locked"
+
+
+def apply_realtime_policy(priority: int, cpus: set[int] | None = None, lock_memory: bool = True,
+                          switch_interval: bool = True) -> list[str]:
+    """Ask the OS for real-time scheduling of the calling thread; one note per request (what was
+    granted, or why not and what runs instead). ``priority`` 0: leave the scheduler alone.
+    ``lock_memory`` and ``switch_interval`` act on the whole process (off for a thread inside
+    another program, e.g. the embedded bus's relay in ``exohil rehearse`` or a test)."""
+    notes = []
+    if priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            notes.append(f"SCHED_FIFO priority {priority}")
+        except (OSError, AttributeError) as err:
+            why = getattr(err, "strerror", None) or str(err)
+            notes.append(f"SCHED_FIFO priority {priority} not permitted ({why}): normal scheduler")
+    if cpus:
+        try:
+            os.sched_setaffinity(0, cpus)
+            notes.append(f"CPU affinity {sorted(cpus)}")
+        except (OSError, AttributeError) as err:
+            notes.append(f"CPU affinity {sorted(cpus)} not permitted ({getattr(err, 'strerror', err)}): any CPU")
+    if lock_memory and priority:
+        try:
+            notes.append(_lock_memory())
+        except (OSError, AttributeError) as err:
+            notes.append(f"mlockall not available ({err}): pages may fault in")
+    if switch_interval:
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+    return notes
+
+
+def normal_scheduling() -> None:
+    """The calling thread back on the normal scheduler (a helper thread of a real-time process,
+    e.g. the recorder's writer, must not compete with the loop at its priority)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+
+
+@contextlib.contextmanager
+def realtime_threads(priority: int):
+    """Every thread of this process (and those it starts meanwhile) under SCHED_FIFO at
+    ``priority`` with a 0.5 ms GIL switch interval, restored on exit: for ``exohil rehearse``'s own
+    process in a real-time run, whose threads relay the embedded bus and log it. All of them,
+    because they share one GIL: a relay thread at a real-time priority still waits for the GIL
+    held by a logger thread that a busy process preempted. Yields the note of what was granted."""
+    saved = {}
+    note = f"SCHED_FIFO priority {priority} for the bus relay and logger threads"
+    for tid in map(int, os.listdir("/proc/self/task")):
+        try:
+            saved[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid))
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as err:
+            note = (f"SCHED_FIFO priority {priority} for the bus relay and logger threads not permitted "
+                    f"({getattr(err, 'strerror', err)}): normal scheduler")
+            break
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    try:
+        yield note
+    finally:
+        sys.setswitchinterval(interval)
+        for tid in map(int, os.listdir("/proc/self/task")):
+            policy, param = saved.get(tid, (os.SCHED_OTHER, os.sched_param(0)))
+            try:
+                os.sched_setscheduler(tid, policy, param)
+            except OSError:
+                pass
+
+
+class IdleCollector:
+    """Garbage collection only where the loop says it has time: call ``start()`` once start-up is
+    over, ``collect(k)`` in the idle part of period k, ``stop()`` at the end."""
+
+    def __init__(self):
+        self.enabled_before = gc.isenabled()
+        self.runs = {0: 0, 1: 0, 2: 0}
+
+    def start(self) -> None:
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+
+    def collect(self, k: int) -> int:
+        """Collect the generation due at period k; returns the generation collected."""
+        generation = 2 if k and k % FULL_EVERY == 0 else 1 if k and k % MIDDLE_EVERY == 0 else 0
+        gc.collect(generation)
+        self.runs[generation] += 1
+        return generation
+
+    def stop(self) -> None:
+        gc.unfreeze()
+        if self.enabled_before:
+            gc.enable()
