@@ -60,16 +60,39 @@ def _lock_memory() -> str:
     return "mlockall: memory locked"
 
 
+_latency_requests: list[int] = []   # open /dev/cpu_dma_latency requests (held until closed or the process ends)
+
+
+def _request_wakeup_latency() -> str:
+    """PM QoS: ask that CPUs wake from idle at once (0 µs on ``/dev/cpu_dma_latency``, held while
+    it stays open, as cyclictest does)."""
+    try:
+        fd = os.open("/dev/cpu_dma_latency", os.O_WRONLY)
+        os.write(fd, (0).to_bytes(4, sys.byteorder))
+        _latency_requests.append(fd)
+        return "PM QoS: CPU wake-up latency 0 µs"
+    except OSError as err:
+        return f"PM QoS wake-up latency not permitted ({err.strerror}): CPUs may idle deeper"
+
+
+def _release_wakeup_latency() -> None:
+    while _latency_requests:
+        os.close(_latency_requests.pop())
+
+
 def apply_realtime_policy(priority: int, cpus: set[int] | None = None, lock_memory: bool = True,
                           switch_interval: bool = True) -> list[str]:
-    """Ask the OS for real-time scheduling of the calling thread; one note per request (what was
+    """Ask the OS for real-time scheduling of this process; one note per request (what was
     granted, or why not and what runs instead). ``priority`` 0: leave the scheduler alone.
-    ``lock_memory`` and ``switch_interval`` act on the whole process (off for a thread inside
-    another program, e.g. the embedded bus's relay in ``exohil rehearse`` or a test)."""
+    Every thread of the process gets the priority (they share one GIL: a helper thread on the
+    normal scheduler that a busy process preempts while it holds the GIL would hold the loop).
+    ``lock_memory``, the wake-up latency request and ``switch_interval`` act on the whole process
+    (off for threads inside another program, e.g. a test)."""
     notes = []
     if priority:
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            for tid in map(int, os.listdir("/proc/self/task")):
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
             notes.append(f"SCHED_FIFO priority {priority}")
         except (OSError, AttributeError) as err:
             why = getattr(err, "strerror", None) or str(err)
@@ -85,18 +108,10 @@ def apply_realtime_policy(priority: int, cpus: set[int] | None = None, lock_memo
             notes.append(_lock_memory())
         except (OSError, AttributeError) as err:
             notes.append(f"mlockall not available ({err}): pages may fault in")
+        notes.append(_request_wakeup_latency())
     if switch_interval:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
     return notes
-
-
-def normal_scheduling() -> None:
-    """The calling thread back on the normal scheduler (a helper thread of a real-time process,
-    e.g. the recorder's writer, must not compete with the loop at its priority)."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (OSError, AttributeError):
-        pass
 
 
 @contextlib.contextmanager
@@ -118,9 +133,11 @@ def realtime_threads(priority: int):
             break
     interval = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    note += "; " + _request_wakeup_latency()
     try:
         yield note
     finally:
+        _release_wakeup_latency()
         sys.setswitchinterval(interval)
         for tid in map(int, os.listdir("/proc/self/task")):
             policy, param = saved.get(tid, (os.SCHED_OTHER, os.sched_param(0)))

@@ -61,6 +61,7 @@ SENSOR_GRACE_S = 0.05       # lock-step: after both TPDO1, wait at most this muc
 RESET_REPEAT_S = 1.0        # boot: NMT reset communication again after this long without both boot-ups
 SPIN_S = 0.0003             # real time: the last 0.3 ms before a SYNC instant spin on the clock instead of
                             # sleeping in select (its wake-up comes 50-100 µs late, more under load)
+STAMP_SANITY_S = 1.0        # a frame's bus stamp this close to time.time() is on the same clock
 IDLE_GC_MARGIN_S = 0.002    # real time: collect garbage only when this much of the period is left
 EXIT_STOPPED = 130
 ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
@@ -87,6 +88,7 @@ class FirmwareNode:
         self.feedback: dict[str, dict] = {}
         self.sync_count = 0                       # SYNCs sent
         self.window_open = False                  # between a SYNC and the cycle that uses its answers
+        self.sync_wall_s = 0.0                    # wall clock (s) just before the last SYNC was sent
         self.late_frames = 0
         self.drive_hb = {j: None for j in JOINTS}
         self.reads_sensor = getattr(controller, "uses_torque_sensor", False)
@@ -142,8 +144,11 @@ class FirmwareNode:
         self.was_saturated = 0          # for the recording's saturation-onset events
         self.arith_signals_seen = 0     # for the recording's fixed-point saturation events
         self.arith_total_seen = 0.0
-        cycle_ms = codec.db.get_message_by_name("DIAG_Arith").cycle_time
-        self.arith_every = max(1, round(cycle_ms / (1000 * scenario.run.ts_s)))
+        # each diagnostics message at its DBC cycle time (GenMsgCycleTime), in periods: at
+        # Ts = 10 ms DIAG_Status/Timing/Disturbance go every period, at 1 kHz every tenth
+        self.every = {name: max(1, round(codec.db.get_message_by_name(name).cycle_time / (1000 * scenario.run.ts_s)))
+                      for name in ("DIAG_Status", "DIAG_Timing", "DIAG_Disturbance", "DIAG_Arith")}
+        self.arith_every = self.every["DIAG_Arith"]
 
     # -- frames in ---------------------------------------------------------------------
     def on_frame(self, frame, now: float) -> None:
@@ -160,7 +165,7 @@ class FirmwareNode:
         name, v = decoded
         if name.startswith("TPDO1_") and name != "TPDO1_Sensor":
             j = name[6:]
-            if not self.window_open:                      # after this period's cycle ran: too late, drop
+            if not self.window_open or self.stamped_before_sync(frame):   # too late for this window: drop
                 self.late_frames += 1
                 return
             if j in self.feedback:                        # a second answer in one window: reject the window
@@ -194,6 +199,16 @@ class FirmwareNode:
         elif name.startswith("RPDO1_") or name == "NMT":
             self.alarms |= Fault.FOREIGN_COMMAND
 
+    def stamped_before_sync(self, frame) -> bool:
+        """The bus stamped this frame before our last SYNC left: it answers an earlier SYNC, however
+        late it reached us (a receive path that stalled for a window would otherwise hand the
+        previous SYNC's answer to this one, and every answer after it one window late). Only for
+        stamps on this machine's wall clock (python-can's virtual, remote and SocketCAN
+        interfaces); an interface with a clock of its own is left to the window rule."""
+        stamp = getattr(frame, "timestamp", None)
+        now = time.time()
+        return bool(stamp) and abs(stamp - now) < STAMP_SANITY_S and stamp < self.sync_wall_s
+
     def feedback_rad(self) -> tuple[float, float]:
         """This window's joint angles (rad), in the counts per revolution each drive reported."""
         return tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr[j]) for j in JOINTS)
@@ -220,6 +235,7 @@ class FirmwareNode:
         self.window_open = True
         self.sync_count += 1
         self.sync_counter = next_sync_counter(self.sync_counter)
+        self.sync_wall_s = time.time()            # every answer to this SYNC is stamped after it
         self.send(self.codec.encode("SYNC", {"SyncCounter": self.sync_counter}))
 
     def send_commands(self, words: dict, torques_nm: tuple[float, float]) -> None:
@@ -237,28 +253,40 @@ class FirmwareNode:
         self.send(self.codec.encode("HB_Controller", {"NmtState_Controller": int(state)}))
 
     def send_diagnostics(self, k: int, final: bool = False) -> None:
-        """DIAG_Status, DIAG_Timing, DIAG_Disturbance every period; DIAG_Arith (sticky
-        counters) at its slower DBC cycle time, and always when the loop stops."""
-        self.counter = (self.counter + 1) % 16
+        """Each diagnostics message at its DBC cycle time (DIAG_Status, DIAG_Timing,
+        DIAG_Disturbance every 10 ms: every period at Ts = 10 ms; DIAG_Arith, sticky counters,
+        every 100 ms), and all of them when the loop stops."""
+        due = lambda name: final or k % self.every[name] == 0
         d = self.controller.diagnostics()
         last = self.last_compute_us
+        if due("DIAG_Status"):
+            self.send_status()
+        if due("DIAG_Timing"):
+            self.send(self.codec.encode("DIAG_Timing", {
+                "DiagLastCycle": min(round(last), 65535), "DiagMaxCycle": min(round(self.max_compute_us), 65535),
+                "DiagFeedbackLatency": min(round(self.last_latency_us), 65535),
+                "DiagTimingCounter": k % 256}))
+        clip = lambda x: max(-327.68, min(327.67, round(float(x), 2)))
+        if due("DIAG_Disturbance"):
+            self.send(self.codec.encode("DIAG_Disturbance", {
+                "DiagDHatHip": clip(d.get("d_hat_theta", 0.0)), "DiagDHatKnee": clip(d.get("d_hat_phi", 0.0)),
+                "DiagCycle": k}))
+        if due("DIAG_Arith"):
+            self.send(self.codec.encode("DIAG_Arith", arith_diagnostics(self.controller)))
+        self.send_sensor_diagnostics(d, final or k % self.arith_every == 0)
+
+    def send_status(self) -> None:
+        self.counter = (self.counter + 1) % 16
         self.send(self.codec.encode("DIAG_Status", {
             "DiagState": int(ControllerState[self.state]), "DiagCounter": self.counter, "DiagFaultBits": int(self.faults),
             "DiagSaturation": self.saturation, "DiagDeadlineMisses": min(self.deadline_misses, 65535),
             "DiagBadFrames": min(self.codec.ignored_total, 65535)}))
-        self.send(self.codec.encode("DIAG_Timing", {
-            "DiagLastCycle": min(round(last), 65535), "DiagMaxCycle": min(round(self.max_compute_us), 65535),
-            "DiagFeedbackLatency": min(round(self.last_latency_us), 65535),
-            "DiagTimingCounter": k % 256}))
-        clip = lambda x: max(-327.68, min(327.67, round(float(x), 2)))
-        self.send(self.codec.encode("DIAG_Disturbance", {
-            "DiagDHatHip": clip(d.get("d_hat_theta", 0.0)), "DiagDHatKnee": clip(d.get("d_hat_phi", 0.0)),
-            "DiagCycle": k}))
-        if final or k % self.arith_every == 0:
-            self.send(self.codec.encode("DIAG_Arith", arith_diagnostics(self.controller)))
+
+    def send_sensor_diagnostics(self, d: dict, due: bool) -> None:
+        """DIAG_Sensor: at DIAG_Arith's rate, and whenever the sensor's state changes."""
         if self.reads_sensor:
             status = self.controller.sensor.status
-            if final or k % self.arith_every == 0 or status.state != self.sensor_state_sent:
+            if due or status.state != self.sensor_state_sent:
                 self.sensor_state_sent = status.state
                 hip, knee = (max(-32.768, min(32.767, round(x, 3))) for x in (d.get("hip_sensor_ff_nm", 0.0),
                                                                               d.get("knee_sensor_ff_nm", 0.0)))

@@ -44,8 +44,6 @@ class RecordingClient:
                    live_url=live_url, run_blueprint=run_blueprint)
 
     def _feed(self) -> None:
-        from exohil.bus.node_process import normal_scheduling
-        normal_scheduling()
         fd = self._proc.stdin.fileno()
         try:
             while (item := self._queue.get()) is not None:

@@ -18,7 +18,9 @@ def test_the_bus_log_in_another_format_is_read_back_and_analysed(tmp_path, capsy
     assert not (out / "bus.log").exists()
     doc = json.loads((out / "metrics.json").read_text())
     frames = list(can.LogReader(str(out / f"bus.{fmt}")))
-    assert doc["bus"]["log"] == f"bus.{fmt}" and doc["bus"]["frames"] == len(frames) > 30 * 5
+    why = {"size_bytes": (out / f"bus.{fmt}").stat().st_size, "logger_error": doc["bus"].get("logger_error"),
+           "firmware": doc["firmware"].get("state"), "plant_cycles": doc.get("plant", {}).get("cycles")}
+    assert doc["bus"]["log"] == f"bus.{fmt}" and doc["bus"]["frames"] == len(frames) > 30 * 5, why
     assert doc["bus"]["undecodable_frames"] == 0
     codec = Codec()
     assert all(codec.decode(f) is not None for f in frames)

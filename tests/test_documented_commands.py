@@ -19,7 +19,9 @@ SHORTER = {"rehearse": ["--cycles", "30"], "simulate": ["--cycles", "30"], "comp
            "step": ["--scenario", SHORT], "sweep": ["--scenario", SHORT], "bench": ["--repeats", "1", "--sweep-draws", "0", "--startup-repeats", "0", "--soak-cycles", "0"],
            "fixed-check": ["--random-steps", "200"], "faults": ["--only", "emcy_over_current"],
            "ablation": ["--scenario", SHORT], "timing_study": ["--scenario", SHORT, "--draws", "1", "--periods-ms", "10"]}
-REPLACE = {("sweep", "--draws"): "1", ("timing_study", "--draws"): "1"}
+REPLACE = {("sweep", "--draws"): "1", ("timing_study", "--draws"): "1",
+           ("realtime_soak", "--minutes"): "0.05", ("realtime_soak", "--loads"): "0",
+           ("realtime_soak", "--seconds"): "3"}
 #: documented commands this test does not run in full, and why
 NOT_RUN = {"tune": "about 9 minutes of tuning runs; its procedure is tested in tests/test_cli_experiments.py"}
 #: what this machine lacks for a command: the one-line error it must give instead

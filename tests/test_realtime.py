@@ -1,8 +1,8 @@
 """Real time (``--realtime``): the timing figures are honest and the loop holds its period with
 the default supervisor on. Every wait is bounded by count and time."""
+import dataclasses
 import gc
 import json
-import math
 import os
 import signal
 import time
@@ -10,8 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from exohil.bus.connect import open_bus, shutdown_quietly
-from exohil.bus.connect import BusConfig
+from exohil.bus.connect import BusConfig, open_bus, shutdown_quietly
 from exohil.bus.node_process import IdleCollector, apply_realtime_policy
 from exohil.model.timing_stats import LogHistogram, LoopTiming, MissRuns
 from exohil.record.reader import read_entities
@@ -143,3 +142,46 @@ def test_a_stall_of_the_firmware_shows_with_its_real_length(tmp_path):
     assert t["sync_lateness_us"]["max"] >= 50_000 and t["longest_stall_us"] >= 50_000
     assert doc["bus"]["timing"]["sync_period_error_us"]["max"] >= 50_000     # the bus saw the gap too
     assert fw["state"] == "DONE" or set(fw["entry_fault_list"]) <= {"feedback_timeout"}, fw["entry_fault_list"]
+
+
+def test_at_1_khz_the_diagnostics_keep_their_dbc_cycle_time():
+    # DIAG_Status/Timing/Disturbance are 10 ms messages: every period at Ts = 10 ms, every tenth
+    # at 1 kHz (the process data go every period); DIAG_Arith stays at 100 ms
+    from exohil.bus.codec import Codec
+    from exohil.firmware.main import FirmwareNode
+    from exohil.firmware.registry import scenario_controller
+    counts = {}
+    for ts in (0.01, 0.001):
+        base = load_scenario(None)
+        scenario = base.with_section(run=dataclasses.replace(base.run, ts_s=ts),
+                                     controller=dataclasses.replace(base.controller, name="pid"))
+        codec, sent = Codec(), []
+        node = FirmwareNode(scenario, scenario_controller(scenario, None, "float"), codec, sent.append)
+        for k in range(1, 201):
+            node.send_diagnostics(k)
+        names = [codec.decode(f)[0] for f in sent]
+        counts[ts] = {n: names.count(n) for n in ("DIAG_Status", "DIAG_Timing", "DIAG_Disturbance", "DIAG_Arith")}
+    assert counts[0.01] == {"DIAG_Status": 200, "DIAG_Timing": 200, "DIAG_Disturbance": 200, "DIAG_Arith": 20}
+    assert counts[0.001] == {"DIAG_Status": 20, "DIAG_Timing": 20, "DIAG_Disturbance": 20, "DIAG_Arith": 2}
+
+
+def test_an_answer_the_bus_stamped_before_our_sync_is_late_however_late_it_arrives():
+    # a receive path that stalled hands over the previous SYNC's TPDO1 after the next SYNC left:
+    # by the window alone it would pass for this SYNC's answer (stale torque and position)
+    from exohil.bus.codec import Codec
+    from exohil.firmware.main import FirmwareNode
+    from exohil.firmware.registry import scenario_controller
+    base = load_scenario(None)
+    scenario = base.with_section(controller=dataclasses.replace(base.controller, name="pid"))
+    codec = Codec()
+    node = FirmwareNode(scenario, scenario_controller(scenario, None, "float"), codec, lambda frame: None)
+    tpdo = {"Statusword_Knee": 0x237, "PositionActual_Knee": 1000, "TorqueActual_Knee": -70}
+    before = codec.encode("TPDO1_Knee", tpdo)
+    before.timestamp = time.time()                  # stamped by the bus, then the firmware stalled
+    node.send_sync()
+    node.on_frame(before, time.monotonic())
+    assert "Knee" not in node.feedback and node.late_frames == 1
+    after = codec.encode("TPDO1_Knee", tpdo)
+    after.timestamp = time.time()
+    node.on_frame(after, time.monotonic())
+    assert node.feedback["Knee"]["torque_permille"] == -70 and node.late_frames == 1

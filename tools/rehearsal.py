@@ -471,6 +471,8 @@ def summary_text(result: dict) -> str:
     if "frames" in b:
         lg = b["from_log"]
         lines.append(f"bus: {b['frames']} frames logged ({b['log']}), {b['undecodable_frames']} not in the DBC")
+        if b.get("logger_error"):
+            lines.append(f"  the log ends early: its bus reported {b['logger_error']}")
         lines.append("  " + ", ".join(f"{n} {c}" for n, c in b["frames_per_message"].items()))
         d = b["from_dbc"]
         lines.append(f"  load at {d['bitrate']} bit/s: {d['load_nominal_pct']:.1f} % nominal, {d['load_worst_pct']:.1f} % "
