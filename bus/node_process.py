@@ -147,6 +147,30 @@ def realtime_threads(priority: int):
                 pass
 
 
+_SPINNER = ("import os, sys\n"
+            "os.sched_setaffinity(0, {int(sys.argv[1])})\n"
+            "os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))\n"
+            "while True:\n    pass\n")
+
+
+@contextlib.contextmanager
+def cpus_kept_awake():
+    """One ``SCHED_IDLE`` spinner per CPU while the block runs: it runs only when nothing else
+    wants the CPU, so the CPU never idles. On a VM an idle vCPU halts and the host takes its
+    time to wake it (measured here: a wake-up up to 5-13 ms late, against ≤ 0.5 ms on a busy
+    one); with this a quiet machine behaves like a busy one. Costs every idle cycle of every
+    CPU. Yields its note."""
+    import subprocess
+    cpus = sorted(os.sched_getaffinity(0))
+    procs = [subprocess.Popen([sys.executable, "-c", _SPINNER, str(c)]) for c in cpus]
+    try:
+        yield f"CPUs {cpus} kept awake by SCHED_IDLE spinners"
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait(5)
+
+
 class IdleCollector:
     """Garbage collection only where the loop says it has time: call ``start()`` once start-up is
     over, ``collect(k)`` in the idle part of period k, ``stop()`` at the end."""

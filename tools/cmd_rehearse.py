@@ -27,6 +27,9 @@ def add_subparser(sub) -> None:
                         f"not permitted, one line and the normal scheduler; docs/timing.md)")
     p.add_argument("--pin-cpus", action="store_true",
                    help="with --realtime: the firmware on the last CPU, the plant on the first")
+    p.add_argument("--keep-awake", action="store_true",
+                   help="with --realtime: a SCHED_IDLE spinner per CPU keeps the CPUs from idling (a VM's idle vCPU "
+                        "wakes late); costs every idle cycle (docs/timing.md)")
     add_arith_option(p)
     p.add_argument("--no-rerun", action="store_true", help="do not record the run for the Rerun viewer")
     p.add_argument("--live", action="store_true", help="stream the recording to a Rerun viewer while the run goes "
@@ -72,7 +75,7 @@ def run(args) -> int:
                       arith=args.arith, announce=lambda line: print(line, flush=True),
                       fail_on_ending=checks is None, log_format=args.log_format,
                       log_time=args.log_time, live_url=live_url, rt_priority=args.rt_priority,
-                      pin_cpus=args.pin_cpus)
+                      pin_cpus=args.pin_cpus, keep_awake=args.keep_awake)
     print(summary_text(result))
     print(f"wrote {out}/metrics.json, {out}/summary.txt, {out}/bus.{args.log_format}")
     if result.get("recording"):

@@ -40,7 +40,8 @@ def busy_loops(n: int):
             p.wait(5)
 
 
-def one_run(scenario_path: str | None, seconds: float, load: int, out: Path, rt: int, rerun: bool) -> dict:
+def one_run(scenario_path: str | None, seconds: float, load: int, out: Path, rt: int, rerun: bool,
+            keep_awake: bool = False) -> dict:
     """A real-time rehearsal of ``seconds`` under ``load`` busy loops; its figures."""
     scenario = load_scenario(scenario_path)
     cycles = max(1, int(round(seconds / scenario.run.ts_s)))
@@ -49,7 +50,7 @@ def one_run(scenario_path: str | None, seconds: float, load: int, out: Path, rt:
         try:
             rehearse(scenario, scenario_path, BusConfig(None, None, None, "embedded"), out, realtime=True,
                      progress=progress_bar(cycles, f"load {load}"), rerun=rerun, rt_priority=rt,
-                     budget_s=120.0 + 2 * seconds)
+                     budget_s=120.0 + 2 * seconds, keep_awake=keep_awake)
         except RunError:
             pass                                   # a safe stop is a figure of this benchmark
     doc = json.loads((out / "metrics.json").read_text())
@@ -104,6 +105,7 @@ def main(argv=None) -> int:
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML (e.g. [run] ts_s = 0.001)")
     p.add_argument("--rt-priority", type=rt_priority, default=DEFAULT_RT_PRIORITY, metavar="N")
     p.add_argument("--no-rerun", action="store_true", help="runs without their recording")
+    p.add_argument("--keep-awake", action="store_true", help="SCHED_IDLE spinners keep the CPUs from idling")
     p.add_argument("--out", default="out/realtime_soak", metavar="DIR")
     args = p.parse_args(argv)
     seconds = args.seconds if args.seconds is not None else 60.0 * (args.minutes or 10.0)
@@ -124,7 +126,8 @@ def main(argv=None) -> int:
     runs = []
     started = time.monotonic()
     for load in loads:
-        runs.append(one_run(args.scenario, seconds, load, out / f"load{load}", args.rt_priority, not args.no_rerun))
+        runs.append(one_run(args.scenario, seconds, load, out / f"load{load}", args.rt_priority, not args.no_rerun,
+                            args.keep_awake))
     print(table(runs))
     print(f"real time: {'; '.join(runs[0]['os_policy'] or ['normal scheduler'])}; {time.monotonic() - started:.0f} s")
     draw(runs, out / "timing_histogram.png")

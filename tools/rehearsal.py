@@ -25,7 +25,7 @@ import numpy as np
 from exohil.bus.codec import Codec
 from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_quietly
 from exohil.bus.embedded import EmbeddedBus
-from exohil.bus.node_process import DEFAULT_RT_PRIORITY, realtime_threads
+from exohil.bus.node_process import DEFAULT_RT_PRIORITY, cpus_kept_awake, realtime_threads
 from exohil.model.timing_stats import LogHistogram
 from exohil.bus.load import SENSOR_MESSAGES, load_from_counts, load_from_dbc
 from exohil.bus.recorder import LOG_FORMATS, SYNC_ID, BusRecorder, find_log, log_path, read_log
@@ -73,7 +73,7 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
              progress=None, budget_s: float | None = None, rerun: bool = True, arith: str = "float",
              linger_s: float = 0.0, during=None, announce=None, fail_on_ending: bool = True,
              log_format: str = "log", log_time: str = "wall", live_url: str | None = None,
-             rt_priority: int = DEFAULT_RT_PRIORITY, pin_cpus: bool = False) -> dict:
+             rt_priority: int = DEFAULT_RT_PRIORITY, pin_cpus: bool = False, keep_awake: bool = False) -> dict:
     """Run the scenario over the bus with the firmware in arithmetic ``arith``; return the
     result document (also written to ``out``). With ``rerun`` both processes record into
     ``out/*.rrd`` under one recording id. ``linger_s``: keep the plant running this long after
@@ -88,8 +88,8 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     plotting a lock-step run with ``cantools plot``). ``live_url``: both processes also stream
     their recordings to the Rerun viewer there (``tools/live_viewer.py``). ``rt_priority`` (real
     time): SCHED_FIFO priority of the firmware's and plant's loops and the embedded bus's relay (0:
-    the normal scheduler); ``pin_cpus``: the firmware on the last CPU, the plant on the first
-    (``docs/timing.md``)."""
+    the normal scheduler); ``pin_cpus``: the firmware on the last CPU, the plant on the first;
+    ``keep_awake``: SCHED_IDLE spinners keep every CPU from idling (``docs/timing.md``)."""
     timeline = {"rehearse_called": time.time()}      # wall clock (s) of each phase: where the time goes
     out.mkdir(parents=True, exist_ok=True)
     recording_id = uuid.uuid4().hex
@@ -124,7 +124,7 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
         return _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child,
                          fw_extra, plant_extra, linger_s, signals, during, gains, announce, fail_on_ending,
                          log_format, scenario_text, log_time, live_url, timeline,
-                         rt_priority if realtime else 0)
+                         rt_priority if realtime else 0, keep_awake and realtime)
 
 
 class _Signals:
@@ -191,7 +191,7 @@ def run_directory_lock(out: Path):
 
 def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
               plant_extra, linger_s, signals: _Signals, during, gains, announce, fail_on_ending, log_format,
-              scenario_text, log_time, live_url, timeline: dict, relay_priority: int) -> dict:
+              scenario_text, log_time, live_url, timeline: dict, relay_priority: int, keep_awake: bool) -> dict:
     status = {"plant": None, "firmware": None, "interrupted": False}
     with contextlib.ExitStack() as stack:
         embedded = stack.enter_context(EmbeddedBus()) if config.is_embedded else None
@@ -211,6 +211,8 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
                                                    scenario.run.ts_s if log_time == "sim" else None))
         if relay_priority:           # real time: this process relays (embedded bus) and logs the bus
             timeline["os_policy"] = stack.enter_context(realtime_threads(relay_priority))
+        if keep_awake:
+            timeline["keep_awake"] = stack.enter_context(cpus_kept_awake())
         bus_args = _child_bus_args(config, embedded)
         timeline["bus_open"] = time.time()
         procs = {}
