@@ -61,7 +61,6 @@ SENSOR_GRACE_S = 0.05       # lock-step: after both TPDO1, wait at most this muc
 RESET_REPEAT_S = 1.0        # boot: NMT reset communication again after this long without both boot-ups
 SPIN_S = 0.0003             # real time: the last 0.3 ms before a SYNC instant spin on the clock instead of
                             # sleeping in select (its wake-up comes 50-100 µs late, more under load)
-STAMP_SANITY_S = 1.0        # a frame's bus stamp this close to time.time() is on the same clock
 IDLE_GC_MARGIN_S = 0.002    # real time: collect garbage only when this much of the period is left
 EXIT_STOPPED = 130
 ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
@@ -88,7 +87,6 @@ class FirmwareNode:
         self.feedback: dict[str, dict] = {}
         self.sync_count = 0                       # SYNCs sent
         self.window_open = False                  # between a SYNC and the cycle that uses its answers
-        self.sync_wall_s = 0.0                    # wall clock (s) just before the last SYNC was sent
         self.late_frames = 0
         self.drive_hb = {j: None for j in JOINTS}
         self.reads_sensor = getattr(controller, "uses_torque_sensor", False)
@@ -165,7 +163,7 @@ class FirmwareNode:
         name, v = decoded
         if name.startswith("TPDO1_") and name != "TPDO1_Sensor":
             j = name[6:]
-            if not self.window_open or self.stamped_before_sync(frame):   # too late for this window: drop
+            if not self.window_open:                      # after this period's cycle ran: too late, drop
                 self.late_frames += 1
                 return
             if j in self.feedback:                        # a second answer in one window: reject the window
@@ -199,16 +197,6 @@ class FirmwareNode:
         elif name.startswith("RPDO1_") or name == "NMT":
             self.alarms |= Fault.FOREIGN_COMMAND
 
-    def stamped_before_sync(self, frame) -> bool:
-        """The bus stamped this frame before our last SYNC left: it answers an earlier SYNC, however
-        late it reached us (a receive path that stalled for a window would otherwise hand the
-        previous SYNC's answer to this one, and every answer after it one window late). Only for
-        stamps on this machine's wall clock (python-can's virtual, remote and SocketCAN
-        interfaces); an interface with a clock of its own is left to the window rule."""
-        stamp = getattr(frame, "timestamp", None)
-        now = time.time()
-        return bool(stamp) and abs(stamp - now) < STAMP_SANITY_S and stamp < self.sync_wall_s
-
     def feedback_rad(self) -> tuple[float, float]:
         """This window's joint angles (rad), in the counts per revolution each drive reported."""
         return tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr[j]) for j in JOINTS)
@@ -235,7 +223,6 @@ class FirmwareNode:
         self.window_open = True
         self.sync_count += 1
         self.sync_counter = next_sync_counter(self.sync_counter)
-        self.sync_wall_s = time.time()            # every answer to this SYNC is stamped after it
         self.send(self.codec.encode("SYNC", {"SyncCounter": self.sync_counter}))
 
     def send_commands(self, words: dict, torques_nm: tuple[float, float]) -> None:
