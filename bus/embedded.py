@@ -22,7 +22,10 @@ class EmbeddedBus:
     """Context manager running the server in a daemon thread."""
 
     def __init__(self, channel: str | None = None):
-        self.channel = channel or f"exohil-{uuid.uuid4().hex[:8]}"
+        # the name must not end in digits: python-can's BLF and ASC writers read a trailing
+        # number as the channel number (can.util.channel2int), and BLF stores it in 16 bits, so
+        # "exohil-a1234567" failed the log (seen in CI as a bus.blf with 0 frames)
+        self.channel = channel or f"exohil-{uuid.uuid4().hex[:8]}-bus"
         self._server = None
         self._thread = None
 

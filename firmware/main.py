@@ -106,7 +106,6 @@ class FirmwareNode:
         self.implausible_run = 0
         self.mismatch_run = 0
         self.sent_permille = {j: 0 for j in JOINTS}     # the command of the last cycle (in force now)
-        self.previous_permille = dict(self.sent_permille)  # the one before it (in force if the last came late)
         self.commands_sent_at = 0.0               # monotonic s: when the last RPDO1 pair left
         self.command_late = False                 # real time: the last pair left after the next SYNC's slot
         self.sync_lateness_us = math.nan          # real time: this cycle's SYNC after its slot (µs)
@@ -226,7 +225,6 @@ class FirmwareNode:
         self.send(self.codec.encode("SYNC", {"SyncCounter": self.sync_counter}))
 
     def send_commands(self, words: dict, torques_nm: tuple[float, float]) -> None:
-        self.previous_permille = dict(self.sent_permille)
         for (j, cw), torque in zip(words.items(), torques_nm):
             self.last_cw[j] = int(cw)
             self.sent_permille[j] = torque_to_permille(torque, self.rated[j])
@@ -371,11 +369,9 @@ class FirmwareNode:
                     faults |= Fault.DRIVE_FAULT
                 elif state != DriveState.OPERATION_ENABLED:
                     faults |= Fault.DRIVE_NOT_ENABLED
-            # the command in force at this SYNC: the last one sent, or the one before it if the last
-            # left after this SYNC's slot (a synchronous RPDO acts at the SYNC after it arrives)
+            # the command in force at this SYNC is the last one sent: even one that left after its
+            # slot went out before this SYNC (one thread sends both, in order)
             mismatch = not all(torque_matches(self.feedback[j]["torque_permille"], self.sent_permille[j], sup)
-                               or (self.command_late and torque_matches(self.feedback[j]["torque_permille"],
-                                                                        self.previous_permille[j], sup))
                                for j in JOINTS)
             self.mismatch_run = self.mismatch_run + 1 if mismatch else 0
             if self.mismatch_run >= sup.torque_mismatch_cycles:

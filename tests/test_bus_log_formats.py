@@ -38,3 +38,11 @@ def test_a_lock_step_log_in_simulated_time_spans_the_run_s_own_seconds(tmp_path,
     assert syncs[-1] - syncs[0] == pytest.approx(0.01 * (len(syncs) - 1), rel=1e-9)   # 2 s of run, not wall
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["bus"]["log_time"] == "sim" and "wall_frames_per_s" not in doc["bus"]
+
+
+def test_the_embedded_bus_channel_gives_the_blf_and_asc_writers_no_channel_number():
+    # python-can's BLF/ASC writers take a trailing number of the channel name as its channel
+    # number (16 bits in BLF): a random suffix that ended in 5 digits broke the log
+    from can.util import channel2int
+    from exohil.bus.embedded import EmbeddedBus
+    assert all(channel2int(EmbeddedBus().channel) is None for _ in range(200))
