@@ -1,8 +1,8 @@
 """How a node's process runs in real time (the firmware, the plant, the embedded bus's relay):
 what the OS offers when it is allowed, and garbage collection kept out of the cycle.
 
-- ``SCHED_FIFO`` at a fixed priority (``os.sched_setscheduler``; Linux applies it to the calling
-  thread and the threads it starts later), CPU affinity (``os.sched_setaffinity``) and
+- ``SCHED_FIFO`` at a fixed priority for every thread of the process (``os.sched_setscheduler``
+  on each thread id; threads started later inherit it), CPU affinity (``os.sched_setaffinity``) and
   ``mlockall(MCL_CURRENT | MCL_FUTURE)`` (libc, through ctypes: no page faults in the loop).
   Each one that is not permitted (no CAP_SYS_NICE / CAP_IPC_LOCK, RLIMIT_RTPRIO 0, a container
   without them) gives one line in the returned notes and the process goes on with the normal
@@ -25,7 +25,7 @@ import sys
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
 SWITCH_INTERVAL_S = 0.0005      # the GIL is handed between threads every 0.5 ms (Python's default 5 ms
-                                # would let the recorder's writer thread hold the control thread that long)
+                                # would let a helper thread, e.g. the recording's feeder, hold the loop that long)
 DEFAULT_RT_PRIORITY = 20       # SCHED_FIFO priority of a real-time loop (0: the normal scheduler)
 MIDDLE_EVERY = 50
 FULL_EVERY = 6000
@@ -80,6 +80,16 @@ def _release_wakeup_latency() -> None:
         os.close(_latency_requests.pop())
 
 
+def _all_threads_fifo(priority: int) -> dict[int, tuple]:
+    """Every thread of this process under SCHED_FIFO at ``priority``; returns each thread's
+    earlier (policy, param). Raises OSError when not permitted."""
+    saved = {}
+    for tid in map(int, os.listdir("/proc/self/task")):
+        saved[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid))
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    return saved
+
+
 def apply_realtime_policy(priority: int, cpus: set[int] | None = None, lock_memory: bool = True,
                           switch_interval: bool = True) -> list[str]:
     """Ask the OS for real-time scheduling of this process; one note per request (what was
@@ -91,8 +101,7 @@ def apply_realtime_policy(priority: int, cpus: set[int] | None = None, lock_memo
     notes = []
     if priority:
         try:
-            for tid in map(int, os.listdir("/proc/self/task")):
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            _all_threads_fifo(priority)
             notes.append(f"SCHED_FIFO priority {priority}")
         except (OSError, AttributeError) as err:
             why = getattr(err, "strerror", None) or str(err)
@@ -123,14 +132,11 @@ def realtime_threads(priority: int):
     held by a logger thread that a busy process preempted. Yields the note of what was granted."""
     saved = {}
     note = f"SCHED_FIFO priority {priority} for the bus relay and logger threads"
-    for tid in map(int, os.listdir("/proc/self/task")):
-        try:
-            saved[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid))
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
-        except (OSError, AttributeError) as err:
-            note = (f"SCHED_FIFO priority {priority} for the bus relay and logger threads not permitted "
-                    f"({getattr(err, 'strerror', err)}): normal scheduler")
-            break
+    try:
+        saved = _all_threads_fifo(priority)
+    except (OSError, AttributeError) as err:
+        note = (f"SCHED_FIFO priority {priority} for the bus relay and logger threads not permitted "
+                f"({getattr(err, 'strerror', err)}): normal scheduler")
     interval = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     note += "; " + _request_wakeup_latency()

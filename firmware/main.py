@@ -107,7 +107,6 @@ class FirmwareNode:
         self.mismatch_run = 0
         self.sent_permille = {j: 0 for j in JOINTS}     # the command of the last cycle (in force now)
         self.commands_sent_at = 0.0               # monotonic s: when the last RPDO1 pair left
-        self.command_late = False                 # real time: the last pair left after the next SYNC's slot
         self.sync_lateness_us = math.nan          # real time: this cycle's SYNC after its slot (µs)
         self.accepted_at = -1                     # cycle of the last accepted position sample
         self.accepted_rate = (None, None)         # joint rates between the last two accepted samples (rad/s)
@@ -145,7 +144,6 @@ class FirmwareNode:
         # Ts = 10 ms DIAG_Status/Timing/Disturbance go every period, at 1 kHz every tenth
         self.every = {name: max(1, round(codec.db.get_message_by_name(name).cycle_time / (1000 * scenario.run.ts_s)))
                       for name in ("DIAG_Status", "DIAG_Timing", "DIAG_Disturbance", "DIAG_Arith")}
-        self.arith_every = self.every["DIAG_Arith"]
 
     # -- frames in ---------------------------------------------------------------------
     def on_frame(self, frame, now: float) -> None:
@@ -258,7 +256,7 @@ class FirmwareNode:
                 "DiagCycle": k}))
         if due("DIAG_Arith"):
             self.send(self.codec.encode("DIAG_Arith", arith_diagnostics(self.controller)))
-        self.send_sensor_diagnostics(d, final or k % self.arith_every == 0)
+        self.send_sensor_diagnostics(d, due("DIAG_Arith"))
 
     def send_status(self) -> None:
         self.counter = (self.counter + 1) % 16
@@ -668,8 +666,7 @@ class Loop:
                 return self.stopped_by_signal(k)
             running = node.cycle(k, t_sync)
             if self.realtime:
-                node.command_late = node.commands_sent_at > start + (k + 1) * ts
-                if node.command_late:
+                if node.commands_sent_at > start + (k + 1) * ts:
                     node.deadline_misses += 1                  # the command left after the next slot
             record_cycle(self.rec, node, k, self.reference_rad[k])
             if self.realtime and k > 0:

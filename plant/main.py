@@ -423,8 +423,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun-url", metavar="URL", help="with --rrd: also stream to the Rerun viewer at this URL")
     p.add_argument("--realtime", action="store_true",
                    help="the firmware runs in real time: the loop asks for the real-time policy (--rt-priority, "
-                        "--cpus), garbage is collected after each SYNC's answers, the recording goes through a "
-                        "writer thread")
+                        "--cpus), garbage is collected after each SYNC's answers, the recording is written by a "
+                        "process of its own")
     p.add_argument("--rt-priority", type=rt_priority, default=DEFAULT_RT_PRIORITY, metavar="N",
                    help=f"with --realtime: SCHED_FIFO priority 1-99, 0 for the normal scheduler (default "
                         f"{DEFAULT_RT_PRIORITY})")

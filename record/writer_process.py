@@ -17,6 +17,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 QUEUE_ITEMS = 4096             # calls waiting for the feeder thread
@@ -68,10 +69,11 @@ class RecordingClient:
         self._call("states", path, values, colors)
 
     def scalars(self, k: int, t_s: float, values: dict[str, float]) -> None:
-        import time
         self._call("scalars_at", k, t_s, time.time(), values)
 
     def state(self, k: int, t_s: float, path: str, value: str) -> None:
+        # the loops call this every cycle; only a change is worth a queue item (RunRecorder
+        # would drop the repeats too, after the pickling)
         if self._states.get(path) == value:
             return
         self._states[path] = value

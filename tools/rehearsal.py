@@ -29,6 +29,7 @@ from exohil.bus.node_process import DEFAULT_RT_PRIORITY, cpus_kept_awake, realti
 from exohil.model.timing_stats import LogHistogram
 from exohil.bus.load import SENSOR_MESSAGES, load_from_counts, load_from_dbc
 from exohil.bus.recorder import LOG_FORMATS, SYNC_ID, BusRecorder, find_log, log_path, read_log
+from exohil.dbc.cia402 import JOINTS
 from exohil.design.gains_builder import compute_gains
 from exohil.firmware.arith.program import check_int64
 from exohil.firmware.registry import CONTROLLERS
@@ -330,7 +331,7 @@ class BusSideTiming:
 
     def __init__(self, ts_s: float, codec: Codec):
         self.ts_s = ts_s
-        self.feedback_ids = {codec.db.get_message_by_name(f"TPDO1_{j}").frame_id for j in ("Hip", "Knee")}
+        self.feedback_ids = {codec.db.get_message_by_name(f"TPDO1_{j}").frame_id for j in JOINTS}
         self.period_error, self.latency = LogHistogram(), LogHistogram()     # |period - Ts|, µs
         self.gaps = 0                  # SYNC periods longer than 1.5·Ts
         self.last_sync = None
