@@ -46,6 +46,11 @@ class MpcParams:
     torque_sensor_ff: bool = param(False, doc="feed the interaction torque measured by the torque sensor node "
                                               "forward at the joints; the ESO then estimates what it does not "
                                               "see (needs [torque_sensor] present; beyond the paper)")
+    saturation: str = param("per_joint", doc="torque saturation: per_joint clamps each motor torque to its "
+                                             "limit; direction scales both motor torques by one factor so that "
+                                             "the larger excess meets its limit and the torque vector keeps its "
+                                             "direction (beyond the paper)",
+                            choices=("per_joint", "direction"))
     prefilter_s: float = param(0.0, doc="duration of the minimum-jerk shaping of reference steps (s), 0 = off",
                                lo=0, hi=5)
     torque_rate_limit_nm: float = param(0.0, doc="largest motor-torque change per control period (N·m), "

@@ -60,6 +60,7 @@ SIGNALS = {f.name: f for f in (
     QFormat("coupling", "kg·m^2", 29, "b·cos(θ−φ), b·sin(θ−φ) of the nominal mass matrix: ±4 kg·m²"),
     QFormat("inv_det", "1/(kg·m^2)^2", 27, "1/det M̂ = −γ of eq. (1), from its lookup table: 2.1–6.5 on the "
                                             "nominal leg; ±16"),
+    QFormat("scale", "-", 30, "the common factor in [0, 1] of a direction-preserving torque saturation"),
     QFormat("adjugate_torque", "kg·m^2·N·m", 20, "adj(M̂)·τ of the anti-windup inverse: ±2048"),
 )}
 

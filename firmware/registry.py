@@ -51,7 +51,7 @@ TUNED = {
 #: the improved design (``eso_mpc``) without its tuned values: ``mpc_ff`` and ``eso_mpc_sensor`` differ
 #: from it in one respect each
 IMPROVED = dict(discretisation="zoh", observer="eso", observer_form="current", use_delta_d=False,
-                compensate_disturbance=True, feedforward=True, prefilter_s=0.5)
+                compensate_disturbance=True, feedforward=True, prefilter_s=0.5, saturation="direction")
 
 CONTROLLERS: dict[str, ControllerSpec] = {
     "ct_pd": ControllerSpec(ComputedTorqueParams, {}, "computed-torque PD on the nominal model (demo)"),
@@ -67,7 +67,8 @@ CONTROLLERS: dict[str, ControllerSpec] = {
                                     "the paper's ESO-MPC: Euler model, one-sample-late ESO (eq. 11)", True),
     "eso_mpc": ControllerSpec(MpcParams, dict(IMPROVED, **TUNED["eso_mpc"]),
                               "improved ESO-MPC: ZOH model, current ESO, full d̂ compensation, "
-                              "gravity/Coriolis feed-forward, step prefilter", True),
+                              "gravity/Coriolis feed-forward, step prefilter, direction-preserving "
+                              "saturation", True),
     "mpc_ff": ControllerSpec(MpcParams, dict(IMPROVED, observer="plain", compensate_disturbance=False,
                                              **TUNED["mpc_ff"]),
                              "conventional MPC built like eso_mpc (ZOH, current observer, feed-forward, "

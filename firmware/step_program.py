@@ -4,7 +4,8 @@ and ``exohil gains --c-source`` emits it as C. Every equation of the control law
 
 Per control period: measured joint angles → paper coordinates (θ, φ) → per joint, the observer
 estimate and the incremental MPC (:func:`joint_command`) → torques by decoupling (eq. (3)) plus
-the nominal gravity/Coriolis torques → motor torques → rate limit and clamp → the virtual
+the nominal gravity/Coriolis torques → motor torques → rate limit and saturation (per joint, or one
+factor for both so the torque vector keeps its direction) → the virtual
 accelerations the clamped torques give (eq. (1)–(2), anti-windup) → per joint, the law continues
 from them and the observer advances (:func:`joint_applied`).
 
@@ -314,7 +315,18 @@ def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: 
             b.let(f"{j}_hi", "torque", f"{j}_last + rate_step")
             cmd = b.let(f"{j}_rated", "torque", f"clamp({j}_cmd, {j}_lo, {j}_hi)")
         b.let(f"{j}_out", "torque", f"clamp({cmd}, {j}_limit_neg, {j}_limit)")
-        if rate_limited:
+    if p.saturation == "direction":         # one factor for both joints: the torque vector keeps its direction
+        wanted = [f"{j}_rated" if rate_limited else f"{j}_cmd" for j in JOINTS]
+        with b.when(f"hip_out != {wanted[0]} or knee_out != {wanted[1]}"):
+            b.const("scale_zero", "scale", 0.0)
+            for j, w in zip(JOINTS, wanted):
+                b.let(f"{j}_shrink", "scale", f"shrink({j}_out, {w})")
+            b.let("torque_scale", "scale", "clamp(hip_shrink, scale_zero, knee_shrink)")     # the smaller factor
+            for j, w in zip(JOINTS, wanted):        # clamped again: in float, factor·wanted can exceed by an ulp
+                b.let(f"{j}_scaled", "torque", f"torque_scale*{w}")
+                b.let(f"{j}_out", "torque", f"clamp({j}_scaled, {j}_limit_neg, {j}_limit)")
+    if rate_limited:
+        for j in JOINTS:
             b.next_state(f"{j}_last", f"{j}_out")
     va_hip = b.let("hip_va", "acceleration", hip["v"])
     va_knee = b.let("knee_va", "acceleration", knee["v"])

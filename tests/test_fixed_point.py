@@ -30,6 +30,8 @@ NEEDS_M4 = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None or shuti
 
 VARIANTS = {name: {} for name in FIXED_POINT}
 VARIANTS["eso_mpc, rate limit + reference feed-forward"] = dict(torque_rate_limit_nm=2.0, reference_feedforward=True)
+VARIANTS["eso_mpc, per-joint saturation"] = dict(saturation="per_joint")
+VARIANTS["eso_mpc_paper, direction-preserving saturation"] = dict(saturation="direction")
 VARIANTS["eso_mpc_paper, current form + compensation"] = dict(observer_form="current", compensate_disturbance=True)
 
 
@@ -73,7 +75,8 @@ print(json.dumps(replay(program, c_step, [0] * len(program.state), random_vector
 
 
 @NEEDS_GCC
-@pytest.mark.parametrize("label", ["eso_mpc", "eso_mpc, rate limit + reference feed-forward"])
+@pytest.mark.parametrize("label", ["eso_mpc", "eso_mpc, rate limit + reference feed-forward",
+                                   "eso_mpc, per-joint saturation"])
 def test_the_c_step_has_no_undefined_behaviour_when_everything_saturates(tmp_path, label):
     # UBSan aborts the process on signed overflow or a bad shift: run the replay in a child
     done = subprocess.run([sys.executable, "-c", UBSAN_REPLAY, label, str(tmp_path)], capture_output=True,

@@ -27,6 +27,15 @@ static inline int32_t sat32(int64_t x, uint32_t *count)
     return (int32_t)x;
 }}
 
+/* direction-preserving saturation: limited/wanted in Q30, in [0, 1] (same sign, |limited| <= |wanted|),
+   rounded down so that the factor times wanted never exceeds the limit */
+static inline int32_t shrink(int32_t limited, int32_t wanted)
+{{
+    if (limited == wanted || wanted == 0) return (int32_t)1 << 30;
+    int64_t l = limited < 0 ? -(int64_t)limited : limited, w = wanted < 0 ? -(int64_t)wanted : wanted;
+    return (int32_t)((l << 30) / w);
+}}
+
 /* periodic table: angle Q28 -> phase of one turn in 32 bits (wraps by design), linear interpolation */
 static inline int32_t lut(const int32_t *t, int32_t x)
 {{
@@ -65,6 +74,9 @@ class _Emitter:
             a = [self.name(n) for n in args]
             if fname == "clamp":
                 self.lines.append(f"{pad}{s.target} = {a[0]} < {a[1]} ? {a[1]} : ({a[0]} > {a[2]} ? {a[2]} : {a[0]});")
+            elif fname == "shrink":
+                assert s.fmt.frac == 30, "the C shrink() returns Q30"
+                self.lines.append(f"{pad}{s.target} = shrink({a[0]}, {a[1]});")
             else:
                 self.lines.append(f"{pad}{s.target} = lut(T_{fname}, {a[0]});")
             return

@@ -64,6 +64,12 @@ class _Emitter:
         a = [self.name(n) for n in args]
         if fname == "clamp":
             self.lines.append(f"{pad}{s.target} = {a[1]} if {a[0]} < {a[1]} else ({a[2]} if {a[0]} > {a[2]} else {a[0]})")
+        elif fname == "shrink" and self.mode == "float":
+            self.lines.append(f"{pad}{s.target} = 1.0 if {a[0]} == {a[1]} or {a[1]} == 0 else {a[0]} / {a[1]}")
+        elif fname == "shrink":
+            f = s.fmt.frac
+            self.lines.append(f"{pad}{s.target} = {1 << f} if {a[0]} == {a[1]} or {a[1]} == 0 else "
+                              f"(abs({a[0]}) << {f}) // abs({a[1]})")
         elif self.mode == "float":
             self.lines.append(f"{pad}{s.target} = _f_{fname}({a[0]})")
         else:

@@ -9,8 +9,10 @@ Each statement assigns a signed sum of terms to a target that declares its Q for
 A term is a name or the product of two names (signals, inputs, state or constants). Products of
 three names, divisions, literals and any other syntax are refused: every narrowing point of the
 fixed-point code is a statement with a declared format, so the integer model and the C code
-narrow at exactly the same places. Besides sums there are primitive calls, ``clamp(x, lo, hi)``
-and the lookup tables (``sin(x)``, ``cos(x)``, ``inv_det(x)``: periodic functions of an angle),
+narrow at exactly the same places. Besides sums there are primitive calls, ``clamp(x, lo, hi)``,
+``shrink(limited, wanted)`` (the factor limited/wanted in [0, 1] of a saturation that kept the
+sign, exactly 1 when limited == wanted; rounded down in integers, so that factor·wanted never
+exceeds the limit) and the lookup tables (``sin(x)``, ``cos(x)``, ``inv_det(x)``: periodic functions of an angle),
 and ``when(cond)`` blocks whose condition is ``a != b or c != d``.
 
 Integer semantics (the accumulation rule, ``qformats.GUARD_BITS``): products are exact in int64;
@@ -145,10 +147,10 @@ def walk(body):
             yield from walk(s.body)
 
 
-PRIMITIVES = {"clamp": 3}
+PRIMITIVES = {"clamp": 3, "shrink": 2}
 
 #: names the generated code uses itself (Python and C), and C's keywords: refused as signal names
-RESERVED = frozenset({"S", "C", "I", "step", "state", "counters", "in", "out", "rnd", "sat32", "lut",
+RESERVED = frozenset({"S", "C", "I", "step", "state", "counters", "in", "out", "rnd", "sat32", "lut", "shrink",
                       "auto", "break", "case", "char", "const", "continue", "default", "do", "double",
                       "else", "enum", "extern", "float", "for", "goto", "if", "inline", "int", "long",
                       "register", "restrict", "return", "short", "signed", "sizeof", "static", "struct",
@@ -317,8 +319,10 @@ class Builder:
         elif fname in PRIMITIVES:
             if len(names) != PRIMITIVES[fname]:
                 raise ProgramError(f"{target} = {expr}: {fname} takes {PRIMITIVES[fname]} arguments")
-            if any(self._known[n].frac != q.frac for n in names):
+            if fname == "clamp" and any(self._known[n].frac != q.frac for n in names):
                 raise ProgramError(f"{target} = {expr}: clamp needs its arguments in the target's format")
+            if fname == "shrink" and (q.name != "scale" or self._known[names[0]].frac != self._known[names[1]].frac):
+                raise ProgramError(f"{target} = {expr}: shrink takes two names of one format into a 'scale' target")
         else:
             raise ProgramError(f"{target} = {expr}: unknown function {fname!r} (expected "
                                f"{', '.join([*PRIMITIVES, *self.program.tables])})")
