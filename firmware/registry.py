@@ -34,7 +34,8 @@ PAPER_MPC = dict(discretisation="euler", observer_form="predictor", use_delta_d=
 
 # Tuned values: `exohil tune` on the default scenario under `ideal` drive timing, 20 training draws
 # and the two corner plants of the β extremes (docs/paper-notes.md, "Tuning"); PID and the paper's
-# variants 2026-12-12 (unchanged by the 2026-12-20 procedure), eso_mpc, mpc_ff, eso_mpc_sensor 2026-12-20.
+# variants 2026-12-12 (unchanged by the 2026-12-20 procedure), eso_mpc, eso_mpc_sensor 2026-12-20, mpc_ff
+# 2026-12-20 again with the direction-preserving saturation (it moved; the other two did not).
 # mpc_fd met no constraint set (it chatters under 0.01° of encoder noise); its value is the
 # procedure's documented fallback.
 TUNED = {
@@ -44,7 +45,7 @@ TUNED = {
     "mpc_observer": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=15.8),
     "eso_mpc_paper": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=10.8),
     "eso_mpc": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=10.8),
-    "mpc_ff": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=23.2),
+    "mpc_ff": dict(q_hip=1e-3, q_knee=1e-3, omega_o_rad_s=34.1),
     "eso_mpc_sensor": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=10.8),
 }
 

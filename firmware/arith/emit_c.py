@@ -27,13 +27,21 @@ static inline int32_t sat32(int64_t x, uint32_t *count)
     return (int32_t)x;
 }}
 
-/* direction-preserving saturation: limited/wanted in Q30, in [0, 1] (same sign, |limited| <= |wanted|),
-   rounded down so that the factor times wanted never exceeds the limit */
+/* direction-preserving saturation: |limited|/|wanted| in Q30, in [0, 1], rounded down so that the
+   factor times wanted never exceeds the limit; a restoring division of 30 quotient bits in 32-bit
+   words (a 64-bit divide would be a soft helper on Cortex-M4) */
 static inline int32_t shrink(int32_t limited, int32_t wanted)
 {{
-    if (limited == wanted || wanted == 0) return (int32_t)1 << 30;
-    int64_t l = limited < 0 ? -(int64_t)limited : limited, w = wanted < 0 ? -(int64_t)wanted : wanted;
-    return (int32_t)((l << 30) / w);
+    uint32_t l = limited < 0 ? 0u - (uint32_t)limited : (uint32_t)limited;
+    uint32_t w = wanted < 0 ? 0u - (uint32_t)wanted : (uint32_t)wanted;
+    if (limited == wanted || l >= w) return (int32_t)1 << 30;
+    uint32_t q = 0, r = l;                 /* r < w <= 2^31: r << 1 fits */
+    for (int i = 0; i < 30; ++i) {{
+        r <<= 1;
+        q <<= 1;
+        if (r >= w) {{ r -= w; q |= 1u; }}
+    }}
+    return (int32_t)q;
 }}
 
 /* periodic table: angle Q28 -> phase of one turn in 32 bits (wraps by design), linear interpolation */

@@ -65,10 +65,11 @@ class _Emitter:
         if fname == "clamp":
             self.lines.append(f"{pad}{s.target} = {a[1]} if {a[0]} < {a[1]} else ({a[2]} if {a[0]} > {a[2]} else {a[0]})")
         elif fname == "shrink" and self.mode == "float":
-            self.lines.append(f"{pad}{s.target} = 1.0 if {a[0]} == {a[1]} or {a[1]} == 0 else {a[0]} / {a[1]}")
+            self.lines.append(f"{pad}{s.target} = 1.0 if {a[0]} == {a[1]} or abs({a[0]}) >= abs({a[1]}) else "
+                              f"abs({a[0]}) / abs({a[1]})")
         elif fname == "shrink":
             f = s.fmt.frac
-            self.lines.append(f"{pad}{s.target} = {1 << f} if {a[0]} == {a[1]} or {a[1]} == 0 else "
+            self.lines.append(f"{pad}{s.target} = {1 << f} if {a[0]} == {a[1]} or abs({a[0]}) >= abs({a[1]}) else "
                               f"(abs({a[0]}) << {f}) // abs({a[1]})")
         elif self.mode == "float":
             self.lines.append(f"{pad}{s.target} = _f_{fname}({a[0]})")

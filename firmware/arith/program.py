@@ -10,9 +10,9 @@ A term is a name or the product of two names (signals, inputs, state or constant
 three names, divisions, literals and any other syntax are refused: every narrowing point of the
 fixed-point code is a statement with a declared format, so the integer model and the C code
 narrow at exactly the same places. Besides sums there are primitive calls, ``clamp(x, lo, hi)``,
-``shrink(limited, wanted)`` (the factor limited/wanted in [0, 1] of a saturation that kept the
-sign, exactly 1 when limited == wanted; rounded down in integers, so that factor·wanted never
-exceeds the limit) and the lookup tables (``sin(x)``, ``cos(x)``, ``inv_det(x)``: periodic functions of an angle),
+``shrink(limited, wanted)`` (the factor |limited|/|wanted| in [0, 1] of a saturation that kept
+the sign, exactly 1 when |limited| >= |wanted|; rounded down in integers, so that factor·wanted
+never exceeds the limit) and the lookup tables (``sin(x)``, ``cos(x)``, ``inv_det(x)``: periodic functions of an angle),
 and ``when(cond)`` blocks whose condition is ``a != b or c != d``.
 
 Integer semantics (the accumulation rule, ``qformats.GUARD_BITS``): products are exact in int64;
