@@ -6,10 +6,12 @@ environment (``CAN_INTERFACE``, ``CAN_CHANNEL``, ``CAN_BITRATE``, ``CAN_CONFIG``
 configuration files (on Linux ``~/can.conf``, ``/etc/can.conf``, ``~/.can``, ``~/.canrc``,
 ``[default]`` section; ``can.ini`` is read on Windows only). With no interface anywhere: the
 embedded default (``bus/embedded.py``), which the orchestrator starts and hands to its children
-as ``-i remote -c ws://127.0.0.1:PORT/``.
+as ``-i exohil -c <hub channel>`` (``bus/unix_bus.py``) or, with ``--bus-transport remote``, as
+``-i remote -c ws://127.0.0.1:PORT/``.
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import can
@@ -27,6 +29,7 @@ class BusConfig:
     channel: str | None
     bitrate: int | None
     source: str          # "flags", "python-can config" or "embedded"
+    transport: str = "exohil"    # the embedded bus's transport (bus/embedded.py TRANSPORTS, DEFAULT_TRANSPORT)
 
     @property
     def is_embedded(self) -> bool:
@@ -34,7 +37,8 @@ class BusConfig:
 
     def describe(self) -> str:
         if self.is_embedded:
-            return "embedded python-can-remote server (virtual backend) on 127.0.0.1"
+            return ("embedded python-can-remote server (virtual backend) on 127.0.0.1" if self.transport == "remote"
+                    else "embedded exohil hub (Unix-domain sockets) on this machine")
         rate = f", {self.bitrate} bit/s" if self.bitrate else ""
         return f"{self.interface} {self.channel}{rate} (from {self.source})"
 
@@ -48,8 +52,19 @@ def add_bus_arguments(parser) -> None:
                                                           f"(default {DEFAULT_BITRATE})")
 
 
-def resolve(interface: str | None, channel: str | None, bitrate: int | None) -> BusConfig:
-    """Which bus to use: flags, then python-can's configuration, then the embedded default."""
+def add_transport_argument(parser) -> None:
+    """``--bus-transport``: how the embedded default bus carries frames (orchestrating commands)."""
+    from exohil.bus.embedded import DEFAULT_TRANSPORT, TRANSPORTS
+    parser.add_argument("--bus-transport", choices=TRANSPORTS, default=DEFAULT_TRANSPORT,
+                        help="transport of the embedded default bus: remote (python-can-remote server) or exohil "
+                             f"(the project's Unix-socket interface); default {DEFAULT_TRANSPORT} "
+                             "(docs/bus.md, 'Transports'); ignored with -i or a python-can configuration")
+
+
+def resolve(interface: str | None, channel: str | None, bitrate: int | None,
+            transport: str = "exohil") -> BusConfig:
+    """Which bus to use: flags, then python-can's configuration, then the embedded default
+    (over ``transport``)."""
     if bitrate is not None and not 10_000 <= bitrate <= 8_000_000:
         raise BusConfigError(f"--bitrate: expected 10000 to 8000000 bit/s, got {bitrate}")
     if channel and not interface:
@@ -63,7 +78,7 @@ def resolve(interface: str | None, channel: str | None, bitrate: int | None) -> 
         config = can.util.load_config(config=given)
     except can.CanInterfaceNotImplementedError as err:
         if "None" in str(err):                    # no interface configured anywhere
-            return BusConfig(None, None, bitrate, "embedded")
+            return BusConfig(None, None, bitrate, "embedded", transport)
         raise BusConfigError(f"python-can configuration: {err}; expected one of "
                              f"{', '.join(sorted(can.VALID_INTERFACES))}") from None
     except (ValueError, TypeError) as err:
@@ -81,7 +96,7 @@ def open_bus(config: BusConfig, **kwargs) -> can.BusABC:
     if config.interface is None:
         raise BusConfigError("no bus configured: start the embedded bus first (exohil rehearse does)")
     options = {"interface": config.interface, "channel": config.channel, "ignore_config": True, **kwargs}
-    if config.bitrate and config.interface not in ("remote", "virtual"):
+    if config.bitrate and config.interface not in ("remote", "virtual", "exohil"):
         options["bitrate"] = config.bitrate
     where = f"{config.interface} {config.channel}" if config.channel else config.interface
     try:
@@ -97,11 +112,10 @@ def bus_errors() -> tuple[type[BaseException], ...]:
     """What a lost bus raises: python-can's ``CanError``, ``OSError`` (a socket gone) and the
     remote interface's ``WebsocketClosed`` (not an ``OSError``)."""
     errors: tuple[type[BaseException], ...] = (can.CanError, OSError)
-    try:
-        from can_remote.websocket import WebsocketClosed
-    except ImportError:                 # python-can-remote is not installed: not in use
-        return errors
-    return (*errors, WebsocketClosed)
+    # loaded if and only if the remote interface is in use (python-can imports it with the bus);
+    # importing it here took ~80 ms, between a lost bus and the drives' reaction (kill_bus_server)
+    websocket = sys.modules.get("can_remote.websocket")
+    return errors if websocket is None else (*errors, websocket.WebsocketClosed)
 
 
 def shutdown_quietly(bus) -> str | None:

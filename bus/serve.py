@@ -1,24 +1,30 @@
-"""``python -m exohil.bus.serve``: the embedded bus as a process of its own, for runs that need the bus
-server apart from the orchestrator (``exohil faults`` kills and stops it to rehearse a bus loss;
-a user can attach ``can.logger`` or ``can.viewer`` to it). Prints its URL on the first line of
-stdout, then serves until SIGTERM or SIGINT, on which it ends at once: every connection closes
-and each client sees the bus lost. Listens on 127.0.0.1 only.
+"""``python -m exohil.bus.serve [--transport remote|exohil]``: the embedded bus as a process of its
+own, for runs that need the bus server apart from the orchestrator (``exohil faults`` kills and
+stops it to rehearse a bus loss; a user can attach ``can.logger`` or ``can.viewer`` to it).
+Prints where clients connect on the first line of stdout (``remote``: the server's URL, for
+``-i remote -c URL``; ``exohil``: the hub's channel, for ``-i exohil -c CHANNEL``), then serves
+until SIGTERM or SIGINT, on which it ends at once: every connection closes and each client sees
+the bus lost. Listens on 127.0.0.1 (``remote``) or an abstract Unix socket (``exohil``) only.
 """
 from __future__ import annotations
 
+import argparse
 import os
 import signal
 import sys
 import threading
 
-from exohil.bus.embedded import EmbeddedBus
+from exohil.bus.embedded import DEFAULT_TRANSPORT, TRANSPORTS, EmbeddedBus
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m exohil.bus.serve", description="the embedded bus as a process")
+    p.add_argument("--transport", choices=TRANSPORTS, default=DEFAULT_TRANSPORT)
+    args = p.parse_args(argv)
     done = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: done.set())
-    with EmbeddedBus() as bus:
+    with EmbeddedBus(transport=args.transport) as bus:
         print(bus.url, flush=True)
         done.wait()
         sys.stdout.flush()

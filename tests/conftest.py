@@ -59,9 +59,9 @@ def plant_with_canopen_network(scenario_path):
     from exohil.bus.embedded import EmbeddedBus
     with EmbeddedBus() as server:
         plant = subprocess.Popen([sys.executable, "-m", "exohil.plant.main", "--scenario", str(scenario_path),
-                                  "-i", "remote", "-c", server.url], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                  "-i", server.client_interface, "-c", server.client_channel], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         network = canopen.Network()
-        network.connect(interface="remote", channel=server.url, ignore_config=True)
+        network.connect(interface=server.client_interface, channel=server.client_channel, ignore_config=True)
         try:
             yield network
         finally:

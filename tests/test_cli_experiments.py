@@ -1,5 +1,6 @@
 """The experiment commands write the JSON they document; bad values are one-line errors."""
 import json
+import re
 
 import pytest
 
@@ -141,9 +142,13 @@ def test_tuning_prefers_the_design_that_survives_the_corner_plants_then_the_fewe
 
 
 def test_bench_prints_scalar_and_numpy_figures(capsys):
-    assert main(["bench", "--repeats", "1", "--sweep-draws", "1", "--startup-repeats", "1", "--soak-cycles", "600"]) == 0
+    assert main(["bench", "--repeats", "1", "--sweep-draws", "1", "--startup-repeats", "1", "--soak-cycles", "600",
+                 "--lockstep-cycles", "500"]) == 0
     out = capsys.readouterr().out
     assert "eso_mpc (numpy)" in out and "numpy / scalar for eso_mpc:" in out
     assert "sweep of 1 draw (eso_mpc)" in out and "2 workers" in out and "results identical" in out
     assert "rehearse --cycles 100" in out and "lock-step cycles" in out and "SDO configuration" in out
     assert "soak of 600 lock-step cycles" in out and "MB per 1000 cycles" in out
+    for transport in ("remote", "exohil"):        # each transport: the rehearsal next to its bare loop
+        assert re.search(rf"{transport} +rehearse +\d+ cycles/s, bare loop +\d+ cycles/s \(10 frames per cycle\): "
+                         r"\d\.\d\d of the bare loop", out), out

@@ -16,7 +16,8 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SHORT = "short.toml"                      # one gait cycle
 #: extra arguments that make a documented command short, by subcommand
 SHORTER = {"rehearse": ["--cycles", "30"], "simulate": ["--cycles", "30"], "compare": ["--scenario", SHORT],
-           "step": ["--scenario", SHORT], "sweep": ["--scenario", SHORT], "bench": ["--repeats", "1", "--sweep-draws", "0", "--startup-repeats", "0", "--soak-cycles", "0"],
+           "step": ["--scenario", SHORT], "sweep": ["--scenario", SHORT], "bench": ["--repeats", "1", "--sweep-draws", "0", "--startup-repeats", "0", "--soak-cycles", "0",
+                     "--lockstep-cycles", "0"],
            "fixed-check": ["--random-steps", "200"], "faults": ["--only", "emcy_over_current"],
            "ablation": ["--scenario", SHORT], "timing_study": ["--scenario", SHORT, "--draws", "1", "--periods-ms", "10"]}
 REPLACE = {("sweep", "--draws"): "1", ("timing_study", "--draws"): "1",

@@ -134,7 +134,7 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
                                                        timing=s.drives.timing).to_json())
     with EmbeddedBus() as server:
         network = canopen.Network()
-        network.connect(interface="remote", channel=server.url, ignore_config=True)
+        network.connect(interface=server.client_interface, channel=server.client_channel, ignore_config=True)
         try:
             drives = {n: network.create_node(n, str(eds_path())) for n in (1, 2)}
             for d in drives.values():      # its own heartbeat producer needs send_periodic, which
@@ -148,7 +148,7 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
                 drives[n].add_write_callback(mode_display)
             fw = subprocess.Popen([sys.executable, "-m", "exohil.firmware.main", "--scenario", str(scenario),
                                    "--gains", str(tmp_path / "gains.json"), "--out", str(tmp_path),
-                                   "-i", "remote", "-c", server.url], stdout=subprocess.DEVNULL,
+                                   "-i", server.client_interface, "-c", server.client_channel], stdout=subprocess.DEVNULL,
                                   stderr=open(tmp_path / "firmware.stderr.txt", "w"))
             try:
                 end = time.monotonic() + 30

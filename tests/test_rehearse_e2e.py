@@ -130,14 +130,15 @@ class Rig:
         (out / "gains.json").write_text(compute_gains("eso_mpc", s.controller.params_for("eso_mpc"), 0.01,
                                                        timing=s.drives.timing).to_json())
         self.bus_server = EmbeddedBus().__enter__()
-        self.client = can.Bus(interface="remote", channel=self.bus_server.url, ignore_config=True)
+        self.client = can.Bus(interface=self.bus_server.client_interface, channel=self.bus_server.client_channel,
+                             ignore_config=True)
         self.codec = Codec()
         self.procs = {}
 
     def start(self, role: str, *extra: str) -> None:
         module = {"plant": "exohil.plant.main", "firmware": "exohil.firmware.main"}[role]
         args = [sys.executable, "-m", module, "--scenario", str(self.scenario), "--out", str(self.out),
-                "-i", "remote", "-c", self.bus_server.url, *extra]
+                "-i", self.bus_server.client_interface, "-c", self.bus_server.client_channel, *extra]
         if role == "firmware":
             args += ["--gains", str(self.out / "gains.json")]
         self.procs[role] = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -29,7 +29,8 @@ def alive_children(out: Path) -> list[str]:
 
 @pytest.fixture
 def bus_server():
-    server = subprocess.Popen([sys.executable, "-m", "exohil.bus.serve"], stdout=subprocess.PIPE, text=True)
+    server = subprocess.Popen([sys.executable, "-m", "exohil.bus.serve", "--transport", "remote"], stdout=subprocess.PIPE,
+                              text=True)
     try:
         yield server.stdout.readline().strip()
     finally:

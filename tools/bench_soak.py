@@ -1,5 +1,5 @@
 """The soak figure of ``exohil bench``: one lock-step ``exohil rehearse --cycles N`` in a fresh
-process (embedded bus, recording on), the resident memory of the rehearsal and its two
+process (embedded bus over a given transport, recording on), the resident memory of the rehearsal and its two
 children sampled while it runs, and the cycle rate over time from the bus log's SYNC stamps.
 The slope (MB per 1000 cycles, over the lock-step part) extrapolates to an hour at 100 Hz."""
 from __future__ import annotations
@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from exohil.bus.embedded import DEFAULT_TRANSPORT
 from exohil.bus.recorder import SYNC_ID, read_log
 from exohil.tools.errors import RunError
 
@@ -63,13 +64,13 @@ def sample_memory(proc, deadline: float) -> list[tuple[float, dict[str, float]]]
     return samples
 
 
-def bench_soak(cycles: int = 3000, buckets: int = 5, recording: bool = True) -> dict:
+def bench_soak(cycles: int = 3000, buckets: int = 5, recording: bool = True, transport: str = DEFAULT_TRANSPORT) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         started = time.time()
         with open(Path(tmp) / "stderr.txt", "w+") as err:   # a file: a pipe read only at the end could fill up
             proc = subprocess.Popen([sys.executable, "-m", "exohil", "rehearse", "--cycles", str(cycles), "--out",
-                                     str(out), *([] if recording else ["--no-rerun"])],
+                                     str(out), "--bus-transport", transport, *([] if recording else ["--no-rerun"])],
                                     stdout=subprocess.DEVNULL, stderr=err)
             samples = sample_memory(proc, time.monotonic() + 120 + cycles * 0.05)
             ended = time.time()
@@ -92,7 +93,7 @@ def bench_soak(cycles: int = 3000, buckets: int = 5, recording: bool = True) -> 
     rates = [float(np.sum((syncs >= a) & (syncs < b)) / (b - a)) for a, b in zip(edges[:-1], edges[1:])]
     middle = running[len(running) // 2]
     memory_over_time = [float(np.interp(b, t, total)) for b in edges[1:]]        # at the end of each bucket
-    return {"cycles": cycles, "recording": recording, "lock_step_s": last - first,
+    return {"cycles": cycles, "recording": recording, "transport": transport, "lock_step_s": last - first,
             "start_up_s": first - started, "end_of_run_s": ended - last, "cycles_per_s": (syncs.size - 1) / (last - first),
             "cycles_per_s_over_time": rates, "memory_mb_over_time": memory_over_time,
             "memory_mb": {"start": running[0][1], "middle": middle[1], "end": running[-1][1]},

@@ -11,6 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from exohil.bus.embedded import DEFAULT_TRANSPORT
 from exohil.tools.errors import RunError
 
 #: (phase, from, to): consecutive marks of the timeline; "process_started" is the bench's own
@@ -27,12 +28,13 @@ PHASES = (("interpreter and imports", "process_started", "rehearse_called"),
           ("exit", "overview_written", "process_ended"))
 
 
-def one_rehearsal(cycles: int) -> dict:
+def one_rehearsal(cycles: int, transport: str = DEFAULT_TRANSPORT) -> dict:
     """Marks (wall s) of one ``exohil rehearse --cycles`` run in a fresh process."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         started = time.time()
-        done = subprocess.run([sys.executable, "-m", "exohil", "rehearse", "--cycles", str(cycles), "--out", str(out)],
+        done = subprocess.run([sys.executable, "-m", "exohil", "rehearse", "--cycles", str(cycles), "--out", str(out),
+                               "--bus-transport", transport],
                               capture_output=True, text=True, timeout=300)
         ended = time.time()
         if done.returncode != 0:
@@ -44,11 +46,11 @@ def one_rehearsal(cycles: int) -> dict:
     return marks
 
 
-def bench_startup(cycles: int = 100, repeats: int = 3) -> dict:
+def bench_startup(cycles: int = 100, repeats: int = 3, transport: str = DEFAULT_TRANSPORT) -> dict:
     """Median seconds of each phase and of the whole run over ``repeats`` rehearsals."""
-    runs = [one_rehearsal(cycles) for _ in range(repeats)]
+    runs = [one_rehearsal(cycles, transport) for _ in range(repeats)]
     phases = {name: statistics.median(r[b] - r[a] for r in runs) for name, a, b in PHASES}
-    return {"cycles": cycles, "repeats": repeats, "phases_s": phases,
+    return {"cycles": cycles, "repeats": repeats, "transport": transport, "phases_s": phases,
             "firmware_waited_for_the_plant_s": statistics.median(r["plant_wait_s"] for r in runs),
             "total_s": statistics.median(r["process_ended"] - r["process_started"] for r in runs),
             "total_min_s": min(r["process_ended"] - r["process_started"] for r in runs)}

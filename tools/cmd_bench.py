@@ -4,6 +4,7 @@ from __future__ import annotations
 import statistics
 import time
 
+from exohil.bus.embedded import DEFAULT_TRANSPORT, TRANSPORTS
 from exohil.design.gains_builder import compute_gains
 from exohil.firmware.observer_mpc import ANGLE
 from exohil.firmware.registry import COMPARED, FIXED_POINT
@@ -26,6 +27,11 @@ def add_subparser(sub) -> None:
     p.add_argument("--soak-cycles", type=int, default=3000, metavar="N",
                    help="a lock-step soak of N cycles: memory at start, middle and end, cycles/s over time "
                         "(default 3000; 0: leave it out)")
+    p.add_argument("--lockstep-cycles", type=int, default=2000, metavar="N",
+                   help="per transport of the embedded bus: the bare loop and a lock-step rehearsal of N cycles, "
+                        "side by side (default 2000; 0: leave it out)")
+    p.add_argument("--transport", choices=TRANSPORTS, default=DEFAULT_TRANSPORT,
+                   help=f"transport of the embedded bus for the start-up and soak figures (default {DEFAULT_TRANSPORT})")
     p.add_argument("--startup-repeats", type=int, default=3, metavar="N",
                    help="rehearsals of 100 cycles timed phase by phase, in fresh processes (default 3; 0: leave it out)")
     add_json_option(p, "the figures")
@@ -87,6 +93,8 @@ def run(args) -> int:
         raise UserError(f"--sweep-draws: expected an integer in [0, 1000], got {args.sweep_draws}")
     if not 0 <= args.startup_repeats <= 100:
         raise UserError(f"--startup-repeats: expected an integer in [0, 100], got {args.startup_repeats}")
+    if args.lockstep_cycles and not 500 <= args.lockstep_cycles <= 1_000_000:
+        raise UserError(f"--lockstep-cycles: expected 0 or an integer in [500, 1000000], got {args.lockstep_cycles}")
     if args.soak_cycles and not 500 <= args.soak_cycles <= 10_000_000:
         raise UserError(f"--soak-cycles: expected 0 or an integer in [500, 10000000], got {args.soak_cycles}")
     scenario = load_scenario(args.scenario)
@@ -108,17 +116,32 @@ def run(args) -> int:
               + ", ".join(f"{n} worker{'s' if n != '1' else ''} {t:.1f} s ({sw['speedup'][n]:.2f}×)"
                           for n, t in sw["wall_s"].items())
               + f"; results {'identical' if sw['identical'] else 'DIFFERENT'}")
+    if args.lockstep_cycles:
+        from exohil.tools.bench_soak import bench_soak
+        from exohil.bus.bare_loop import bare_loop
+        ls = result["lock_step"] = {}
+        print(f"lock-step over the embedded bus, {args.lockstep_cycles} cycles (full logging; the rehearsal also "
+              "records to Rerun):")
+        for transport in TRANSPORTS:
+            bare = bare_loop(transport, args.lockstep_cycles)
+            run = bench_soak(args.lockstep_cycles, transport=transport)
+            ls[transport] = {"bare_loop_cycles_per_s": bare["cycles_per_s"], "rehearse_cycles_per_s": run["cycles_per_s"],
+                             "ratio_to_bare_loop": run["cycles_per_s"] / bare["cycles_per_s"],
+                             "frames_per_cycle_bare_loop": bare["frames_per_cycle"]}
+            print(f"  {transport:<8} rehearse {run['cycles_per_s']:6.0f} cycles/s, bare loop {bare['cycles_per_s']:6.0f} "
+                  f"cycles/s ({bare['frames_per_cycle']} frames per cycle): {ls[transport]['ratio_to_bare_loop']:.2f} "
+                  "of the bare loop")
     if args.startup_repeats:
         from exohil.tools.bench_startup import bench_startup
-        st = result["startup"] = bench_startup(100, args.startup_repeats)
-        print(f"rehearse --cycles {st['cycles']} (default scenario, embedded bus, recording on), median of "
+        st = result["startup"] = bench_startup(100, args.startup_repeats, transport=args.transport)
+        print(f"rehearse --cycles {st['cycles']} (default scenario, embedded bus over {st['transport']}, recording on), median of "
               f"{st['repeats']}: {st['total_s']:.2f} s wall (min {st['total_min_s']:.2f} s)")
         for phase, t in st["phases_s"].items():
             print(f"  {phase:<56}{t:6.2f} s")
         print(f"  (of which the firmware waited for the plant's boot-up   {st['firmware_waited_for_the_plant_s']:6.2f} s)")
     if args.soak_cycles:
         from exohil.tools.bench_soak import bench_soak
-        sk = result["soak"] = bench_soak(args.soak_cycles)
+        sk = result["soak"] = bench_soak(args.soak_cycles, transport=args.transport)
         m = sk["memory_mb"]
         print(f"soak of {sk['cycles']} lock-step cycles: {sk['cycles_per_s']:.0f} cycles/s ("
               + ", ".join(f"{r:.0f}" for r in sk["cycles_per_s_over_time"]) + " over time); resident memory of "

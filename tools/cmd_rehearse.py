@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from exohil.bus.connect import BusConfigError, add_bus_arguments, resolve
+from exohil.bus.connect import BusConfigError, add_bus_arguments, add_transport_argument, resolve
 from exohil.bus.recorder import LOG_FORMATS
 from exohil.firmware.registry import check_arith
 from exohil.tools.closed_loop import control_steps
@@ -20,6 +20,7 @@ def add_subparser(sub) -> None:
     p = sub.add_parser("rehearse", help="run the firmware and the plant as two processes on a CAN bus")
     add_scenario_option(p)
     add_bus_arguments(p)
+    add_transport_argument(p)
     p.add_argument("--realtime", action="store_true", help="SYNC every Ts by the wall clock (default: lock-step)")
     p.add_argument("--rt-priority", type=rt_priority, default=DEFAULT_RT_PRIORITY, metavar="N",
                    help=f"with --realtime: SCHED_FIFO priority 1-99 of the firmware's and plant's loops and the "
@@ -54,7 +55,7 @@ def run(args) -> int:
     scenario = with_length(args, load_scenario(args.scenario))
     check_arith(scenario.controller.name, args.arith)
     try:
-        config = resolve(args.interface, args.channel, args.bitrate)
+        config = resolve(args.interface, args.channel, args.bitrate, args.bus_transport)
     except BusConfigError as err:
         raise UserError(str(err)) from None
     out = Path(args.out)

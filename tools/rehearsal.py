@@ -46,7 +46,7 @@ from exohil.tools.run_overview import write_overview
 
 def _child_bus_args(config: BusConfig, embedded: EmbeddedBus | None) -> list[str]:
     if embedded is not None:
-        return ["-i", "remote", "-c", embedded.url]
+        return ["-i", embedded.client_interface, "-c", embedded.client_channel]
     args = ["-i", config.interface]
     if config.channel:
         args += ["-c", str(config.channel)]
@@ -195,12 +195,13 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
               scenario_text, log_time, live_url, timeline: dict, relay_priority: int, keep_awake: bool) -> dict:
     status = {"plant": None, "firmware": None, "interrupted": False}
     with contextlib.ExitStack() as stack:
-        embedded = stack.enter_context(EmbeddedBus()) if config.is_embedded else None
+        embedded = stack.enter_context(EmbeddedBus(transport=config.transport)) if config.is_embedded else None
         log_bus = embedded.local_bus() if embedded else open_bus(config)
         stack.callback(shutdown_quietly, log_bus)
         if announce:
-            announce(f"bus: embedded python-can-remote server at {embedded.url} (attach: python -m can.logger "
-                     f"-i remote -c {embedded.url})" if embedded else f"bus: {config.describe()}")
+            announce(f"bus: {config.describe()} at {embedded.url} (attach: python -m can.logger "
+                     f"-i {embedded.client_interface} -c {embedded.client_channel})" if embedded
+                     else f"bus: {config.describe()}")
         for old in [*out.glob("*.rrd"), *out.glob("*.rbl")]:    # the bus is open: this run replaces the last
             old.unlink()
         if gains is not None:
@@ -231,7 +232,8 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
                 stack.callback(_stop, procs[role])
             timeline["children_started"] = time.time()
             if during:                         # e.g. a fault injector: a node of its own on the same bus
-                client = config if embedded is None else BusConfig("remote", embedded.url, None, "flags")
+                client = config if embedded is None else BusConfig(embedded.client_interface, embedded.client_channel,
+                                                                    None, "flags")
                 hook = threading.Thread(target=during, args=(RunHandle(procs, client, out),), daemon=True)
                 hook.start()
                 stack.callback(hook.join, 10.0)
@@ -276,6 +278,8 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
     result["ending"] = ending(status, result.get("firmware", {}))
     if recorder.error:
         result["bus"]["logger_error"] = recorder.error      # bus.log ends where the bus was lost
+    if embedded is not None and embedded.transport == "exohil":
+        result["bus"]["frames_dropped_by_hub"] = embedded.dropped_frames   # for nodes that did not read in time
     result["recording"] = {"id": recording_id, "files": []} if rerun else None
     if rerun:
         write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))
@@ -476,6 +480,9 @@ def summary_text(result: dict) -> str:
         lines.append(f"bus: {b['frames']} frames logged ({b['log']}), {b['undecodable_frames']} not in the DBC")
         if b.get("logger_error"):
             lines.append(f"  the log ends early: its bus reported {b['logger_error']}")
+        if b.get("frames_dropped_by_hub"):
+            lines.append(f"  {b['frames_dropped_by_hub']} frames dropped by the exohil hub for nodes that did not "
+                         "read in time (their receive buffers were full)")
         lines.append("  " + ", ".join(f"{n} {c}" for n, c in b["frames_per_message"].items()))
         d = b["from_dbc"]
         lines.append(f"  load at {d['bitrate']} bit/s: {d['load_nominal_pct']:.1f} % nominal, {d['load_worst_pct']:.1f} % "
