@@ -23,6 +23,7 @@ arrays costs more than the arithmetic).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from exohil.model.leg_params import LegParams
 
@@ -43,21 +44,42 @@ def gravity_terms(p: LegParams) -> tuple[float, float]:
             p.shank_mass_kg * p.shank_com_m * g)
 
 
+class LegTerms(NamedTuple):
+    """The constants of the Lagrange equations for one leg: a, b, c (kg·m²) and the gravity
+    moments g1, g2 (N·m), computed once (:func:`leg_terms`) for the inner loops."""
+    a: float
+    b: float
+    c: float
+    g1: float
+    g2: float
+
+
+def leg_terms(p: LegParams) -> LegTerms:
+    return LegTerms(*inertia_terms(p), *gravity_terms(p))
+
+
 def mass_matrix(p: LegParams, theta_rad: float, phi_rad: float) -> tuple[float, float, float]:
     """Mass matrix entries (m11, m12, m22) in kg·m² (Lagrange equations; M of eq. (1))."""
-    a, b, c = inertia_terms(p)
-    m12 = b * math.cos(theta_rad - phi_rad)
-    return a, m12, c
+    return mass_matrix_of(leg_terms(p), theta_rad, phi_rad)
+
+
+def mass_matrix_of(t: LegTerms, theta_rad: float, phi_rad: float) -> tuple[float, float, float]:
+    """:func:`mass_matrix` from precomputed :class:`LegTerms`."""
+    return t.a, t.b * math.cos(theta_rad - phi_rad), t.c
 
 
 def bias_torques(p: LegParams, theta_rad: float, theta_rate_rad_s: float,
                  phi_rad: float, phi_rate_rad_s: float) -> tuple[float, float]:
     """Coriolis/centrifugal plus gravity generalised torques (h1, h2) in N·m (Lagrange equations)."""
-    _, b, _ = inertia_terms(p)
-    g1, g2 = gravity_terms(p)
+    return bias_torques_of(leg_terms(p), theta_rad, theta_rate_rad_s, phi_rad, phi_rate_rad_s)
+
+
+def bias_torques_of(t: LegTerms, theta_rad: float, theta_rate_rad_s: float,
+                    phi_rad: float, phi_rate_rad_s: float) -> tuple[float, float]:
+    """:func:`bias_torques` from precomputed :class:`LegTerms`."""
     s = math.sin(theta_rad - phi_rad)
-    h1 = b * s * phi_rate_rad_s ** 2 + g1 * math.sin(theta_rad)
-    h2 = -b * s * theta_rate_rad_s ** 2 + g2 * math.sin(phi_rad)
+    h1 = t.b * s * phi_rate_rad_s ** 2 + t.g1 * math.sin(theta_rad)
+    h2 = -t.b * s * theta_rate_rad_s ** 2 + t.g2 * math.sin(phi_rad)
     return h1, h2
 
 
@@ -76,8 +98,16 @@ def accelerations(p: LegParams, theta_rad: float, theta_rate_rad_s: float, phi_r
 
     with τ_t, τ_s the human-interaction torques on thigh and shank (the paper's sign).
     """
-    m11, m12, m22 = mass_matrix(p, theta_rad, phi_rad)
-    h1, h2 = bias_torques(p, theta_rad, theta_rate_rad_s, phi_rad, phi_rate_rad_s)
+    return accelerations_of(leg_terms(p), theta_rad, theta_rate_rad_s, phi_rad, phi_rate_rad_s, tau1_nm, tau2_nm,
+                            tau_thigh_nm, tau_shank_nm)
+
+
+def accelerations_of(t: LegTerms, theta_rad: float, theta_rate_rad_s: float, phi_rad: float,
+                     phi_rate_rad_s: float, tau1_nm: float, tau2_nm: float,
+                     tau_thigh_nm: float = 0.0, tau_shank_nm: float = 0.0) -> tuple[float, float]:
+    """:func:`accelerations` from precomputed :class:`LegTerms` (the plant's inner loop)."""
+    m11, m12, m22 = mass_matrix_of(t, theta_rad, phi_rad)
+    h1, h2 = bias_torques_of(t, theta_rad, theta_rate_rad_s, phi_rad, phi_rate_rad_s)
     return solve_mass(m11, m12, m22, tau1_nm - h1 - tau_thigh_nm, tau2_nm - h2 - tau_shank_nm)
 
 

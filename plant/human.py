@@ -81,6 +81,12 @@ class HumanTorque:
             self.spasm_starts_s = np.array([])
         self._extra = extra * params.scale
         self._scale = params.scale
+        # the per-call path on Python floats (numpy scalars make every operation several times
+        # slower; the values are the same doubles)
+        self._terms = list(zip(self._omega.tolist(), self._amp[0].tolist(), self._amp[1].tolist(),
+                               self._phase[0].tolist(), self._phase[1].tolist()))
+        self._extra_thigh, self._extra_shank = self._extra[0].tolist(), self._extra[1].tolist()
+        self._last_index = self._grid.size - 2
 
     def _smooth_raw(self, t: np.ndarray) -> np.ndarray:
         arg = np.multiply.outer(self._omega, np.atleast_1d(t))             # (H, N)
@@ -88,13 +94,14 @@ class HumanTorque:
 
     def __call__(self, t_s: float) -> tuple[float, float]:
         th, sh = 0.0, 0.0
-        for w, a0, a1, p0, p1 in zip(self._omega, self._amp[0], self._amp[1], self._phase[0], self._phase[1]):
+        for w, a0, a1, p0, p1 in self._terms:
             s = w * t_s
             th += a0 * math.sin(s + p0)
             sh += a1 * math.sin(s + p1)
         i = t_s / GRID_S
-        i0 = min(int(i), self._grid.size - 2)
+        i0 = min(int(i), self._last_index)
         f = i - i0
-        th = th * self._scale + self._extra[0, i0] * (1 - f) + self._extra[0, i0 + 1] * f
-        sh = sh * self._scale + self._extra[1, i0] * (1 - f) + self._extra[1, i0 + 1] * f
+        xt, xs = self._extra_thigh, self._extra_shank
+        th = th * self._scale + xt[i0] * (1 - f) + xt[i0 + 1] * f
+        sh = sh * self._scale + xs[i0] * (1 - f) + xs[i0 + 1] * f
         return th, sh

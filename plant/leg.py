@@ -9,8 +9,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 from exohil.model.fields import check_ranges, param
-from exohil.model.leg_dynamics import (absolute_from_joint, accelerations, generalized_from_motor,
-                                joint_from_absolute)
+from exohil.model.leg_dynamics import (absolute_from_joint, accelerations_of, generalized_from_motor,
+                                       joint_from_absolute, leg_terms)
 from exohil.model.leg_params import LegParams
 
 HumanTorque = Callable[[float], tuple[float, float]]   # t (s) -> (τ_t, τ_s) in N·m
@@ -35,6 +35,7 @@ class LegPlant:
     def __init__(self, params: LegParams, friction: FrictionParams = FrictionParams(),
                  human: HumanTorque = _no_human):
         self.params = params
+        self._terms = leg_terms(params)
         self.friction = friction
         self.human = human
         self.t_s = 0.0
@@ -51,27 +52,29 @@ class LegPlant:
         """True (hip flexion, knee flexion) in rad."""
         return joint_from_absolute(self.state[0], self.state[2])
 
-    def _derivative(self, t: float, x: list[float], tau1: float, tau2: float) -> list[float]:
+    def _derivative(self, x: list[float], tau1: float, tau2: float, human: tuple[float, float]) -> list[float]:
         theta, theta_d, phi, phi_d = x
         # viscous friction acts on joint rates: hip q̇_h = θ̇, knee q̇_k = θ̇ − φ̇
         f_hip = -self.friction.hip_nm_s_rad * theta_d
         f_knee = -self.friction.knee_nm_s_rad * (theta_d - phi_d)
         ft1, ft2 = generalized_from_motor(f_hip, f_knee)
-        tau_t, tau_s = self.human(t)
-        acc_theta, acc_phi = accelerations(self.params, theta, theta_d, phi, phi_d,
-                                           tau1 + ft1, tau2 + ft2, tau_t, tau_s)
+        acc_theta, acc_phi = accelerations_of(self._terms, theta, theta_d, phi, phi_d,
+                                              tau1 + ft1, tau2 + ft2, human[0], human[1])
         return [theta_d, acc_theta, phi_d, acc_phi]
 
     def step(self, hip_motor_nm: float, knee_motor_nm: float, dt_s: float, substeps: int) -> None:
-        """Advance ``dt_s`` with the motor torques held constant (ZOH), ``substeps`` RK4 steps."""
+        """Advance ``dt_s`` with the motor torques held constant (ZOH), ``substeps`` RK4 steps
+        (the human torques taken once per time point: k2 and k3 share the midpoint)."""
         tau1, tau2 = generalized_from_motor(hip_motor_nm, knee_motor_nm)
         h = dt_s / substeps
         x, t = self.state, self.t_s
+        human = self.human
         for i in range(substeps):
-            k1 = self._derivative(t, x, tau1, tau2)
-            k2 = self._derivative(t + h / 2, [a + h / 2 * b for a, b in zip(x, k1)], tau1, tau2)
-            k3 = self._derivative(t + h / 2, [a + h / 2 * b for a, b in zip(x, k2)], tau1, tau2)
-            k4 = self._derivative(t + h, [a + h * b for a, b in zip(x, k3)], tau1, tau2)
+            mid = human(t + h / 2)
+            k1 = self._derivative(x, tau1, tau2, human(t))
+            k2 = self._derivative([a + h / 2 * b for a, b in zip(x, k1)], tau1, tau2, mid)
+            k3 = self._derivative([a + h / 2 * b for a, b in zip(x, k2)], tau1, tau2, mid)
+            k4 = self._derivative([a + h * b for a, b in zip(x, k3)], tau1, tau2, human(t + h))
             x = [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
             t = self.t_s + (i + 1) * h
         self.state, self.t_s = x, t

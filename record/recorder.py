@@ -39,6 +39,12 @@ def segment_files(path: Path) -> list[Path]:
     return files
 
 
+#: rows per batch of a lock-step run that nobody watches live: each batch costs one
+#: ``send_columns`` per entity, so at 25 rows the firmware spent about a quarter of a lock-step
+#: cycle recording (py-spy, docs/recording.md); a live viewer keeps the default 25
+LOCKSTEP_FLUSH_EVERY = 250
+
+
 def segment_path(path: Path, segment: int) -> Path:
     """Segment 0 is ``path`` itself; segment n is ``NAME.nnn.rrd`` beside it."""
     return path if segment == 0 else path.with_name(f"{path.stem}.{segment:03d}{path.suffix}")

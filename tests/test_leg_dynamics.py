@@ -38,8 +38,8 @@ def linearised_eigenvalues(friction):
     for i in range(4):
         xp = list(x0); xp[i] += h
         xm = list(x0); xm[i] -= h
-        jac[:, i] = (np.array(plant._derivative(0.0, xp, 0.0, 0.0))
-                     - np.array(plant._derivative(0.0, xm, 0.0, 0.0))) / (2 * h)
+        jac[:, i] = (np.array(plant._derivative(xp, 0.0, 0.0, (0.0, 0.0)))
+                     - np.array(plant._derivative(xm, 0.0, 0.0, (0.0, 0.0)))) / (2 * h)
     return np.linalg.eigvals(jac)
 
 
