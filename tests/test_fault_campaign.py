@@ -30,3 +30,19 @@ def test_a_random_drop_is_observable_when_enough_drops_come_in_a_row():
     case = FaultCase("d", "drop", "plant", "", ("safe state",), detect_cycles=2)
     assert observable_cycle(case, 150, [150, 152, 153, 160, 161, 162, 170]) == 162
     assert observable_cycle(case, 150, [150, 152, 154]) is None
+
+
+def test_rows_on_two_dask_workers_give_the_serial_verdicts_in_row_order(tmp_path, capsys):
+    # rows the plant injects at a cycle of its scenario: two timed rehearsals at once on two
+    # cores load each other, and these do not depend on an observer keeping up
+    import json
+    from exohil.tools.cli import main
+    rows = ["drop_tpdo2_1pct", "encoder_freeze"]
+    assert main(["faults", "--only", *rows, "--workers", "2", "--out", str(tmp_path / "rows"),
+                 "--json", str(tmp_path / "r.json")]) == 0
+    out = capsys.readouterr().out
+    assert "2 rows on 2 workers (local Dask cluster)" in out
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert [r["name"] for r in doc["rows"]] == rows and doc["passed"] == 2
+    assert doc["rows"][0]["ending"] == "completed" and doc["rows"][1]["ending"] == "safe state"
+    assert all((tmp_path / "rows" / name / "metrics.json").exists() for name in rows)

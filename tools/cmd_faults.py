@@ -1,15 +1,17 @@
 """``exohil faults``: the fault-injection campaign over the real two-process rig (docs/faults.md)."""
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
-from exohil.bus.connect import BusConfigError, add_bus_arguments, resolve
+from exohil.bus.connect import BusConfigError, add_bus_arguments, add_transport_argument, resolve
 from exohil.firmware.supervisor import SupervisorLimits
 from exohil.plant.drive import DriveParams
 from exohil.tools.errors import UserError
 from exohil.tools.fault_campaign import junit, run_row, table
 from exohil.tools.fault_matrix import build_matrix
 from exohil.tools.output import add_json_option, write_json
+from exohil.tools.task_pool import TaskPool, map_tasks
 
 
 def add_subparser(sub) -> None:
@@ -21,6 +23,14 @@ def add_subparser(sub) -> None:
     p.add_argument("--junit", metavar="FILE", help="write a JUnit XML report (one test case per row)")
     add_json_option(p, "every row's result")
     add_bus_arguments(p)
+    add_transport_argument(p)
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="rows at once on a local Dask cluster of N worker processes (default 1: serial, without "
+                        "Dask; each row is a timed three-process rehearsal, so rows in parallel load each other: "
+                        "docs/faults.md)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the rows on the workers of an existing Dask scheduler, e.g. tcp://HOST:8786 "
+                        "(docs/cli.md, 'Sweeps on several machines')")
     p.set_defaults(run=run)
 
 
@@ -40,6 +50,11 @@ def select(names: list[str] | None, ci: bool):
     return rows
 
 
+def _row_line(r) -> str:
+    return (f"    {'pass' if r.passed else 'FAIL'}: {r.ending}" + (f" ({', '.join(r.faults)})" if r.faults else "")
+            + f", {r.wall_s:.1f} s" + ("" if r.passed else f"; {'; '.join(r.problems)}"))
+
+
 def run(args) -> int:
     rows = select(args.only, args.ci)
     if args.list:
@@ -47,18 +62,26 @@ def run(args) -> int:
             print(f"{r.name:<26} {r.how:<6} {r.fault}  →  {r.expected}")
         return 0
     try:
-        config = resolve(args.interface, args.channel, args.bitrate)
+        config = resolve(args.interface, args.channel, args.bitrate, args.bus_transport)
     except BusConfigError as err:
         raise UserError(str(err)) from None
     out = Path(args.out)
+    pool = TaskPool(workers=args.workers, scheduler=args.scheduler)
+    started = time.monotonic()
     results = []
-    for i, case in enumerate(rows, 1):
-        print(f"[{i}/{len(rows)}] {case.name}: {case.fault} ...", flush=True)
-        r = run_row(case, out / case.name, config)
-        print(f"    {'pass' if r.passed else 'FAIL'}: {r.ending}" + (f" ({', '.join(r.faults)})" if r.faults else "")
-              + f", {r.wall_s:.1f} s" + ("" if r.passed else f"; {'; '.join(r.problems)}"), flush=True)
-        results.append(r)
+    if pool.serial:
+        for i, case in enumerate(rows, 1):
+            print(f"[{i}/{len(rows)}] {case.name}: {case.fault} ...", flush=True)
+            results.append(run_row(case, out / case.name, config))
+            print(_row_line(results[-1]), flush=True)
+    else:
+        print(f"{len(rows)} rows on {pool.describe()}", flush=True)
+        results = map_tasks(run_row, [(case, (out / case.name).resolve(), config) for case in rows], pool,
+                            progress=lambda done, total: print(f"[{done}/{total}] rows done", flush=True))
+        for case, r in zip(rows, results):
+            print(f"{case.name}: {case.fault}\n{_row_line(r)}")
     print(table(results))
+    print(f"elapsed {time.monotonic() - started:.0f} s on {pool.describe()}")
     if args.json:
         write_json(args.json, {"rows": [r.to_dict() for r in results], "passed": sum(r.passed for r in results),
                                "total": len(results)})

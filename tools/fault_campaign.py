@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from exohil.bus.embedded import DEFAULT_TRANSPORT
 from exohil.bus.connect import BusConfig
 from exohil.bus.recorder import read_log
 from exohil.record.reader import read_entities
@@ -41,6 +42,8 @@ class RowResult:
     tracebacks: int = 0
     wall_s: float = 0.0
     problems: list = field(default_factory=list)
+    injector: dict = field(default_factory=dict)     # how far behind the run it was, its bus error if any
+    frames_dropped_by_hub: int | None = None
 
     @property
     def passed(self) -> bool:
@@ -54,7 +57,8 @@ class RowResult:
                 "ms_to_zero_torque": None if self.ms_to_zero is None else round(self.ms_to_zero, 1),
                 "max_abs_torque_after_nm": self.max_torque_after_nm, "outputs_complete": self.outputs_complete,
                 "missing_outputs": self.missing_outputs, "tracebacks": self.tracebacks,
-                "wall_s": round(self.wall_s, 2), "passed": self.passed, "problems": self.problems}
+                "wall_s": round(self.wall_s, 2), "passed": self.passed, "problems": self.problems,
+                "injector": self.injector, "frames_dropped_by_hub": self.frames_dropped_by_hub}
 
 
 def scenario_text(case: FaultCase) -> str:
@@ -66,15 +70,15 @@ def scenario_text(case: FaultCase) -> str:
     return "\n".join(lines) + "\n" + case.scenario_extra
 
 
-def start_bus_server():
-    """``python -m exohil.bus.serve`` as a process of the campaign; (process, URL)."""
-    proc = subprocess.Popen([sys.executable, "-m", "exohil.bus.serve"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                            text=True)
-    url = proc.stdout.readline().strip()
-    if not url.startswith("ws://127.0.0.1:"):
+def start_bus_server(transport: str = DEFAULT_TRANSPORT):
+    """``python -m exohil.bus.serve`` as a process of the campaign; (process, the BusConfig of its clients)."""
+    proc = subprocess.Popen([sys.executable, "-m", "exohil.bus.serve", "--transport", transport],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    where = proc.stdout.readline().strip()
+    if not where.startswith("ws://127.0.0.1:" if transport == "remote" else "exohil-"):
         proc.kill()
-        raise RunError(f"the bus server did not start (printed {url!r})")
-    return proc, url
+        raise RunError(f"the bus server did not start (printed {where!r})")
+    return proc, BusConfig("remote" if transport == "remote" else "exohil", where, None, "flags")
 
 
 def run_row(case: FaultCase, out: Path, config: BusConfig) -> RowResult:
@@ -88,8 +92,7 @@ def run_row(case: FaultCase, out: Path, config: BusConfig) -> RowResult:
     scenario = load_scenario(path)
     server = None
     if case.external_bus:
-        server, url = start_bus_server()
-        config = BusConfig("remote", url, None, "flags")
+        server, config = start_bus_server(config.transport if config.is_embedded else "remote")
     injector = Injector(case, AT_CYCLE, server.pid if server else None) if case.how in ("node", "signal") else None
     start = time.monotonic()
     try:
@@ -117,10 +120,12 @@ def evaluate(case: FaultCase, out: Path, scenario, injected: dict) -> RowResult:
     elif fw.get("state") == "STOPPED":
         r.ending = "stopped"
     r.faults = fw.get("fault_list", [])
+    r.frames_dropped_by_hub = metrics.get("bus", {}).get("frames_dropped_by_hub")
     if case.how in ("plant", "firmware"):
         r.fault_cycle = case.plant_fault["at_cycle"]
     else:
         r.fault_cycle = injected.get("cycle")
+        r.injector = {k: injected[k] for k in ("behind_cycles", "bus_error") if k in injected}
         if not injected.get("injected"):
             r.problems.append(f"not injected: {injected.get('error', 'unknown')}")
     hit_cycles = plant.get("fault", {}).get("hit_cycles", []) + fw.get("fault", {}).get("hit_cycles", [])

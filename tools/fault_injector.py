@@ -48,13 +48,31 @@ class Injector:
 
     def wait_for_cycle(self, bus, procs) -> int | None:
         """The firmware's cycle k from DIAG_Disturbance, once k ≥ at_cycle − 1 (the fault then
-        acts in cycle k + 1)."""
+        acts in cycle k + 1). A lock-step run goes at ~1000 cycles/s: only DIAG_Disturbance is
+        decoded, and once the cycle is reached the frames already queued are read too, so that
+        k is the run's latest cycle, not one of a backlog that an injector on a loaded machine
+        fell behind on (``report["behind_cycles"]``: how far behind it was)."""
         end = time.monotonic() + WAIT_S
+        diag_id = self.codec.db.get_message_by_name("DIAG_Disturbance").frame_id
+
+        def cycle_of(frame):
+            if frame is None or frame.arbitration_id != diag_id:
+                return None
+            decoded = self.codec.decode(frame)
+            return int(decoded[1]["DiagCycle"]) if decoded else None
+
         while time.monotonic() < end and procs["firmware"].poll() is None:
-            frame = bus.recv(timeout=0.05)
-            decoded = self.codec.decode(frame) if frame is not None else None
-            if decoded and decoded[0] == "DIAG_Disturbance" and decoded[1]["DiagCycle"] >= self.at_cycle - 1:
-                return int(decoded[1]["DiagCycle"])
+            k = cycle_of(bus.recv(timeout=0.05))
+            if k is None or k < self.at_cycle - 1:
+                continue
+            first = k
+            for _ in range(100_000):                     # the backlog, bounded
+                frame = bus.recv(timeout=0.0)
+                if frame is None:
+                    break
+                k = max(k, cycle_of(frame) or k)
+            self.report["behind_cycles"] = k - first
+            return k
         return None
 
     def act(self, bus, procs) -> None:
