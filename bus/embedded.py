@@ -21,7 +21,7 @@ import can
 from exohil.bus.unix_bus import TapBus, UnixHub
 
 SHUTDOWN_POLL_S = 0.02
-TRANSPORTS = ("remote", "exohil")
+TRANSPORTS = ("remote", "exohil")        # also the python-can interface names their clients open
 DEFAULT_TRANSPORT = "exohil"
 
 
@@ -61,7 +61,8 @@ class EmbeddedBus:
 
     @property
     def client_interface(self) -> str:
-        return "exohil" if self._hub is not None else "remote"
+        """The python-can interface of the clients: the transport's own name."""
+        return self.transport
 
     @property
     def client_channel(self) -> str:

@@ -25,6 +25,7 @@ project does not send outside a private namespace.
 from __future__ import annotations
 
 import collections
+import copy
 import os
 import queue
 import select
@@ -181,21 +182,25 @@ class UnixBus(can.BusABC):
             self._sock.send(raw)
         except OSError as err:
             raise can.CanOperationError(f"exohil bus {self._channel!r}: {err.strerror or err}") from None
-        if self._own is not None:
-            own = can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
-                              is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                              is_error_frame=msg.is_error_frame, is_fd=msg.is_fd, dlc=msg.dlc,
-                              data=msg.data, channel=self._channel, is_rx=False, check=False)
+        if self._own is not None:              # every field of the frame, as sent
+            own = copy.copy(msg)
+            own.timestamp, own.channel, own.is_rx = time.time(), self._channel, False
             self._own.append(own)
 
     def _recv_internal(self, timeout: float | None):
         if self._own:
             return self._own.popleft(), False
         try:
-            # the socket stays blocking (for send); a receive waits in select, to the µs
-            if timeout is not None and not select.select([self._sock], [], [], timeout)[0]:
+            # the socket stays blocking (for send): a poll (timeout 0, the drain after each frame)
+            # is one non-blocking recv; a wait is a select, to the µs
+            if timeout == 0:
+                raw = self._sock.recv(128, socket.MSG_DONTWAIT)
+            elif timeout is not None and not select.select([self._sock], [], [], timeout)[0]:
                 return None, False
-            raw = self._sock.recv(128)
+            else:
+                raw = self._sock.recv(128)
+        except BlockingIOError:
+            return None, False
         except OSError as err:
             raise can.CanOperationError(f"exohil bus {self._channel!r}: {err.strerror or err}") from None
         if not raw:

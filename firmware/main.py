@@ -859,7 +859,7 @@ def main(argv=None) -> int:
     recorder = NullRecorder()
     if args.rrd:
         from exohil.record.blueprint import apply_styles
-        from exohil.record.recorder import LOCKSTEP_FLUSH_EVERY, RunRecorder
+        from exohil.record.recorder import RunRecorder, lockstep_flush_every
         from exohil.record.blueprint import run_blueprint
         if args.realtime:        # rerun-sdk in a process of its own: none of its work in the loop's
             from exohil.record.writer_process import RecordingClient
@@ -868,7 +868,7 @@ def main(argv=None) -> int:
         else:
             recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url,
                                    blueprint=run_blueprint() if args.rerun_url else None,
-                                   flush_every=25 if args.rerun_url else LOCKSTEP_FLUSH_EVERY)
+                                   flush_every=lockstep_flush_every(args.rerun_url))
         recorder.states("/state/controller", [s.name for s in ControllerState])
         apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
             ("angle", "reference"), ("velocity", "reference"), ("angle", "measured"), ("angle", "estimated"),

@@ -317,8 +317,8 @@ def controller_program(gains: ControllerGains, nominal, ts_s: float, limits_nm: 
         b.let(f"{j}_out", "torque", f"clamp({cmd}, {j}_limit_neg, {j}_limit)")
     if p.saturation == "direction":         # one factor for both joints: the torque vector keeps its direction
         wanted = [f"{j}_rated" if rate_limited else f"{j}_cmd" for j in JOINTS]
+        b.const("scale_zero", "scale", 0.0)
         with b.when(f"hip_out != {wanted[0]} or knee_out != {wanted[1]}"):
-            b.const("scale_zero", "scale", 0.0)
             for j, w in zip(JOINTS, wanted):
                 b.let(f"{j}_shrink", "scale", f"shrink({j}_out, {w})")
             b.let("torque_scale", "scale", "clamp(hip_shrink, scale_zero, knee_shrink)")     # the smaller factor

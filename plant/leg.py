@@ -64,7 +64,8 @@ class LegPlant:
 
     def step(self, hip_motor_nm: float, knee_motor_nm: float, dt_s: float, substeps: int) -> None:
         """Advance ``dt_s`` with the motor torques held constant (ZOH), ``substeps`` RK4 steps
-        (the human torques taken once per time point: k2 and k3 share the midpoint)."""
+        (k2 and k3 share the human torque at the midpoint; a substep's end and the next one's
+        start are taken apart, at times computed as before, so every number stays the same)."""
         tau1, tau2 = generalized_from_motor(hip_motor_nm, knee_motor_nm)
         h = dt_s / substeps
         x, t = self.state, self.t_s

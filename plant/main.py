@@ -450,13 +450,13 @@ def main(argv=None) -> int:
     recorder = NullRecorder()
     if args.rrd:
         from exohil.record.blueprint import apply_styles
-        from exohil.record.recorder import LOCKSTEP_FLUSH_EVERY, RunRecorder
+        from exohil.record.recorder import RunRecorder, lockstep_flush_every
         if args.realtime:        # rerun-sdk in a process of its own: none of its work in the loop's
             from exohil.record.writer_process import RecordingClient
             recorder = RecordingClient(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url)
         else:
             recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url,
-                                   flush_every=25 if args.rerun_url else LOCKSTEP_FLUSH_EVERY)
+                                   flush_every=lockstep_flush_every(args.rerun_url))
         for j in JOINTS:
             recorder.states(f"/state/drive_{j.lower()}", [s.value for s in DriveState])
         apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (

@@ -43,6 +43,13 @@ def segment_files(path: Path) -> list[Path]:
 #: ``send_columns`` per entity, so at 25 rows the firmware spent about a quarter of a lock-step
 #: cycle recording (py-spy, docs/recording.md); a live viewer keeps the default 25
 LOCKSTEP_FLUSH_EVERY = 250
+LIVE_FLUSH_EVERY = 25
+
+
+def lockstep_flush_every(live_url: str | None) -> int:
+    """Rows per batch of a node's lock-step recording: fewer, larger batches unless a viewer
+    watches it live."""
+    return LIVE_FLUSH_EVERY if live_url else LOCKSTEP_FLUSH_EVERY
 
 
 def segment_path(path: Path, segment: int) -> Path:
@@ -51,7 +58,7 @@ def segment_path(path: Path, segment: int) -> Path:
 
 
 class RunRecorder:
-    def __init__(self, path: str | Path, recording_id: str, blueprint=None, flush_every: int = 25,
+    def __init__(self, path: str | Path, recording_id: str, blueprint=None, flush_every: int = LIVE_FLUSH_EVERY,
                  wall_time: bool = False, live_url: str | None = None, segment_cycles: int | None = SEGMENT_CYCLES):
         """``live_url``: also stream to the viewer at this gRPC URL (``rerun+http://…/proxy``)
         while the run goes on (``exohil rehearse --live``; a live stream is not segmented).

@@ -73,11 +73,11 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
         c.reset(measured)
         rows[f"{name} (numpy)"] = time_steps(lambda k: c.step(k, measured), steps, repeats)
     import tempfile
-    from exohil.record.recorder import RunRecorder
-    with tempfile.TemporaryDirectory() as tmp:
-        rec = RunRecorder(f"{tmp}/bench.rrd", "bench")
+    from exohil.record.recorder import LOCKSTEP_FLUSH_EVERY, RunRecorder
+    with tempfile.TemporaryDirectory() as tmp:              # batched as a lock-step firmware records
+        rec = RunRecorder(f"{tmp}/bench.rrd", "bench", flush_every=LOCKSTEP_FLUSH_EVERY)
         names = [f"/signal/{i}" for i in range(FIRMWARE_SIGNALS)]
-        rows[f"recording ({FIRMWARE_SIGNALS} scalars, batched)"] = time_steps(
+        rows[f"recording ({FIRMWARE_SIGNALS} scalars, batches of {LOCKSTEP_FLUSH_EVERY})"] = time_steps(
             lambda k: rec.scalars(k, k * 0.01, {n: 0.5 for n in names}), steps, repeats)
         rec.close()
     plant, _ = build_plant(scenario)
@@ -124,11 +124,12 @@ def run(args) -> int:
               "records to Rerun):")
         for transport in TRANSPORTS:
             bare = bare_loop(transport, args.lockstep_cycles)
-            run = bench_soak(args.lockstep_cycles, transport=transport)
-            ls[transport] = {"bare_loop_cycles_per_s": bare["cycles_per_s"], "rehearse_cycles_per_s": run["cycles_per_s"],
-                             "ratio_to_bare_loop": run["cycles_per_s"] / bare["cycles_per_s"],
+            rehearsal = bench_soak(args.lockstep_cycles, transport=transport)
+            ls[transport] = {"bare_loop_cycles_per_s": bare["cycles_per_s"],
+                             "rehearse_cycles_per_s": rehearsal["cycles_per_s"],
+                             "ratio_to_bare_loop": rehearsal["cycles_per_s"] / bare["cycles_per_s"],
                              "frames_per_cycle_bare_loop": bare["frames_per_cycle"]}
-            print(f"  {transport:<8} rehearse {run['cycles_per_s']:6.0f} cycles/s, bare loop {bare['cycles_per_s']:6.0f} "
+            print(f"  {transport:<8} rehearse {rehearsal['cycles_per_s']:6.0f} cycles/s, bare loop {bare['cycles_per_s']:6.0f} "
                   f"cycles/s ({bare['frames_per_cycle']} frames per cycle): {ls[transport]['ratio_to_bare_loop']:.2f} "
                   "of the bare loop")
     if args.startup_repeats:

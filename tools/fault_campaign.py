@@ -78,7 +78,7 @@ def start_bus_server(transport: str = DEFAULT_TRANSPORT):
     if not where.startswith("ws://127.0.0.1:" if transport == "remote" else "exohil-"):
         proc.kill()
         raise RunError(f"the bus server did not start (printed {where!r})")
-    return proc, BusConfig("remote" if transport == "remote" else "exohil", where, None, "flags")
+    return proc, BusConfig(transport, where, None, "flags")         # a transport is its clients' interface
 
 
 def run_row(case: FaultCase, out: Path, config: BusConfig) -> RowResult:
