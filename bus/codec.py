@@ -39,6 +39,12 @@ class Codec:
         data = m.encode(signals or {}, strict=True) if m.signals else b""
         return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
 
+    def sync(self, counter: int | None) -> can.Message:
+        """A SYNC carrying ``counter``, or without data for ``None`` (CiA 301: 1019h = 0)."""
+        if counter is None:
+            return can.Message(arbitration_id=self._by_name["SYNC"].frame_id, data=b"", is_extended_id=False)
+        return self.encode("SYNC", {"SyncCounter": counter})
+
     def decode(self, frame: can.Message) -> tuple[str, dict] | None:
         """(message name, {signal: value}) or ``None`` for an unknown ID or a wrong DLC (counted).
         Choice signals decode to their numeric value."""

@@ -10,8 +10,14 @@ as CANopenNode answers); an entry names a mappable object of the right direction
 (0x06040041); the count may not map more than 64 bits (0x06040042); a valid COB-ID is not
 changed to another valid one, nor to a 29-bit one (0x06090030); transmission types 241–251 are
 reserved (0x06090030). :meth:`pdo_error` says whether the PDOs are the layout the drive
-supports (its EDS defaults), which it checks at NMT start. The drive's own values (statusword, position, torque, mode display, rated torque, encoder
-resolution) are set locally with :meth:`set`.
+supports (its EDS defaults), which it checks at NMT start. The drive's own values (statusword,
+position, torque, mode display, rated torque, encoder resolution) are set locally with :meth:`set`.
+
+A drive profile (``dbc/drive_profiles.py``) removes the objects that drive does not have (an
+SDO to one is answered 0x06020000, no such object, by canopen's SDO server), narrows the
+ranges it accepts (``highest``) and, where the drive takes only whole milliseconds in 60C2h,
+refuses any other interpolation period (0x06090030). 1019h changes only while 1006h is 0
+(CiA 301; 0x08000022 otherwise).
 """
 from __future__ import annotations
 
@@ -19,13 +25,15 @@ import canopen
 from canopen.sdo.exceptions import SdoAbortedError
 
 from exohil.bus.eds import SendOnlyBus, eds_path, od_entry
-from exohil.dbc.drive_objects import BITS, COB_ID_INVALID, PDOS, rpdo_apply_accepts
+from exohil.dbc.drive_objects import BITS, COB_ID_INVALID, PDOS, interpolation_period_s, rpdo_apply_accepts
+from exohil.dbc.drive_profiles import PROFILES, DriveProfile
 
 ABORT_CANNOT_MAP = 0x06040041
 ABORT_PDO_TOO_LONG = 0x06040042
 ABORT_INVALID_VALUE = 0x06090030
 ABORT_TOO_HIGH = 0x06090031
 ABORT_TOO_LOW = 0x06090032
+ABORT_DEVICE_STATE = 0x08000022
 COB_ID_29_BIT = 1 << 29
 PDO_BITS = 64
 COMMUNICATION = {comm: (message, mapping) for message, (comm, mapping, _) in PDOS.items()}
@@ -33,12 +41,18 @@ MAPPING = {mapping: (message, comm) for message, (comm, mapping, _) in PDOS.item
 
 
 class DriveDictionary:
-    def __init__(self, node_id: int, send, highest: dict | None = None):
+    def __init__(self, node_id: int, send, highest: dict | None = None, profile: DriveProfile = PROFILES["exohil"]):
         """``highest``: (index, subindex) -> the highest value this drive accepts, where it is
-        below the EDS limit (a drive model or firmware that allows less)."""
-        self.highest = highest or {}
+        below the EDS limit (a drive model or firmware that allows less); the profile's own
+        limits apply too, the lower of the two."""
+        self.profile = profile
+        self.highest = dict(highest or {})
+        for key, value in profile.highest.items():
+            self.highest[key] = min(value, self.highest.get(key, value))
         self.network = canopen.Network(SendOnlyBus(send))
         self.node = self.network.create_node(node_id, str(eds_path()))
+        for index in profile.absent:
+            del self.node.object_dictionary[index]
         self.node._write_callbacks.clear()     # canopen's NMT slave would start its own heartbeat on 1017h
         self.node.add_write_callback(self._check_write)
         self.writes: list[tuple[int, int, int]] = []      # (index, subindex, value) accepted by SDO
@@ -55,11 +69,32 @@ class DriveDictionary:
                 raise SdoAbortedError(ABORT_TOO_HIGH)
             if od.min is not None and value < od.min:
                 raise SdoAbortedError(ABORT_TOO_LOW)
+            if index == 0x60C2:
+                self._check_interpolation_write(subindex, value)
+            if index == 0x1019 and self.get_or(0x1006, 0, 0) != 0:
+                raise SdoAbortedError(ABORT_DEVICE_STATE)          # CiA 301: only while 1006h is 0
             if index in MAPPING:
                 self._check_mapping_write(index, subindex, value)
             elif index in COMMUNICATION:
                 self._check_communication_write(index, subindex, value)
             self.writes.append((index, subindex, value))
+
+    def _check_interpolation_write(self, subindex: int, value: int) -> None:
+        """A drive that takes only whole milliseconds refuses a period that is not one."""
+        if not self.profile.interpolation_whole_ms:
+            return
+        mantissa, exponent = (value, self.get(0x60C2, 2)) if subindex == 1 else (self.get(0x60C2, 1), value)
+        period_ms = 1000 * interpolation_period_s(mantissa, exponent)
+        if subindex in (1, 2) and (period_ms < 1 - 1e-9 or abs(period_ms - round(period_ms)) > 1e-9):
+            raise SdoAbortedError(ABORT_INVALID_VALUE)
+
+    def has(self, index: int) -> bool:
+        """Whether this drive has object ``index``."""
+        return index in self.node.object_dictionary
+
+    def get_or(self, index: int, subindex: int, default: int) -> int:
+        """The object's value, or ``default`` where this drive does not have it."""
+        return self.get(index, subindex) if self.has(index) else default
 
     def _check_mapping_write(self, index: int, subindex: int, value: int) -> None:
         message, comm = MAPPING[index]

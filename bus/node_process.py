@@ -201,3 +201,19 @@ class IdleCollector:
         gc.unfreeze()
         if self.enabled_before:
             gc.enable()
+
+
+def make_out_dir(path: str | None) -> str | None:
+    """Create a node's ``--out`` directory (with its parents) before the run, so that a bad
+    path is refused up front and not after the whole run; the one-line error, or None."""
+    if not path:
+        return None
+    try:
+        os.makedirs(path, exist_ok=True)
+        probe = os.path.join(path, ".writable")
+        with open(probe, "w"):
+            pass
+        os.remove(probe)
+    except OSError as err:
+        return f"--out {path}: {err.strerror or err}: expected a directory this process can write"
+    return None

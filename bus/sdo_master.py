@@ -20,7 +20,12 @@ ABORT_TEXT = {0x06010000: "unsupported access", 0x06040041: "cannot be mapped to
 
 
 class SdoError(Exception):
-    """An SDO transfer that failed: one line naming node, object and the abort code or timeout."""
+    """An SDO transfer that failed: one line naming node, object and the abort code or timeout.
+    ``code``: the SDO abort code (CiA 301), None for a timeout or an object not in the EDS."""
+
+    def __init__(self, message: str, code: int | None = None):
+        super().__init__(message)
+        self.code = code
 
 
 class SdoMaster:
@@ -50,7 +55,8 @@ class SdoMaster:
         except KeyError:
             raise SdoError(f"node {node_id}: SDO read {index:04X}h:{subindex:02X} failed: not in dbc/drive.eds") from None
         except (SdoAbortedError, SdoCommunicationError) as err:
-            raise SdoError(f"node {node_id}: SDO read {index:04X}h:{subindex:02X} failed: {describe(err)}") from None
+            raise SdoError(f"node {node_id}: SDO read {index:04X}h:{subindex:02X} failed: {describe(err)}",
+                           abort_code(err)) from None
 
     def write(self, node_id: int, index: int, subindex: int, value: int) -> None:
         self.transfers += 1
@@ -62,7 +68,7 @@ class SdoMaster:
                            f"not in dbc/drive.eds") from None
         except (SdoAbortedError, SdoCommunicationError) as err:
             raise SdoError(f"node {node_id}: SDO write {index:04X}h:{subindex:02X} = {value} refused: "
-                           f"{describe(err)}") from None
+                           f"{describe(err)}", abort_code(err)) from None
 
     def start(self, job, errors=()) -> None:
         """Run ``job(self)`` in the worker thread; its return value lands in ``results``, an
@@ -78,6 +84,10 @@ class SdoMaster:
     @property
     def busy(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
+
+
+def abort_code(err: Exception) -> int | None:
+    return err.code if isinstance(err, SdoAbortedError) else None
 
 
 def describe(err: Exception) -> str:

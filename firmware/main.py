@@ -15,6 +15,7 @@ Writes ``OUT/firmware_trace.npz`` and ``OUT/firmware.json``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import math
@@ -30,14 +31,15 @@ import numpy as np
 from exohil.bus.codec import Codec
 from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
-from exohil.bus.node_process import DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, cpu_list, rt_priority
-from exohil.bus.sdo_master import SdoMaster
+from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, cpu_list,
+                                     make_out_dir, rt_priority)
+from exohil.bus.sdo_master import SdoError, SdoMaster
 from exohil.bus.units import counts_to_rad, torque_to_permille
 from exohil.dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, SENSOR_SATURATED, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
                        next_sync_counter, state_from_statusword)
 from exohil.firmware.cia402_master import DISABLE, SAFE_STOP, SHUTDOWN, next_controlword
 from exohil.firmware.decoupling import disturbance_torque
-from exohil.firmware.drive_config import ConfigError, configure, settings_for
+from exohil.firmware.drive_config import Boot, ConfigError, configure, disarm, settings_for
 from exohil.firmware.gains import GainsError, load_gains
 from exohil.firmware.registry import CONTROLLERS, ArithError, scenario_controller
 from exohil.firmware.observer_mpc import ARITH_MODES
@@ -88,7 +90,11 @@ class FirmwareNode:
         self.sync_count = 0                       # SYNCs sent
         self.window_open = False                  # between a SYNC and the cycle that uses its answers
         self.late_frames = 0
-        self.drive_hb = {j: None for j in JOINTS}
+        self.drive_hb = {j: None for j in JOINTS}         # wall time (monotonic s) of each drive's last heartbeat
+        self.drive_hb_sync = {j: 0 for j in JOINTS}       # SYNCs sent by then (lock-step: simulated time)
+        self.realtime = False                             # set by the loop: heartbeats judged on the wall clock only
+        self.nmt_state = NmtState.PRE_OPERATIONAL         # the firmware's own NMT state, in its heartbeat
+        self.sync_with_counter = True                     # 1019h on every drive (else SYNC without the counter)
         self.reads_sensor = getattr(controller, "uses_torque_sensor", False)
         self.sensor_sample = None                 # this window's TPDO1_Sensor (a SensorReading)
         self.sensor_hb = None                     # wall time of the sensor's last heartbeat
@@ -106,6 +112,11 @@ class FirmwareNode:
         self.implausible_run = 0
         self.mismatch_run = 0
         self.sent_permille = {j: 0 for j in JOINTS}     # the command of the last cycle (in force now)
+        self.sent_history = {j: [0, 0, 0] for j in JOINTS}   # the last three commands sent, one per SYNC window (‰)
+        self.limits_nm = scenario.actuators.limits_nm   # the firmware's torque limits (lowered to a drive's clamp)
+        self.controller_for = None                      # scenario -> the controller (to rebuild it at new limits)
+        self.armed_consumers: list[int] = []            # drives whose heartbeat consumer the boot armed
+        self.disarmed: dict = {}                        # the end's disarming of those consumers
         self.commands_sent_at = 0.0               # monotonic s: when the last RPDO1 pair left
         self.sync_lateness_us = math.nan          # real time: this cycle's SYNC after its slot (µs)
         self.accepted_at = -1                     # cycle of the last accepted position sample
@@ -180,6 +191,7 @@ class FirmwareNode:
         elif name.startswith("HB_") and name != "HB_Controller":
             j = name[3:]
             self.drive_hb[j] = now
+            self.drive_hb_sync[j] = self.sync_count
             self.drive_nmt[j] = int(v[f"NmtState_{j}"])
             self.booted.add(j)          # boot-up or any later heartbeat: the node is present
             if self.state == "RUNNING" and self.drive_nmt[j] != NmtState.OPERATIONAL:
@@ -219,21 +231,24 @@ class FirmwareNode:
         self.window_surplus = False
         self.window_open = True
         self.sync_count += 1
-        self.sync_counter = next_sync_counter(self.sync_counter)
-        self.send(self.codec.encode("SYNC", {"SyncCounter": self.sync_counter}))
+        if self.sync_with_counter:
+            self.sync_counter = next_sync_counter(self.sync_counter)
+        self.send(self.codec.sync(self.sync_counter if self.sync_with_counter else None))   # no 1019h: no data
 
     def send_commands(self, words: dict, torques_nm: tuple[float, float]) -> None:
         for (j, cw), torque in zip(words.items(), torques_nm):
             self.last_cw[j] = int(cw)
             self.sent_permille[j] = torque_to_permille(torque, self.rated[j])
+            self.sent_history[j] = self.sent_history[j][1:] + [self.sent_permille[j]]
             self.send(self.codec.encode(f"RPDO1_{j}", {f"Controlword_{j}": int(cw),
                                                         f"TargetTorque_{j}": self.sent_permille[j]}))
         self.commands_sent_at = time.monotonic()
 
     def send_heartbeat(self) -> None:
-        state = (NmtState.OPERATIONAL if self.state in ("RUNNING", "ENABLING", "SAFE_STOP")
-                 else NmtState.PRE_OPERATIONAL)
-        self.send(self.codec.encode("HB_Controller", {"NmtState_Controller": int(state)}))
+        """The firmware's heartbeat with its own NMT state: pre-operational until it starts the
+        drives, operational while it runs them (the safe state's hold included), pre-operational
+        again once it has released them."""
+        self.send(self.codec.encode("HB_Controller", {"NmtState_Controller": int(self.nmt_state)}))
 
     def send_diagnostics(self, k: int, final: bool = False) -> None:
         """Each diagnostics message at its DBC cycle time (DIAG_Status, DIAG_Timing,
@@ -359,7 +374,7 @@ class FirmwareNode:
         if self.consecutive_misses >= sup.missed_cycles_to_safe:
             faults |= Fault.FEEDBACK_TIMEOUT
         for j, seen in self.drive_hb.items():
-            if seen is not None and now - seen > sup.drive_heartbeat_timeout_s:
+            if seen is not None and self.heartbeat_age_s(j, now) > sup.drive_heartbeat_timeout_s:
                 faults |= Fault.DRIVE_HEARTBEAT_LOST
         if self.have_feedback():
             for state in self.drive_states().values():
@@ -367,9 +382,7 @@ class FirmwareNode:
                     faults |= Fault.DRIVE_FAULT
                 elif state != DriveState.OPERATION_ENABLED:
                     faults |= Fault.DRIVE_NOT_ENABLED
-            # the command in force at this SYNC is the last one sent: even one that left after its
-            # slot went out before this SYNC (one thread sends both, in order)
-            mismatch = not all(torque_matches(self.feedback[j]["torque_permille"], self.sent_permille[j], sup)
+            mismatch = not all(torque_matches(self.feedback[j]["torque_permille"], self.reported_commands(j), sup)
                                for j in JOINTS)
             self.mismatch_run = self.mismatch_run + 1 if mismatch else 0
             if self.mismatch_run >= sup.torque_mismatch_cycles:
@@ -379,6 +392,26 @@ class FirmwareNode:
             faults |= self.check_frozen(k)
         self.last_sample_fresh = fresh
         return faults
+
+    def reported_commands(self, j: str) -> tuple[int, int]:
+        """The commands (‰) whose torque a TPDO1 at this SYNC can report: 6077h is sampled at the
+        SYNC, so it is the torque that acted over the interval before it. Under ``next_sync``
+        that is the command sent after SYNC k−2 (it acted from SYNC k−1); on receipt and in the
+        ideal hold, the last one sent. With it, the command before it: a drive whose report lags
+        one period more (a slower current loop), or a command that left after its slot."""
+        h = self.sent_history[j]
+        return (h[-2], h[-3]) if self.s.drives.rpdo_apply == "next_sync" else (h[-1], h[-2])
+
+    def heartbeat_age_s(self, j: str, now: float) -> float:
+        """How old drive ``j``'s last heartbeat is (s). Real time: on the wall clock. Lock-step:
+        the younger of the wall clock's age and the simulated one (SYNC periods since, × Ts), so
+        neither a drive that beats on simulated time while the rig runs slower than real time
+        (or waits in a boot) nor a drive that beats on the wall clock while it runs faster is
+        declared lost; a silent drive grows old on both clocks."""
+        wall = now - self.drive_hb[j]
+        if self.realtime:
+            return wall
+        return min(wall, (self.sync_count - self.drive_hb_sync[j]) * self.s.run.ts_s)
 
     def check_frozen(self, k: int) -> Fault:
         """A joint on the same count for ``frozen_cycles_to_safe`` samples while its planned
@@ -396,6 +429,18 @@ class FirmwareNode:
             if run >= n and math.degrees(moved) > sup.frozen_reference_deg:
                 return Fault.ENCODER_FROZEN
         return Fault.NONE
+
+    def lower_limits(self, limits_nm: tuple[float, float]) -> None:
+        """A drive's 6072h cannot hold the firmware's torque limits: run the law at the drive's
+        clamp, so that its saturation, anti-windup and the plausibility bounds act at what the
+        drive delivers (``firmware/drive_config.py``, ``Boot.torque_clamp``)."""
+        actuators = dataclasses.replace(self.s.actuators, hip_torque_limit_nm=limits_nm[0],
+                                        knee_torque_limit_nm=limits_nm[1])
+        self.s = self.s.with_section(actuators=actuators)
+        self.limits_nm = tuple(limits_nm)
+        if self.controller_for is not None:
+            self.controller = self.controller_for(self.s)
+        self.accel_bounds = joint_acceleration_bounds(self.s.leg, self.limits_nm, self.s.supervisor)
 
     def enter_safe_state(self, k: int) -> None:
         """Quick stop with zero torque to both drives, in the cycle the fault is seen."""
@@ -475,6 +520,7 @@ class FirmwareNode:
                 "fault_bits": int(self.faults), "safe_since_cycle": self.safe_since,
                 "cycles": len(self.rows), "deadline_misses": self.deadline_misses,
                 "drive_config": self.drive_config, "config_error": self.config_error, "boot_ms": self.boot_ms,
+                "limits_nm": list(self.limits_nm), "consumers_disarmed": self.disarmed,
                 "rejected_samples": self.rejected_samples, "surplus_feedback_frames": self.surplus_frames,
                 "fault": {"kind": self.s.fault.kind, "hits": self.frame_faults.log.hits,
                           "hit_cycles": self.frame_faults.log.cycles, "first_hit_wall_s": self.fault_wall_s},
@@ -567,6 +613,7 @@ class Loop:
         self.next_hb = 0.0
         self.last_sync = time.monotonic()
         self.timing = LoopTiming(scenario.run.ts_s) if realtime else None
+        node.realtime = realtime
         self.gc = IdleCollector() if realtime else None
         self.gc_skipped = 0            # periods without the time left to collect garbage
         self.stop = False
@@ -600,10 +647,13 @@ class Loop:
         while time.monotonic() < instant:
             pass
 
-    def sync_and_wait(self, scheduled: float | None, wait_s: float | None = None, slot: float | None = None) -> float:
+    def sync_and_wait(self, scheduled: float | None, wait_s: float | None = None, slot: float | None = None,
+                      owed=None) -> float:
         """SYNC (at ``scheduled`` in real time), then receive until both TPDO1 are in, an alarm
         (EMCY, a foreign frame) ends the wait, or ``wait_s`` (default: the feedback window).
-        ``slot``: the instant this SYNC was due (its lateness is measured against it)."""
+        ``slot``: the instant this SYNC was due (its lateness is measured against it).
+        ``owed``: the joints whose answer is owed (the safe state's hold: the drives still
+        NMT-operational); the wait then ends when those are in, whatever the alarms."""
         if scheduled is not None:
             self.wait_until(scheduled)
         now = time.monotonic()
@@ -613,7 +663,10 @@ class Loop:
         wait = self.s.supervisor.feedback_timeout_s if wait_s is None else wait_s
         if self.realtime:
             wait = min(wait, 0.8 * self.s.run.ts_s)
-        self.pump(now + wait, lambda: self.node.have_feedback() or bool(self.node.alarms))
+        if owed is None:
+            self.pump(now + wait, lambda: self.node.have_feedback() or bool(self.node.alarms))
+        else:
+            self.pump(now + wait, lambda: all(j in self.node.feedback for j in owed))
         if self.node.expects_sensor_sample():      # it may queue behind the drives' frames
             until = now + wait if self.realtime else min(now + wait, time.monotonic() + SENSOR_GRACE_S)
             self.pump(until, lambda: self.node.sensor_sample is not None)
@@ -638,6 +691,7 @@ class Loop:
             return EXIT_CONFIG
         node.send(node.codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}))
         node.state = "ENABLING"
+        node.nmt_state = NmtState.OPERATIONAL
         self.heartbeat_now()     # a drive that came up after our last heartbeat arms its consumer now
         if self.gc:
             self.gc.start()      # start-up is over: what exists now is never scanned again (before the
@@ -704,7 +758,16 @@ class Loop:
         node = self.node
         node.sdo = SdoMaster(node.send, list(JOINTS.values()), self.s.supervisor.sdo_timeout_s)
         settings = settings_for(self.s, node.codec.db)
-        node.sdo.start(lambda sdo: configure(sdo, settings), errors=(ConfigError,))
+
+        def job(sdo):
+            boot = Boot(sdo, settings)
+            try:
+                return configure(sdo, settings, boot)
+            except (ConfigError, SdoError):
+                for problem in disarm(sdo, boot.armed):      # a failed boot disarms what it armed
+                    log.warning("heartbeat consumer left armed: %s", problem)
+                raise
+        node.sdo.start(job, errors=(ConfigError,))
         started = time.monotonic()
         self.pump(deadline, lambda: not node.sdo.busy)
         sdo, node.sdo = node.sdo, None
@@ -716,15 +779,55 @@ class Loop:
             log.error("drive configuration: %s", node.config_error)
             node.state = "CONFIG_FAILED"
             return False
-        node.drive_config = {**sdo.results, "sdo_transfers": sdo.transfers,
+        results = sdo.results
+        node.drive_config = {**results, "sdo_transfers": sdo.transfers,
                              "wall_ms": round(1000 * (time.monotonic() - started), 1)}
+        node.armed_consumers = list(JOINTS.values())
         for j in JOINTS:
-            node.rated[j] = sdo.results[j]["rated_nm"]
-            node.cpr[j] = sdo.results[j]["counts_per_rev"]
+            node.rated[j] = results[j]["rated_nm"]
+            node.cpr[j] = results[j]["counts_per_rev"]
+        node.sync_with_counter = results["sync_counter"]
+        for fallback in results["fallbacks"]:
+            log.warning("node %d: %s %s: %s", fallback["node"], fallback["object"],
+                        f"abort {fallback['abort']}" if fallback["abort"] else "", fallback["fallback"])
+        limits = tuple(results[j]["limit_nm"] for j in JOINTS)
+        if limits != tuple(node.limits_nm):
+            try:
+                node.lower_limits(limits)
+            except (FormatError, ValueError) as err:
+                node.config_error = f"the law at the drives' torque clamp {limits} N·m: {err}"
+                log.error("drive configuration: %s", node.config_error)
+                node.state = "CONFIG_FAILED"
+                return False
         log.info("drives configured by %d SDO transfers: %s", sdo.transfers,
-                 ", ".join(f"{j} rated {sdo.results[j]['rated_nm']:g} N·m, 6072h {sdo.results[j]['max_torque_permille']} ‰"
-                           for j in JOINTS))
+                 ", ".join(f"{j} rated {results[j]['rated_nm']:g} N·m, 6072h "
+                           f"{'absent' if results[j]['max_torque_permille'] is None else results[j]['max_torque_permille']}"
+                           f"{'' if results[j]['max_torque_permille'] is None else ' ‰'}" for j in JOINTS))
         return True
+
+    def disarm_consumers(self) -> None:
+        """Write 1016h:1 = 0 to every drive whose heartbeat consumer the boot armed, before the
+        last heartbeat: CiA 301 keeps a consumer running in pre-operational, so a strict drive
+        faults (EMCY 0x8130) when the master's heartbeat stops. Runs whatever ended the run
+        (a signal included), bounded by the SDO timeout."""
+        node = self.node
+        armed, node.armed_consumers = node.armed_consumers, []
+        if not armed:
+            return
+        node.sdo = SdoMaster(node.send, armed, self.s.supervisor.sdo_timeout_s)
+        node.sdo.start(lambda sdo: {"problems": disarm(sdo, armed)})
+        until = time.monotonic() + 2 * len(armed) * self.s.supervisor.sdo_timeout_s + 0.1
+        while node.sdo.busy and time.monotonic() < until:            # a stop signal does not cut it short
+            frame = self.bus.recv(timeout=0.005)
+            if frame is not None:
+                node.on_frame(frame, time.monotonic())
+        sdo, node.sdo = node.sdo, None
+        problems = list(sdo.results.get("problems", [])) + ([sdo.error] if sdo.error else [])
+        if sdo.busy:
+            problems.append("no answer within the SDO timeout")
+        for problem in problems:
+            log.warning("heartbeat consumer left armed: %s", problem)
+        node.disarmed = {"nodes": armed, "problems": problems}
 
     def enable(self, deadline: float) -> bool:
         """The CiA 402 enable sequence, one controlword per SYNC, supervised: angle limits, drive
@@ -745,7 +848,9 @@ class Loop:
                 return False
             if len(states) == len(JOINTS) and all(s == DriveState.OPERATION_ENABLED for s in states.values()):
                 return True
-            node.send_commands({j: next_controlword(states.get(j), node.last_cw[j]) for j in JOINTS}, (0.0, 0.0))
+            # a drive whose answer missed this window keeps its last word (not Disable voltage)
+            node.send_commands({j: next_controlword(states[j], node.last_cw[j]) if j in states else node.last_cw[j]
+                                for j in JOINTS}, (0.0, 0.0))
         return False
 
     def safe_stop(self, k: int) -> int:
@@ -758,7 +863,8 @@ class Loop:
         for i in range(1, hold + 1):
             if self.stop:
                 break
-            self.sync_and_wait(None, ts)
+            owed = [j for j in JOINTS if j not in node.escalated]     # the others are pre-operational
+            self.sync_and_wait(None, None, owed=owed)
             node.hold_cycle(k + i)
             record_cycle(self.rec, node, k + i, self.reference_rad[min(k + i, len(self.reference_rad) - 1)])
         self.release(DISABLE)         # out of quick stop active / fault: Disable voltage, then pre-op
@@ -801,6 +907,8 @@ class Loop:
         for j, node_id in JOINTS.items():
             node.send(node.codec.encode("NMT", {"NmtCommand": int(NmtCommand.ENTER_PRE_OPERATIONAL),
                                                 "NmtNodeId": node_id}))
+        self.disarm_consumers()
+        node.nmt_state = NmtState.PRE_OPERATIONAL
         node.send_heartbeat()
 
 
@@ -836,6 +944,10 @@ def main(argv=None) -> int:
     from exohil.scenario.loader import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="firmware: %(message)s")
+    out_error = make_out_dir(args.out)
+    if out_error:
+        print(f"error: {out_error}", file=sys.stderr)
+        return 2
     try:
         scenario = load_scenario(args.scenario)
         if args.cycles is not None:
@@ -853,6 +965,7 @@ def main(argv=None) -> int:
     log.info("bus %s, scenario %s, controller %s (%s), %s", config.describe(), scenario.source, name, args.arith,
              "real time" if args.realtime else "lock-step")
     node = FirmwareNode(scenario, controller, Codec(), bus.send)
+    node.controller_for = lambda lowered: scenario_controller(lowered, gains, args.arith)
     reference_rad = reference_for(scenario)
     cycles = len(reference_rad)
     node.reference_rad = reference_rad

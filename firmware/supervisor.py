@@ -117,6 +117,13 @@ class SupervisorLimits:
                                           "return) linearly over this long (s)", lo=0, hi=10)
     sensor_recover_cycles: int = param(20, doc="torque sensor: good samples in a row before a lost sensor's "
                                                "feed-forward fades back in", lo=1, hi=100000)
+    drive_clamp_must_cover: str = param("hold", doc="boot: a drive whose 6072h max torque cannot hold the "
+                                                    "firmware's torque limit is run with the firmware's limit "
+                                                    "lowered to the drive's clamp if that clamp still covers the "
+                                                    "plan's need on the nominal leg, else refused: hold (gravity at "
+                                                    "every planned pose), gait (the plan's inverse-dynamics peak) or "
+                                                    "none (any clamp, with a warning)",
+                                         choices=("hold", "gait", "none"))
     safe_hold_s: float = param(0.5, doc="in the safe state, keep SYNC and the heartbeat going with quick stop "
                                         "(zero torque) this long before releasing the drives (s)", lo=0, hi=60)
 
@@ -171,9 +178,12 @@ def plausible_step(previous_rad: float, rate_rad_s: float | None, sample_rad: fl
     return abs(sample_rad - (previous_rad + rate_rad_s * dt)) <= allowance
 
 
-def torque_matches(actual_permille: float, command_permille: float, limits: SupervisorLimits) -> bool:
-    """A drive's torque actual (6077h) agrees with the command in force (‰)."""
-    return abs(actual_permille - command_permille) <= limits.torque_tolerance_permille
+def torque_matches(actual_permille: float, commands_permille: tuple[float, ...], limits: SupervisorLimits) -> bool:
+    """A drive's torque actual (6077h) lies within ``torque_tolerance_permille`` of the span of
+    the commands that can have acted over the interval it reports (‰; ``FirmwareNode.reported_commands``):
+    a torque between two consecutive commands is a current loop settling, not a mismatch."""
+    tol = limits.torque_tolerance_permille
+    return min(commands_permille) - tol <= actual_permille <= max(commands_permille) + tol
 
 
 def angle_faults(limits: SupervisorLimits, hip_rad: float, knee_rad: float) -> Fault:

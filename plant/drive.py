@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from exohil.dbc.drive_objects import CST_MODE
+from exohil.dbc.drive_profiles import PROFILE_NAMES
 from exohil.dbc.cia402 import (CW_FAULT_RESET, Command, DriveState, EmcyCode, NmtCommand, NmtState,
                         command_from_controlword, statusword)
 from exohil.model.drive_timing import RPDO_MODES, DriveTiming
@@ -41,6 +42,16 @@ class DriveParams:
                                                       "(‰; a drive that allows only its rated torque: 1000); the "
                                                       "firmware's write of its torque limit is refused above it",
                                            lo=1, hi=32767)
+    profile: str = param("exohil", doc="the drives' object dictionary (dbc/drive_profiles.py): exohil (every "
+                                       "object of dbc/drive.eds), minimal (only what CiA 301/402 make mandatory for "
+                                       "cyclic synchronous torque: no 1006h, 1019h, 6007h, 605Ah, 608Fh; 6072h up to "
+                                       "1000 ‰; 60C2h whole ms) or akd (the Kollmorgen AKD's published list: no "
+                                       "1019h, 6007h, 605Ah, 6072h, 6076h, 608Fh; 60C2h whole ms)",
+                         choices=PROFILE_NAMES)
+    torque_report_lag_periods: int = param(0, doc="extra SYNC periods by which 6077h torque actual lags the torque "
+                                                  "that acted (0: the torque of the interval before the SYNC, as a "
+                                                  "drive that samples at SYNC reports it; 1: a slower current loop "
+                                                  "or sampling)", lo=0, hi=3)
     abort_connection_option: int = param(1, doc="6007h the firmware writes: the drives' reaction to a lost "
                                                 "controller heartbeat or to leaving NMT operational while powered "
                                                 "(1 fault, 2 disable voltage, 3 quick stop; 0, no action, would "
@@ -151,11 +162,12 @@ class Drive:
         return True
 
     def heartbeat_lost(self) -> bool:
-        """The controller's heartbeat stopped (CiA 301 heartbeat event, 0x8130). A drive left
-        NMT-operational reacts in every CiA 402 state, as a strict drive does; one the master
-        sent to pre-operational (or stopped) with its power stage off has been released in
-        order and does not. True if there is an EMCY to send."""
-        if self._heartbeat_reacted or not (self.nmt == NmtState.OPERATIONAL or self.powered):
+        """The controller's heartbeat stopped (CiA 301 heartbeat event, 0x8130) while the
+        consumer (1016h:1) is armed. CiA 301 keeps the consumer running in every NMT state a
+        node has after initialisation, pre-operational included, so a strict drive reacts in
+        every NMT and CiA 402 state: a master that ends a run must disarm the consumer (write
+        1016h:1 = 0) before its heartbeat stops. True if there is an EMCY to send."""
+        if self._heartbeat_reacted:
             return False
         self._heartbeat_reacted = True                 # once per loss: until a heartbeat comes again
         return self.connection_lost(EmcyCode.HEARTBEAT_ERROR)

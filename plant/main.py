@@ -27,13 +27,15 @@ from exohil.bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permill
 from exohil.dbc.cia402 import (CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtCommand,
                         NmtState, next_sync_counter)
 from exohil.dbc.drive_objects import COB_ID_INVALID, PDOS, interpolation_period_s
+from exohil.dbc.drive_profiles import PROFILES
 from exohil.model import strict_json
 from exohil.model.drive_timing import TorqueSchedule, substeps_for
 from exohil.plant.drive import Drive
 from exohil.plant.end_sequence import EndSequence
 from exohil.bus.drive_dictionary import DriveDictionary
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
-from exohil.bus.node_process import DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, cpu_list, rt_priority
+from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, cpu_list,
+                                     make_out_dir, rt_priority)
 from exohil.plant.faults import PlantFaults
 from exohil.plant.sensor_node import SensorNode
 from exohil.plant.setup import build_plant
@@ -94,6 +96,7 @@ class PlantNode:
         self.sync_counter_errors = 0        # SYNCs whose counter is not the one after the last
         self.torque_off: list[dict] = []    # when each drive stopped producing torque, and why
         self._enabled = {j: False for j in JOINTS}
+        self.torque_reports: dict[str, list[int]] = {j: [] for j in JOINTS}   # 6077h, the last few SYNCs (‰)
 
     def plant_duration_s(self) -> float:
         from exohil.model.reference import build_reference
@@ -152,26 +155,31 @@ class PlantNode:
         """A drive's dictionary at power-up / NMT reset: the EDS defaults, plus what this drive
         is (rated torque, encoder resolution)."""
         od = DriveDictionary(self.drives[j].node_id, self.send,
-                             highest={(0x6072, 0): self.s.drives.max_torque_limit_permille})
-        od.set(0x6076, 0, round(1000 * self.rated[j]))                       # mN·m
-        od.set(0x608F, 1, self.s.sensors.encoder_counts_per_rev)
+                             highest={(0x6072, 0): self.s.drives.max_torque_limit_permille},
+                             profile=PROFILES[self.s.drives.profile])
+        if od.has(0x6076):
+            od.set(0x6076, 0, round(1000 * self.rated[j]))                   # mN·m
+        if od.has(0x608F):
+            od.set(0x608F, 1, self.s.sensors.encoder_counts_per_rev)
         self.dictionaries[j] = od
         self.apply_dictionary(j)
 
     def apply_dictionary(self, j: str) -> None:
         """What the drive does by its dictionary, read once per change rather than per cycle:
         the mode (and its display 6061h), the 6072h clamp, the heartbeat producer (1017h) and
-        consumer (1016h:1) times, whether SYNC carries the counter (1019h)."""
+        consumer (1016h:1) times, whether SYNC carries the counter (1019h). A drive without
+        6072h clamps at its peak only, one without 1019h takes SYNC without the counter, one
+        without 6007h faults on a lost connection (its own fixed reaction)."""
         d, od = self.drives[j], self.dictionaries[j]
         d.mode = od.get(0x6060)
         od.set(0x6061, 0, d.mode)                                            # mode display follows
-        d.max_torque_nm = od.get(0x6072) / 1000.0 * self.rated[j]
+        d.max_torque_nm = od.get_or(0x6072, 0, math.inf) / 1000.0 * self.rated[j]
         self.producer_s[j] = od.get(0x1017) / 1000.0                         # 0: no heartbeat
         entry = od.get(0x1016, 1)
         node, ms = entry >> 16 & 0x7F, entry & 0xFFFF
         self.consumer_s[j] = ms / 1000.0 if node == CONTROLLER_NODE_ID and ms else None
-        self.sync_with_counter[j] = od.get(0x1019) > 0
-        d.abort_option = od.get(0x6007)
+        self.sync_with_counter[j] = od.get_or(0x1019, 0, 0) > 0
+        d.abort_option = od.get_or(0x6007, 0, 1)
         self.pdo_valid[j] = {message: not od.get(comm, 1) & COB_ID_INVALID for message, (comm, _, _) in PDOS.items()}
 
     def refuse_start(self, j: str) -> bool:
@@ -189,7 +197,7 @@ class PlantNode:
         period = interpolation_period_s(od.get(0x60C2, 1), od.get(0x60C2, 2))
         if abs(period - ts) > 1e-9:
             return f"60C2h interpolation period {1000 * period:g} ms is not the SYNC period {1000 * ts:g} ms"
-        cycle_us = od.get(0x1006)
+        cycle_us = od.get_or(0x1006, 0, 0)
         if cycle_us and cycle_us != round(ts * 1e6):
             return f"1006h communication cycle period {cycle_us} µs is not the SYNC period {round(ts * 1e6)} µs"
         return od.pdo_error(self.timing.mode)
@@ -259,7 +267,14 @@ class PlantNode:
         TPDOs. ``lost``: SYNCs missed before this one (from the SYNC counter). The leg does not
         wait for a lost SYNC: each of those periods is integrated too, with the torques that
         stayed in force (a synchronous RPDO waits for a SYNC it can act at), so the plant's k
-        stays the firmware's."""
+        stays the firmware's.
+
+        6077h in TPDO1 is the torque that acted over the interval before this SYNC, as a drive
+        that samples at the SYNC reports it: under ``next_sync`` the target in force until now
+        (the command sent after SYNC k−2), before the latched RPDOs act; otherwise the torque in
+        force after this SYNC's update (on receipt: the last command received; ideal: the
+        paper's zero-delay hold). ``[drives] torque_report_lag_periods`` delays it further."""
+        acted_nm = {j: d.torque_nm() for j, d in self.drives.items()}      # over [k−1, k)
         for d in self.drives.values():
             d.on_sync()                                       # quick stop active → switch on disabled
         ts = self.s.run.ts_s
@@ -301,7 +316,8 @@ class PlantNode:
         if self.sensor is not None:        # first: the firmware's window closes on the drives' TPDO1s
             self.sensor.on_sync(self.k, self.plant.t_s, self.faults.sensor_saturated(self.k))
         for i, (j, d) in enumerate(self.drives.items()):
-            torque_permille = torque_to_permille(d.torque_nm(), self.rated[j])
+            torque_permille = self.torque_actual_permille(
+                j, acted_nm[j] if self.timing.mode == "next_sync" else d.torque_nm())
             od = self.dictionaries[j]                          # what an SDO read of them returns
             od.set(0x6041, 0, d.statusword())
             od.set(0x6064, 0, counts[i])
@@ -315,6 +331,13 @@ class PlantNode:
             if self.pdo_valid[j]["TPDO2"]:
                 self.send(self.codec.encode(f"TPDO2_{j}", {f"VelocityActual_{j}": round(rad_s_to_rpm(rates[i]), 3)}))
         self.speculate()
+
+    def torque_actual_permille(self, j: str, acted_nm: float) -> int:
+        """6077h of drive ``j`` at this SYNC (‰), ``torque_report_lag_periods`` SYNCs late."""
+        history = self.torque_reports[j]
+        history.append(torque_to_permille(acted_nm, self.rated[j]))
+        del history[:-(self.s.drives.torque_report_lag_periods + 1)]
+        return history[0]
 
     def pieces(self, segments) -> list[tuple[float, float, float]]:
         """(duration s, hip N·m, knee N·m) the motors produce over ``segments`` (drive states now)."""
@@ -437,6 +460,10 @@ def main(argv=None) -> int:
     from exohil.scenario.loader import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="plant: %(message)s")
+    out_error = make_out_dir(args.out)
+    if out_error:
+        print(f"error: {out_error}", file=sys.stderr)
+        return 2
     try:
         scenario = load_scenario(args.scenario)
         if args.cycles is not None:

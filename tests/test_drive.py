@@ -55,7 +55,7 @@ def test_quick_stop_zeroes_torque_and_fault_needs_a_reset_edge():
     assert d.state == DriveState.SWITCH_ON_DISABLED
 
 
-def test_heartbeat_loss_faults_an_operational_drive_in_any_state_but_not_one_released_to_pre_operational():
+def test_heartbeat_loss_faults_the_drive_in_any_state_even_one_released_to_pre_operational():
     d = operational()                                # NMT operational, switch on disabled
     assert d.heartbeat_lost() and d.state == DriveState.FAULT and d.fault_code == 0x8130
     d = operational()
@@ -66,7 +66,9 @@ def test_heartbeat_loss_faults_an_operational_drive_in_any_state_but_not_one_rel
     for cw in (6, 7, 15, 6):                         # enabled, then Shutdown
         released.controlword(cw)
     released.nmt_command(NmtCommand.ENTER_PRE_OPERATIONAL, 0)
-    assert not released.heartbeat_lost() and released.state == DriveState.READY_TO_SWITCH_ON
+    assert released.state == DriveState.READY_TO_SWITCH_ON      # released in order: no fault yet
+    assert released.heartbeat_lost() and released.state == DriveState.FAULT   # CiA 301: the consumer
+    assert not released.heartbeat_lost()                        # runs in pre-operational; once per loss
     enabled_in_pre_op = operational()
     for cw in (6, 7, 15):
         enabled_in_pre_op.controlword(cw)

@@ -45,7 +45,9 @@ def settings(limits_nm=(50.0, 25.0), ts_s=0.01, abort_option=1):
 def test_the_configuration_lands_in_each_drive_and_is_scaled_by_what_it_reports():
     w = Wire(rated_nm=(25.0, 10.0), counts=2 ** 18)
     result = configure(w.master, settings())
-    assert result["Knee"] == {"rated_nm": 10.0, "counts_per_rev": 2 ** 18, "max_torque_permille": 2500}
+    assert result["Knee"] == {"rated_nm": 10.0, "counts_per_rev": 2 ** 18, "max_torque_permille": 2500,
+                              "limit_nm": 25.0}
+    assert result["sync_counter"] and result["fallbacks"] == []
     assert result["Hip"]["max_torque_permille"] == 2000
     for n, permille in ((1, 2000), (2, 2500)):
         assert w.drives[n].get(0x6060) == 10 and w.drives[n].get(0x6072) == permille
@@ -53,8 +55,9 @@ def test_the_configuration_lands_in_each_drive_and_is_scaled_by_what_it_reports(
         assert w.drives[n].get(0x1006) == 10000 and w.drives[n].get(0x6007) == 1
         assert w.drives[n].pdo_error("next_sync") is None          # remapped to the layout it supports
         assert w.drives[n].get(0x1A00, 0) == 3 and w.drives[n].get(0x1800, 1) == 0x180 + n
-    # per drive: 3 reads, 30 writes (11 of them the CiA 301 remapping of each PDO), 25 read back
-    assert w.master.transfers == 2 * (3 + 30 + 25) and len(w.frames) == 2 * w.master.transfers
+    # per drive: 9 required objects and 3 units read, 30 writes (11 of them the CiA 301 remapping of
+    # each PDO), 25 read back
+    assert w.master.transfers == 2 * (9 + 3 + 30 + 25) and len(w.frames) == 2 * w.master.transfers
     assert w.drives[1].get(0x1017) == 100 and w.drives[1].get(0x1016, 1) == 0x10 << 16 | 500
     remap = [(i, s, v) for i, s, v in w.drives[1].writes if i in (0x1800, 0x1A00)]
     assert remap == [(0x1800, 1, 0x80000181), (0x1800, 2, 1), (0x1A00, 0, 0), (0x1A00, 1, 0x60410010),
@@ -169,4 +172,6 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
         finally:
             network.disconnect()
     report = json.loads((tmp_path / "firmware.json").read_text())
-    assert report["drive_config"]["sdo_transfers"] == 116 and "enable_timeout" in report["fault_list"]
+    assert report["drive_config"]["sdo_transfers"] == 134 and "enable_timeout" in report["fault_list"]
+    assert report["consumers_disarmed"] == {"nodes": [1, 2], "problems": []}      # 1016h:1 = 0 at the end
+    assert all(drives[n].sdo[0x1016][1].raw == 0 for n in drives)

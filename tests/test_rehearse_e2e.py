@@ -311,8 +311,9 @@ def test_the_firmware_scales_by_what_the_drives_report_not_by_its_own_scenario(r
     rig.procs["plant"].wait(30)
     fw = json.loads((rig.out / "firmware.json").read_text())
     assert fw["state"] == "DONE", fw.get("faults")
-    assert fw["drive_config"]["Knee"] == {"rated_nm": 10.0, "counts_per_rev": 262144, "max_torque_permille": 2500}
-    assert fw["drive_config"]["sdo_transfers"] == 116
+    assert fw["drive_config"]["Knee"] == {"rated_nm": 10.0, "counts_per_rev": 262144, "max_torque_permille": 2500,
+                                          "limit_nm": 25.0}
+    assert fw["drive_config"]["sdo_transfers"] == 134
     plant, firmware = np.load(rig.out / "plant_trace.npz"), np.load(rig.out / "firmware_trace.npz")
     n = min(len(plant["k"]), len(firmware["k"]))
     # what the firmware measured at k is the leg's true angle at k, to within one 2^18 count
@@ -341,14 +342,37 @@ def test_a_drive_that_cannot_hold_the_torque_limit_is_refused_before_enable(tmp_
     assert metrics["ending"]["kind"] == "configuration failed" and "node 2" in metrics["ending"]["cause"]
 
 
-def test_a_drive_that_allows_only_its_rated_torque_refuses_the_limit_and_the_firmware_does_not_start(tmp_path, capsys):
+def test_a_drive_whose_clamp_cannot_hold_the_leg_is_refused_in_one_line_naming_the_limit(tmp_path, capsys):
     # a drive whose 6072h may not exceed 1000 ‰ (its rated torque): the firmware needs 2000 ‰ for
-    # its ±50 / ±25 N·m, the SDO write is refused, and the firmware never enables (documented
-    # choice: refuse rather than run at half the torque the gains were designed for)
+    # its ±50 / ±25 N·m, the SDO write is refused (0x06090031); the highest value the drive takes,
+    # 1000 ‰ = 25 N·m, cannot hold the leg at the plan's highest hip flexion (27.5 N·m of gravity
+    # on the nominal leg), so the firmware never enables and says so in one line
     err, out = refused_rehearsal(tmp_path, capsys, "[drives]\nmax_torque_limit_permille = 1000\n")
-    assert "node 1: SDO write 6072h:00 = 2000 refused: abort 0x06090031 (value too high)" in err
+    assert ("node 1: 6072h accepts at most 1000 ‰ = 25 N·m of the rated 25 N·m: below the hip torque limit 50 N·m "
+            "and below the 27.") in err and err.count("\n") == 1
     plant = np.load(out / "plant_trace.npz")
     assert len(plant["k"]) == 0                       # never enabled: no torque, no limit trip
+    fw = json.loads((out / "firmware.json").read_text())
+    assert fw["state"] == "CONFIG_FAILED" and fw["consumers_disarmed"] == {}
+    plant_report = json.loads((out / "plant.json").read_text())
+    assert plant_report["emcy_sent"] == 0
+
+
+def test_a_drive_whose_clamp_still_holds_the_leg_runs_with_the_firmware_limit_lowered_to_it(tmp_path):
+    # 6072h up to 1500 ‰: 37.5 N·m hip, 18.75 N·m knee, above what the leg needs to hold every
+    # planned pose: the firmware clamps with a warning, lowers its own limits and runs
+    from exohil.tools.cli import main
+    scenario = tmp_path / "clamp.toml"
+    scenario.write_text("[gait]\ncycles = 1\n[drives]\nmax_torque_limit_permille = 1500\n")
+    out = tmp_path / "run"
+    assert main(["rehearse", "--scenario", str(scenario), "--out", str(out), "--no-rerun"]) == 0
+    fw = json.loads((out / "firmware.json").read_text())
+    assert fw["state"] == "DONE" and fw["limits_nm"] == [37.5, 18.75]
+    clamps = [f for f in fw["drive_config"]["fallbacks"] if f["object"] == "6072h"]
+    assert [(f["node"], f["abort"]) for f in clamps] == [(1, "0x06090031"), (2, "0x06090031")]
+    assert "lowered from 50 to 37.5 N·m" in clamps[0]["fallback"]
+    assert fw["drive_config"]["Hip"]["max_torque_permille"] == 1500
+    assert "6072h" in (out / "summary.txt").read_text()
 
 
 def documented_boot(node: int):
@@ -380,11 +404,17 @@ def test_the_boot_configuration_table_in_the_docs_is_what_the_bus_log_shows(lock
     _, out, _ = lockstep_run
     codec = Codec()
     writes, reads = {1: {}, 2: {}}, {1: set(), 2: set()}
+    started = False                      # the boot's transfers: until NMT start (the end disarms 1016h:1)
+    end_writes = {1: {}, 2: {}}
     for frame in can.LogReader(str(out / "bus.log")):
         decoded = codec.decode(frame)
         assert decoded is not None, frame                                 # every frame decodes with the DBC
         name, v = decoded
-        if name.startswith("SDO_Rx_"):
+        started |= name == "NMT" and int(v["NmtCommand"]) == 1
+        if name.startswith("SDO_Rx_") and started:
+            j = name[7:]
+            end_writes[1 if j == "Hip" else 2][int(v[f"SdoIndex_{j}"]), int(v[f"SdoSubindex_{j}"])] = int(v[f"SdoData_{j}"])
+        elif name.startswith("SDO_Rx_"):
             j = name[7:]
             node, command = (1 if j == "Hip" else 2), int(v[f"SdoCommand_{j}"])
             key = int(v[f"SdoIndex_{j}"]), int(v[f"SdoSubindex_{j}"])
@@ -396,3 +426,4 @@ def test_the_boot_configuration_table_in_the_docs_is_what_the_bus_log_shows(lock
         documented_writes, documented_reads = documented_boot(node)
         assert writes[node] == documented_writes, node
         assert reads[node] == documented_reads, node
+        assert end_writes[node] == {(0x1016, 1): 0}, node                # the consumer disarmed at the end

@@ -12,7 +12,7 @@ from exohil.bus.units import torque_to_permille
 from exohil.dbc.cia402 import JOINTS, Controlword, DriveState, NmtCommand, NmtState, statusword
 from exohil.firmware.main import FirmwareNode, Loop
 from exohil.firmware.registry import build_controller
-from exohil.firmware.supervisor import Fault
+from exohil.firmware.supervisor import Fault, torque_matches
 from exohil.model.reference import build_reference
 from exohil.scenario.loader import load_scenario
 
@@ -30,18 +30,32 @@ class Harness:
         self.sent: list[can.Message] = []
         controller = build_controller("pid", self.s.controller.params_for("pid"), self.s.leg, build_reference(self.s),
                                       self.s.run.ts_s, self.s.actuators.limits_nm)
-        self.node = FirmwareNode(self.s, controller, Codec(), self.sent.append)
+        self.node = FirmwareNode(self.s, controller, Codec(), self.on_sent)
         self.node.state = "RUNNING"
         self.k = 0
         self.angles_deg = {"Hip": 20.0, "Knee": 10.0}
         self.torque_override: dict[str, int] = {}
+        # the drives' torques as synchronous RPDOs act (next_sync): latched on receipt, in force
+        # from the next SYNC; 6077h at a SYNC reports the torque in force until then (‰)
+        self.latched = {j: 0 for j in JOINTS}
+        self.in_force = {j: 0 for j in JOINTS}
+        self.reported = {j: 0 for j in JOINTS}
+
+    def on_sent(self, frame):
+        self.sent.append(frame)
+        decoded = self.codec.decode(frame)
+        if decoded and decoded[0] == "SYNC":
+            self.reported, self.in_force = dict(self.in_force), dict(self.latched)
+        elif decoded and decoded[0].startswith("RPDO1_"):
+            j = decoded[0][6:]
+            self.latched[j] = decoded[1][f"TargetTorque_{j}"]
 
     def frame(self, name, **signals):
         self.node.on_frame(self.codec.encode(name, signals), 0.0)
 
     def tpdo1(self, j, sw=ENABLED, angle_deg=None):
         angle = self.angles_deg[j] if angle_deg is None else angle_deg
-        torque = self.torque_override.get(j, self.node.sent_permille[j])
+        torque = self.torque_override.get(j, self.reported[j])
         self.frame(f"TPDO1_{j}", **{f"Statusword_{j}": sw, f"PositionActual_{j}": round(angle / 360 * CPR),
                                     f"TorqueActual_{j}": torque})
 
@@ -173,17 +187,57 @@ def test_a_command_from_another_node_is_a_foreign_command_fault(rig, frame):
 
 def test_torque_actual_away_from_the_command_for_three_cycles_is_a_mismatch(rig):
     tol = rig.s.supervisor.torque_tolerance_permille
-    rig.torque_override["Hip"] = rig.node.sent_permille["Hip"] + tol      # at the tolerance: fine
-    for _ in range(5):
-        rig.torque_override["Hip"] = rig.node.sent_permille["Hip"] + tol
-        assert rig.cycle()
+    for _ in range(5):           # at the tolerance from the torque that acted before the SYNC: fine
+        rig.node.send_sync()
+        rig.torque_override["Hip"] = rig.reported["Hip"] + tol
+        for j in JOINTS:
+            rig.tpdo1(j)
+        assert rig.node.cycle(rig.k, 0.0)
+        rig.k += 1
     n = rig.s.supervisor.torque_mismatch_cycles
     results = []
     for _ in range(n):
-        rig.torque_override["Hip"] = rig.node.sent_permille["Hip"] + tol + 200
-        results.append(rig.cycle())
+        rig.node.send_sync()
+        rig.torque_override["Hip"] = rig.reported["Hip"] + tol + 200
+        for j in JOINTS:
+            rig.tpdo1(j)
+        results.append(rig.node.cycle(rig.k, 0.0))
+        rig.k += 1
     assert results == [True] * (n - 1) + [False]
     assert_safe(rig, Fault.TORQUE_MISMATCH)
+
+
+@pytest.mark.parametrize("rpdo_apply, accepted, refused", [
+    ("next_sync", (100, 250, 400, 450), (700, 40)),       # acted: sent after k−2 (400), or k−3 (100)
+    ("on_receipt", (400, 700, 750), (100, 300)),           # acted: the last sent (700), or the one before
+    ("ideal", (400, 700), (100,))])
+def test_the_torque_a_drive_reports_is_compared_with_the_command_that_acted_before_its_sync(rig, rpdo_apply,
+                                                                                           accepted, refused):
+    """6077h at SYNC k is the torque of the interval before SYNC k. Under next_sync that is the
+    command sent after SYNC k−2: a drive reporting the one just sent (700 ‰, as the rig's own
+    plant once did) reports a torque that has not acted yet."""
+    import dataclasses
+    rig.node.s = rig.s.with_section(drives=dataclasses.replace(rig.s.drives, rpdo_apply=rpdo_apply))
+    rig.node.sent_history["Hip"] = [100, 400, 700]                  # sent after SYNC k−3, k−2, k−1 (‰)
+    tol = rig.s.supervisor.torque_tolerance_permille
+    for actual in accepted:
+        assert torque_matches(actual, rig.node.reported_commands("Hip"), rig.s.supervisor), actual
+    for actual in refused:
+        assert not torque_matches(actual, rig.node.reported_commands("Hip"), rig.s.supervisor), actual
+    assert tol == 50
+
+
+def test_a_torque_actual_that_lags_one_period_more_is_not_a_mismatch(rig):
+    """A low-pass current loop: 6077h at SYNC k reports the torque of [k−2, k−1), between the two
+    last commands in force: the rule accepts the span of those two."""
+    lagged = dict(rig.reported)
+    for i in range(30):
+        rig.node.send_sync()
+        rig.torque_override, lagged = lagged, dict(rig.reported)
+        for j in JOINTS:
+            rig.tpdo1(j)
+        assert rig.node.cycle(rig.k, 0.0), rig.node.faults
+        rig.k += 1
 
 
 @pytest.mark.parametrize("nmt", [NmtState.PRE_OPERATIONAL, NmtState.STOPPED, NmtState.BOOT_UP])

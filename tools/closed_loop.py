@@ -20,10 +20,10 @@ from exohil.bus.units import permille_to_torque, torque_to_permille
 from exohil.design.gains_builder import compute_gains
 from exohil.firmware.registry import CONTROLLERS, scenario_controller
 from exohil.model.drive_timing import TorqueSchedule, substeps_for
-from exohil.model.leg_dynamics import inverse_dynamics, motor_from_generalized, absolute_from_joint
 from exohil.model.limits import clamp
 from exohil.model.metrics import run_metrics, startup_samples
 from exohil.model.reference import GaitReference, build_reference
+from exohil.model.torque_demand import torque_need_nm
 from exohil.plant.setup import build_plant
 from exohil.plant.torque_sensor import build_torque_sensor
 from exohil.scenario.loader import Scenario
@@ -140,12 +140,5 @@ def trace_metrics(trace: Trace, scenario: Scenario) -> dict:
 def reference_torque_demand_nm(scenario: Scenario, samples: int = 400) -> tuple[float, float]:
     """Peak motor torques (hip, knee) in N·m that the nominal leg needs to follow the gait reference
     exactly, without the human (inverse dynamics over one cycle)."""
-    ref = GaitReference(scenario.gait)
-    peak = [0.0, 0.0]
-    for t in np.linspace(0.0, scenario.gait.period_s, samples, endpoint=False):
-        q, qd, qdd = ref.sample(float(t))
-        (th, ph), (thd, phd), (thdd, phdd) = (absolute_from_joint(*q), absolute_from_joint(*qd),
-                                              absolute_from_joint(*qdd))
-        motor = motor_from_generalized(*inverse_dynamics(scenario.leg, th, thd, ph, phd, thdd, phdd))
-        peak = [max(peak[i], abs(motor[i])) for i in range(2)]
-    return peak[0], peak[1]
+    times = np.linspace(0.0, scenario.gait.period_s, samples, endpoint=False)
+    return torque_need_nm(scenario.leg, GaitReference(scenario.gait), times, "gait")

@@ -465,6 +465,9 @@ def summary_text(result: dict) -> str:
                      f"misses, compute median {ct.get('median', float('nan')):.1f} µs, p99 {ct.get('p99', float('nan')):.1f}"
                      f" µs, max {ct.get('max', float('nan')):.1f} µs")
         lines += timing_lines(fw.get("timing") or {}, result.get("bus", {}).get("timing"))
+        lines += [f"drive fallback: node {f['node']} {f['object']}"
+                  + (f" (abort {f['abort']})" if f.get("abort") else "") + f": {f['fallback']}"
+                  for f in (fw.get("drive_config") or {}).get("fallbacks", [])]
         if fw.get("faults"):
             lines.append(f"faults: {fw['faults']}")
         arith = fw.get("arith", {})
