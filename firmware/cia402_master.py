@@ -26,6 +26,19 @@ def next_controlword(state: DriveState | None, last: int) -> int:
     return ENABLE_SEQUENCE[state]
 
 
+#: SYNC periods from the first SYNC of the enable sequence to k = 0 when every drive answers in
+#: time: Shutdown, Switch on and Enable operation each act at one SYNC (on receipt: each is
+#: sent after one), and the SYNC that finds both enabled is k = 0
+ENABLE_PERIODS = 3
+
+
+def enable_words(states: dict, last: dict) -> dict:
+    """The controlword of each drive at one SYNC of the enable sequence: the next step for a drive
+    that answered (``states``: joint -> its CiA 402 state), the last word again for one whose
+    answer missed this window (not Disable voltage, which would send an enabling drive back)."""
+    return {j: next_controlword(states[j], word) if j in states else word for j, word in last.items()}
+
+
 SAFE_STOP = Controlword.QUICK_STOP
 SHUTDOWN = Controlword.SHUTDOWN
 DISABLE = Controlword.DISABLE_VOLTAGE     # from quick stop active or fault: to switch on disabled

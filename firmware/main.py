@@ -37,7 +37,7 @@ from exohil.bus.sdo_master import SdoError, SdoMaster
 from exohil.bus.units import counts_to_rad, torque_to_permille
 from exohil.dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, SENSOR_SATURATED, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
                        next_sync_counter, state_from_statusword)
-from exohil.firmware.cia402_master import DISABLE, SAFE_STOP, SHUTDOWN, next_controlword
+from exohil.firmware.cia402_master import DISABLE, SAFE_STOP, SHUTDOWN, enable_words, next_controlword
 from exohil.firmware.decoupling import disturbance_torque
 from exohil.firmware.drive_config import Boot, ConfigError, configure, disarm, settings_for
 from exohil.firmware.gains import GainsError, load_gains
@@ -848,9 +848,7 @@ class Loop:
                 return False
             if len(states) == len(JOINTS) and all(s == DriveState.OPERATION_ENABLED for s in states.values()):
                 return True
-            # a drive whose answer missed this window keeps its last word (not Disable voltage)
-            node.send_commands({j: next_controlword(states[j], node.last_cw[j]) if j in states else node.last_cw[j]
-                                for j in JOINTS}, (0.0, 0.0))
+            node.send_commands(enable_words(states, node.last_cw), (0.0, 0.0))
         return False
 
     def safe_stop(self, k: int) -> int:

@@ -62,6 +62,16 @@ class LegPlant:
                                               tau1 + ft1, tau2 + ft2, human[0], human[1])
         return [theta_d, acc_theta, phi_d, acc_phi]
 
+    def fall(self, dt_s: float, substeps: int) -> None:
+        """Advance ``dt_s`` with no motor torque and no human torque, the clock stopped: the leg
+        before the drives are enabled (the gait and its human torque start at t = 0)."""
+        human, t_s = self.human, self.t_s
+        self.human = _no_human
+        try:
+            self.step(0.0, 0.0, dt_s, substeps)
+        finally:
+            self.human, self.t_s = human, t_s
+
     def step(self, hip_motor_nm: float, knee_motor_nm: float, dt_s: float, substeps: int) -> None:
         """Advance ``dt_s`` with the motor torques held constant (ZOH), ``substeps`` RK4 steps
         (k2 and k3 share the human torque at the midpoint; a substep's end and the next one's

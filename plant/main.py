@@ -3,8 +3,9 @@ present``, the interaction-torque sensor node), as one process on the bus.
 
 The only loop of the plant side. Each frame in: NMT → drives; RPDO1 → controlword and target
 torque; SYNC → (lock-step) integrate one Ts with the torques in force, then TPDO1/TPDO2 of both
-drives; the controller's heartbeat → consumer timer. The leg is held at its initial pose until
-both drives are in Operation enabled; the first SYNC after that is k = 0. Writes its ground
+drives; the controller's heartbeat → consumer timer. Until both drives are in Operation enabled
+the leg falls under gravity from its initial pose, unpowered (``[plant] hold_until_enabled``
+holds it still instead); the first SYNC that finds both enabled is k = 0. Writes its ground
 truth to ``OUT/plant_trace.npz`` when it stops (SIGTERM, SIGINT, or the bus going away).
 """
 from __future__ import annotations
@@ -69,7 +70,8 @@ class PlantNode:
         self.schedule = TorqueSchedule(self.timing)
         self.latched_cw: dict[str, int] = {}             # next_sync: controlwords acting at the next SYNC
         self.end = EndSequence(JOINTS)
-        self.k = -1                        # -1: held at the initial pose
+        self.k = -1                        # -1: before the drives are enabled
+        self.enable_syncs = 0              # SYNCs seen before k = 0 (the leg falls between them)
         self.rows = RowStore(7)            # k, true hip/knee (rad), applied hip/knee (N·m), human hip/knee (N·m)
         self.last_controller_hb = None
         self.emcy_sent = 0
@@ -285,6 +287,10 @@ class PlantNode:
         segments = self.schedule.period(ts)                   # the period that just ended
         if self.k >= 0:
             self.integrate(segments)
+        else:
+            if self.enable_syncs and not self.s.plant.hold_until_enabled:
+                self.plant.fall(ts, self.s.run.substeps)       # unpowered, since the last SYNC
+            self.enable_syncs += 1
         for j, cw in self.latched_cw.items():                   # synchronous RPDOs act now
             self.apply_controlword(j, cw)
         self.latched_cw = {}

@@ -22,6 +22,11 @@ class StartPose:
     knee_offset_deg: float = param(0.0, doc="initial knee flexion minus the start pose (deg)", lo=-60, hi=60)
     at_rest: bool = param(False, doc="start with zero joint rates (else the reference's rates at t = 0; "
                                      "hanging is always at rest)")
+    hold_until_enabled: bool = param(False, doc="hold the leg still at this pose until both drives are in "
+                                                "Operation enabled (the paper's comparisons: the run starts "
+                                                "exactly there); else the leg is released at the first SYNC of "
+                                                "the enable sequence and falls under gravity, unpowered and "
+                                                "without the human, until k = 0, as a real leg does")
 
     def __post_init__(self):
         check_ranges(self)

@@ -14,7 +14,9 @@ from exohil.tools.closed_loop import make_controller, run_closed_loop
 from exohil.tools.rehearsal import rehearse
 from exohil.scenario.loader import load_scenario
 
-POSES = {"30deg-off": dict(hip_offset_deg=-30.0, knee_offset_deg=30.0), "hanging": dict(start="hanging")}
+# held still until enabled: the start pose is the one the firmware finds at k = 0
+POSES = {"30deg-off": dict(hip_offset_deg=-30.0, knee_offset_deg=30.0, hold_until_enabled=True),
+         "hanging": dict(start="hanging", hold_until_enabled=True)}
 
 
 def at_limit_cycles(scenario, trace):
@@ -44,7 +46,8 @@ def offset_rehearsal(tmp_path_factory):
     cycle, the plant kept running past the drives' heartbeat consumer time after the end."""
     out = tmp_path_factory.mktemp("offset")
     path = out / "offset.toml"
-    path.write_text("[gait]\ncycles = 1\n[plant]\nhip_offset_deg = -30.0\nknee_offset_deg = 30.0\n")
+    path.write_text("[gait]\ncycles = 1\n[plant]\nhip_offset_deg = -30.0\nknee_offset_deg = 30.0\n"
+                    "hold_until_enabled = true\n")
     scenario = load_scenario(path)
     result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, rerun=False,
                       linger_s=scenario.drives.controller_timeout_s + 0.4)
@@ -87,3 +90,17 @@ def test_the_run_ends_with_zero_torque_shutdown_and_pre_operational_and_no_drive
     assert all(end[j]["orderly"] for j in ("Hip", "Knee")), end
     assert result["plant"]["emcy_sent"] == 0
     assert result["plant"]["cycles"] == 200 < result["plant"]["recorded_cycles"]   # metrics over the run only
+
+
+def test_a_leg_left_free_falls_during_the_enable_sequence_as_in_process(short_gait):
+    """Until the drives are enabled the leg falls under gravity, unpowered, for the enable
+    sequence's SYNC periods: the firmware finds it moved at k = 0, and the in-process loop
+    models the same periods. Held (the paper's set-up), it starts exactly at its pose."""
+    from exohil.firmware.cia402_master import ENABLE_PERIODS
+    s = short_gait.with_section(plant=dataclasses.replace(short_gait.plant, at_rest=True))
+    held = s.with_section(plant=dataclasses.replace(s.plant, hold_until_enabled=True))
+    free_tr, held_tr = run_closed_loop(s), run_closed_loop(held)
+    start = np.array(build_reference(s).sample(0.0)[0])
+    assert np.max(np.abs(held_tr.true_rad[0] - start)) < 1e-12
+    moved = np.degrees(free_tr.true_rad[0] - start)
+    assert ENABLE_PERIODS == 3 and 0.01 < np.max(np.abs(moved)) < 5.0, moved     # 30 ms of fall, at rest

@@ -17,7 +17,7 @@ from exohil.bus.embedded import DEFAULT_TRANSPORT
 from exohil.bus.recorder import SYNC_ID, read_log
 from exohil.tools.errors import RunError
 
-SAMPLE_S = 0.2
+SAMPLE_S = 0.05     # a 600-cycle soak runs about 1 s of lock-step: enough samples to fit a slope
 HOUR_CYCLES_100HZ = 360_000
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from exohil.bus.units import permille_to_torque, torque_to_permille
 from exohil.design.gains_builder import compute_gains
+from exohil.firmware.cia402_master import ENABLE_PERIODS
 from exohil.firmware.registry import CONTROLLERS, scenario_controller
 from exohil.model.drive_timing import TorqueSchedule, substeps_for
 from exohil.model.limits import clamp
@@ -87,6 +88,9 @@ def run_closed_loop(scenario: Scenario, controller=None,
     arrays = {k: np.zeros((n, 2)) for k in ("reference", "true", "measured", "command", "applied", "human")}
     diag: dict[str, np.ndarray] = {}
     diverged_at = None
+    if not scenario.plant.hold_until_enabled:     # the enable sequence's SYNCs, as over the bus
+        for _ in range(ENABLE_PERIODS):
+            plant.fall(ts, scenario.run.substeps)
     for k in range(n):
         try:
             counts = encoders.counts(*plant.joint_angles_rad())

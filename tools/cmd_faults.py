@@ -21,6 +21,10 @@ def add_subparser(sub) -> None:
     p.add_argument("--list", action="store_true", help="list the rows and exit")
     p.add_argument("--out", default="out/faults", metavar="DIR", help="one run directory per row (default out/faults)")
     p.add_argument("--junit", metavar="FILE", help="write a JUnit XML report (one test case per row)")
+    p.add_argument("--scenario", metavar="FILE",
+                   help="the scenario every row starts from, the row's own sections laid over it key by key "
+                        "(default: the packaged default), e.g. model/scenarios/drives_akd.toml for the campaign on "
+                        "AKD-profile drives")
     add_json_option(p, "every row's result")
     add_bus_arguments(p)
     add_transport_argument(p)
@@ -66,17 +70,25 @@ def run(args) -> int:
     except BusConfigError as err:
         raise UserError(str(err)) from None
     out = Path(args.out)
+    base = ""
+    if args.scenario:
+        from exohil.scenario.loader import ScenarioError, load_scenario
+        try:
+            load_scenario(args.scenario)
+        except ScenarioError as err:
+            raise UserError(str(err)) from None
+        base = Path(args.scenario).read_text(encoding="utf-8")
     pool = TaskPool(workers=args.workers, scheduler=args.scheduler)
     started = time.monotonic()
     results = []
     if pool.serial:
         for i, case in enumerate(rows, 1):
             print(f"[{i}/{len(rows)}] {case.name}: {case.fault} ...", flush=True)
-            results.append(run_row(case, out / case.name, config))
+            results.append(run_row(case, out / case.name, config, base))
             print(_row_line(results[-1]), flush=True)
     else:
         print(f"{len(rows)} rows on {pool.describe()}", flush=True)
-        results = map_tasks(run_row, [(case, (out / case.name).resolve(), config) for case in rows], pool,
+        results = map_tasks(run_row, [(case, (out / case.name).resolve(), config, base) for case in rows], pool,
                             progress=lambda done, total: print(f"[{done}/{total}] rows done", flush=True))
         for case, r in zip(rows, results):
             print(f"{case.name}: {case.fault}\n{_row_line(r)}")

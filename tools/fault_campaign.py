@@ -9,10 +9,12 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
 from exohil.bus.embedded import DEFAULT_TRANSPORT
 from exohil.bus.connect import BusConfig
@@ -61,13 +63,26 @@ class RowResult:
                 "injector": self.injector, "frames_dropped_by_hub": self.frames_dropped_by_hub}
 
 
-def scenario_text(case: FaultCase) -> str:
+def scenario_text(case: FaultCase, base: str = "") -> str:
+    """The row's scenario: ``base`` (a scenario file's text, ``exohil faults --scenario``) with the
+    row's own sections over it, key by key."""
     lines = [f"[gait]\ncycles = {case.gait_cycles}\n"]
     if case.plant_fault:
         lines.append("[fault]")
         for key, value in case.plant_fault.items():
             lines.append(f"{key} = {json.dumps(value)}")
-    return "\n".join(lines) + "\n" + case.scenario_extra
+    text = "\n".join(lines) + "\n" + case.scenario_extra
+    if not base:
+        return text
+    return tomli_w.dumps(merged(tomllib.loads(base), tomllib.loads(text)))
+
+
+def merged(base: dict, over: dict) -> dict:
+    """``over`` laid on ``base``: tables merged key by key, any other value replaced."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
 
 
 def start_bus_server(transport: str = DEFAULT_TRANSPORT):
@@ -81,14 +96,15 @@ def start_bus_server(transport: str = DEFAULT_TRANSPORT):
     return proc, BusConfig(transport, where, None, "flags")         # a transport is its clients' interface
 
 
-def run_row(case: FaultCase, out: Path, config: BusConfig) -> RowResult:
-    """One row: its scenario, the rehearsal with the injector, the verdict."""
+def run_row(case: FaultCase, out: Path, config: BusConfig, base: str = "") -> RowResult:
+    """One row: its scenario (over ``base``, a scenario file's text), the rehearsal with the
+    injector, the verdict."""
     out.mkdir(parents=True, exist_ok=True)
     for old in out.iterdir():
         if old.is_file():
             old.unlink()
     path = out / "scenario.toml"
-    path.write_text(scenario_text(case))
+    path.write_text(scenario_text(case, base))
     scenario = load_scenario(path)
     server = None
     if case.external_bus:
