@@ -12,10 +12,10 @@ from exohil.bus.eds import eds_path
 TS = 0.01
 
 
-@pytest.fixture
-def drive(tmp_path, canopen_plant):
+@pytest.fixture(params=["exohil", "minimal", "akd"])
+def drive(request, tmp_path, canopen_plant):
     scenario = tmp_path / "s.toml"
-    scenario.write_text("[gait]\ncycles = 1\n")
+    scenario.write_text(f"[gait]\ncycles = 1\n[drives]\nprofile = \"{request.param}\"\n")
     with canopen_plant(scenario) as network:
         nodes = [canopen.BaseNode402(n, str(eds_path())) for n in (1, 2)]
         for node in nodes:
@@ -60,13 +60,24 @@ class Ticker:
 def test_canopen_base_node_402_enables_the_drives_and_a_torque_moves_the_leg(drive):
     network, nodes = drive
     hip = nodes[0]
-    assert hip.sdo[0x1000].raw == 0x00020192 and hip.sdo[0x6076].raw == 25000
+    assert hip.sdo[0x1000].raw == 0x00020192
+    try:
+        rated_mnm = hip.sdo[0x6076].raw
+    except canopen.SdoAbortedError as err:                        # the akd profile has no 6076h
+        assert err.code == 0x06020000
+        rated_mnm = 25000                                          # the scenario's, as our firmware falls back
+    assert rated_mnm == 25000
     assert hip.sdo[0x6061].raw == 0                               # out of the box: no mode
     for node in nodes:
         node.setup_402_state_machine()                            # reads the PDO mapping by SDO
         node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
         assert node.sdo[0x6061].raw == 10
-        node.sdo[0x6072].raw = 2000
+        try:
+            node.sdo[0x6072].raw = 2000
+        except canopen.SdoAbortedError as err:                    # minimal: at most 1000 ‰; akd: none
+            assert err.code in (0x06090031, 0x06020000)
+            if err.code == 0x06090031:
+                node.sdo[0x6072].raw = 1000
         node.sdo[0x60C2][1].raw = round(TS * 1000)                 # the SYNC period, in ms (index −3)
         node.rpdo[1]["Target torque"].raw = 0
     network.nmt.state = "OPERATIONAL"                             # canopen's SYNC has no counter: 1019h = 0
@@ -75,10 +86,10 @@ def test_canopen_base_node_402_enables_the_drives_and_a_torque_moves_the_leg(dri
             node.state = "OPERATION ENABLED"                      # canopen's own 402 sequence
         assert [n.state for n in nodes] == ["OPERATION ENABLED"] * 2
         before = hip.sdo[0x6064].raw
-        hip.rpdo[1]["Target torque"].raw = 1400                   # 35 N·m of hip flexion torque
+        hip.rpdo[1]["Target torque"].raw = 1000                   # 25 N·m of hip flexion torque
         time.sleep(0.5)
         assert hip.sdo[0x6064].raw - before > 2 ** 20 * 5 / 360   # more than 5° of hip flexion
-        assert hip.sdo[0x6077].raw == 1400                        # the torque actual is the set-point
+        assert hip.sdo[0x6077].raw == 1000                        # the torque actual is the set-point
         hip.controlword = 0x0002                                  # quick stop
         time.sleep(0.2)
         assert hip.state in ("QUICK STOP ACTIVE", "SWITCH ON DISABLED")

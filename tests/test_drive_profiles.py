@@ -140,7 +140,7 @@ def profile_runs(tmp_path_factory):
         tmp = tmp_path_factory.mktemp(profile)
         path = profile_scenario(tmp, profile)
         scenario = load_scenario(path)
-        result = rehearse(scenario, str(path), BusConfig(None, None, None), tmp / "run", rerun=False,
+        result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), tmp / "run", rerun=False,
                           linger_s=2 * scenario.drives.controller_timeout_s)
         runs[profile] = (scenario, tmp / "run", result)
     return runs
@@ -160,3 +160,15 @@ def test_the_default_rehearsal_completes_on_every_profile_and_no_drive_faults_af
     reference = {j: profile_runs["exohil"][2]["controllers"]["eso_mpc"][j]["mu_deg"] for j in ("hip", "knee")}
     assert all(abs(mu[j] - reference[j]) <= 0.1 * reference[j] for j in mu), (mu, reference)
     assert math.isfinite(mu["hip"])
+
+
+def test_a_drive_whose_torque_actual_lags_one_period_more_does_not_trip_the_mismatch_rule(tmp_path):
+    """Over the bus: drives whose 6077h reports the torque of [k−2, k−1) (a slower current loop)."""
+    from exohil.bus.connect import BusConfig
+    from exohil.scenario.loader import load_scenario
+    from exohil.tools.rehearsal import rehearse
+    path = tmp_path / "lag.toml"
+    path.write_text("[gait]\ncycles = 1\n[drives]\ntorque_report_lag_periods = 1\n")
+    rehearse(load_scenario(path), str(path), BusConfig(None, None, None, "embedded"), tmp_path / "run", rerun=False)
+    fw = json.loads((tmp_path / "run" / "firmware.json").read_text())
+    assert fw["state"] == "DONE" and fw["faults"] == "" and fw["cycles"] == 200

@@ -188,3 +188,42 @@ def test_a_lost_sync_does_not_stop_the_leg_the_plant_keeps_the_firmwares_k(scena
     assert node.k == 4 and node.plant.t_s == pytest.approx(4 * scenario.run.ts_s)
     assert trace["applied_nm"][2, 0] == trace["applied_nm"][1, 0]          # the lost period: torque held
     assert node.sync_counter_errors == 1
+
+
+def torque_actual_reports(scenario, commands_permille):
+    """The plant fed as a master would (enable, then per cycle SYNC and RPDO1 hip = the next of
+    ``commands_permille``); the hip's 6077h in the TPDO1 of each SYNC from k = 0 on (‰)."""
+    codec, sent = Codec(), []
+    node = PlantNode(scenario, codec, sent.append)
+    configure_plant(node, codec)
+    counter = iter(range(1, 241))
+    node.on_frame(codec.encode("NMT", {"NmtCommand": int(NmtCommand.START), "NmtNodeId": 0}), 0.0)
+
+    def cycle(cw, hip_permille):
+        node.on_frame(codec.encode("SYNC", {"SyncCounter": next(counter)}), 0.0)
+        for j in JOINTS:
+            node.on_frame(codec.encode(f"RPDO1_{j}", {f"Controlword_{j}": cw,
+                                                      f"TargetTorque_{j}": hip_permille if j == "Hip" else 0}), 0.0)
+
+    for cw in (0x0006, 0x0007, 0x000F):
+        cycle(cw, 0)
+    start = len(sent)
+    for permille in commands_permille:
+        cycle(0x000F, permille)
+    reports = [codec.decode(f)[1]["TorqueActual_Hip"] for f in sent[start:] if codec.decode(f)[0] == "TPDO1_Hip"]
+    return [int(r) for r in reports]
+
+
+@pytest.mark.parametrize("mode, lag, shift", [("next_sync", 0, 2), ("on_receipt", 0, 1), ("ideal", 0, 1),
+                                              ("next_sync", 1, 3)])
+def test_torque_actual_is_the_torque_that_acted_before_the_sync(scenario, mode, lag, shift):
+    """TPDO1 at SYNC k reports 6077h sampled at the SYNC: the torque over [k−1, k). Under
+    next_sync that is the command sent after SYNC k−2 (it acts from SYNC k−1); on receipt and
+    in the ideal hold the command sent after SYNC k−1; a drive whose report lags one period
+    more (``torque_report_lag_periods``) one more."""
+    s = with_timing(scenario, mode).with_section(
+        drives=dataclasses.replace(with_timing(scenario, mode).drives, torque_report_lag_periods=lag))
+    commands = [100 * (i + 1) for i in range(8)]              # sent after SYNC k = 0, 1, 2, …
+    reports = torque_actual_reports(s, commands)              # at SYNC k = 0, 1, 2, …
+    assert reports[shift:len(commands)] == commands[:len(commands) - shift]
+    assert reports[:shift] == [0] * shift

@@ -208,9 +208,9 @@ def test_torque_actual_away_from_the_command_for_three_cycles_is_a_mismatch(rig)
 
 
 @pytest.mark.parametrize("rpdo_apply, accepted, refused", [
-    ("next_sync", (100, 250, 400, 450), (700, 40)),       # acted: sent after k−2 (400), or k−3 (100)
-    ("on_receipt", (400, 700, 750), (100, 300)),           # acted: the last sent (700), or the one before
-    ("ideal", (400, 700), (100,))])
+    ("next_sync", (100, 400, 450, 60), (700, 40, 250)),   # acted: sent after k−2 (400), or k−3 (100);
+    ("on_receipt", (400, 700, 750), (100, 300, 550)),      # not the span between two distant commands
+    ("ideal", (400, 700), (100, 550))])
 def test_the_torque_a_drive_reports_is_compared_with_the_command_that_acted_before_its_sync(rig, rpdo_apply,
                                                                                            accepted, refused):
     """6077h at SYNC k is the torque of the interval before SYNC k. Under next_sync that is the

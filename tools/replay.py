@@ -53,7 +53,8 @@ def windows(frames, codec: Codec):
 
 
 def drive_units(frames, codec: Codec) -> dict:
-    """{joint: {"rated_nm", "counts_per_rev"}} from the SDO upload answers of 6076h and 608Fh."""
+    """{joint: {"rated_nm", "counts_per_rev"}} from the SDO upload answers of 6076h and 608Fh,
+    each where the drive had it (a drive without one: the scenario's value stays)."""
     seen: dict = {j: {} for j in JOINTS}
     for frame in frames:
         decoded = codec.decode(frame)
@@ -64,10 +65,12 @@ def drive_units(frames, codec: Codec) -> dict:
             seen[j][(int(v[f"SdoIndex_{j}"]), int(v[f"SdoSubindex_{j}"]))] = int(v[f"SdoData_{j}"])
     units = {}
     for j, objects in seen.items():
-        if (0x6076, 0) in objects and (0x608F, 1) in objects:
-            units[j] = {"rated_nm": objects[(0x6076, 0)] / 1000.0,
-                        "counts_per_rev": objects[(0x608F, 1)] // max(1, objects.get((0x608F, 2), 1))}
-    return units
+        units[j] = {}
+        if (0x6076, 0) in objects:
+            units[j]["rated_nm"] = objects[(0x6076, 0)] / 1000.0
+        if (0x608F, 1) in objects:
+            units[j]["counts_per_rev"] = objects[(0x608F, 1)] // max(1, objects.get((0x608F, 2), 1))
+    return {j: u for j, u in units.items() if u}
 
 
 def replay(frames: list, scenario, gains, arith: str) -> ReplayResult:
@@ -80,7 +83,8 @@ def replay(frames: list, scenario, gains, arith: str) -> ReplayResult:
     node.state = "RUNNING"
     result = ReplayResult(drive_units=drive_units(frames, codec))
     for j, units in result.drive_units.items():
-        node.rated[j], node.cpr[j] = units["rated_nm"], units["counts_per_rev"]
+        node.rated[j] = units.get("rated_nm", node.rated[j])
+        node.cpr[j] = units.get("counts_per_rev", node.cpr[j])
     k = 0
     for sync, items, running in windows(frames, codec):
         if not running:
