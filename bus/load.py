@@ -36,6 +36,37 @@ def load_from_dbc(database, bitrate: int, cycle_scale: float = 1.0, exclude=()) 
     return load_from_rates(frames, bitrate)
 
 
+#: the messages sent at every SYNC (CiA 301: the SYNC itself, and the PDOs of transmission type 1)
+PER_SYNC_PREFIXES = ("SYNC", "TPDO1_", "TPDO2_", "RPDO1_")
+
+
+def sent_every_sync(name: str) -> bool:
+    return name == "SYNC" or name.startswith(PER_SYNC_PREFIXES[1:])
+
+
+def load_at_period(database, bitrate: int, ts_s: float, heartbeat_s: dict | None = None, exclude=()) -> dict:
+    """Load of the DBC's periodic messages as the rig sends them at the SYNC period ``ts_s``:
+    SYNC and the PDOs every SYNC; the diagnostics at their GenMsgCycleTime in whole periods
+    (``max(1, round(cycle / Ts))``, as the firmware sends them); each heartbeat at
+    ``heartbeat_s[name]`` (its producer time, s) or else its cycle time. The DBC's cycle times
+    are for Ts = 10 ms; at another period :func:`load_from_dbc` alone would miss the scale."""
+    heartbeat_s = heartbeat_s or {}
+    frames = []
+    for m in database.messages:
+        if not m.cycle_time or m.name in exclude:
+            continue
+        if sent_every_sync(m.name):
+            period = ts_s
+        elif m.name in heartbeat_s:
+            period = heartbeat_s[m.name]
+        elif m.name.startswith("HB_"):
+            period = m.cycle_time / 1000.0
+        else:
+            period = max(1, round(m.cycle_time / (1000.0 * ts_s))) * ts_s
+        frames.append((m.name, m.length, 1.0 / period))
+    return load_from_rates(frames, bitrate)
+
+
 def load_from_counts(count: Counter, span_s: float, bitrate: int) -> dict:
     """Load of a recorded log from its frame counts by (arbitration id, data bytes) over
     ``span_s`` (what a single pass over a long log keeps, instead of every frame); also the

@@ -44,8 +44,8 @@ from exohil.firmware.gains import GainsError, load_gains
 from exohil.firmware.registry import CONTROLLERS, ArithError, scenario_controller
 from exohil.firmware.observer_mpc import ARITH_MODES
 from exohil.firmware.qformats import FormatError
-from exohil.firmware.supervisor import (Fault, angle_faults, describe, joint_acceleration_bounds, plausible_step,
-                                 torque_matches)
+from exohil.firmware.supervisor import Fault, angle_faults, describe, joint_acceleration_bounds, plausible_step
+from exohil.firmware.torque_report import TorqueReport
 from exohil.model import strict_json
 from exohil.model.reference import build_reference
 from exohil.model.timing_stats import LoopTiming, bin_edges_us
@@ -112,7 +112,8 @@ class FirmwareNode:
         self.implausible_run = 0
         self.mismatch_run = 0
         self.sent_permille = {j: 0 for j in JOINTS}     # the command of the last cycle (in force now)
-        self.sent_history = {j: [0, 0, 0] for j in JOINTS}   # the last three commands sent, one per SYNC window (‰)
+        self.torque_reports = {j: TorqueReport(scenario.drives.rpdo_apply, scenario.supervisor.torque_tolerance_permille)
+                               for j in JOINTS}        # what each drive's 6077h reports (firmware/torque_report.py)
         self.limits_nm = scenario.actuators.limits_nm   # the firmware's torque limits (lowered to a drive's clamp)
         self.controller_for = None                      # scenario -> the controller (to rebuild it at new limits)
         self.armed_consumers: list[int] = []            # drives whose heartbeat consumer the boot armed
@@ -239,7 +240,7 @@ class FirmwareNode:
         for (j, cw), torque in zip(words.items(), torques_nm):
             self.last_cw[j] = int(cw)
             self.sent_permille[j] = torque_to_permille(torque, self.rated[j])
-            self.sent_history[j] = self.sent_history[j][1:] + [self.sent_permille[j]]
+            self.torque_reports[j].sent(self.sent_permille[j])
             self.send(self.codec.encode(f"RPDO1_{j}", {f"Controlword_{j}": int(cw),
                                                         f"TargetTorque_{j}": self.sent_permille[j]}))
         self.commands_sent_at = time.monotonic()
@@ -382,8 +383,7 @@ class FirmwareNode:
                     faults |= Fault.DRIVE_FAULT
                 elif state != DriveState.OPERATION_ENABLED:
                     faults |= Fault.DRIVE_NOT_ENABLED
-            mismatch = not all(torque_matches(self.feedback[j]["torque_permille"], self.reported_commands(j), sup)
-                               for j in JOINTS)
+            mismatch = not all([self.torque_reports[j].matches(self.feedback[j]["torque_permille"]) for j in JOINTS])
             self.mismatch_run = self.mismatch_run + 1 if mismatch else 0
             if self.mismatch_run >= sup.torque_mismatch_cycles:
                 faults |= Fault.TORQUE_MISMATCH
@@ -392,15 +392,6 @@ class FirmwareNode:
             faults |= self.check_frozen(k)
         self.last_sample_fresh = fresh
         return faults
-
-    def reported_commands(self, j: str) -> tuple[int, int]:
-        """The commands (‰) whose torque a TPDO1 at this SYNC can report: 6077h is sampled at the
-        SYNC, so it is the torque that acted over the interval before it. Under ``next_sync``
-        that is the command sent after SYNC k−2 (it acted from SYNC k−1); on receipt and in the
-        ideal hold, the last one sent. With it, the command before it: a drive whose report lags
-        one period more (a slower current loop), or a command that left after its slot."""
-        h = self.sent_history[j]
-        return (h[-2], h[-3]) if self.s.drives.rpdo_apply == "next_sync" else (h[-1], h[-2])
 
     def heartbeat_age_s(self, j: str, now: float) -> float:
         """How old drive ``j``'s last heartbeat is (s). Real time: on the wall clock. Lock-step:
@@ -521,6 +512,7 @@ class FirmwareNode:
                 "cycles": len(self.rows), "deadline_misses": self.deadline_misses,
                 "drive_config": self.drive_config, "config_error": self.config_error, "boot_ms": self.boot_ms,
                 "limits_nm": list(self.limits_nm), "consumers_disarmed": self.disarmed,
+                "torque_report_lag": {j: r.lag for j, r in self.torque_reports.items()},
                 "rejected_samples": self.rejected_samples, "surplus_feedback_frames": self.surplus_frames,
                 "fault": {"kind": self.s.fault.kind, "hits": self.frame_faults.log.hits,
                           "hit_cycles": self.frame_faults.log.cycles, "first_hit_wall_s": self.fault_wall_s},

@@ -178,16 +178,6 @@ def plausible_step(previous_rad: float, rate_rad_s: float | None, sample_rad: fl
     return abs(sample_rad - (previous_rad + rate_rad_s * dt)) <= allowance
 
 
-def torque_matches(actual_permille: float, commands_permille: tuple[float, ...], limits: SupervisorLimits) -> bool:
-    """A drive's torque actual (6077h) lies within ``torque_tolerance_permille`` of one of the
-    commands that can have acted over the interval it reports (‰; ``FirmwareNode.reported_commands``:
-    the acting one, or the one before it for a drive whose report lags a period more). Not the
-    span between them: when the law swings (stale samples make it kick), consecutive commands
-    are far apart and a span would accept almost any report."""
-    tol = limits.torque_tolerance_permille
-    return any(abs(actual_permille - c) <= tol for c in commands_permille)
-
-
 def angle_faults(limits: SupervisorLimits, hip_rad: float, knee_rad: float) -> Fault:
     """Joint-angle faults of one measurement."""
     f = Fault.NONE

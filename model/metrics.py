@@ -47,7 +47,9 @@ def torque_metrics(torque_nm: np.ndarray, limit_nm: float, at_limit_tol_nm: floa
 
 
 CHATTER_CUTOFF_HZ = 15.0     # above the gait harmonics that carry torque and the human's band
-CHATTER_FRACTION = 0.05      # a torque with more of its variation above the cut-off chatters
+CHATTER_FRACTION = 0.05      # the earlier measure (reported, no longer the verdict): variance share above the cut-off
+CHATTER_RMS_PCT = 2.0        # a torque whose ripple above the cut-off has an RMS over this % of the joint's
+                             # torque limit chatters (servo torque ripple is specified in % of rated, 1-5 %)
 DIVERGED_ERROR_DEG = 20.0    # a tracking error beyond this has lost the reference
 SATURATED_PCT = 20.0         # more of the cycles than this at a torque limit: the loop is not in control
 FINAL_WINDOW_S = 1.0         # the end of the run that decides whether a loss of the reference recovered
@@ -68,6 +70,24 @@ def high_frequency_fraction(torque_nm: np.ndarray, ts_s: float, cutoff_hz: float
     return float(spectrum[f >= cutoff_hz].sum() / total)
 
 
+def high_frequency_rms_nm(torque_nm: np.ndarray, ts_s: float, cutoff_hz: float = CHATTER_CUTOFF_HZ) -> float:
+    """RMS (N·m) of a torque's content at frequencies >= ``cutoff_hz``: the ripple itself, in
+    physical units. Parseval over the one-sided spectrum, so a ripple of amplitude A at any
+    frequency between the cut-off and the Nyquist frequency measures A/√2 at every sample rate
+    (unlike a share of the variance, which grows with the band above the cut-off that a faster
+    loop adds, and with it the share of any broadband noise)."""
+    u = np.asarray(torque_nm, dtype=float)
+    if not np.all(np.isfinite(u)):
+        return float("nan")
+    n = u.size
+    if n < 2:
+        return 0.0
+    power = np.abs(np.fft.rfft(u - u.mean())) ** 2 / n ** 2
+    power[1:(n + 1) // 2] *= 2                   # the bins mirrored in the two-sided spectrum
+    f = np.fft.rfftfreq(n, ts_s)
+    return float(np.sqrt(power[f >= cutoff_hz].sum()))
+
+
 def classify_run(metrics: dict[str, dict[str, float]]) -> str:
     """The verdict of a run (``VERDICTS``), from the per-joint metrics of :func:`run_metrics`:
 
@@ -75,8 +95,8 @@ def classify_run(metrics: dict[str, dict[str, float]]) -> str:
       error beyond ``DIVERGED_ERROR_DEG`` or more than ``SATURATED_PCT`` % of cycles at a limit;
     * ``"transient"``: the error exceeded ``DIVERGED_ERROR_DEG``, or more than ``SATURATED_PCT`` %
       of all cycles were at a limit, but the run's end is back in control;
-    * ``"chattering"``: a joint's ``hf_fraction`` (after the start-up transient) above
-      ``CHATTER_FRACTION``;
+    * ``"chattering"``: a joint's torque ripple above ``CHATTER_CUTOFF_HZ`` (after the start-up
+      transient) with an RMS over ``CHATTER_RMS_PCT`` % of its torque limit (``hf_rms_pct``);
     * ``"ok"``.
     """
     values = metrics.values()
@@ -85,7 +105,7 @@ def classify_run(metrics: dict[str, dict[str, float]]) -> str:
         return "diverged"
     if any(m["Me_deg"] > DIVERGED_ERROR_DEG or m["at_limit_pct"] > SATURATED_PCT for m in values):
         return "transient"
-    if any(m["hf_fraction"] > CHATTER_FRACTION for m in values):
+    if any(m["hf_rms_pct"] > CHATTER_RMS_PCT for m in values):
         return "chattering"
     return "ok"
 
@@ -111,9 +131,11 @@ def run_metrics(error_rad: np.ndarray, torque_nm: np.ndarray, limits_nm: tuple[f
     settled = startup if startup < n - 1 else 0
     for j, name in enumerate(JOINTS):
         end = torque_metrics(torque_nm[n - final:, j], limits_nm[j])
+        ripple_nm = high_frequency_rms_nm(torque_nm[settled:, j], ts_s)
         out[name] = {**tracking_metrics_deg(error_rad[skip_samples:, j]),
                      **torque_metrics(torque_nm[:, j], limits_nm[j]),
                      "hf_fraction": high_frequency_fraction(torque_nm[settled:, j], ts_s),
+                     "hf_rms_nm": ripple_nm, "hf_rms_pct": 100.0 * ripple_nm / limits_nm[j],
                      "final_Me_deg": tracking_metrics_deg(error_rad[max(skip_samples, n - final):, j])["Me_deg"],
                      "final_at_limit_pct": end["at_limit_pct"]}
     return out

@@ -76,5 +76,23 @@ def test_chattering_is_measured_after_the_start_up_transient():
     assert start == 50
     assert verdict_of(np.full(n, 0.5), torque) == "chattering"
     assert verdict_of(np.full(n, 0.5), torque, startup=start) == "ok"
-    torque[300:] += 1.0 * (-1.0) ** np.arange(200)     # ringing after the start-up still counts
-    assert verdict_of(np.full(n, 0.5), torque, startup=start) == "chattering"
+    torque[300:] += 2.0 * (-1.0) ** np.arange(200)     # ringing after the start-up still counts: 1.3 N·m
+    assert verdict_of(np.full(n, 0.5), torque, startup=start) == "chattering"      # RMS, over 2 % of 50 N·m
+
+
+@pytest.mark.parametrize("ripple_nm, verdict", [(0.0, "ok"), (1.0, "ok"), (2.0, "chattering")])
+def test_the_same_torque_signal_has_the_same_chattering_verdict_at_2_ms_and_10_ms(ripple_nm, verdict):
+    """A gait-band torque with a 25 Hz ripple, sampled at 10 ms and at 2 ms (the continuous-time
+    signal is the same): the ripple's RMS is its amplitude / √2 at both rates, and so is the
+    verdict (2 % of the 50 N·m hip limit: 1 N·m RMS)."""
+    from exohil.model.metrics import high_frequency_rms_nm
+    verdicts, rms = [], []
+    for ts in (0.01, 0.002):
+        t = np.arange(int(round(4.0 / ts))) * ts
+        torque = 20.0 * np.sin(2 * np.pi * 0.5 * t) + 5.0 * np.sin(2 * np.pi * 3.0 * t) \
+            + ripple_nm * np.sin(2 * np.pi * 25.0 * t + 0.3)
+        rms.append(high_frequency_rms_nm(torque, ts))
+        m = run_metrics(np.zeros((t.size, 2)), np.column_stack([torque, np.zeros(t.size)]), (50.0, 25.0), ts_s=ts)
+        verdicts.append(classify_run(m))
+    assert rms == pytest.approx([ripple_nm / np.sqrt(2)] * 2, abs=1e-6 + 0.01 * ripple_nm)
+    assert verdicts == [verdict, verdict]

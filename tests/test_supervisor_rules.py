@@ -12,7 +12,8 @@ from exohil.bus.units import torque_to_permille
 from exohil.dbc.cia402 import JOINTS, Controlword, DriveState, NmtCommand, NmtState, statusword
 from exohil.firmware.main import FirmwareNode, Loop
 from exohil.firmware.registry import build_controller
-from exohil.firmware.supervisor import Fault, torque_matches
+from exohil.firmware.supervisor import Fault
+from exohil.firmware.torque_report import TorqueReport
 from exohil.model.reference import build_reference
 from exohil.scenario.loader import load_scenario
 
@@ -211,20 +212,32 @@ def test_torque_actual_away_from_the_command_for_three_cycles_is_a_mismatch(rig)
     ("next_sync", (100, 400, 450, 60), (700, 40, 250)),   # acted: sent after k−2 (400), or k−3 (100);
     ("on_receipt", (400, 700, 750), (100, 300, 550)),      # not the span between two distant commands
     ("ideal", (400, 700), (100, 550))])
-def test_the_torque_a_drive_reports_is_compared_with_the_command_that_acted_before_its_sync(rig, rpdo_apply,
-                                                                                           accepted, refused):
+def test_the_torque_a_drive_reports_is_compared_with_the_command_that_acted_before_its_sync(rpdo_apply, accepted,
+                                                                                           refused):
     """6077h at SYNC k is the torque of the interval before SYNC k. Under next_sync that is the
     command sent after SYNC k−2: a drive reporting the one just sent (700 ‰, as the rig's own
     plant once did) reports a torque that has not acted yet."""
-    import dataclasses
-    rig.node.s = rig.s.with_section(drives=dataclasses.replace(rig.s.drives, rpdo_apply=rpdo_apply))
-    rig.node.sent_history["Hip"] = [100, 400, 700]                  # sent after SYNC k−3, k−2, k−1 (‰)
-    tol = rig.s.supervisor.torque_tolerance_permille
-    for actual in accepted:
-        assert torque_matches(actual, rig.node.reported_commands("Hip"), rig.s.supervisor), actual
-    for actual in refused:
-        assert not torque_matches(actual, rig.node.reported_commands("Hip"), rig.s.supervisor), actual
-    assert tol == 50
+    for actual in accepted + refused:
+        report = TorqueReport(rpdo_apply, 50)
+        for command in (100, 400, 700):                   # sent after SYNC k−3, k−2, k−1 (‰)
+            report.sent(command)
+        assert report.matches(actual) == (actual in accepted), actual
+
+
+def test_a_drive_that_has_shown_its_report_lag_is_held_to_it():
+    """Both lags are accepted until a drive has shown which one it reports; then a report that
+    turns stale by a period (a shifted answer) no longer passes as a lagging one."""
+    prompt, lagging, mixed = (TorqueReport("next_sync", 50) for _ in range(3))
+    commands = [100 * (i % 7) for i in range(40)]          # far apart from period to period
+    for i, c in enumerate(commands):
+        for r in (prompt, lagging, mixed):
+            r.sent(c)
+        if i >= 3:
+            assert prompt.matches(prompt.candidates()[0]) and lagging.matches(lagging.candidates()[1])
+            assert mixed.matches(mixed.candidates()[i % 2])
+    assert (prompt.lag, lagging.lag, mixed.lag) == (0, 1, None)
+    assert not prompt.matches(prompt.candidates()[1])       # one period stale: a mismatch now
+    assert mixed.matches(mixed.candidates()[1]) and mixed.matches(mixed.candidates()[0])
 
 
 def test_a_torque_actual_that_lags_one_period_more_is_not_a_mismatch(rig):

@@ -27,7 +27,7 @@ from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_qu
 from exohil.bus.embedded import EmbeddedBus
 from exohil.bus.node_process import DEFAULT_RT_PRIORITY, cpus_kept_awake, realtime_threads
 from exohil.model.timing_stats import LogHistogram
-from exohil.bus.load import SENSOR_MESSAGES, load_from_counts, load_from_dbc
+from exohil.bus.load import SENSOR_MESSAGES, load_at_period, load_from_counts, load_from_dbc
 from exohil.bus.recorder import LOG_FORMATS, SYNC_ID, BusRecorder, find_log, log_path, read_log
 from exohil.dbc.cia402 import JOINTS
 from exohil.design.gains_builder import compute_gains
@@ -360,11 +360,12 @@ class BusSideTiming:
 
 
 def bus_statistics(out: Path, bitrate: int, simulated_s: float, sensor: bool = False,
-                   realtime_ts_s: float | None = None) -> dict:
-    """Frames per message and load: from the DBC's cycle times (the torque sensor's messages
-    only with ``sensor``), and from the log over the simulated time it covers (lock-step runs
-    faster than real time: the wall-clock rate is reported apart). ``realtime_ts_s``: a real-time
-    run's period; adds its timing from the log's stamps (``BusSideTiming``)."""
+                   realtime_ts_s: float | None = None, scenario=None) -> dict:
+    """Frames per message and load: from the DBC at the scenario's period and heartbeat times
+    (``bus.load.load_at_period``; the torque sensor's messages only with ``sensor``), and from
+    the log over the simulated time it covers (lock-step runs faster than real time: the
+    wall-clock rate is reported apart). ``realtime_ts_s``: a real-time run's period; adds its
+    timing from the log's stamps (``BusSideTiming``)."""
     codec = Codec()
     counts, per_message, last_arith = Counter(), {}, None     # one pass, nothing kept per frame
     first = last = first_sync = last_sync = None
@@ -393,11 +394,23 @@ def bus_statistics(out: Path, bitrate: int, simulated_s: float, sensor: bool = F
             "undecodable_frames": codec.ignored_total,
             "from_log": {k: v for k, v in load_from_counts(counts, span if simulated_s is None else simulated_s,
                                                            bitrate).items() if k != "frames_by_id"},
-            "from_dbc": load_from_dbc(codec.db, bitrate, exclude=() if sensor else SENSOR_MESSAGES),
+            "from_dbc": dbc_load(codec.db, bitrate, scenario, sensor),
             "last_diag_arith": {k: (v if isinstance(v, (int, float)) else str(v)) for k, v in last_arith.items()}
             if last_arith else None,
             "wall_frames_per_s": wall["frames_per_s"], "wall_duration_s": wall["duration_s"],
             **({"timing": bus_timing.summary()} if bus_timing else {})}
+
+
+def dbc_load(db, bitrate: int, scenario, sensor: bool) -> dict:
+    """The DBC's load at the scenario's SYNC period and heartbeat times (the DBC's own cycle
+    times, made for Ts = 10 ms, without a scenario)."""
+    exclude = () if sensor else SENSOR_MESSAGES
+    if scenario is None:
+        return load_from_dbc(db, bitrate, exclude=exclude)
+    heartbeats = {"HB_Controller": scenario.supervisor.heartbeat_period_s,
+                  "HB_Sensor": scenario.torque_sensor.heartbeat_period_s,
+                  **{f"HB_{j}": scenario.drives.heartbeat_period_s for j in JOINTS}}
+    return {**load_at_period(db, bitrate, scenario.run.ts_s, heartbeats, exclude), "ts_s": scenario.run.ts_s}
 
 
 def analyse(scenario, out: Path, config: BusConfig) -> dict:
@@ -427,7 +440,7 @@ def analyse(scenario, out: Path, config: BusConfig) -> dict:
     simulated_s = doc.get("plant", {}).get("cycles", 0) * scenario.run.ts_s or None
     realtime = doc["firmware"].get("realtime")
     doc["bus"].update(bus_statistics(out, bitrate, simulated_s, scenario.torque_sensor.present,
-                                     scenario.run.ts_s if realtime else None) if find_log(out) else {})
+                                     scenario.run.ts_s if realtime else None, scenario) if find_log(out) else {})
     return doc
 
 
@@ -488,8 +501,9 @@ def summary_text(result: dict) -> str:
                          "read in time (their receive buffers were full)")
         lines.append("  " + ", ".join(f"{n} {c}" for n, c in b["frames_per_message"].items()))
         d = b["from_dbc"]
+        at = f" at Ts = {1000 * d['ts_s']:g} ms" if "ts_s" in d else ""
         lines.append(f"  load at {d['bitrate']} bit/s: {d['load_nominal_pct']:.1f} % nominal, {d['load_worst_pct']:.1f} % "
-                     f"worst case (bit stuffing) from the DBC cycle times; {lg['load_nominal_pct']:.1f} % / "
+                     f"worst case (bit stuffing) from the DBC{at}; {lg['load_nominal_pct']:.1f} % / "
                      f"{lg['load_worst_pct']:.1f} % from the log over {lg['duration_s']:.2f} s of simulated time")
         if "wall_frames_per_s" in b:
             lines.append(f"  wall clock: {b['wall_frames_per_s']:.0f} frames/s over {b['wall_duration_s']:.2f} s")
