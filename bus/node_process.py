@@ -208,12 +208,11 @@ def make_out_dir(path: str | None) -> str | None:
     path is refused up front and not after the whole run; the one-line error, or None."""
     if not path:
         return None
+    import tempfile
     try:
         os.makedirs(path, exist_ok=True)
-        probe = os.path.join(path, ".writable")
-        with open(probe, "w"):
+        with tempfile.TemporaryFile(dir=path):      # a probe of its own: both nodes may share the directory
             pass
-        os.remove(probe)
     except OSError as err:
         return f"--out {path}: {err.strerror or err}: expected a directory this process can write"
     return None

@@ -71,21 +71,21 @@ def high_frequency_fraction(torque_nm: np.ndarray, ts_s: float, cutoff_hz: float
 
 
 def high_frequency_rms_nm(torque_nm: np.ndarray, ts_s: float, cutoff_hz: float = CHATTER_CUTOFF_HZ) -> float:
-    """RMS (N·m) of a torque's content at frequencies >= ``cutoff_hz``: the ripple itself, in
-    physical units. Parseval over the one-sided spectrum, so a ripple of amplitude A at any
-    frequency between the cut-off and the Nyquist frequency measures A/√2 at every sample rate
-    (unlike a share of the variance, which grows with the band above the cut-off that a faster
-    loop adds, and with it the share of any broadband noise)."""
+    """RMS (N·m) of a torque's ripple above ``cutoff_hz``: the torque high-passed (4th-order
+    Butterworth, forward and backward, so without phase lag) and its RMS, in physical units. A
+    ripple of amplitude A anywhere between about 1.3× the cut-off and the Nyquist frequency
+    measures A/√2 at every sample rate, unlike a share of the variance, which grows with the
+    band above the cut-off that a faster loop adds (and with it the share of broadband noise);
+    filtering rather than a spectrum keeps a short window's trend from leaking into the band."""
+    from scipy.signal import butter, sosfiltfilt
     u = np.asarray(torque_nm, dtype=float)
     if not np.all(np.isfinite(u)):
         return float("nan")
-    n = u.size
-    if n < 2:
+    if u.size < 16 or cutoff_hz >= 0.5 / ts_s:
         return 0.0
-    power = np.abs(np.fft.rfft(u - u.mean())) ** 2 / n ** 2
-    power[1:(n + 1) // 2] *= 2                   # the bins mirrored in the two-sided spectrum
-    f = np.fft.rfftfreq(n, ts_s)
-    return float(np.sqrt(power[f >= cutoff_hz].sum()))
+    sos = butter(4, cutoff_hz, "highpass", fs=1.0 / ts_s, output="sos")
+    ripple = sosfiltfilt(sos, u - u.mean(), padlen=min(u.size - 1, 3 * (2 * len(sos) + 1)))
+    return float(np.sqrt(np.mean(ripple ** 2)))
 
 
 def classify_run(metrics: dict[str, dict[str, float]]) -> str:

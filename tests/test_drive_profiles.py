@@ -119,12 +119,18 @@ def test_a_clamp_below_the_limit_is_accepted_only_if_it_covers_the_plan_s_need(r
             configure(w.master, settings(need_nm=need, rule=rule))
 
 
-def profile_scenario(tmp_path, profile: str, extra: str = "") -> "Path":
+def profile_scenario(tmp_path, profile: str) -> "Path":
+    """The packaged scenario of the profile (``model/scenarios/drives_*.toml``) cut to one gait
+    cycle: the minimal drives rated at the firmware's limits, so that 1000 ‰ holds them."""
+    import tomllib
+    from importlib import resources
     path = tmp_path / f"{profile}.toml"
-    text = f"[gait]\ncycles = 1\n[drives]\nprofile = \"{profile}\"\n"
-    if profile == "minimal":       # its 6072h ≤ 1000 ‰ = 25 N·m cannot hold the leg (27.5 N·m): run anyway
-        text += "[supervisor]\ndrive_clamp_must_cover = \"none\"\n"
-    path.write_text(text + extra)
+    text = "[gait]\ncycles = 1\n"
+    if profile != "exohil":
+        packaged = resources.files("exohil.model.scenarios").joinpath(f"drives_{profile}.toml").read_text()
+        assert tomllib.loads(packaged)["drives"]["profile"] == profile
+        text += packaged
+    path.write_text(text)
     return path
 
 

@@ -83,8 +83,9 @@ def test_chattering_is_measured_after_the_start_up_transient():
 @pytest.mark.parametrize("ripple_nm, verdict", [(0.0, "ok"), (1.0, "ok"), (2.0, "chattering")])
 def test_the_same_torque_signal_has_the_same_chattering_verdict_at_2_ms_and_10_ms(ripple_nm, verdict):
     """A gait-band torque with a 25 Hz ripple, sampled at 10 ms and at 2 ms (the continuous-time
-    signal is the same): the ripple's RMS is its amplitude / √2 at both rates, and so is the
-    verdict (2 % of the 50 N·m hip limit: 1 N·m RMS)."""
+    signal is the same): the ripple's RMS is its amplitude / √2 at both rates (within the
+    filter's 1.6 % at 25 Hz), and so is the verdict (2 % of the 50 N·m hip limit: 1 N·m RMS);
+    the gait band, 20 N·m at 0.5 Hz and 5 N·m at 3 Hz, adds nothing."""
     from exohil.model.metrics import high_frequency_rms_nm
     verdicts, rms = [], []
     for ts in (0.01, 0.002):
@@ -94,5 +95,5 @@ def test_the_same_torque_signal_has_the_same_chattering_verdict_at_2_ms_and_10_m
         rms.append(high_frequency_rms_nm(torque, ts))
         m = run_metrics(np.zeros((t.size, 2)), np.column_stack([torque, np.zeros(t.size)]), (50.0, 25.0), ts_s=ts)
         verdicts.append(classify_run(m))
-    assert rms == pytest.approx([ripple_nm / np.sqrt(2)] * 2, abs=1e-6 + 0.01 * ripple_nm)
+    assert rms == pytest.approx([ripple_nm / np.sqrt(2)] * 2, abs=0.01 + 0.03 * ripple_nm)
     assert verdicts == [verdict, verdict]
