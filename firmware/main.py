@@ -65,6 +65,7 @@ SPIN_S = 0.0003             # real time: the last 0.3 ms before a SYNC instant s
                             # sleeping in select (its wake-up comes 50-100 µs late, more under load)
 IDLE_GC_MARGIN_S = 0.002    # real time: collect garbage only when this much of the period is left
 EXIT_STOPPED = 130
+DRAIN_MAX = 1000            # frames read before a SYNC at most (a babbling node must not hold the SYNC)
 ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
            "BUS_LOST": "bus lost", "RUNNING": "ended while running", "ENABLING": "ended while enabling",
            "BOOT": "ended before the drives booted", "CONFIG_FAILED": "a drive's configuration failed"}
@@ -625,6 +626,18 @@ class Loop:
             if frame is not None:
                 self.node.on_frame(frame, time.monotonic())
 
+    def drain(self) -> None:
+        """Read every frame already queued, with the SYNC window closed: a TPDO1 among them came
+        before the SYNC about to go out, so it is counted late (``late_feedback_frames``) and can
+        never be taken for that SYNC's answer (a stalled drive's answer to the last SYNC would
+        otherwise shift every later sample by one period). Bounded by ``DRAIN_MAX`` frames."""
+        self.node.window_open = False
+        for _ in range(DRAIN_MAX):
+            frame = self.bus.recv(timeout=0.0)
+            if frame is None:
+                return
+            self.node.on_frame(frame, time.monotonic())
+
     def heartbeat_now(self) -> None:
         """Send the heartbeat at once (our NMT state changed) and restart its period. The drives'
         heartbeat consumers start monitoring at the first heartbeat they receive (CiA 301), so
@@ -651,6 +664,7 @@ class Loop:
         now = time.monotonic()
         if slot is not None:
             self.node.sync_lateness_us = self.timing.sync_sent(now, slot)
+        self.drain()                 # what is queued now came before this SYNC: never its answer
         self.node.send_sync()
         wait = self.s.supervisor.feedback_timeout_s if wait_s is None else wait_s
         if self.realtime:

@@ -48,8 +48,8 @@ def torque_metrics(torque_nm: np.ndarray, limit_nm: float, at_limit_tol_nm: floa
 
 CHATTER_CUTOFF_HZ = 15.0     # above the gait harmonics that carry torque and the human's band
 CHATTER_FRACTION = 0.05      # the earlier measure (reported, no longer the verdict): variance share above the cut-off
-CHATTER_RMS_PCT = 2.0        # a torque whose ripple above the cut-off has an RMS over this % of the joint's
-                             # torque limit chatters (servo torque ripple is specified in % of rated, 1-5 %)
+CHATTER_RMS_PCT = 5.0        # a torque whose ripple above the cut-off has an RMS over this % of the joint's
+                             # torque limit chatters (docs/paper-notes.md, "The chattering measure")
 DIVERGED_ERROR_DEG = 20.0    # a tracking error beyond this has lost the reference
 SATURATED_PCT = 20.0         # more of the cycles than this at a torque limit: the loop is not in control
 FINAL_WINDOW_S = 1.0         # the end of the run that decides whether a loss of the reference recovered

@@ -109,3 +109,38 @@ def test_a_firmware_or_plant_output_directory_that_cannot_be_made_is_refused_up_
     subprocess.run([sys.executable, "-m", "exohil.plant.main", "--out", str(made), "-i", "exohil",
                     "-c", "exohil-nobody-here"], capture_output=True, text=True, timeout=60)
     assert made.is_dir()                          # a missing directory is made (the bus then fails: rc 2)
+
+
+class QueuedBus:
+    """A bus whose receive queue the test fills; the drives answer each SYNC at once."""
+
+    def __init__(self):
+        self.codec, self.queue, self.sent = Codec(), [], []
+        self.counts = {"Hip": 1000, "Knee": 2000}
+
+    def tpdo1(self, j, counts):
+        return self.codec.encode(f"TPDO1_{j}", {f"Statusword_{j}": statusword(DriveState.OPERATION_ENABLED),
+                                                f"PositionActual_{j}": counts, f"TorqueActual_{j}": 0})
+
+    def send(self, frame):
+        self.sent.append(frame)
+        decoded = self.codec.decode(frame)
+        if decoded and decoded[0] == "SYNC":
+            self.queue += [self.tpdo1(j, c) for j, c in self.counts.items()]
+
+    def recv(self, timeout=None):
+        return self.queue.pop(0) if self.queue else None
+
+
+def test_an_answer_queued_before_its_sync_is_never_taken_for_that_sync_s_answer():
+    """A TPDO1 pair copied onto the bus just before the SYNC (a stalled drive's answer to the last
+    SYNC, or a replay) waits in the firmware's receive queue: the SYNC's window must not take it
+    for its answer (it would shift the sample by a period), and it is counted late."""
+    s = load_scenario()
+    bus = QueuedBus()
+    node = pid_node(s, bus.send)
+    loop = Loop(node, bus, s, realtime=False)
+    bus.queue += [bus.tpdo1("Hip", 999_999), bus.tpdo1("Knee", 999_999)]      # before the SYNC
+    loop.sync_and_wait(None)
+    assert {j: node.feedback[j]["counts"] for j in JOINTS} == {"Hip": 1000, "Knee": 2000}   # the real answers
+    assert node.late_frames == 2 and node.surplus_frames == 0

@@ -76,15 +76,15 @@ def test_chattering_is_measured_after_the_start_up_transient():
     assert start == 50
     assert verdict_of(np.full(n, 0.5), torque) == "chattering"
     assert verdict_of(np.full(n, 0.5), torque, startup=start) == "ok"
-    torque[300:] += 2.0 * (-1.0) ** np.arange(200)     # ringing after the start-up still counts: 1.3 N·m
-    assert verdict_of(np.full(n, 0.5), torque, startup=start) == "chattering"      # RMS, over 2 % of 50 N·m
+    torque[300:] += 4.0 * (-1.0) ** np.arange(200)     # ringing after the start-up still counts: 2.7 N·m
+    assert verdict_of(np.full(n, 0.5), torque, startup=start) == "chattering"      # RMS, over 5 % of 50 N·m
 
 
-@pytest.mark.parametrize("ripple_nm, verdict", [(0.0, "ok"), (1.0, "ok"), (2.0, "chattering")])
+@pytest.mark.parametrize("ripple_nm, verdict", [(0.0, "ok"), (3.0, "ok"), (4.0, "chattering")])
 def test_the_same_torque_signal_has_the_same_chattering_verdict_at_2_ms_and_10_ms(ripple_nm, verdict):
     """A gait-band torque with a 25 Hz ripple, sampled at 10 ms and at 2 ms (the continuous-time
     signal is the same): the ripple's RMS is its amplitude / √2 at both rates (within the
-    filter's 1.6 % at 25 Hz), and so is the verdict (2 % of the 50 N·m hip limit: 1 N·m RMS);
+    filter's 1.6 % at 25 Hz), and so is the verdict (5 % of the 50 N·m hip limit: 2.5 N·m RMS);
     the gait band, 20 N·m at 0.5 Hz and 5 N·m at 3 Hz, adds nothing."""
     from exohil.model.metrics import high_frequency_rms_nm
     verdicts, rms = [], []

@@ -43,12 +43,18 @@ def _one(scenario, name: str) -> dict:
     r = run_one(with_noise(scenario).with_sensor_for(name), name)
     return {"verdict": r["verdict"], "hip_mu_deg": r["hip"]["mu_deg"], "knee_mu_deg": r["knee"]["mu_deg"],
             "hf_fraction": max(r["hip"]["hf_fraction"], r["knee"]["hf_fraction"]),
+            "hf_rms_pct": max(r["hip"]["hf_rms_pct"], r["knee"]["hf_rms_pct"]),
+            "hf_rms_nm": {j: r[j]["hf_rms_nm"] for j in ("hip", "knee")},
             "stable_beta_interval": (r.get("stability") or {}).get("hip", {}).get("stable_beta_interval")}
 
 
 def summary(rows: list[dict]) -> dict:
     finite = [r for r in rows if r["verdict"] != "diverged"]
     out = {v: sum(r["verdict"] == v for r in rows) for v in ("diverged", "transient", "chattering")}
+    out["chattering_by_variance_share"] = sum(r["verdict"] in ("ok", "chattering") and r["hf_fraction"] > 0.05
+                                              for r in rows)           # the earlier measure, for comparison
+    ripple = [r["hf_rms_pct"] for r in rows if r["verdict"] != "diverged"]
+    out["hf_rms_pct_worst"] = max(ripple, default=float("nan"))
     for j in ("hip", "knee"):
         out[f"{j}_mu_worst_deg"] = max((r[f"{j}_mu_deg"] for r in finite), default=float("nan"))
     return {**out, "draws": len(rows)}
@@ -87,13 +93,15 @@ def format_row(r: dict) -> str:
     iv = n["stable_beta_interval"]
     beta = f"[{iv[0]:.2f}, {iv[1]:.2f}]" if iv else "none"
     return (f"{r['config']:<16}{r['controller']:<16}{n['hip_mu_deg']:>7.3f}{n['knee_mu_deg']:>7.3f} "
-            f"{n['verdict']:<11}{n['hf_fraction']:>6.3f} {beta:<14}"
-            f"{d['diverged']:>4}{d['transient']:>4}{d['chattering']:>4}  {d['hip_mu_worst_deg']:>6.3f}/"
-            f"{d['knee_mu_worst_deg']:<6.3f}{st['diverged']:>5}{st['transient']:>4}")
+            f"{n['verdict']:<11}{n['hf_rms_pct']:>6.2f}{n['hf_fraction']:>7.3f} {beta:<14}"
+            f"{d['diverged']:>4}{d['transient']:>4}{d['chattering']:>4}{d['chattering_by_variance_share']:>4}"
+            f"{d['hf_rms_pct_worst']:>6.2f}  {d['hip_mu_worst_deg']:>6.3f}/"
+            f"{d['knee_mu_worst_deg']:<6.3f}{st['diverged']:>5}{st['transient']:>4}{st['chattering']:>4}")
 
 
-HEADER = (f"{'config':<16}{'controller':<16}{'mu hip':>7}{' knee':>7} {'verdict':<11}{'hf':>6} {'stable beta':<14}"
-          f"{'div':>4}{'tr':>4}{'ch':>4}  {'worst mu h/k':<13}{'S:div':>5}{'tr':>4}")
+HEADER = (f"{'config':<16}{'controller':<16}{'mu hip':>7}{' knee':>7} {'verdict':<11}{'rip%':>6}{'hf':>7} "
+          f"{'stable beta':<14}{'div':>4}{'tr':>4}{'ch':>4}{'chV':>4}{'rip%':>6}  {'worst mu h/k':<13}{'S:div':>5}{'tr':>4}"
+          f"{'ch':>4}")
 
 
 def main(argv=None) -> int:
@@ -104,8 +112,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rows = study(max(1, args.draws), progress_bar(None, "study", "run"), pool_from_args(args))
     print("default scenario, 0.01 deg encoder noise, sensor noise 0.1 N.m; draws: seeds "
-          f"{FIRST_SEED}..{FIRST_SEED + args.draws - 1} (div diverged, tr transient, ch chattering); "
-          "S: the same draws with human x2 and spasms")
+          f"{FIRST_SEED}..{FIRST_SEED + args.draws - 1} (div diverged, tr transient, ch chattering: torque ripple "
+          "above 15 Hz, RMS over 2 % of the limit; chV: the earlier measure, > 5 % of the variance above 15 Hz; "
+          "rip%: the nominal's / the worst draw's ripple in % of the limit); S: the same draws with human x2 and "
+          "spasms")
     print(HEADER)
     for r in rows:
         print(format_row(r))
