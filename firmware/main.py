@@ -65,6 +65,7 @@ SPIN_S = 0.0003             # real time: the last 0.3 ms before a SYNC instant s
                             # sleeping in select (its wake-up comes 50-100 µs late, more under load)
 IDLE_GC_MARGIN_S = 0.002    # real time: collect garbage only when this much of the period is left
 EXIT_STOPPED = 130
+STAMP_TRUST_S = 5.0         # a frame stamp this close to time.time() is on this machine's wall clock
 DRAIN_MAX = 1000            # frames read before a SYNC at most (a babbling node must not hold the SYNC)
 ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
            "BUS_LOST": "bus lost", "RUNNING": "ended while running", "ENABLING": "ended while enabling",
@@ -108,6 +109,10 @@ class FirmwareNode:
         self.alarms = Fault.NONE                  # faults seen in frames; they end the feedback wait
         self.surplus_frames = 0
         self.window_surplus = False               # this SYNC window had a surplus TPDO1
+        self.window_stale = False                 # this SYNC window had a TPDO1 stamped before its SYNC
+        self.stale_frames = 0                     # TPDO1 frames stamped before the SYNC of their window
+        self.sync_wall = None                     # time.time() just before the last SYNC went out
+        self.late_before_sync = False             # a TPDO1 came after its window closed, before the next SYNC
         self.surplus_windows = 0                  # consecutive windows with a surplus TPDO1
         self.rejected_samples = 0                 # implausible position samples, counted as missed
         self.implausible_run = 0
@@ -175,6 +180,11 @@ class FirmwareNode:
             j = name[6:]
             if not self.window_open:                      # after this period's cycle ran: too late, drop
                 self.late_frames += 1
+                self.late_before_sync = True              # it counts against the next window
+                return
+            if self.stamped_before_sync(frame):           # on the bus before our SYNC: not its answer
+                self.stale_frames += 1
+                self.window_stale = True
                 return
             if j in self.feedback:                        # a second answer in one window: reject the window
                 self.surplus_frames += 1
@@ -208,6 +218,15 @@ class FirmwareNode:
         elif name.startswith("RPDO1_") or name == "NMT":
             self.alarms |= Fault.FOREIGN_COMMAND
 
+    def stamped_before_sync(self, frame) -> bool:
+        """The bus stamped the frame before this window's SYNC was sent, so it cannot answer it
+        (it answers an earlier SYNC, or it is a copy). Only where the transport's stamps are on
+        this machine's wall clock (the exohil hub, SocketCAN, python-can-remote: within
+        ``STAMP_TRUST_S`` of now); a stamp taken late errs towards accepting, never rejecting."""
+        t = frame.timestamp
+        return (self.sync_wall is not None and bool(t) and abs(t - time.time()) < STAMP_TRUST_S
+                and t < self.sync_wall)
+
     def feedback_rad(self) -> tuple[float, float]:
         """This window's joint angles (rad), in the counts per revolution each drive reported."""
         return tuple(counts_to_rad(self.feedback[j]["counts"], self.cpr[j]) for j in JOINTS)
@@ -231,10 +250,12 @@ class FirmwareNode:
         self.feedback = {}
         self.sensor_sample = None
         self.window_surplus = False
+        self.window_stale, self.late_before_sync = self.late_before_sync, False
         self.window_open = True
         self.sync_count += 1
         if self.sync_with_counter:
             self.sync_counter = next_sync_counter(self.sync_counter)
+        self.sync_wall = time.time()
         self.send(self.codec.sync(self.sync_counter if self.sync_with_counter else None))   # no 1019h: no data
 
     def send_commands(self, words: dict, torques_nm: tuple[float, float]) -> None:
@@ -347,7 +368,8 @@ class FirmwareNode:
         sup, ts = self.s.supervisor, self.s.run.ts_s
         faults = self.alarms
         fresh = self.have_feedback() and not self.window_surplus
-        self.surplus_windows = self.surplus_windows + 1 if self.window_surplus else 0
+        # a surplus answer or one stamped before the SYNC: the window's answers are not in step
+        self.surplus_windows = self.surplus_windows + 1 if self.window_surplus or self.window_stale else 0
         if self.surplus_windows >= sup.pdo_errors_to_safe:
             faults |= Fault.PDO_SEQUENCE
         if fresh:
@@ -515,6 +537,7 @@ class FirmwareNode:
                 "limits_nm": list(self.limits_nm), "consumers_disarmed": self.disarmed,
                 "torque_report_lag": {j: r.lag for j, r in self.torque_reports.items()},
                 "rejected_samples": self.rejected_samples, "surplus_feedback_frames": self.surplus_frames,
+                "stale_feedback_frames": self.stale_frames,
                 "fault": {"kind": self.s.fault.kind, "hits": self.frame_faults.log.hits,
                           "hit_cycles": self.frame_faults.log.cycles, "first_hit_wall_s": self.fault_wall_s},
                 "late_feedback_frames": self.late_frames,

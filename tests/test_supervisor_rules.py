@@ -305,7 +305,7 @@ def test_an_emcy_ends_the_feedback_wait_at_once():
     h.node.send = bus.send
     loop = Loop(h.node, bus, h.s, realtime=False)
     loop.sync_and_wait(None, wait_s=30.0)        # would wait 30 s for the TPDO1s without the rule
-    assert bus.calls == 1 and h.node.alarms & Fault.EMERGENCY
+    assert bus.calls <= 2 and h.node.alarms & Fault.EMERGENCY      # (the first read: the drain before the SYNC)
 
 
 def moving_reference(cycles=200, deg_per_cycle=0.5):

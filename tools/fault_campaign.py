@@ -175,16 +175,19 @@ def observable_cycle(case: FaultCase, fault_cycle: int | None, hit_cycles: list[
                      detected: int | None = None) -> int | None:
     """The cycle the fault's rule can first see it: for a fault in the plant, the end of the
     first run of ``detect_cycles + 1`` cycles it acted in (a random drop is seen when enough
-    drops come in a row); otherwise ``detect_cycles`` after the fault."""
+    drops come in a row); otherwise ``detect_cycles`` after the fault. A firmware that reacted
+    sooner (its safe state, ``detected``, at or after the fault but before that cycle, by
+    another rule) saw it then."""
     if case.observable_by_detection:
         return detected
     if case.how not in ("plant", "firmware"):
         return None if fault_cycle is None else fault_cycle + case.detect_cycles
     hits, run = set(hit_cycles), case.detect_cycles + 1
-    for k in sorted(hits):
-        if all(k - i in hits for i in range(run)):
-            return k
-    return None
+    seen = next((k for k in sorted(hits) if all(k - i in hits for i in range(run))), None)
+    if detected is not None and fault_cycle is not None and fault_cycle <= detected and (seen is None
+                                                                                         or detected < seen):
+        return detected
+    return seen
 
 
 def judge(r: RowResult, ts: float, fw: dict) -> None:
