@@ -113,7 +113,7 @@ def main(argv=None) -> int:
     rows = study(max(1, args.draws), progress_bar(None, "study", "run"), pool_from_args(args))
     print("default scenario, 0.01 deg encoder noise, sensor noise 0.1 N.m; draws: seeds "
           f"{FIRST_SEED}..{FIRST_SEED + args.draws - 1} (div diverged, tr transient, ch chattering: torque ripple "
-          "above 15 Hz, RMS over 2 % of the limit; chV: the earlier measure, > 5 % of the variance above 15 Hz; "
+          "above 15 Hz, RMS over 5 % of the limit; chV: the earlier measure, > 5 % of the variance above 15 Hz; "
           "rip%: the nominal's / the worst draw's ripple in % of the limit); S: the same draws with human x2 and "
           "spasms")
     print(HEADER)
