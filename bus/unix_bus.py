@@ -24,8 +24,6 @@ project does not send outside a private namespace.
 """
 from __future__ import annotations
 
-import collections
-import copy
 import os
 import queue
 import select
@@ -39,7 +37,10 @@ import can
 
 #: timestamp (s), arbitration id, flags, data length; then the data bytes
 HEADER = struct.Struct("<dIBB")
-EXTENDED, REMOTE, ERROR, FD, BRS, ESI = (1 << i for i in range(6))
+EXTENDED, REMOTE, ERROR, FD, BRS, ESI, ECHO = (1 << i for i in range(7))
+# ECHO: the sender asks the hub for its own frame back, in the hub's order (as SocketCAN loops a
+# node's frames back in wire order): with receive_own_messages a node knows where its frame sat on
+# the wire among the others
 ADDRESS_PREFIX = "\0exohil-can/"
 SEND_BUFFER_BYTES = 1 << 20      # asked per node; Linux caps it at net.core.wmem_max (about 200 KiB by
                                  # default: some 400 queued frames) before frames are dropped
@@ -53,8 +54,8 @@ def address(channel: str) -> str:
     return ADDRESS_PREFIX + channel
 
 
-def encode(msg: can.Message, timestamp: float) -> bytes:
-    flags = ((EXTENDED if msg.is_extended_id else 0) | (REMOTE if msg.is_remote_frame else 0)
+def encode(msg: can.Message, timestamp: float, echo: bool = False) -> bytes:
+    flags = ((EXTENDED if msg.is_extended_id else 0) | (REMOTE if msg.is_remote_frame else 0) | (ECHO if echo else 0)
              | (ERROR if msg.is_error_frame else 0) | (FD if msg.is_fd else 0)
              | (BRS if msg.bitrate_switch else 0) | (ESI if msg.error_state_indicator else 0))
     data = bytes(msg.data)
@@ -67,7 +68,8 @@ def decode(raw: bytes, channel: str) -> can.Message:
     return can.Message(timestamp=timestamp, arbitration_id=arbitration_id, is_extended_id=bool(flags & EXTENDED),
                        is_remote_frame=remote, is_error_frame=bool(flags & ERROR), is_fd=bool(flags & FD),
                        bitrate_switch=bool(flags & BRS), error_state_indicator=bool(flags & ESI),
-                       dlc=length, data=None if remote else raw[HEADER.size:], channel=channel, is_rx=True,
+                       dlc=length, data=None if remote else raw[HEADER.size:], channel=channel,
+                       is_rx=not flags & ECHO,
                        check=False)
 
 
@@ -136,18 +138,23 @@ class UnixHub:
                     continue
                 if len(raw) < header.size:       # not a frame (a foreign client's datagram): not on the wire
                     continue
-                stamped = header.pack(clock(), *header.unpack_from(raw)[1:]) + raw[header.size:]
+                _, arbitration_id, flags, length = header.unpack_from(raw)
+                now = clock()
+                stamped = header.pack(now, arbitration_id, flags & ~ECHO, length) + raw[header.size:]
                 self.forwarded += 1
                 for tap in self._taps:
                     tap.put(stamped)
                 for node in self._nodes:
-                    if node is not src:
-                        try:
-                            node.send(stamped)
-                        except (BlockingIOError, InterruptedError):
-                            self.dropped += 1
-                        except OSError:          # a node going away: its read end reports it
-                            pass
+                    out = raw[:0] + header.pack(now, arbitration_id, flags, length) + raw[header.size:] \
+                        if node is src else stamped
+                    if node is src and not flags & ECHO:
+                        continue
+                    try:
+                        node.send(out)
+                    except (BlockingIOError, InterruptedError):
+                        self.dropped += 1
+                    except OSError:              # a node going away: its read end reports it
+                        pass
 
 
 class UnixBus(can.BusABC):
@@ -156,7 +163,7 @@ class UnixBus(can.BusABC):
     def __init__(self, channel: str, receive_own_messages: bool = False, **kwargs):
         self.channel_info = f"exohil hub {channel}"
         self._channel = channel
-        self._own = collections.deque() if receive_own_messages else None
+        self._echo = receive_own_messages      # own frames come back from the hub, in its order
         self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         try:
             self._sock.connect(address(channel))
@@ -175,21 +182,15 @@ class UnixBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Hand the frame to the hub; blocks while the hub's receive buffer is full (a CAN
         controller's transmit queue), up to ``timeout`` s if given."""
-        raw = encode(msg, msg.timestamp or time.time())
+        raw = encode(msg, msg.timestamp or time.time(), self._echo)
         try:
             if timeout is not None and not select.select([], [self._sock], [], timeout)[1]:
                 raise can.CanOperationError(f"exohil bus {self._channel!r}: transmit buffer full for {timeout} s")
             self._sock.send(raw)
         except OSError as err:
             raise can.CanOperationError(f"exohil bus {self._channel!r}: {err.strerror or err}") from None
-        if self._own is not None:              # every field of the frame, as sent
-            own = copy.copy(msg)
-            own.timestamp, own.channel, own.is_rx = time.time(), self._channel, False
-            self._own.append(own)
 
     def _recv_internal(self, timeout: float | None):
-        if self._own:
-            return self._own.popleft(), False
         try:
             # the socket stays blocking (for send): a poll (timeout 0, the drain after each frame)
             # is one non-blocking recv; a wait is a select, to the µs

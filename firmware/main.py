@@ -65,6 +65,9 @@ SPIN_S = 0.0003             # real time: the last 0.3 ms before a SYNC instant s
                             # sleeping in select (its wake-up comes 50-100 µs late, more under load)
 IDLE_GC_MARGIN_S = 0.002    # real time: collect garbage only when this much of the period is left
 EXIT_STOPPED = 130
+#: python-can interfaces that loop a node's own frames back in wire order with receive_own_messages
+#: (our hub: in its forwarding order; SocketCAN: the kernel's loop-back of a sent frame)
+WIRE_ORDER_ECHO = ("exohil", "socketcan")
 STAMP_TRUST_S = 5.0         # a frame stamp this close to time.time() is on this machine's wall clock
 DRAIN_MAX = 1000            # frames read before a SYNC at most (a babbling node must not hold the SYNC)
 ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
@@ -112,8 +115,11 @@ class FirmwareNode:
         self.window_stale = False                 # this SYNC window had a TPDO1 stamped before its SYNC
         self.stale_frames = 0                     # TPDO1 frames stamped before the SYNC of their window
         self.sync_wall = None                     # time.time() just before the last SYNC went out
-        self.late_before_sync = False             # a TPDO1 came after its window closed, before the next SYNC
-        self.surplus_windows = 0                  # consecutive windows with a surplus TPDO1
+        self.out_of_step: list[bool] = []         # per recent SYNC window: an answer out of step with it
+        self.wire_echo = False                    # the bus loops our frames back in wire order (receive own)
+        self.sync_echo_pending = False            # our SYNC sent, its loop-back not read yet
+        self.sync_id = codec.db.get_message_by_name("SYNC").frame_id
+                                                  # (surplus, stamped before its SYNC, or after its cycle)
         self.rejected_samples = 0                 # implausible position samples, counted as missed
         self.implausible_run = 0
         self.mismatch_run = 0
@@ -170,6 +176,10 @@ class FirmwareNode:
         a window is surplus and the window's sample is rejected (a late answer that slipped into
         the next window shows up so, and costs that sample, never a shift of every later one).
         Frames only the firmware may send (SYNC, RPDO1, NMT) seen from another node are faults."""
+        if not frame.is_rx:                 # our own frame, looped back by the bus in wire order
+            if frame.arbitration_id == self.sync_id:
+                self.sync_echo_pending = False        # answers from here on come after our SYNC
+            return
         if self.sdo is not None and self.sdo.on_frame(frame):
             return
         decoded = self.codec.decode(frame)
@@ -180,9 +190,10 @@ class FirmwareNode:
             j = name[6:]
             if not self.window_open:                      # after this period's cycle ran: too late, drop
                 self.late_frames += 1
-                self.late_before_sync = True              # it counts against the next window
+                if self.out_of_step:                      # the window it came too late for
+                    self.out_of_step[-1] = True
                 return
-            if self.stamped_before_sync(frame):           # on the bus before our SYNC: not its answer
+            if self.sync_echo_pending or self.stamped_before_sync(frame):   # on the wire before our SYNC
                 self.stale_frames += 1
                 self.window_stale = True
                 return
@@ -250,12 +261,13 @@ class FirmwareNode:
         self.feedback = {}
         self.sensor_sample = None
         self.window_surplus = False
-        self.window_stale, self.late_before_sync = self.late_before_sync, False
+        self.window_stale = False
         self.window_open = True
         self.sync_count += 1
         if self.sync_with_counter:
             self.sync_counter = next_sync_counter(self.sync_counter)
         self.sync_wall = time.time()
+        self.sync_echo_pending = self.wire_echo
         self.send(self.codec.sync(self.sync_counter if self.sync_with_counter else None))   # no 1019h: no data
 
     def send_commands(self, words: dict, torques_nm: tuple[float, float]) -> None:
@@ -368,9 +380,12 @@ class FirmwareNode:
         sup, ts = self.s.supervisor, self.s.run.ts_s
         faults = self.alarms
         fresh = self.have_feedback() and not self.window_surplus
-        # a surplus answer or one stamped before the SYNC: the window's answers are not in step
-        self.surplus_windows = self.surplus_windows + 1 if self.window_surplus or self.window_stale else 0
-        if self.surplus_windows >= sup.pdo_errors_to_safe:
+        # a window whose answers are not in step with it: a surplus one, one stamped before its SYNC,
+        # or (known once the next SYNC is out: the drain reads them) one after its cycle ran
+        n = sup.pdo_errors_to_safe
+        done, now_too = self.out_of_step, self.out_of_step + [self.window_surplus or self.window_stale]
+        self.out_of_step = now_too[-n:]
+        if (len(done) >= n and all(done[-n:])) or (len(now_too) >= n and all(now_too[-n:])):
             faults |= Fault.PDO_SEQUENCE
         if fresh:
             sample = self.feedback_rad()
@@ -985,13 +1000,15 @@ def main(argv=None) -> int:
             raise GainsError(f"controller {name!r} runs on a gains file: pass --gains FILE (exohil gains)")
         controller = scenario_controller(scenario, gains, args.arith)
         config = resolve(args.interface, args.channel, args.bitrate)
-        bus = open_bus(config)
+        echo = config.interface in WIRE_ORDER_ECHO         # our frames back in wire order
+        bus = open_bus(config, **({"receive_own_messages": True} if echo else {}))
     except (ScenarioError, GainsError, BusConfigError, FormatError, ArithError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     log.info("bus %s, scenario %s, controller %s (%s), %s", config.describe(), scenario.source, name, args.arith,
              "real time" if args.realtime else "lock-step")
     node = FirmwareNode(scenario, controller, Codec(), bus.send)
+    node.wire_echo = echo
     node.controller_for = lambda lowered: scenario_controller(lowered, gains, args.arith)
     reference_rad = reference_for(scenario)
     cycles = len(reference_rad)
