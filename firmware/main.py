@@ -68,6 +68,7 @@ EXIT_STOPPED = 130
 #: python-can interfaces that loop a node's own frames back in wire order with receive_own_messages
 #: (our hub: in its forwarding order; SocketCAN: the kernel's loop-back of a sent frame)
 WIRE_ORDER_ECHO = ("exohil", "socketcan")
+WALL_CLOCK_STAMPS = ("remote",)     # python-can-remote: its relay stamps with time.time() as it forwards
 STAMP_TRUST_S = 5.0         # a frame stamp this close to time.time() is on this machine's wall clock
 DRAIN_MAX = 1000            # frames read before a SYNC at most (a babbling node must not hold the SYNC)
 ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
@@ -117,6 +118,7 @@ class FirmwareNode:
         self.sync_wall = None                     # time.time() just before the last SYNC went out
         self.out_of_step: list[bool] = []         # per recent SYNC window: an answer out of step with it
         self.wire_echo = False                    # the bus loops our frames back in wire order (receive own)
+        self.wall_stamps = False                  # a live bus stamping on this machine's wall clock, no loop-back
         self.sync_echo_pending = False            # our SYNC sent, its loop-back not read yet
         self.sync_id = codec.db.get_message_by_name("SYNC").frame_id
                                                   # (surplus, stamped before its SYNC, or after its cycle)
@@ -231,11 +233,13 @@ class FirmwareNode:
 
     def stamped_before_sync(self, frame) -> bool:
         """The bus stamped the frame before this window's SYNC was sent, so it cannot answer it
-        (it answers an earlier SYNC, or it is a copy). Only where the transport's stamps are on
-        this machine's wall clock (the exohil hub, SocketCAN, python-can-remote: within
-        ``STAMP_TRUST_S`` of now); a stamp taken late errs towards accepting, never rejecting."""
+        (it answers an earlier SYNC, or it is a copy). Only on a live bus whose stamps are this
+        machine's wall clock and that gives no loop-back (``wall_stamps``: python-can-remote's
+        relay, which stamps as it forwards), and only for a stamp within ``STAMP_TRUST_S`` of
+        now; a stamp taken late errs towards accepting, never rejecting. Never in a replay of a
+        log, whose stamps are the recorded run's."""
         t = frame.timestamp
-        return (self.sync_wall is not None and bool(t) and abs(t - time.time()) < STAMP_TRUST_S
+        return (self.wall_stamps and self.sync_wall is not None and bool(t) and abs(t - time.time()) < STAMP_TRUST_S
                 and t < self.sync_wall)
 
     def feedback_rad(self) -> tuple[float, float]:
@@ -1009,6 +1013,7 @@ def main(argv=None) -> int:
              "real time" if args.realtime else "lock-step")
     node = FirmwareNode(scenario, controller, Codec(), bus.send)
     node.wire_echo = echo
+    node.wall_stamps = not echo and config.interface in WALL_CLOCK_STAMPS
     node.controller_for = lambda lowered: scenario_controller(lowered, gains, args.arith)
     reference_rad = reference_for(scenario)
     cycles = len(reference_rad)
