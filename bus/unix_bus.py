@@ -141,13 +141,13 @@ class UnixHub:
                 _, arbitration_id, flags, length = header.unpack_from(raw)
                 now = clock()
                 stamped = header.pack(now, arbitration_id, flags & ~ECHO, length) + raw[header.size:]
+                echo = header.pack(now, arbitration_id, flags, length) + raw[header.size:] if flags & ECHO else None
                 self.forwarded += 1
                 for tap in self._taps:
                     tap.put(stamped)
                 for node in self._nodes:
-                    out = raw[:0] + header.pack(now, arbitration_id, flags, length) + raw[header.size:] \
-                        if node is src else stamped
-                    if node is src and not flags & ECHO:
+                    out = echo if node is src else stamped     # the sender: its own frame only if it asked
+                    if out is None:
                         continue
                     try:
                         node.send(out)

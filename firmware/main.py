@@ -113,15 +113,15 @@ class FirmwareNode:
         self.alarms = Fault.NONE                  # faults seen in frames; they end the feedback wait
         self.surplus_frames = 0
         self.window_surplus = False               # this SYNC window had a surplus TPDO1
-        self.window_stale = False                 # this SYNC window had a TPDO1 stamped before its SYNC
-        self.stale_frames = 0                     # TPDO1 frames stamped before the SYNC of their window
+        self.window_stale = False                 # this SYNC window had a TPDO1 on the wire before its SYNC
+        self.stale_frames = 0                     # TPDO1 frames on the wire before the SYNC of their window
         self.sync_wall = None                     # time.time() just before the last SYNC went out
         self.out_of_step: list[bool] = []         # per recent SYNC window: an answer out of step with it
+                                                  # (surplus, before its SYNC, or after its cycle)
         self.wire_echo = False                    # the bus loops our frames back in wire order (receive own)
         self.wall_stamps = False                  # a live bus stamping on this machine's wall clock, no loop-back
         self.sync_echo_pending = False            # our SYNC sent, its loop-back not read yet
         self.sync_id = codec.db.get_message_by_name("SYNC").frame_id
-                                                  # (surplus, stamped before its SYNC, or after its cycle)
         self.rejected_samples = 0                 # implausible position samples, counted as missed
         self.implausible_run = 0
         self.mismatch_run = 0
