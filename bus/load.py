@@ -49,7 +49,7 @@ def load_at_period(database, bitrate: int, ts_s: float, heartbeat_s: dict | None
     SYNC and the PDOs every SYNC; the diagnostics at their GenMsgCycleTime in whole periods
     (``max(1, round(cycle / Ts))``, as the firmware sends them); each heartbeat at
     ``heartbeat_s[name]`` (its producer time, s) or else its cycle time. The DBC's cycle times
-    are for Ts = 10 ms; at another period :func:`load_from_dbc` alone would miss the scale."""
+    are for the default Ts = 2 ms; at another period :func:`load_from_dbc` alone would miss the scale."""
     heartbeat_s = heartbeat_s or {}
     frames = []
     for m in database.messages:

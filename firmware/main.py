@@ -291,8 +291,9 @@ class FirmwareNode:
 
     def send_diagnostics(self, k: int, final: bool = False) -> None:
         """Each diagnostics message at its DBC cycle time (DIAG_Status, DIAG_Timing,
-        DIAG_Disturbance every 10 ms: every period at Ts = 10 ms; DIAG_Arith, sticky counters,
-        every 100 ms), and all of them when the loop stops."""
+        DIAG_Disturbance every 10 ms: every fifth period at the default 2 ms, every period at
+        10 ms; DIAG_Arith, sticky counters, every 100 ms), and all of them when the loop stops.
+        DIAG_Status also goes at once when the state leaves RUNNING."""
         due = lambda name: final or k % self.every[name] == 0
         d = self.controller.diagnostics()
         last = self.last_compute_us
@@ -447,14 +448,14 @@ class FirmwareNode:
         return min(wall, (self.sync_count - self.drive_hb_sync[j]) * self.s.run.ts_s)
 
     def check_frozen(self, k: int) -> Fault:
-        """A joint on the same count for ``frozen_cycles_to_safe`` samples while its planned
-        reference moved more than ``frozen_reference_deg``: the encoder is frozen."""
+        """A joint on the same count for ``frozen_window_s`` (``frozen_samples`` at this period)
+        while its planned reference moved more than ``frozen_reference_deg``: the encoder is frozen."""
         sup = self.s.supervisor
         counts = tuple(self.feedback[j]["counts"] for j in JOINTS)
         same = [c == p for c, p in zip(counts, self.last_counts)] if self.last_counts else [False, False]
         self.frozen_run = [r + 1 if s else 0 for r, s in zip(self.frozen_run, same)]
         self.last_counts = counts
-        n = sup.frozen_cycles_to_safe - 1
+        n = sup.frozen_samples(self.s.run.ts_s) - 1
         if not self.reference_rad or k - n < 0 or k >= len(self.reference_rad):
             return Fault.NONE
         for i, run in enumerate(self.frozen_run):
@@ -785,6 +786,7 @@ class Loop:
             self.gc.stop()
         self.sync_and_wait(None)      # closing SYNC: the plant integrates the last period
         node.state = "DONE"
+        node.send_status()            # at once: the windows of the orderly end are not the run's
         self.rec.state(cycles - 1, (cycles - 1) * ts, "/state/controller", "DONE")
         self.orderly_end()
         node.send_diagnostics(cycles, final=True)
@@ -923,6 +925,7 @@ class Loop:
         log.warning("stopped by a signal at cycle %d: releasing the drives", k)
         was_enabled = node.state in ("RUNNING", "ENABLING")
         node.state = "STOPPED"
+        node.send_status()
         self.rec.event(max(k, 0), max(k, 0) * self.s.run.ts_s, "stopped by a signal", "WARN")
         if was_enabled:
             self.orderly_end()

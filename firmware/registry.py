@@ -5,13 +5,16 @@ from the name's defaults; the in-process loop and the firmware process build con
 through :func:`build_controller`. Controllers with ``needs_gains`` run on a gains file computed
 offline (``exohil gains``); the firmware never computes gains itself.
 
-The defaults of the six compared controllers come from the tuning procedure of
-``docs/paper-notes.md`` (``exohil tune``), the same procedure and constraints for every one.
+Here each controller has its *structure*, the same at every period. Its *design* (Np, q, ω_o, or
+a PID's ω_c) is chosen for each control period and drive timing by the one design rule of
+``docs/paper-notes.md`` (``exohil tune``) and looked up in ``design/designs.toml``
+(:meth:`ControllerSpec.default_params`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from exohil.design.designs import DESIGN_KEYS, horizon_for, lookup, missing
 from exohil.firmware.computed_torque import ComputedTorqueParams, ComputedTorquePD
 from exohil.firmware.mpc_params import MpcParams
 from exohil.firmware.observer_mpc import ObserverMpc
@@ -24,30 +27,42 @@ class ControllerSpec:
     defaults: dict
     summary: str
     needs_gains: bool = False
+    #: Np rule of an MPC (design/designs.py): "scaled" keeps the 50 ms horizon, "literal" the paper's Np = 5
+    horizon: str = "scaled"
 
-    def default_params(self):
-        return self.params_cls(**self.defaults)
+    def design_keys(self) -> tuple[str, ...]:
+        """The knobs a design chooses for this controller (none for the computed-torque demo)."""
+        keys = DESIGN_KEYS.get(self.params_cls.__name__, ())
+        return tuple(k for k in keys if not (k == "omega_o_rad_s" and self.defaults.get("observer") == "fd"))
+
+    def rule_params(self, ts_s: float, **changes):
+        """The structure with the horizon rule's Np for ``ts_s``: where the design rule starts."""
+        values = dict(self.defaults)
+        if "horizon_np" in self.design_keys():
+            values["horizon_np"] = horizon_for(self.horizon, ts_s)
+        return self.params_cls(**{**values, **changes})
+
+    def default_params(self, ts_s: float, rpdo_apply: str, given: dict | None = None):
+        """Parameters for a run at ``ts_s`` under drive timing ``rpdo_apply``: the structure, the
+        design for that period (design/designs.toml), then ``given`` (a scenario's
+        ``[controller.<name>]`` keys). Without a design for the period, ``given`` must set every
+        design knob; else :class:`DesignMissing`."""
+        given = dict(given or {})
+        keys = self.design_keys()
+        if all(k in given for k in keys):              # a whole design of the scenario's own
+            return self.rule_params(ts_s, **given)
+        design = lookup(self.name, ts_s, rpdo_apply)
+        if design is None:
+            raise missing(self.name, ts_s, rpdo_apply)
+        return self.rule_params(ts_s, **{**design, **given})
+
+    @property
+    def name(self) -> str:
+        return next(n for n, s in CONTROLLERS.items() if s is self)
 
 
 PAPER_MPC = dict(discretisation="euler", observer_form="predictor", use_delta_d=False,
                  compensate_disturbance=False, feedforward=False, delay_aware=False)
-
-# Tuned values: `exohil tune` on the default scenario under `ideal` drive timing, 20 training draws
-# and the two corner plants of the β extremes (docs/paper-notes.md, "Tuning"); PID and the paper's
-# variants 2026-12-12 (unchanged by the 2026-12-20 procedure), eso_mpc, eso_mpc_sensor 2026-12-20, mpc_ff
-# 2026-12-20 again with the direction-preserving saturation (it moved; the other two did not).
-# mpc_fd met no constraint set (it chatters under 0.01° of encoder noise); its value is the
-# procedure's documented fallback.
-TUNED = {
-    "pid": dict(bandwidth_rad_s=10.0),
-    "fuzzy_pid": dict(bandwidth_rad_s=12.6),
-    "mpc_fd": dict(q_hip=1.78e-3, q_knee=1.78e-3),
-    "mpc_observer": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=15.8),
-    "eso_mpc_paper": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=10.8),
-    "eso_mpc": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=10.8),
-    "mpc_ff": dict(q_hip=1e-3, q_knee=1e-3, omega_o_rad_s=34.1),
-    "eso_mpc_sensor": dict(q_hip=5.62e-4, q_knee=5.62e-4, omega_o_rad_s=10.8),
-}
 
 #: the improved design (``eso_mpc``) without its tuned values: ``mpc_ff`` and ``eso_mpc_sensor`` differ
 #: from it in one respect each
@@ -56,25 +71,24 @@ IMPROVED = dict(discretisation="zoh", observer="eso", observer_form="current", u
 
 CONTROLLERS: dict[str, ControllerSpec] = {
     "ct_pd": ControllerSpec(ComputedTorqueParams, {}, "computed-torque PD on the nominal model (demo)"),
-    "pid": ControllerSpec(PidParams, dict(fuzzy=False, **TUNED["pid"]), "PID per decoupled joint"),
-    "fuzzy_pid": ControllerSpec(PidParams, dict(fuzzy=True, **TUNED["fuzzy_pid"]),
+    "pid": ControllerSpec(PidParams, dict(fuzzy=False), "PID per decoupled joint"),
+    "fuzzy_pid": ControllerSpec(PidParams, dict(fuzzy=True),
                                 "fuzzy self-tuning PID per decoupled joint (paper's baseline)"),
-    "mpc_fd": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="fd", **TUNED["mpc_fd"]),
+    "mpc_fd": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="fd"),
                              "conventional MPC, Δx from finite differences of the encoder", True),
-    "mpc_observer": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="plain", **TUNED["mpc_observer"]),
+    "mpc_observer": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="plain"),
                                    "conventional MPC, Δx from an observer without disturbance state", True),
-    "eso_mpc_paper": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="eso", use_delta_d=True,
-                                                    **TUNED["eso_mpc_paper"]),
-                                    "the paper's ESO-MPC: Euler model, one-sample-late ESO (eq. 11)", True),
-    "eso_mpc": ControllerSpec(MpcParams, dict(IMPROVED, **TUNED["eso_mpc"]),
+    "eso_mpc_paper": ControllerSpec(MpcParams, dict(PAPER_MPC, observer="eso", use_delta_d=True),
+                                    "the paper's ESO-MPC: Euler model, one-sample-late ESO (eq. 11)", True,
+                                    "literal"),
+    "eso_mpc": ControllerSpec(MpcParams, dict(IMPROVED),
                               "improved ESO-MPC: ZOH model, current ESO, full d̂ compensation, "
                               "gravity/Coriolis feed-forward, step prefilter, direction-preserving "
                               "saturation", True),
-    "mpc_ff": ControllerSpec(MpcParams, dict(IMPROVED, observer="plain", compensate_disturbance=False,
-                                             **TUNED["mpc_ff"]),
+    "mpc_ff": ControllerSpec(MpcParams, dict(IMPROVED, observer="plain", compensate_disturbance=False),
                              "conventional MPC built like eso_mpc (ZOH, current observer, feed-forward, "
                              "prefilter) without the disturbance state: what the ESO itself adds", True),
-    "eso_mpc_sensor": ControllerSpec(MpcParams, dict(IMPROVED, torque_sensor_ff=True, **TUNED["eso_mpc_sensor"]),
+    "eso_mpc_sensor": ControllerSpec(MpcParams, dict(IMPROVED, torque_sensor_ff=True),
                                      "eso_mpc with the measured interaction torque fed forward (torque "
                                      "sensor node); ESO-only while the sensor is lost", True),
 }
@@ -96,7 +110,7 @@ def scenario_controller(scenario, gains, arith: str, name: str | None = None):
     process runs it: in process (``tools/closed_loop.py``), in the firmware, in ``replay``."""
     from exohil.model.reference import build_reference
     name = name or scenario.controller.name
-    return build_controller(name, scenario.controller.params_for(name), scenario.leg, build_reference(scenario),
+    return build_controller(name, scenario.params_for(name), scenario.leg, build_reference(scenario),
                             scenario.run.ts_s, scenario.actuators.limits_nm, gains, arith,
                             scenario.drives.rpdo_apply, scenario.run.start_blend_s, scenario.supervisor)
 

@@ -54,7 +54,7 @@ BRIEF = {
     Fault.DRIVE_NMT_STATE: ("a drive's heartbeat reported a state other than operational (or a boot-up) "
                             "while running", "look for NMT commands from another node, or a drive reset"),
     Fault.BUS_LOST: ("the bus went away (interface error, bus server gone)", "check the bus and its server"),
-    Fault.ENCODER_FROZEN: ("a joint's position stayed on the same count for frozen_cycles_to_safe samples while "
+    Fault.ENCODER_FROZEN: ("a joint's position stayed on the same count for frozen_window_s while "
                            "its reference moved more than frozen_reference_deg", "check the encoder and its cable"),
     Fault.ENABLE_TIMEOUT: ("the drives did not reach Operation enabled within enable_timeout_s",
                            "read the drives' statuswords and EMCYs"),
@@ -96,9 +96,11 @@ class SupervisorLimits:
                                          lo=0, hi=200)
     plausibility_margin_deg: float = param(1.0, doc="feedback plausibility: noise and quantisation allowance on "
                                                     "top of the acceleration bound (deg)", lo=0, hi=90)
-    frozen_cycles_to_safe: int = param(5, doc="samples on the same encoder count in a row, while the reference "
-                                              "moves, before the safe state", lo=2, hi=10000)
-    frozen_reference_deg: float = param(0.5, doc="how far the reference must move over those samples for a "
+    frozen_window_s: float = param(0.04, doc="how long a joint may stay on the same encoder count while the "
+                                             "reference moves before the safe state (s; in whole periods, at "
+                                             "least two samples: 5 samples at Ts = 10 ms, 21 at 2 ms)",
+                                   lo=0.001, hi=100)
+    frozen_reference_deg: float = param(0.5, doc="how far the reference must move over that window for a "
                                                  "frozen encoder to count (deg)", lo=0.001, hi=90)
     implausible_to_safe: int = param(3, doc="consecutive implausible position samples before the safe state",
                                      lo=1, hi=1000)
@@ -133,6 +135,11 @@ class SupervisorLimits:
             raise ValueError(f"hip_min_deg: expected < hip_max_deg ({self.hip_max_deg}), got {self.hip_min_deg}")
         if self.knee_min_deg >= self.knee_max_deg:
             raise ValueError(f"knee_min_deg: expected < knee_max_deg ({self.knee_max_deg}), got {self.knee_min_deg}")
+
+    def frozen_samples(self, ts_s: float) -> int:
+        """Samples on one count in a row that make a frozen encoder at period ``ts_s``: the
+        window in whole periods, plus the sample it starts from (at least 2)."""
+        return max(2, round(self.frozen_window_s / ts_s) + 1)
 
 
 def joint_acceleration_bounds(leg, limits_nm: tuple[float, float], limits: SupervisorLimits) -> tuple[float, float]:

@@ -13,6 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from exohil.design.designs import DesignMissing
 from exohil.firmware.registry import CONTROLLERS, uses_torque_sensor
 from exohil.model.fields import ParamError, check_ranges, describe_range, param
 from exohil.model.fault_params import FaultParams
@@ -36,9 +37,11 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class RunParams:
-    ts_s: float = param(0.01, doc="control period Ts (s); the paper uses 0.01", lo=1e-4, hi=0.1)
-    substeps: int = param(10, doc="RK4 substeps of the plant per control period (10 → 1 ms at Ts = 10 ms)",
-                          lo=1, hi=1000)
+    ts_s: float = param(0.002, doc="control period Ts (s): the SYNC period; 0.002 is the Kollmorgen AKD's "
+                                   "default interpolation period (60C2h), the paper uses 0.01 (paper_10ms.toml)",
+                        lo=1e-4, hi=0.1)
+    substeps: int = param(2, doc="RK4 substeps of the plant per control period (2 → 1 ms at Ts = 2 ms; "
+                                 "10 at Ts = 10 ms)", lo=1, hi=1000)
     reference: str = param("gait", doc="reference trajectory: the normative gait or the Fig. 4 hip step",
                            choices=("gait", "step"))
     start_blend_s: float = param(1.0, doc="the firmware's reference starts at the measured pose and joins the "
@@ -58,14 +61,13 @@ class RunParams:
 @dataclass(frozen=True)
 class ControllerChoice:
     name: str = param("eso_mpc", doc="controller to run", choices=tuple(CONTROLLERS))
-    params: dict = field(default_factory=dict)   # controller name -> its parameter dataclass
+    #: controller name -> its whole parameter dataclass, set by a program (a tuning candidate, a study)
+    params: dict = field(default_factory=dict)
+    #: controller name -> the keys a scenario file's [controller.<name>] sets, over the design for the period
+    given: dict = field(default_factory=dict)
 
     def __post_init__(self):
         check_ranges(self)
-
-    def params_for(self, name: str | None = None):
-        name = name or self.name
-        return self.params.get(name) or CONTROLLERS[name].default_params()
 
 
 @dataclass(frozen=True)
@@ -90,11 +92,30 @@ class Scenario:
     def with_section(self, **changes) -> "Scenario":
         return dataclasses.replace(self, **changes)
 
+    def params_for(self, name: str | None = None):
+        """Controller ``name``'s parameters (default: the scenario's controller): those a program
+        set whole, else its structure, its design for this scenario's Ts and drive timing
+        (``design/designs.toml``) and the keys the scenario file gives. Raises
+        :class:`ScenarioError` (one line) where the period has no design."""
+        name = name or self.controller.name
+        if name in self.controller.params:
+            return self.controller.params[name]
+        try:
+            return CONTROLLERS[name].default_params(self.run.ts_s, self.drives.rpdo_apply,
+                                                    self.controller.given.get(name))
+        except DesignMissing as err:
+            raise ScenarioError(f"{self.source}: {err}") from None
+
+    def with_params(self, name: str, params) -> "Scenario":
+        """The scenario running controller ``name`` with ``params`` set whole."""
+        return self.with_section(controller=dataclasses.replace(self.controller, name=name,
+                                                                params={**self.controller.params, name: params}))
+
     def with_sensor_for(self, name: str) -> "Scenario":
         """The scenario with a torque sensor on the bus (``[torque_sensor]`` as given, present)
         when controller ``name`` reads one; unchanged otherwise (``compare`` and ``sweep`` run
         such a controller on a scenario that has none)."""
-        if self.torque_sensor.present or not uses_torque_sensor(self.controller.params_for(name)):
+        if self.torque_sensor.present or not uses_torque_sensor(CONTROLLERS[name].rule_params(self.run.ts_s)):
             return self
         return self.with_section(torque_sensor=dataclasses.replace(self.torque_sensor, present=True))
 
@@ -190,10 +211,14 @@ def parse_scenario(data: dict, source: str) -> Scenario:
     if "controller" in data:
         table = data["controller"]
         base = _build(ControllerChoice, table, f"{source}: [controller]", skip=tuple(CONTROLLERS))
-        params = {name: _build(CONTROLLERS[name].params_cls, table[name], f"{source}: [controller.{name}]",
-                               defaults=CONTROLLERS[name].defaults)
-                  for name in CONTROLLERS if isinstance(table, dict) and name in table}
-        parts["controller"] = dataclasses.replace(base, params=params)
+        given = {}
+        for name in CONTROLLERS:
+            if isinstance(table, dict) and name in table:
+                # validated against the structure now; merged over the period's design when used
+                _build(CONTROLLERS[name].params_cls, table[name], f"{source}: [controller.{name}]",
+                       defaults=CONTROLLERS[name].defaults)
+                given[name] = dict(table[name])
+        parts["controller"] = dataclasses.replace(base, given=given)
     scenario = Scenario(source=source, **parts)
     check_consistent(scenario)
     return scenario
@@ -204,7 +229,7 @@ def check_consistent(s: Scenario) -> None:
     producer's period (1017h) faults between two good heartbeats, both ways round. A controller
     that reads the torque sensor needs one on the bus."""
     name = s.controller.name
-    if uses_torque_sensor(s.controller.params_for(name)) and not s.torque_sensor.present:
+    if uses_torque_sensor(CONTROLLERS[name].rule_params(s.run.ts_s)) and not s.torque_sensor.present:
         raise ScenarioError(f"{s.source}: [controller] name = {name!r} reads the torque sensor: expected "
                             f"[torque_sensor] present = true")
     period, consumer = s.supervisor.heartbeat_period_s, s.drives.controller_timeout_s

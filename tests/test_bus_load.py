@@ -12,7 +12,8 @@ from exohil.tools.rehearsal import rehearse
 def test_every_sync_message_scales_with_the_period_and_the_diagnostics_keep_their_cycle_time():
     db = load_database()
     at_10, at_2 = load_at_period(db, 1_000_000, 0.01), load_at_period(db, 1_000_000, 0.002)
-    assert at_10["load_nominal_pct"] == pytest.approx(load_from_dbc(db, 1_000_000)["load_nominal_pct"])
+    # the DBC's cycle times are those of the default period
+    assert at_2["load_nominal_pct"] == pytest.approx(load_from_dbc(db, 1_000_000)["load_nominal_pct"])
     per_sync_bits = sum(47 + 8 * m.length for m in db.messages if m.cycle_time and sent_every_sync(m.name))
     # at 2 ms only the per-SYNC messages are 5 times as frequent; the diagnostics stay at 10/100 ms
     assert at_2["bits_per_s_nominal"] - at_10["bits_per_s_nominal"] == pytest.approx(per_sync_bits * (500 - 100))

@@ -34,8 +34,8 @@ def test_a_lock_step_log_in_simulated_time_spans_the_run_s_own_seconds(tmp_path,
     stamps = [f.timestamp for f in frames]
     assert stamps == sorted(stamps)                                   # in order, as cantools plot needs
     gaps = [b - a for a, b in zip(syncs, syncs[1:])]
-    assert min(gaps) == pytest.approx(0.01, abs=1e-9) and max(gaps) == pytest.approx(0.01, abs=1e-9)
-    assert syncs[-1] - syncs[0] == pytest.approx(0.01 * (len(syncs) - 1), rel=1e-9)   # 2 s of run, not wall
+    assert min(gaps) == pytest.approx(0.002, abs=1e-9) and max(gaps) == pytest.approx(0.002, abs=1e-9)
+    assert syncs[-1] - syncs[0] == pytest.approx(0.002 * (len(syncs) - 1), rel=1e-9)   # 0.4 s of run, not wall
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["bus"]["log_time"] == "sim" and "wall_frames_per_s" not in doc["bus"]
 

@@ -9,13 +9,13 @@ import pytest
 
 from exohil.bus.eds import eds_path
 
-TS = 0.01
+TS = 0.01          # the master's SYNC period (a Python thread keeps 10 ms better than the rig's 2 ms)
 
 
 @pytest.fixture(params=["exohil", "minimal", "akd"])
 def drive(request, tmp_path, canopen_plant):
     scenario = tmp_path / "s.toml"
-    scenario.write_text(f"[gait]\ncycles = 1\n[drives]\nprofile = \"{request.param}\"\n")
+    scenario.write_text(f"[run]\nts_s = {TS}\nsubsteps = 10\n[gait]\ncycles = 1\n[drives]\nprofile = \"{request.param}\"\n")
     with canopen_plant(scenario) as network:
         nodes = [canopen.BaseNode402(n, str(eds_path())) for n in (1, 2)]
         for node in nodes:

@@ -108,7 +108,7 @@ def test_a_sweep_where_every_draw_diverges_fails_its_check(tmp_path, capsys, mon
     rows = {"eso_mpc": {"draws": 2, "diverged": 2, "transient": 0, "chattering": 0, "hip_mu_mean_deg": math.nan,
                         "hip_mu_worst_deg": math.nan, "knee_mu_mean_deg": math.nan, "knee_mu_worst_deg": math.nan,
                         "runs": []}}
-    monkeypatch.setattr(cmd, "sweep", lambda *a, **k: {"first_seed": 1000, "controllers": rows})
+    monkeypatch.setattr(cmd, "sweep", lambda *a, **k: {"first_seed": 1000, "controllers": rows, "skipped": {}})
     bounds = checks_file(tmp_path, "[sweep]\ndiverged_draws = 0\nhip_mu_worst_deg = 1\n")
     assert main(["sweep", "--draws", "2", "--check", bounds, "--json", str(tmp_path / "s.json")]) == 1
     out = capsys.readouterr().out

@@ -11,7 +11,7 @@ def test_simulate_writes_the_documented_json(tmp_path, write_toml, capsys):
     assert main(["simulate", "--scenario", str(scenario), "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     assert set(doc) >= {"scenario", "controller", "ts_s", "steps", "duration_s", "metrics"}
-    assert doc["steps"] == 200
+    assert doc["steps"] == 1000 and doc["ts_s"] == 0.002          # one 2 s gait cycle at the default 2 ms
     for joint in ("hip", "knee"):
         assert set(doc["metrics"][joint]) >= {"Me_deg", "mu_deg", "sigma_deg", "rms_deg",
                                               "at_limit_pct", "total_variation_nm"}

@@ -6,10 +6,8 @@ import pytest
 
 from exohil.firmware.registry import COMPARED, FIXED_POINT
 from exohil.model.metrics import VERDICTS
-from exohil.tools import tuning
-from exohil.tools.experiments import FIXED_ROWS, fixed_row, timing_row
+from exohil.tools.experiments import fixed_row, timing_row
 from exohil.tools.cli import main
-from exohil.tools.task_pool import TaskPool
 
 JOINT_KEYS = {"Me_deg", "mu_deg", "sigma_deg"}
 
@@ -19,13 +17,17 @@ def one_cycle(write_toml):
     return str(write_toml("[gait]\ncycles = 1\n[step]\nduration_s = 1.5\n"))
 
 
-def test_compare_writes_table2_json(one_cycle, tmp_path, capsys):
+def test_compare_writes_table2_json(write_toml, tmp_path, capsys):
+    # eso_mpc_paper with a move weight whose gains do not fit the integer model's formats: its
+    # fixed-point row is left out, with the reason
+    one_cycle = str(write_toml("[gait]\ncycles = 1\n[controller.eso_mpc_paper]\nq_hip = 1e-6\nq_knee = 1e-6\n"))
     out = tmp_path / "c.json"
     assert main(["compare", "--scenario", one_cycle, "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert doc["rpdo_apply"] == "next_sync"
-    assert set(doc["controllers"]) == (set(COMPARED) | {fixed_row(n) for n in FIXED_ROWS}
-                                       | {timing_row(n, "ideal") for n in COMPARED})
+    assert doc["rpdo_apply"] == "next_sync" and doc["ts_s"] == 0.002
+    assert set(doc["controllers"]) == (set(COMPARED) | {fixed_row("eso_mpc")} | {timing_row(n, "ideal") for n in COMPARED})
+    assert set(doc["skipped"]) == {fixed_row("eso_mpc_paper")}
+    assert "does not fit the fixed-point formats: hip_k_ref" in doc["skipped"][fixed_row("eso_mpc_paper")]
     ideal = doc["controllers"][timing_row("eso_mpc", "ideal")]["hip"]["mu_deg"]
     assert ideal != doc["controllers"]["eso_mpc"]["hip"]["mu_deg"]      # the drive timing shows
     for name, c in doc["controllers"].items():
@@ -35,13 +37,14 @@ def test_compare_writes_table2_json(one_cycle, tmp_path, capsys):
     ratio = doc["improvement_pct"]["eso_mpc"]["pid"]["hip"]
     mu = {n: doc["controllers"][n]["hip"]["mu_deg"] for n in ("pid", "eso_mpc")}
     assert ratio == pytest.approx(100 * (mu["pid"] - mu["eso_mpc"]) / mu["pid"])
-    for name in FIXED_ROWS:                  # the integer model next to float, same metrics
+    for name in ("eso_mpc",):                # the integer model next to float, same metrics
         fx, fl = doc["controllers"][fixed_row(name)], doc["controllers"][name]
         change = doc["fixed_vs_float"][name]["mu_change_pct"]["knee"]
         assert change == pytest.approx(100 * (fx["knee"]["mu_deg"] - fl["knee"]["mu_deg"]) / fl["knee"]["mu_deg"])
         assert doc["fixed_vs_float"][name]["saturations"] == sum(fx["saturations"].values())
     text = capsys.readouterr().out
     assert "eso_mpc@ideal" in text and "eso_mpc_paper" in text and "improvement of mu" in text and "fixed point (integer model)" in text
+    assert "not run: eso_mpc_paper:fixed: its design does not fit" in text
 
 
 def test_step_writes_its_json(one_cycle, tmp_path):
@@ -78,7 +81,9 @@ def test_sweep_in_fixed_point_counts_the_draws_that_saturate(one_cycle, tmp_path
     out = tmp_path / "w.json"
     assert main(["sweep", "--draws", "1", "--arith", "fixed", "--scenario", one_cycle, "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert doc["arith"] == "fixed" and set(doc["controllers"]) == set(FIXED_POINT)
+    # eso_mpc_paper keeps Np = 5 at 2 ms: no design of it there fits the formats (it is named, not run)
+    assert doc["arith"] == "fixed" and set(doc["controllers"]) | set(doc["skipped"]) == set(FIXED_POINT)
+    assert set(doc["skipped"]) <= {"eso_mpc_paper"} and "eso_mpc" in doc["controllers"]
     for r in doc["controllers"].values():
         assert r["saturating_draws"] == sum(run["saturations"] > 0 for run in r["runs"])
 
@@ -94,7 +99,10 @@ def test_gains_writes_a_loadable_file_and_refuses_unstable_designs(tmp_path, wri
     from exohil.firmware.gains import load_gains
     assert load_gains(out).controller == "eso_mpc"
     assert "rho eq. (22)" in capsys.readouterr().out
-    bad = write_toml("[controller.mpc_fd]\nq_hip = 0.01\nq_knee = 0.01\n", "bad.toml")
+    # the finite-difference MPC at 10 ms under next_sync: no move weight is stable (the design rule
+    # found none); one set in the scenario is refused
+    bad = write_toml("[run]\nts_s = 0.01\nsubsteps = 10\n[controller.mpc_fd]\nhorizon_np = 5\nq_hip = 0.01\nq_knee = 0.01\n",
+                     "bad.toml")
     out2 = tmp_path / "g2.json"
     assert main(["gains", "--scenario", str(bad), "--controller", "mpc_fd", "--out", str(out2)]) == 2
     err = capsys.readouterr().err
@@ -105,40 +113,6 @@ def test_gains_writes_a_loadable_file_and_refuses_unstable_designs(tmp_path, wri
 def test_gains_rejects_a_controller_without_gains(tmp_path, capsys):
     assert main(["gains", "--controller", "pid", "--out", str(tmp_path / "g.json")]) == 2
     assert "expected a controller that runs on gains" in capsys.readouterr().err
-
-
-def test_tuning_rejects_unstable_and_picks_the_cheapest_admissible(scenario, monkeypatch):
-    plants = tuning.tuning_scenarios(scenario)[:2]
-    unstable = tuning.evaluate("mpc_fd", {"q_hip": 1e-2, "q_knee": 1e-2}, plants)
-    assert not unstable["admissible"] and unstable["reason"].startswith("rho")
-    monkeypatch.setattr(tuning, "candidates", lambda name: [{"bandwidth_rad_s": 5.0}, {"bandwidth_rad_s": 12.6}])
-    monkeypatch.setattr(tuning, "tuning_scenarios", lambda base, sensor=False: plants)
-    monkeypatch.setattr(tuning, "corner_scenarios", lambda plant: [])
-    result = tuning.tune("pid", scenario)
-    costs = [c["cost_deg"] for c in result["candidates"]]
-    assert result["best"] == result["candidates"][costs.index(min(costs))]["params"]
-
-
-def candidate(name, admissible, cost, corners=2, failed=0, reason=""):
-    return {"params": {"name": name}, "admissible": admissible, "cost_deg": cost, "corner_failures": corners,
-            "failed_plants": failed, "reason": reason}
-
-
-def test_tuning_prefers_the_design_that_survives_the_corner_plants_then_the_fewest_failures(scenario, monkeypatch):
-    monkeypatch.setattr(tuning, "tuning_scenarios", lambda base, sensor=False: [scenario])
-    monkeypatch.setattr(tuning, "corner_scenarios", lambda plant: [])
-    pool = {"admissible": [candidate("cheap", True, 1.0, corners=1), candidate("robust", True, 2.0, corners=0),
-                           candidate("bad", False, 0.5, failed=1, reason="diverged")],
-            "none": [candidate("fails", False, 1.0, failed=1, reason="diverged"),
-                     candidate("chatters", False, 3.0, reason="chattering"),
-                     candidate("rho", False, float("inf"), reason="rho 1.2 >= 1 over the beta range")]}
-    for case, expected_best, expected_cheapest in (("admissible", "robust", "cheap"), ("none", "chatters", "fails")):
-        results = iter(pool[case])
-        monkeypatch.setattr(tuning, "candidates", lambda name, n=len(pool[case]): [{}] * n)
-        monkeypatch.setattr(tuning, "evaluate", lambda *a, it=results: next(it))
-        result = tuning.tune("pid", scenario, pool=TaskPool(workers=1))
-        assert result["best"] == {"name": expected_best} and result["cheapest"] == {"name": expected_cheapest}
-        assert result["best_admissible"] == (case == "admissible")
 
 
 def test_bench_prints_scalar_and_numpy_figures(capsys):

@@ -42,8 +42,9 @@ def test_units_match_the_cia_objects():
 
 def test_cycle_times_and_value_tables():
     db = load_database()
-    for name in ("SYNC", "RPDO1_Hip", "TPDO1_Knee", "DIAG_Status"):
-        assert db.get_message_by_name(name).cycle_time == 10
+    for name in ("SYNC", "RPDO1_Hip", "TPDO1_Knee"):          # every SYNC, at the default Ts = 2 ms
+        assert db.get_message_by_name(name).cycle_time == 2
+    assert db.get_message_by_name("DIAG_Status").cycle_time == 10      # the diagnostics at 100 Hz
     cw = db.get_message_by_name("RPDO1_Hip").get_signal_by_name("Controlword_Hip").choices
     assert {int(k): str(v) for k, v in cw.items()}[0x000F] == "ENABLE_OPERATION"
 

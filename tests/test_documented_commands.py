@@ -24,7 +24,7 @@ REPLACE = {("sweep", "--draws"): "1", ("timing_study", "--draws"): "1",
            ("realtime_soak", "--minutes"): "0.05", ("realtime_soak", "--loads"): "0",
            ("realtime_soak", "--seconds"): "3"}
 #: documented commands this test does not run in full, and why
-NOT_RUN = {"tune": "about 9 minutes of tuning runs; its procedure is tested in tests/test_cli_experiments.py"}
+NOT_RUN = {"tune": "about 8 minutes of design runs at 2 ms; the rule is tested in tests/test_designs.py"}
 #: what this machine lacks for a command: the one-line error it must give instead
 NEEDS = [("socketcan", "cannot open socketcan"), ("can0", "cannot open socketcan"), ("view", "no display"),
          ("firmware", "no bus configured")]
@@ -53,7 +53,8 @@ def argv_for(command: str) -> tuple[list[str], str]:
     for i, a in enumerate(argv[:-1]):
         if (sub, a) in REPLACE:
             argv[i + 1] = REPLACE[(sub, a)]
-    if sub in SHORTER and not set(SHORTER[sub][::2]) & set(argv):
+    lengths = {"--duration"} if SHORTER.get(sub, [None])[0] == "--cycles" else set()   # the other length option
+    if sub in SHORTER and not (set(SHORTER[sub][::2]) | lengths) & set(argv):
         argv += SHORTER[sub]
     return argv, sub
 

@@ -133,7 +133,7 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
     scenario = tmp_path / "s.toml"
     scenario.write_text("[gait]\ncycles = 1\n[supervisor]\nenable_timeout_s = 0.3\n")
     s = load_scenario(scenario)
-    (tmp_path / "gains.json").write_text(compute_gains("eso_mpc", s.controller.params_for("eso_mpc"), 0.01,
+    (tmp_path / "gains.json").write_text(compute_gains("eso_mpc", s.params_for("eso_mpc"), s.run.ts_s,
                                                        timing=s.drives.timing).to_json())
     with EmbeddedBus() as server:
         network = canopen.Network()
@@ -166,7 +166,7 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
             for n in drives:
                 sdo = drives[n].sdo
                 assert sdo[0x6060].raw == 10 and sdo[0x6072].raw == 2000 and sdo[0x6007].raw == 1
-                assert (sdo[0x60C2][1].raw, sdo[0x60C2][2].raw, sdo[0x1006].raw) == (10, -3, 10000)
+                assert (sdo[0x60C2][1].raw, sdo[0x60C2][2].raw, sdo[0x1006].raw) == (2, -3, 2000)   # Ts = 2 ms
                 assert sdo[0x1801][1].raw == 0x280 + n and sdo[0x1801][2].raw == 1
                 assert [sdo[0x1600][i].raw for i in range(3)] == [2, 0x60400010, 0x60710010]
         finally:

@@ -55,12 +55,12 @@ class Rig:
 def test_a_configured_drive_starts_and_a_drive_out_of_the_box_refuses_with_emcy_0x6320():
     rig = Rig()
     configure_plant(rig.node, rig.codec)
-    rig.sdo_write("Knee", 0x60C2, 1, 2, size=1)                  # the knee left at the factory 2 ms
+    rig.sdo_write("Knee", 0x60C2, 1, 10, size=1)                 # the knee set to 10 ms, the SYNC is 2 ms
     rig.nmt_start()
     assert rig.node.drives["Hip"].nmt == NmtState.OPERATIONAL
     assert rig.node.drives["Knee"].nmt == NmtState.PRE_OPERATIONAL
     assert rig.emcy_codes("Knee") == [EmcyCode.PARAMETER_ERROR] and rig.emcy_codes("Hip") == []
-    assert "60C2h interpolation period 2 ms is not the SYNC period 10 ms" in rig.node.start_refused[0]["why"]
+    assert "60C2h interpolation period 10 ms is not the SYNC period 2 ms" in rig.node.start_refused[0]["why"]
     rig.sync()
     assert "TPDO1_Hip" in rig.sent_names() and "TPDO1_Knee" not in rig.sent_names()
 

@@ -156,7 +156,7 @@ def profile_runs(tmp_path_factory):
 def test_the_default_rehearsal_completes_on_every_profile_and_no_drive_faults_after_the_end(profile_runs, profile):
     scenario, out, result = profile_runs[profile]
     fw = json.loads((out / "firmware.json").read_text())
-    assert fw["state"] == "DONE" and fw["faults"] == "" and fw["cycles"] == 200, fw["faults"]
+    assert fw["state"] == "DONE" and fw["faults"] == "" and fw["cycles"] == 1000, fw["faults"]
     assert fw["consumers_disarmed"] == {"nodes": [1, 2], "problems": []}
     plant = result["plant"]
     assert plant["emcy_sent"] == 0, plant["torque_off"]      # no heartbeat fault 1 s after the end
@@ -177,4 +177,4 @@ def test_a_drive_whose_torque_actual_lags_one_period_more_does_not_trip_the_mism
     path.write_text("[gait]\ncycles = 1\n[drives]\ntorque_report_lag_periods = 1\n")
     rehearse(load_scenario(path), str(path), BusConfig(None, None, None, "embedded"), tmp_path / "run", rerun=False)
     fw = json.loads((tmp_path / "run" / "firmware.json").read_text())
-    assert fw["state"] == "DONE" and fw["faults"] == "" and fw["cycles"] == 200
+    assert fw["state"] == "DONE" and fw["faults"] == "" and fw["cycles"] == 1000

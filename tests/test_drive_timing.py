@@ -66,7 +66,7 @@ def test_on_receipt_splits_the_period_at_the_latency(scenario):
     responses, in proportion to the latency."""
     _, ideal = drive_the_plant(with_timing(scenario, "ideal"))
     _, sync = drive_the_plant(with_timing(scenario, "next_sync"))
-    _, half = drive_the_plant(with_timing(scenario, "on_receipt", latency_s=0.005))
+    _, half = drive_the_plant(with_timing(scenario, "on_receipt", latency_s=scenario.run.ts_s / 2))
     k = STEP_AT + 1                                 # the sample after the first period with the step
     assert ideal[k] != sync[k]
     assert min(ideal[k], sync[k]) < half[k] < max(ideal[k], sync[k])
@@ -102,7 +102,7 @@ def delayed_double_integrator_response(x0, v_prev, moves, n_steps, ts, delay_s, 
 
 @pytest.mark.parametrize("discretisation", ["zoh"])
 def test_delay_aware_gains_equal_a_direct_least_squares_solution_of_the_augmented_problem(discretisation):
-    p = dataclasses.replace(CONTROLLERS["eso_mpc"].default_params(), discretisation=discretisation)
+    p = dataclasses.replace(CONTROLLERS["eso_mpc"].default_params(0.01, "next_sync"), discretisation=discretisation)
     ts, n, nc = 0.01, p.horizon_np, p.horizon_nc
     g = compute_gains("eso_mpc", p, ts, with_stability=False, timing=DriveTiming("next_sync"))
     # the increments [Δy, Δẏ, Δv(k−1)] follow the same dynamics as [y, ẏ, v(k−1)], driven by
@@ -124,7 +124,7 @@ def test_delay_aware_gains_equal_a_direct_least_squares_solution_of_the_augmente
 
 
 def test_with_zero_delay_the_delay_aware_design_reproduces_the_undelayed_gains():
-    p = CONTROLLERS["eso_mpc"].default_params()
+    p = CONTROLLERS["eso_mpc"].default_params(0.01, "next_sync")
     a = compute_gains("eso_mpc", p, 0.01, with_stability=False, timing=DriveTiming("ideal"))
     b = compute_gains("eso_mpc", dataclasses.replace(p, delay_aware=False), 0.01, with_stability=False,
                       timing=DriveTiming("ideal"))
@@ -137,7 +137,7 @@ def test_the_undelayed_design_is_flagged_unstable_under_next_sync_and_the_leg_di
     # the earlier tuned design (q = 1e-3, ω_o = 15.8 rad/s): stable under ideal, not when the
     # drives apply it a period late (the retuned default, ω_o = 10.8, happens to stay below 1)
     name = "eso_mpc"
-    earlier = dataclasses.replace(CONTROLLERS[name].default_params(), q_hip=1e-3, q_knee=1e-3, omega_o_rad_s=15.8)
+    earlier = dataclasses.replace(CONTROLLERS[name].default_params(0.01, "next_sync"), q_hip=1e-3, q_knee=1e-3, omega_o_rad_s=15.8)
     undelayed = dataclasses.replace(earlier, delay_aware=False)
     aware_params = dataclasses.replace(earlier, delay_aware=True)
     ideal = compute_gains(name, undelayed, 0.01, timing=DriveTiming("ideal"))
@@ -147,6 +147,7 @@ def test_the_undelayed_design_is_flagged_unstable_under_next_sync_and_the_leg_di
     assert sync.stability["hip"]["rho_implemented"] > 1.0            # measured: 1.019
     assert aware.stability["hip"]["rho_implemented"] < 1.0
     s = with_timing(short_gait, "next_sync")
+    s = s.with_section(run=dataclasses.replace(s.run, ts_s=0.01, substeps=10))      # the earlier design's 10 ms
     bad = s.with_section(controller=dataclasses.replace(s.controller, params={name: undelayed}))
     m = trace_metrics(run_closed_loop(bad, make_controller(bad, name, sync)), bad)
     assert not m["hip"]["Me_deg"] < 5.0                              # diverges (or NaN)
@@ -156,12 +157,13 @@ def test_the_undelayed_design_is_flagged_unstable_under_next_sync_and_the_leg_di
 
 
 def test_gains_designed_for_another_drive_timing_are_refused(short_gait):
-    p = short_gait.controller.params_for("eso_mpc")
-    ideal_gains = compute_gains("eso_mpc", p, 0.01, with_stability=False, timing=DriveTiming("ideal"))
+    p = short_gait.params_for("eso_mpc")
+    ideal_gains = compute_gains("eso_mpc", p, short_gait.run.ts_s, with_stability=False, timing=DriveTiming("ideal"))
     assert ideal_gains.timing["rpdo_apply"] == "ideal"
+    same = short_gait.with_params("eso_mpc", p)              # the same parameters under both timings
     with pytest.raises(GainsError, match="rpdo_apply = 'ideal'.*'next_sync'"):
-        make_controller(with_timing(short_gait, "next_sync"), "eso_mpc", ideal_gains)
-    make_controller(with_timing(short_gait, "ideal"), "eso_mpc", ideal_gains)
+        make_controller(with_timing(same, "next_sync"), "eso_mpc", ideal_gains)
+    make_controller(with_timing(same, "ideal"), "eso_mpc", ideal_gains)
 
 
 def test_a_lost_sync_does_not_stop_the_leg_the_plant_keeps_the_firmwares_k(scenario):

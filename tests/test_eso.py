@@ -15,7 +15,7 @@ from exohil.model.drive_timing import DriveTiming
 def run_observer(form, method, disturbance, omega=30.0, steps=400, ts=0.01, timing="next_sync"):
     """Drive an exact ZOH double integrator, with the drives' input delay, by a known d(t) and
     arbitrary inputs; return the disturbance estimates the law forms (rad/s²)."""
-    p = dataclasses.replace(CONTROLLERS["eso_mpc"].default_params(), observer_form=form, discretisation=method,
+    p = dataclasses.replace(CONTROLLERS["eso_mpc"].default_params(0.01, "next_sync"), observer_form=form, discretisation=method,
                             omega_o_rad_s=omega, compensate_disturbance=False)
     g = compute_gains("eso_mpc", p, ts, with_stability=False, timing=DriveTiming(timing))
     law = JointLaw(g.hip, ts, p)
@@ -59,7 +59,7 @@ def test_eso_tracks_a_sinusoidal_disturbance_as_theory_predicts(form):
 
 
 def test_plain_observer_never_estimates_a_disturbance():
-    p = CONTROLLERS["mpc_observer"].default_params()
+    p = CONTROLLERS["mpc_observer"].default_params(0.01, "next_sync")
     g = compute_gains("mpc_observer", p, 0.01, with_stability=False)
     law = JointLaw(g.hip, 0.01, p)
     law.reset(0.1)

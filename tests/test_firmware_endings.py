@@ -18,7 +18,7 @@ from exohil.scenario.loader import load_scenario
 
 
 def pid_node(scenario, send):
-    controller = build_controller("pid", scenario.controller.params_for("pid"), scenario.leg,
+    controller = build_controller("pid", scenario.params_for("pid"), scenario.leg,
                                   build_reference(scenario), scenario.run.ts_s, scenario.actuators.limits_nm)
     return FirmwareNode(scenario, controller, Codec(), send)
 
@@ -67,7 +67,8 @@ def test_the_safe_state_hold_waits_for_the_answers_it_is_owed_and_declares_no_an
     loop.safe_stop(10)
     assert node.escalated == set()                          # both answered every hold SYNC
     rows = node.rows.array()
-    assert len(rows) == 5 and rows[:, 1].all()              # 5 hold cycles, each with its fresh sample
+    hold = round(s.supervisor.safe_hold_s / s.run.ts_s)
+    assert len(rows) == hold == 25 and rows[:, 1].all()     # 50 ms of hold at 2 ms, each with its fresh sample
     heartbeats = [bus.codec.decode(f)[1]["NmtState_Controller"] for f in bus.sent
                   if bus.codec.decode(f) and bus.codec.decode(f)[0] == "HB_Controller"]
     assert heartbeats[-1] == NmtState.PRE_OPERATIONAL       # released: no longer operational
@@ -86,13 +87,14 @@ def test_drive_heartbeats_are_judged_on_simulated_time_in_lock_step_and_on_the_w
     timeout = s.supervisor.drive_heartbeat_timeout_s
     node.drive_hb = {j: 0.0 for j in JOINTS}
     node.drive_hb_sync = {j: 0 for j in JOINTS}
-    node.sync_count = 10                                     # 0.1 s of simulated time since the heartbeat
+    per_s = round(1.0 / s.run.ts_s)
+    node.sync_count = per_s // 10                            # 0.1 s of simulated time since the heartbeat
     assert node.heartbeat_age_s("Hip", now=100.0) <= timeout   # a boot or a stall of 100 s wall: not lost
-    node.sync_count = 100                                    # 1 s simulated: a drive that stopped beating
+    node.sync_count = per_s                                  # 1 s simulated: a drive that stopped beating
     assert node.heartbeat_age_s("Hip", now=100.0) > timeout
     assert node.heartbeat_age_s("Hip", now=0.2) <= timeout     # the rig faster than real time: not lost
     node.realtime = True
-    node.sync_count = 10
+    node.sync_count = per_s // 10
     assert node.heartbeat_age_s("Hip", now=100.0) > timeout    # real time: the wall clock
 
 

@@ -31,7 +31,7 @@ def test_formats_round_to_nearest_and_refuse_out_of_range():
 
 @pytest.mark.parametrize("name", MPC)
 def test_default_designs_fit_their_formats_within_half_an_lsb(name):
-    g = compute_gains(name, CONTROLLERS[name].default_params(), 0.01, with_stability=False)
+    g = compute_gains(name, CONTROLLERS[name].default_params(0.01, "ideal"), 0.01, with_stability=False)
     rows = check(program_of(g))
     names = {r["name"] for r in rows}
     assert {f"{j}_{c}" for j in ("hip", "knee") for c in ("l1", "l2", "l3", "k_x1", "k_y", "phi_01")} <= names
@@ -41,7 +41,7 @@ def test_default_designs_fit_their_formats_within_half_an_lsb(name):
 
 def test_a_design_outside_the_formats_is_refused_naming_the_constant():
     # the paper's Euler ESO at ω_o = 125 rad/s: l1 = 3.75 and l2 = 469 fit, l3 = ω_o³·Ts = 19 531 does not
-    p = dataclasses.replace(CONTROLLERS["eso_mpc_paper"].default_params(), omega_o_rad_s=125.0)
+    p = dataclasses.replace(CONTROLLERS["eso_mpc_paper"].default_params(0.01, "ideal"), omega_o_rad_s=125.0)
     g = compute_gains("eso_mpc_paper", p, 0.01, with_stability=False)
     with pytest.raises(FormatError, match=r"^hip_l3: l3 = .* does not fit Q17"):
         quantise(program_of(g))
@@ -49,7 +49,7 @@ def test_a_design_outside_the_formats_is_refused_naming_the_constant():
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="no C compiler")
 def test_the_header_compiles_and_holds_every_constant(tmp_path):
-    params = CONTROLLERS["eso_mpc"].default_params()
+    params = CONTROLLERS["eso_mpc"].default_params(0.01, "ideal")
     g = compute_gains("eso_mpc", params, 0.01, with_stability=False)
     header = tmp_path / "gains.h"
     header.write_text(c_header(g, program_of(g)))

@@ -16,13 +16,24 @@ from exohil.firmware.registry import CONTROLLERS, FIXED_POINT
 from exohil.firmware.step_program import controller_program
 from exohil.model.leg_dynamics import bias_torques, mass_matrix, motor_from_generalized
 from exohil.model.leg_params import LegParams
+from exohil.scenario.loader import load_scenario
 from exohil.tools.cli import main
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from exohil.firmware.arith.emit_python import compile_step
 from exohil.tools.fixed_check import (M4_FLAGS, build_host_step, cross_compile, nominal_vectors, random_vectors, replay,
-                               run_on_cortex_m4, step_hashes)
+                               run_on_cortex_m4, step_hashes, m4_step_time_us)
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def two_cycles_for(short_gait, name):
+    """Two gait cycles for controller ``name``: the default scenario, but ``eso_mpc_paper`` on the
+    paper's set-up (10 ms): with its literal Np = 5 no design of it at 2 ms fits the integer
+    model's formats (docs/paper-notes.md, "The design rule")."""
+    if name != "eso_mpc_paper":
+        return short_gait.with_sensor_for(name)
+    paper = load_scenario(ROOT / "model" / "scenarios" / "paper_10ms.toml")
+    return paper.with_section(gait=dataclasses.replace(paper.gait, cycles=2))
 NEEDS_GCC = pytest.mark.skipif(shutil.which("gcc") is None, reason="no host C compiler (scripts/setup.sh installs gcc)")
 NEEDS_ARM = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="gcc-arm-none-eabi not installed")
 NEEDS_M4 = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None,
@@ -37,7 +48,7 @@ VARIANTS["eso_mpc_paper, current form + compensation"] = dict(observer_form="cur
 
 def program_for(label):
     name = label.split(",")[0]
-    params = dataclasses.replace(CONTROLLERS[name].default_params(), **VARIANTS[label])
+    params = dataclasses.replace(CONTROLLERS[name].default_params(0.01, "ideal"), **VARIANTS[label])
     gains = compute_gains(name, params, 0.01, with_stability=False)
     return controller_program(gains, LegParams(), 0.01, (50.0, 25.0))
 
@@ -45,9 +56,10 @@ def program_for(label):
 @NEEDS_GCC
 @pytest.mark.parametrize("name", ["eso_mpc", "eso_mpc_paper", "eso_mpc_sensor"])
 def test_generated_c_is_bit_exact_on_the_nominal_gait(short_gait, tmp_path, name):
-    program, initial, inputs = nominal_vectors(short_gait.with_sensor_for(name), name)
+    s = two_cycles_for(short_gait, name)
+    program, initial, inputs = nominal_vectors(s, name)
     result = replay(program, build_host_step(program, tmp_path), initial, inputs)
-    assert result["steps"] == 400 and result["first_mismatch"] is None, result
+    assert result["steps"] == round(4.0 / s.run.ts_s) and result["first_mismatch"] is None, result   # two 2 s cycles
     if name == "eso_mpc_sensor":                            # the measured torques are inputs that move
         at = [n for n, _ in program.inputs].index("hip_tau_meas")
         assert len({v[at] for v in inputs}) > 100
@@ -100,7 +112,7 @@ def test_the_integer_model_tracks_like_float_without_saturating(short_gait):
 
 def test_the_counters_see_saturation_of_a_design_too_fast_for_its_formats():
     # an observer far too fast for its Q formats: l3 still fits, but d̂ leaves ±8192 rad/s²
-    params = dataclasses.replace(CONTROLLERS["eso_mpc"].default_params(), omega_o_rad_s=100.0)
+    params = dataclasses.replace(CONTROLLERS["eso_mpc"].default_params(0.01, "ideal"), omega_o_rad_s=100.0)
     gains = compute_gains("eso_mpc", params, 0.01, with_stability=False)
     controller = make_controller_for(gains, LegParams(), "fixed")
     controller.reset((0.5, 0.0))
@@ -114,7 +126,7 @@ def test_the_float_program_computes_the_model_equations():
     # one step from a random state: the torques must be M̂·v + h of model/leg_dynamics, mapped to
     # the motors, with v from the joint statements alone
     name = "eso_mpc"
-    params = CONTROLLERS[name].default_params()
+    params = CONTROLLERS[name].default_params(0.01, "ideal")
     gains = compute_gains(name, params, 0.01, with_stability=False)
     leg = LegParams()
     ctrl = make_controller_for(gains, leg)
@@ -141,7 +153,9 @@ def make_controller_for(gains, leg, arith="float"):
     from exohil.firmware.observer_mpc import ObserverMpc
     from exohil.model.reference import build_reference
     from exohil.scenario.loader import load_scenario
-    return ObserverMpc(gains, leg, build_reference(load_scenario()), 0.01, (50.0, 25.0), arith)
+    s = load_scenario()
+    s = s.with_section(run=dataclasses.replace(s.run, ts_s=gains.ts_s))       # the reference at the gains' period
+    return ObserverMpc(gains, leg, build_reference(s), gains.ts_s, (50.0, 25.0), arith)
 
 
 @NEEDS_ARM
@@ -158,7 +172,11 @@ def test_cortex_m4_build_calls_no_soft_helper_and_m0_would(tmp_path):
 def test_on_an_emulated_cortex_m4_the_c_step_is_bit_exact(short_gait, tmp_path):
     program, initial, inputs = nominal_vectors(short_gait, "eso_mpc")
     run = run_on_cortex_m4(program, initial, inputs, tmp_path / "nominal")
-    assert run["steps_run"] == 400 and run["first_mismatch_step"] is None, run
+    assert run["steps_run"] == len(inputs) == 2000 and run["first_mismatch_step"] is None, run
+    # SysTick under -icount counts the emulated instructions inside the step: a step of this size
+    # is some thousands, far below what one 2 ms period holds even at 1.5 cycles each
+    lo, hi = m4_step_time_us(run["instructions_per_step"])
+    assert 500 < run["instructions_per_step"] < 20_000 and hi < 0.1 * 1e6 * short_gait.run.ts_s
     randoms = random_vectors(program, 2000, seed=13)
     run = run_on_cortex_m4(program, [0] * len(program.state), randoms, tmp_path / "random")
     assert run["steps_run"] == 2000 and run["first_mismatch_step"] is None, run
@@ -191,8 +209,8 @@ def test_fixed_check_refuses_a_float_only_controller_in_one_line(capsys):
 
 
 def test_a_design_that_does_not_fit_is_refused_for_fixed_point_in_one_line(write_toml, capsys):
-    # the paper's ESO at ω_o = 125 rad/s: l3 = ω_o³·Ts = 19 531 1/s² leaves its Q17 format
-    path = write_toml('[gait]\ncycles = 1\n[controller]\nname = "eso_mpc_paper"\n'
+    # the paper's ESO at ω_o = 125 rad/s and 10 ms: l3 = ω_o³·Ts = 19 531 1/s² leaves its Q17 format
+    path = write_toml('[run]\nts_s = 0.01\nsubsteps = 10\n[gait]\ncycles = 1\n[controller]\nname = "eso_mpc_paper"\n'
                       '[controller.eso_mpc_paper]\nomega_o_rad_s = 125.0\n')
     assert main(["simulate", "--scenario", str(path), "--arith", "fixed"]) == 2
     err = capsys.readouterr().err
@@ -211,7 +229,7 @@ def test_float_only_controllers_refuse_fixed_point_in_one_line(write_toml, capsy
 def test_on_identical_inputs_the_integer_model_stays_below_one_permille_of_torque(short_gait, name):
     # the arithmetic's own error, without the closed loop's encoder-count flips: every torque of
     # the integer model within the drives' 1 ‰ command step of the float model's
-    program, initial, inputs = nominal_vectors(short_gait.with_sensor_for(name), name)
+    program, initial, inputs = nominal_vectors(two_cycles_for(short_gait, name), name)
     fmts = program.formats()
     fixed, floating = compile_step(program, "fixed"), compile_step(program, "float")
     s_fixed = list(initial)

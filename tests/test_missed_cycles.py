@@ -7,7 +7,7 @@ import pytest
 from exohil.tools.closed_loop import make_controller, run_closed_loop
 from exohil.scenario.loader import load_scenario
 
-SKIP_AT = 120        # mid-swing of the first gait cycle
+SKIP_AT = 600        # mid-swing of the first gait cycle (1.2 s at the default 2 ms)
 
 
 def replay(scenario, measured, skipped=(), step_on_miss=True):
@@ -50,9 +50,10 @@ def test_a_missed_sample_changes_the_following_commands_by_less_than_a_normal_cy
     assert np.all(after.max(axis=0) <= largest_step), (after.max(axis=0), largest_step)
     print(f"missing {missing}: largest change after the gap {after.max(axis=0)} N·m, "
           f"largest normal cycle step {largest_step} N·m")
-    # not stepping the law through the gap (the old firmware) kicks far beyond that bound
+    # not stepping the law through the gap (the old firmware) kicks far beyond what stepping does
+    # (at 2 ms with 0.01° noise the normal cycle step is noise-driven and larger than the kick)
     held = replay(s, tr.measured_rad, skipped, step_on_miss=False)
-    assert np.any(np.abs(held[SKIP_AT:] - normal[SKIP_AT:]).max(axis=0) > 2 * largest_step)
+    assert np.all(np.abs(held[SKIP_AT:] - normal[SKIP_AT:]).max(axis=0) > 3 * after.max(axis=0))
 
 
 def test_a_missed_sample_in_fixed_point_steps_on_the_integer_prediction(recorded):

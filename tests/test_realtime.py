@@ -78,11 +78,16 @@ def test_a_scheduler_that_is_not_permitted_gives_one_note_and_the_normal_schedul
 
 
 # -- over the bus --------------------------------------------------------------------------
+#: real time at the paper's 10 ms: real time at the default 2 ms is measured by `exohil bench` and
+#: the soak (docs/timing.md), not held in CI on a shared 2-core runner
+REALTIME_RUN = "[run]\nts_s = 0.01\nsubsteps = 10\n"
+
+
 def _realtime_run(tmp_path, during=None, cycles_toml="[gait]\ncycles = 1\n"):
     # --keep-awake: on a VM whose vCPUs idle, wake-ups come 5-13 ms late (docs/timing.md); the
     # test measures the rig, not how long this host takes to wake an idle vCPU
     path = tmp_path / "rt.toml"
-    path.write_text(cycles_toml)
+    path.write_text(REALTIME_RUN + cycles_toml)
     out = tmp_path / "rt"
     try:
         rehearse(load_scenario(path), str(path), EMBEDDED, out, realtime=True, during=during, keep_awake=True)
@@ -151,16 +156,17 @@ def test_a_stall_of_the_firmware_shows_with_its_real_length(tmp_path):
 
 
 def test_at_1_khz_the_diagnostics_keep_their_dbc_cycle_time():
-    # DIAG_Status/Timing/Disturbance are 10 ms messages: every period at Ts = 10 ms, every tenth
-    # at 1 kHz (the process data go every period); DIAG_Arith stays at 100 ms
+    # DIAG_Status/Timing/Disturbance are 10 ms messages: every period at Ts = 10 ms, every fifth at
+    # the default 2 ms, every tenth at 1 kHz (the process data go every period); DIAG_Arith stays
+    # at 100 ms (the computed-torque demo: a controller with no design to look up per period)
     from exohil.bus.codec import Codec
     from exohil.firmware.main import FirmwareNode
     from exohil.firmware.registry import scenario_controller
     counts = {}
-    for ts in (0.01, 0.001):
+    for ts in (0.01, 0.002, 0.001):
         base = load_scenario(None)
         scenario = base.with_section(run=dataclasses.replace(base.run, ts_s=ts),
-                                     controller=dataclasses.replace(base.controller, name="pid"))
+                                     controller=dataclasses.replace(base.controller, name="ct_pd"))
         codec, sent = Codec(), []
         node = FirmwareNode(scenario, scenario_controller(scenario, None, "float"), codec, sent.append)
         for k in range(1, 201):
@@ -168,4 +174,5 @@ def test_at_1_khz_the_diagnostics_keep_their_dbc_cycle_time():
         names = [codec.decode(f)[0] for f in sent]
         counts[ts] = {n: names.count(n) for n in ("DIAG_Status", "DIAG_Timing", "DIAG_Disturbance", "DIAG_Arith")}
     assert counts[0.01] == {"DIAG_Status": 200, "DIAG_Timing": 200, "DIAG_Disturbance": 200, "DIAG_Arith": 20}
+    assert counts[0.002] == {"DIAG_Status": 40, "DIAG_Timing": 40, "DIAG_Disturbance": 40, "DIAG_Arith": 4}
     assert counts[0.001] == {"DIAG_Status": 20, "DIAG_Timing": 20, "DIAG_Disturbance": 20, "DIAG_Arith": 2}

@@ -44,19 +44,20 @@ def test_a_rehearsal_records_every_entity_once_per_cycle(tmp_path):
     e = read_entities(*files)
     missing = [p for p in RUN_ENTITIES if p not in e]
     assert not missing, missing
+    n = 1000                                             # one 2 s gait cycle at 2 ms
     for path in ("/knee/torque/saturated", "/timing/compute_us", "/leg/measured"):
-        assert list(e[path]["cycle"]) == list(range(200)), path
+        assert list(e[path]["cycle"]) == list(range(n)), path
     # the plant goes on recording the periods of the orderly end (zero torque, Shutdown)
     for path in ("/hip/angle/true", "/hip/error"):
-        assert list(e[path]["cycle"][:200]) == list(range(200)), path
-        assert 200 <= len(e[path]["cycle"]) <= 203, path
+        assert list(e[path]["cycle"][:n]) == list(range(n)), path
+        assert n <= len(e[path]["cycle"]) <= n + 3, path
     assert e["/state/controller"]["values"] == ["BOOT", "RUNNING", "DONE"]
     assert "operation enabled" in e["/state/drive_hip"]["values"]
     # the logged errors reproduce the metrics JSON
     import json
     metrics = json.loads((out / "metrics.json").read_text())["controllers"]["eso_mpc"]
     for j in ("hip", "knee"):
-        m = tracking_metrics_deg(np.radians(e[f"/{j}/error"]["values"][:200]))
+        m = tracking_metrics_deg(np.radians(e[f"/{j}/error"]["values"][:n]))
         assert m["mu_deg"] == pytest.approx(metrics[j]["mu_deg"], rel=1e-9)
         assert m["Me_deg"] == pytest.approx(metrics[j]["Me_deg"], rel=1e-9)
 

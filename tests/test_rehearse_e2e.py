@@ -28,7 +28,7 @@ KILLED_CLIENT = pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThread
 
 
 def one_cycle_rehearsal(out, **options):
-    """A lock-step rehearsal of one gait cycle (200 periods) on the embedded bus."""
+    """A lock-step rehearsal of one gait cycle (1000 periods at 2 ms) on the embedded bus."""
     path = out / "one.toml"
     path.write_text("[gait]\ncycles = 1\n")
     scenario = load_scenario(path)
@@ -48,9 +48,9 @@ def test_lockstep_run_equals_the_in_process_run(lockstep_run):
     same_wire = run_closed_loop(scenario, permille_torque=True)      # ‰ torque, as the drives apply it
     float_torque = run_closed_loop(scenario)
     assert scenario.drives.rpdo_apply == "next_sync"                 # the rig's default: CiA 301 sync RPDO
-    assert len(same_wire.t_s) == 200
-    assert len(plant["k"]) >= 200                                    # + the periods of the orderly end
-    true_rad = plant["true_rad"][:200]
+    assert len(same_wire.t_s) == 1000
+    assert len(plant["k"]) >= 1000                                   # + the periods of the orderly end
+    true_rad = plant["true_rad"][:1000]
     # identical arithmetic: the same numbers, to float rounding
     assert np.max(np.abs(true_rad - same_wire.true_rad)) == 0.0
     # against float torque: the ‰ quantisation (1 ‰ = 0.025 N·m hip, 0.0125 N·m knee) is all that differs
@@ -73,8 +73,8 @@ def test_fixed_point_firmware_on_the_bus_equals_the_in_process_integer_model(fix
     scenario, out, result = fixed_lockstep_run
     plant = np.load(out / "plant_trace.npz")
     same = run_closed_loop(scenario, make_controller(scenario, arith="fixed"), permille_torque=True)
-    assert len(same.t_s) == 200 <= len(plant["k"])
-    assert np.max(np.abs(plant["true_rad"][:200] - same.true_rad)) == 0.0
+    assert len(same.t_s) == 1000 <= len(plant["k"])
+    assert np.max(np.abs(plant["true_rad"][:1000] - same.true_rad)) == 0.0
     fw = json.loads((out / "firmware.json").read_text())
     assert fw["arith"]["mode"] == "fixed" and fw["arith"]["saturations"] == {}
     last = result["bus"]["last_diag_arith"]                      # what DIAG_Arith said on the wire
@@ -122,12 +122,12 @@ def test_enable_sequence_follows_cia402(lockstep_run):
 class Rig:
     """The embedded bus, a test client on it, and the two processes, all ended by ``close``."""
 
-    def __init__(self, out: Path, cycles: int = 30):
+    def __init__(self, out: Path, cycles: int = 6):          # 12 s of gait at 2 ms: longer than any test here
         self.out = out
         self.scenario = out / "long.toml"
         self.scenario.write_text(f"[gait]\ncycles = {cycles}\n")
         s = load_scenario(self.scenario)
-        (out / "gains.json").write_text(compute_gains("eso_mpc", s.controller.params_for("eso_mpc"), 0.01,
+        (out / "gains.json").write_text(compute_gains("eso_mpc", s.params_for("eso_mpc"), s.run.ts_s,
                                                        timing=s.drives.timing).to_json())
         self.bus_server = EmbeddedBus().__enter__()
         self.client = can.Bus(interface=self.bus_server.client_interface, channel=self.bus_server.client_channel,
@@ -235,7 +235,7 @@ def test_killing_the_firmware_disables_the_drives_after_their_heartbeat_timeout(
 def test_drives_that_boot_after_the_first_heartbeat_still_watch_the_firmware(rig):
     # a slow heartbeat (2 s) so that the firmware's first one goes out before the plant is on
     # the bus and the next one comes only after RUNNING: the heartbeat sent at NMT start arms them
-    rig.scenario.write_text("[gait]\ncycles = 30\n[supervisor]\nheartbeat_period_s = 2.0\n"
+    rig.scenario.write_text("[gait]\ncycles = 6\n[supervisor]\nheartbeat_period_s = 2.0\n"
                             "[drives]\ncontroller_timeout_s = 2.5\n")
     rig.start("firmware")
     assert any(name == "HB_Controller" for name, _ in rig.frames(30.0)), "no heartbeat from the firmware"

@@ -32,14 +32,14 @@ def test_the_firmware_reads_the_sensor_on_the_bus_as_the_in_process_loop_does(tm
     scenario = sensor_rehearsal(tmp_path)
     plant = np.load(tmp_path / "plant_trace.npz")
     same_wire = run_closed_loop(scenario, make_controller(scenario), permille_torque=True)
-    assert np.max(np.abs(plant["true_rad"][:200] - same_wire.true_rad)) == 0.0
+    assert np.max(np.abs(plant["true_rad"][:1000] - same_wire.true_rad)) == 0.0
     fw = json.loads((tmp_path / "firmware.json").read_text())
     assert fw["state"] == "DONE"
     assert fw["torque_sensor"] == {"state": "active", "weight": 1.0, "losses": 0, "rejected_samples": 0,
                                    "missing_samples": 0, "late_frames": 0}
     codec = Codec()
     names = [d[0] for d in (codec.decode(m) for m in can.LogReader(str(tmp_path / "bus.log"))) if d]
-    assert names.count("TPDO1_Sensor") >= 200 and "HB_Sensor" in names and "DIAG_Sensor" in names
+    assert names.count("TPDO1_Sensor") >= 1000 and "HB_Sensor" in names and "DIAG_Sensor" in names
     assert main(["replay", str(tmp_path)]) == 0                      # the sensor's frames replay bit for bit
 
 

@@ -29,7 +29,7 @@ def test_replaying_a_run_gives_its_commands_bit_for_bit(recorded_run, capsys):
 def test_a_firmware_with_other_gains_differs_and_the_first_difference_is_reported(recorded_run, tmp_path, capsys):
     out, arith = recorded_run
     s = load_scenario(out / "scenario.toml")
-    params = s.controller.params_for("eso_mpc")
+    params = s.params_for("eso_mpc")
     import dataclasses
     other = dataclasses.replace(params, q_knee=params.q_knee * 4)      # a changed tuning
     (tmp_path / "other.json").write_text(compute_gains("eso_mpc", other, s.run.ts_s, timing=s.drives.timing).to_json())

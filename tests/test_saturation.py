@@ -19,7 +19,7 @@ LIMITS_NM = (50.0, 25.0)
 
 def saturated_steps(saturation: str, arith: str, steps: int = 400):
     """(hip_cmd, knee_cmd, hip_out, knee_out) of steps from random states where a limit was hit."""
-    params = dataclasses.replace(CONTROLLERS["eso_mpc"].default_params(), saturation=saturation)
+    params = dataclasses.replace(CONTROLLERS["eso_mpc"].default_params(0.01, "next_sync"), saturation=saturation)
     program = controller_program(compute_gains("eso_mpc", params, 0.01, with_stability=False), LegParams(), 0.01,
                                  LIMITS_NM)
     run = CompiledProgram(program, arith)
@@ -63,7 +63,7 @@ def stressed_draw(seed: int, saturation: str):
     from exohil.scenario.loader import load_scenario
     s = with_timing(load_scenario(), "ideal")
     s = s.with_section(gait=dataclasses.replace(s.gait, cycles=2))
-    own = s.controller.params_for("eso_mpc")
+    own = s.params_for("eso_mpc")
     s = s.with_section(controller=dataclasses.replace(s.controller, params={
         **s.controller.params, "eso_mpc": dataclasses.replace(own, saturation=saturation)}))
     return run_one(stressed(s.with_section(mismatch=MismatchParams(percent=20.0, seed=seed))), "eso_mpc")

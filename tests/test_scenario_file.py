@@ -14,7 +14,7 @@ DOCS = Path(__file__).resolve().parents[1] / "docs" / "scenarios.md"
 
 def test_default_scenario_loads(scenario):
     assert scenario.source == "default.toml"
-    assert scenario.run.ts_s == pytest.approx(0.01)
+    assert scenario.run.ts_s == pytest.approx(0.002) and scenario.drives.rpdo_apply == "next_sync"
     assert scenario.actuators.limits_nm == (50.0, 25.0)
 
 
@@ -57,7 +57,7 @@ def test_sections_and_controller_tables_are_read(write_toml):
         "[gait]\nperiod_s = 3\n[controller]\nname = \"ct_pd\"\n[controller.ct_pd]\nbandwidth_rad_s = 9\n"
         "[mismatch]\npercent = 10\nseed = 4\n[mismatch.factors]\nshank_mass_kg = 1.2\n"))
     assert s.gait.period_s == 3.0 and isinstance(s.gait.period_s, float)
-    assert s.controller.params_for().bandwidth_rad_s == 9.0
+    assert s.params_for().bandwidth_rad_s == 9.0
     assert s.mismatch.factors == {"shank_mass_kg": 1.2}
 
 

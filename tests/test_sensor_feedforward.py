@@ -23,7 +23,7 @@ def with_sensor(scenario, **sensor):
 def test_the_measured_torque_is_added_at_the_joints_and_taken_out_of_the_law():
     # two programs of the same gains, with and without the sensor input: the motor torques
     # differ by exactly the measured torques, and the law's state evolves the same
-    params = CONTROLLERS["eso_mpc_sensor"].default_params()
+    params = CONTROLLERS["eso_mpc_sensor"].default_params(0.01, "next_sync")
     plain = dataclasses.replace(params, torque_sensor_ff=False)
     g_sensor, g_plain = (compute_gains("eso_mpc", p, 0.01, with_stability=False) for p in (params, plain))
     runs = [CompiledProgram(controller_program(g, LegParams(), 0.01, (50.0, 25.0)), "float")

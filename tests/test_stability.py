@@ -14,7 +14,9 @@ from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_met
 
 
 def gains_for(name, timing="next_sync", **changes):
-    p = dataclasses.replace(CONTROLLERS[name].default_params(), **changes)
+    """Gains at 10 ms under ``timing`` of the 10 ms ``ideal`` design (the paper's set-up; mpc_fd
+    has no design under next_sync at 10 ms), changed by ``changes``."""
+    p = dataclasses.replace(CONTROLLERS[name].default_params(0.01, "ideal"), **changes)
     return compute_gains(name, p, 0.01, timing=DriveTiming(timing))
 
 
@@ -87,11 +89,12 @@ def test_high_observer_bandwidth_breaks_the_papers_one_sample_late_loop():
 
 
 def run_and_measure(name, **changes):
+    """Two gait cycles at 10 ms under next_sync (as ``gains_for``) with the changed design."""
     from exohil.scenario.loader import load_scenario
     s = load_scenario()
-    s = s.with_section(gait=dataclasses.replace(s.gait, cycles=2),
+    s = s.with_section(gait=dataclasses.replace(s.gait, cycles=2), run=dataclasses.replace(s.run, ts_s=0.01, substeps=10),
                        controller=dataclasses.replace(s.controller, name=name, params={
-                           name: dataclasses.replace(CONTROLLERS[name].default_params(), **changes)}))
+                           name: dataclasses.replace(CONTROLLERS[name].default_params(0.01, "ideal"), **changes)}))
     return trace_metrics(run_closed_loop(s, make_controller(s)), s)
 
 

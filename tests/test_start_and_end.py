@@ -61,7 +61,7 @@ def test_a_rehearsal_from_30_degrees_off_runs_to_the_end_without_a_trip_or_a_sat
     plant = np.load(out / "plant_trace.npz")
     reference = build_reference(scenario).sample(0.0)[0]
     assert np.degrees(plant["true_rad"][0] - reference) == pytest.approx([-30.0, 30.0], abs=0.01)
-    applied = plant["applied_nm"][:200]
+    applied = plant["applied_nm"][:1000]
     assert np.all(np.abs(applied) < np.array(scenario.actuators.limits_nm) - 1e-9)
 
 
@@ -89,7 +89,7 @@ def test_the_run_ends_with_zero_torque_shutdown_and_pre_operational_and_no_drive
     end = result["plant"]["end_sequence"]
     assert all(end[j]["orderly"] for j in ("Hip", "Knee")), end
     assert result["plant"]["emcy_sent"] == 0
-    assert result["plant"]["cycles"] == 200 < result["plant"]["recorded_cycles"]   # metrics over the run only
+    assert result["plant"]["cycles"] == 1000 < result["plant"]["recorded_cycles"]   # metrics over the run only
 
 
 def test_a_leg_left_free_falls_during_the_enable_sequence_as_in_process(short_gait):

@@ -29,7 +29,7 @@ class Harness:
         self.s = self.s.with_section(controller=self.s.controller.__class__(name="pid"))
         self.codec = Codec()
         self.sent: list[can.Message] = []
-        controller = build_controller("pid", self.s.controller.params_for("pid"), self.s.leg, build_reference(self.s),
+        controller = build_controller("pid", self.s.params_for("pid"), self.s.leg, build_reference(self.s),
                                       self.s.run.ts_s, self.s.actuators.limits_nm)
         self.node = FirmwareNode(self.s, controller, Codec(), self.on_sent)
         self.node.state = "RUNNING"
@@ -318,7 +318,7 @@ def test_a_frozen_encoder_while_the_reference_moves_is_a_fault():
     for _ in range(5):                                       # moving with the reference: fine
         h.angles_deg["Hip"] += 0.5
         assert h.cycle()
-    n = h.s.supervisor.frozen_cycles_to_safe
+    n = h.s.supervisor.frozen_samples(h.s.run.ts_s)
     results = [h.cycle() for _ in range(n - 1)]             # the hip count stops changing: with the
     assert results == [True] * (n - 2) + [False]            # last moving one, n samples on one count
     assert_safe(h, Fault.ENCODER_FROZEN)

@@ -141,9 +141,9 @@ def test_a_lockstep_rehearsal_over_it_equals_the_in_process_run(tmp_path):
     assert result["ending"]["kind"] == "completed"
     plant = np.load(tmp_path / "plant_trace.npz")
     same_wire = run_closed_loop(scenario, permille_torque=True)
-    assert np.max(np.abs(plant["true_rad"][:200] - same_wire.true_rad)) == 0.0
+    assert np.max(np.abs(plant["true_rad"][:len(same_wire.t_s)] - same_wire.true_rad)) == 0.0
     frames = list(can.LogReader(str(tmp_path / "bus.log")))
-    assert sum(f.arbitration_id == 0x080 for f in frames) >= 200
+    assert sum(f.arbitration_id == 0x080 for f in frames) >= len(same_wire.t_s)
     stamps = [f.timestamp for f in frames]
     assert stamps == sorted(stamps)                    # the hub's order is the log's order
 

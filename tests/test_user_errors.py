@@ -82,7 +82,7 @@ def gains_doc(tmp_path):
     from exohil.design.gains_builder import compute_gains
     from exohil.scenario.loader import load_scenario
     s = load_scenario(None)
-    return json.loads(compute_gains("eso_mpc", s.controller.params_for("eso_mpc"), 0.01,
+    return json.loads(compute_gains("eso_mpc", s.params_for("eso_mpc"), s.run.ts_s,
                                     timing=s.drives.timing).to_json())
 
 
@@ -107,7 +107,7 @@ def corrupt(doc, kind):
 @pytest.mark.parametrize("kind, message", [
     ("truncated", "not a valid gains file"), ("binary", "not UTF-8 text"), ("list", "format: expected"),
     ("joint not an object", "hip: expected an object of gains"), ("NaN gain", "knee: k_ref = "),
-    ("short vector", "expected a list of 5 numbers"), ("string gain", "hip: k_d = '0.5': expected a finite number")])
+    ("short vector", "expected a list of 25 numbers"), ("string gain", "hip: k_d = '0.5': expected a finite number")])
 def test_a_bad_gains_file_is_one_line(tmp_path, capsys, kind, message):
     path = tmp_path / "gains.json"
     path.write_bytes(corrupt(gains_doc(tmp_path), kind))
@@ -168,9 +168,11 @@ def test_view_without_a_display_points_to_the_web_viewer(capsys, tmp_path, monke
 
 def test_simulate_warns_when_the_design_is_unstable_and_runs_it_anyway(tmp_path, capsys):
     # mpc_fd at Ts = 10 ms under next_sync: its Euler model and finite-difference rate with a
-    # period of input delay give rho > 1 at beta = 1 (docs/paper-notes.md, drive timing)
+    # period of input delay give rho > 1 at beta = 1 (docs/paper-notes.md, drive timing); the
+    # design rule has no design there, so the scenario gives one
     scenario = tmp_path / "s.toml"
-    scenario.write_text('[gait]\ncycles = 1\n[controller]\nname = "mpc_fd"\n')
+    scenario.write_text('[run]\nts_s = 0.01\nsubsteps = 10\n[gait]\ncycles = 1\n[controller]\nname = "mpc_fd"\n'
+                        '[controller.mpc_fd]\nhorizon_np = 5\nq_hip = 1.78e-3\nq_knee = 1.78e-3\n')
     assert main(["simulate", "--scenario", str(scenario), "--json", str(tmp_path / "r.json")]) == 0
     err = capsys.readouterr().err
     assert "warning: controller mpc_fd's implemented loop is unstable on the nominal plant (" in err

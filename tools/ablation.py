@@ -1,9 +1,10 @@
 """``python -m exohil.tools.ablation``: the paper's ambiguities measured one option at a time.
 
-Starting from the paper's literal ESO-MPC (tuned weights), each row changes one reading or
-adds one improvement; every row runs the default scenario (and the same with 0.01° encoder
-noise) and reports μ, the verdicts and ρ of the implemented loop and of eq. (22). Prints a
-Markdown table (used in docs/paper-notes.md).
+Starting from the paper's literal ESO-MPC (its design for the scenario's period), each row
+changes one reading or adds one improvement; every row runs the scenario (default: the paper's
+set-up, ``paper_10ms.toml``) and the same with 0.01° encoder noise, and reports μ, the verdicts
+and ρ of the implemented loop and of eq. (22). Prints a Markdown table (used in
+docs/paper-notes.md).
 """
 from __future__ import annotations
 
@@ -11,14 +12,13 @@ import argparse
 
 import dataclasses
 import sys
+from importlib import resources
 
 from exohil.design.gains_builder import compute_gains
-from exohil.firmware.registry import CONTROLLERS
 from exohil.tools.experiments import run_one, with_noise
 from exohil.scenario.loader import load_scenario
-from exohil.tools.output import add_scenario_option, run_script
+from exohil.tools.output import run_script
 
-PAPER = CONTROLLERS["eso_mpc_paper"].default_params()
 ROWS = (
     ("paper literal: Euler, predictor ESO (eq. 11), with Δd̂", {}),
     ("without the Δd̂ term of eq. (15)", dict(use_delta_d=False)),
@@ -39,7 +39,7 @@ ROWS = (
 
 
 def row(scenario, changes: dict) -> dict:
-    params = dataclasses.replace(PAPER, **changes)
+    params = dataclasses.replace(scenario.params_for("eso_mpc_paper"), **changes)
     s = scenario.with_section(controller=dataclasses.replace(scenario.controller, name="eso_mpc_paper",
                                                              params={"eso_mpc_paper": params}))
     clean, noisy = run_one(s, "eso_mpc_paper"), run_one(with_noise(s), "eso_mpc_paper")
@@ -50,9 +50,12 @@ def row(scenario, changes: dict) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m exohil.tools.ablation", description=__doc__.splitlines()[0])
-    add_scenario_option(ap)
-    scenario = load_scenario(ap.parse_args(argv).scenario)
-    print(f"Weights q = {PAPER.q_hip:g}, ω_o = {PAPER.omega_o_rad_s:g} rad/s unless the row says otherwise.\n")
+    ap.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the paper's set-up, paper_10ms.toml)")
+    args = ap.parse_args(argv)
+    scenario = load_scenario(args.scenario or resources.files("exohil.model.scenarios").joinpath("paper_10ms.toml"))
+    paper = scenario.params_for("eso_mpc_paper")
+    print(f"Scenario {scenario.source}; weights q = {paper.q_hip:g}, ω_o = {paper.omega_o_rad_s:g} rad/s, "
+          f"Np = {paper.horizon_np} unless the row says otherwise.\n")
     print("| variant | μ hip (°) | μ knee (°) | verdict | with 0.01° noise | ρ implemented | ρ eq. (22) |")
     print("|---|---|---|---|---|---|---|")
     for label, changes in ROWS:

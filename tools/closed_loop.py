@@ -40,7 +40,7 @@ def make_controller(scenario: Scenario, name: str | None = None, gains=None, ari
     controllers run on ``gains``; when none are given they are computed here, offline, as
     ``exohil gains`` would."""
     name = name or scenario.controller.name
-    params = scenario.controller.params_for(name)
+    params = scenario.params_for(name)
     if gains is None and CONTROLLERS[name].needs_gains:
         gains = compute_gains(name, params, scenario.run.ts_s, with_stability=False,
                               timing=scenario.drives.timing)

@@ -11,6 +11,7 @@ from exohil.firmware.registry import COMPARED, FIXED_POINT
 from exohil.tools.closed_loop import build_plant, build_reference, make_controller
 from exohil.tools.numpy_law import NumpyObserverMpc
 from exohil.tools.errors import UserError
+from exohil.tools.experiments import fixed_refusal
 from exohil.tools.output import add_json_option, add_scenario_option, write_json
 from exohil.scenario.loader import load_scenario
 
@@ -57,6 +58,8 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
         c.reset(measured)
         rows[name] = time_steps(lambda k: c.step(k, measured), steps, repeats)
     for name in FIXED_POINT:                        # the integer model, same controller and inputs
+        if fixed_refusal(scenario, name):           # its design for this period does not fit the formats
+            continue
         c = make_controller(scenario, name, arith="fixed")
         c.reset(measured)
         rows[f"{name} (fixed)"] = time_steps(lambda k: c.step(k, measured), steps, repeats)
@@ -66,7 +69,7 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
         inputs = (c.run.to_machine(measured[0], ANGLE), c.run.to_machine(measured[1], ANGLE)) + c.rows[0]
         rows[f"eso_mpc step program ({arith})"] = time_steps(lambda k: c.run.run(inputs), steps, repeats)
     for name in ("eso_mpc_paper", "eso_mpc"):
-        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s, with_stability=False,
+        gains = compute_gains(name, scenario.params_for(name), scenario.run.ts_s, with_stability=False,
                               timing=scenario.drives.timing)
         c = NumpyObserverMpc(gains, scenario.leg, build_reference(scenario), scenario.run.ts_s,
                              scenario.actuators.limits_nm, scenario.run.start_blend_s)
@@ -107,6 +110,9 @@ def run(args) -> int:
     for name in ("eso_mpc_paper", "eso_mpc"):
         print(f"  numpy / scalar for {name}: {rows[f'{name} (numpy)']['median_us'] / rows[name]['median_us']:.1f}×")
     for name in FIXED_POINT:
+        if f"{name} (fixed)" not in rows:
+            print(f"  fixed / float for {name}: not run: {fixed_refusal(scenario, name)}")
+            continue
         print(f"  fixed / float for {name}: {rows[f'{name} (fixed)']['median_us'] / rows[name]['median_us']:.1f}×")
     if args.sweep_draws:
         from exohil.tools.bench_sweep import bench_sweep

@@ -37,11 +37,14 @@ def format_comparison(result: dict) -> str:
             d = r["mu_change_pct"]
             lines.append(f"  {name:<16} mu hip {d['hip']:+.4f} %  knee {d['knee']:+.4f} %   saturations "
                          f"{r['saturations']}   {'met' if r['targets_met'] else 'NOT met'}")
+    for name, why in result.get("skipped", {}).items():
+        lines.append(f"not run: {name}: {why}")
     for x, rows in result["improvement_pct"].items():
         lines.append("")
         lines.append(f"improvement of mu by {x} over each baseline (%, positive = {x} better):")
         for b, v in rows.items():
-            lines.append(f"  vs {b:<14} hip {v['hip']:+7.1f}   knee {v['knee']:+7.1f}")
+            lines.append(f"  vs {b:<14} " + (f"hip {v['hip']:+7.1f}   knee {v['knee']:+7.1f}" if v is not None else
+                                             "none: one of the two runs diverged"))
     return "\n".join(lines)
 
 
@@ -62,7 +65,8 @@ def run(args) -> int:
         fixed = {fixed_row(n) for n in FIXED_ROWS}
         paper = {n: t for n, t in traces.items() if n not in fixed}          # the paper's figures: float runs
         paths = tracking_figures(paper, out) + [
-            table2_figure({n: m for n, m in result["controllers"].items() if n not in fixed}, out / "table2.png"),
+            table2_figure({n: m for n, m in result["controllers"].items() if n not in fixed}, out / "table2.png",
+                          f"{scenario.source} (Ts = {1000 * scenario.run.ts_s:g} ms, {scenario.drives.rpdo_apply})"),
             fixed_vs_float_figure(traces, {n: fixed_row(n) for n in FIXED_ROWS if fixed_row(n) in traces},
                                   out / "fixed_vs_float.png")]
         print("figures: " + ", ".join(str(p) for p in paths))

@@ -7,6 +7,7 @@ from pathlib import Path
 from exohil.bus.connect import BusConfigError, add_bus_arguments, add_transport_argument, resolve
 from exohil.firmware.supervisor import SupervisorLimits
 from exohil.plant.drive import DriveParams
+from exohil.scenario.loader import RunParams
 from exohil.tools.errors import UserError
 from exohil.tools.fault_campaign import junit, run_row, table
 from exohil.tools.fault_matrix import build_matrix
@@ -38,11 +39,14 @@ def add_subparser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def select(names: list[str] | None, ci: bool):
+def select(names: list[str] | None, ci: bool, ts_s: float | None = None):
+    """The rows named (all by default; ``ci``: the CI subset), with the detection allowances of
+    the default supervisor at control period ``ts_s`` (default: the default scenario's)."""
     s, d = SupervisorLimits(), DriveParams()
+    ts_s = ts_s or RunParams().ts_s
     rows = build_matrix(s.missed_cycles_to_safe, s.implausible_to_safe, s.pdo_errors_to_safe,
                         d.controller_timeout_s, s.drive_heartbeat_timeout_s, s.torque_mismatch_cycles,
-                        s.frozen_cycles_to_safe, s.feedback_timeout_s)
+                        s.frozen_samples(ts_s), s.feedback_timeout_s, s.frozen_reference_deg)
     if names:
         known = {r.name: r for r in rows}
         bad = [n for n in names if n not in known]
@@ -60,7 +64,14 @@ def _row_line(r) -> str:
 
 
 def run(args) -> int:
-    rows = select(args.only, args.ci)
+    ts_s = None
+    if args.scenario:
+        from exohil.scenario.loader import ScenarioError, load_scenario
+        try:
+            ts_s = load_scenario(args.scenario).run.ts_s
+        except ScenarioError as err:
+            raise UserError(str(err)) from None
+    rows = select(args.only, args.ci, ts_s)
     if args.list:
         for r in rows:
             print(f"{r.name:<26} {r.how:<6} {r.fault}  →  {r.expected}")

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from exohil.firmware.registry import FIXED_POINT
 from exohil.tools.errors import RunError, UserError
-from exohil.tools.fixed_check import (CompilerError, build_host_step, cross_compile, nominal_vectors, random_vectors, replay,
-                               run_on_cortex_m4)
+from exohil.tools.fixed_check import (M4_CLOCK_HZ, M4_CPI_RANGE, CompilerError, build_host_step, cross_compile,
+                                     m4_step_time_us, nominal_vectors, random_vectors, replay, run_on_cortex_m4)
 from exohil.tools.output import add_json_option, add_scenario_option, write_json
 from exohil.scenario.loader import load_scenario
 
@@ -95,6 +95,14 @@ def run(args) -> int:
         for label, run in runs.items():
             verdict = "bit-exact" if run["first_mismatch_step"] is None else f"DIFFERS from step {run['first_mismatch_step']}"
             print(f"  on {run['machine']}, {label} ({run['steps_run']} of {run['steps']} steps): {verdict}")
+            if run.get("instructions_per_step"):
+                lo, hi = m4_step_time_us(run["instructions_per_step"])
+                period_us = 1e6 * scenario.run.ts_s
+                run["estimated_us_per_step"] = [lo, hi]
+                print(f"    {run['instructions_per_step']:.0f} instructions per step (emulated, -icount); at "
+                      f"{M4_CLOCK_HZ / 1e6:g} MHz and {M4_CPI_RANGE[0]:g}–{M4_CPI_RANGE[1]:g} cycles per instruction "
+                      f"{lo:.1f}–{hi:.1f} µs, {100 * lo / period_us:.2f}–{100 * hi / period_us:.2f} % of the "
+                      f"{1000 * scenario.run.ts_s:g} ms period (an estimate, not a board measurement)")
     print("  DIAG_Arith counter indices: " + ", ".join(f"{i} {n}" for i, n in enumerate(report["counters"])))
     if args.json:
         write_json(args.json, report)

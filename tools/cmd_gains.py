@@ -54,7 +54,7 @@ def run(args) -> int:
     if name not in CONTROLLERS or not CONTROLLERS[name].needs_gains:
         gained = [n for n, s in CONTROLLERS.items() if s.needs_gains]
         raise UserError(f"--controller {name}: expected a controller that runs on gains, one of {', '.join(gained)}")
-    gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
+    gains = compute_gains(name, scenario.params_for(name), scenario.run.ts_s,
                           beta_ranges=beta_ranges(scenario), timing=scenario.drives.timing)
     t = gains.timing
     print(f"{name}: Ts = {1000 * gains.ts_s:g} ms, Np = {gains.params.horizon_np}, Nc = {gains.params.horizon_nc}; "

@@ -30,7 +30,7 @@ def simulate(scenario, arith: str = "float") -> dict:
     name = scenario.controller.name
     gains, warnings = None, []
     if CONTROLLERS[name].needs_gains:
-        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s, with_stability=False,
+        gains = compute_gains(name, scenario.params_for(name), scenario.run.ts_s, with_stability=False,
                               timing=scenario.drives.timing)
         rho = {j: spectral_radius(implemented_matrix(gains, getattr(gains, j))) for j in ("hip", "knee")}
         unstable = [f"{j} ρ = {r:.4f}" for j, r in rho.items() if r >= 1.0]

@@ -60,6 +60,8 @@ def run(args) -> int:
         print(f"{name:<16}{r['hip_mu_mean_deg']:>12.4f}{r['hip_mu_worst_deg']:>9.4f}{r['knee_mu_mean_deg']:>14.4f}"
               f"{r['knee_mu_worst_deg']:>9.4f}{r['diverged']:>10d}{r['transient']:>11d}{r['chattering']:>12d}"
               + (f"{r['saturating_draws']:>12d}" if fixed else ""))
+    for name, why in result["skipped"].items():
+        print(f"not run: {name}: {why}")
     result["stress"] = ({"human_scale": STRESS_HUMAN_SCALE, "spasm_rate_hz": STRESS_SPASM_RATE_HZ}
                         if args.stress else None)
     if args.json:

@@ -1,22 +1,49 @@
-"""``exohil tune``: the tuning procedure of docs/paper-notes.md for one or all compared controllers."""
+"""``exohil tune``: the design rule of docs/paper-notes.md for one or all compared controllers at
+the scenario's Ts and drive timing; ``--save`` stores the designs for later runs."""
 from __future__ import annotations
 
-from exohil.firmware.registry import COMPARED
+from pathlib import Path
+
+from exohil.design.designs import period_key, save, user_table_path
+from exohil.firmware.registry import COMPARED, CONTROLLERS
 from exohil.tools.errors import UserError
 from exohil.tools.output import add_json_option, add_scenario_option, progress_bar, write_json
 from exohil.scenario.loader import load_scenario
 from exohil.tools.task_pool import add_pool_options, pool_from_args
-from exohil.tools.tuning import candidates, tune
+from exohil.tools.tuning import FALLBACKS, NoDesign, candidates, design_rule, source_line
+
+TABLE_HEADER = ("# exohil designs: per control period and drive timing, each controller's knobs as the design\n"
+                "# rule chose them (docs/paper-notes.md, \"The design rule\"). Written by `exohil tune --save`.")
 
 
 def add_subparser(sub) -> None:
-    p = sub.add_parser("tune", help="tune the compared controllers by the one documented procedure")
+    p = sub.add_parser("tune", help="design the compared controllers for the scenario's period by the one documented rule")
     add_scenario_option(p)
     p.add_argument("--controller", action="append", metavar="NAME",
-                   help=f"controller to tune (repeatable; default: all of {', '.join(COMPARED)})")
+                   help=f"controller to design (repeatable; default: all of {', '.join(COMPARED)})")
+    p.add_argument("--save", action="store_true",
+                   help=f"store the designs in the user's designs table ({user_table_path()}), where every "
+                        f"run at this period and timing finds them")
+    p.add_argument("--save-to", metavar="FILE", help="store the designs in this designs table instead "
+                                                     "(the packaged one is design/designs.toml)")
+    p.add_argument("--fallback", choices=FALLBACKS, default="coverage",
+                   help="an MPC when no candidate covers the ±20 %% family and runs ok: coverage (the most of "
+                        "the family's β range covered, then tracking; default) or tracking (the best tracking "
+                        "among those covering ±20 %% inertia, then among the stable)")
     add_pool_options(p)
-    add_json_option(p, "every candidate's cost and verdict")
+    add_json_option(p, "every candidate's screen and score")
     p.set_defaults(run=run)
+
+
+def format_result(r: dict) -> str:
+    iv = r["stable_beta_interval"]
+    beta = f"; stable beta {iv[0]:.2f}…{iv[1]:.2f} (family {r['family_beta'][0]:.2f}…{r['family_beta'][1]:.2f})" if iv else ""
+    knobs = ", ".join(f"{k} {v:g}" for k, v in r["design"].items())
+    n = r["nominal"]
+    note = "" if r["admissible"] else " (NOT admissible: no candidate ran ok on the nominal tuning plant)"
+    passes = ", ".join(f"{label} {n}" for label, n in r["screened"].items())
+    return (f"{r['controller']:<14} {knobs}: screen {r['screen']} (of {r['grid']}: {passes}); nominal "
+            f"mu sum {n['cost_deg']:.4f} deg, {n['verdict']}{beta}{note}")
 
 
 def run(args) -> int:
@@ -26,21 +53,31 @@ def run(args) -> int:
             raise UserError(f"--controller {name}: expected one of {', '.join(COMPARED)}")
     pool = pool_from_args(args)
     base = load_scenario(args.scenario)
+    target = Path(args.save_to) if args.save_to else (user_table_path() if args.save else None)
+    key = period_key(base.run.ts_s, base.drives.rpdo_apply)
+    print(f"design rule at {key} (scenario {base.source}; fallback {args.fallback})")
     report = {}
     for name in names:
-        result = tune(name, base, progress_bar(len(candidates(name)), f"tune {name}", "design"), pool)
+        bar = None if CONTROLLERS[name].needs_gains else progress_bar(len(candidates(name)) * 23, f"tune {name}", "run")
+        try:
+            result = design_rule(name, base, pool, bar, args.fallback)
+        except NoDesign as err:
+            print(f"{name:<14} {err}", flush=True)
+            report[name] = {"controller": name, "design": None, "reason": str(err)}
+            if target is not None:
+                save(target, key, name, {"no_design": str(err).split(": ", 1)[1]}, f"exohil tune on {base.source}",
+                     TABLE_HEADER)
+            continue
         report[name] = result
-        rejected = sum(not c["admissible"] for c in result["candidates"])
-        best = result["best"]
-        note = "" if result["best_admissible"] else (f" (NOT admissible: {result['best_reason']}, fails on "
-                                                      f"{result['best_failed_plants']} plants; no candidate met "
-                                                      f"the constraints)")
-        interval = result["best_stable_beta_interval"]
-        beta = f"; stable beta {interval[0]:.2f}…{interval[1]:.2f}" if interval else ""
-        print(f"{name:<14} best {best} mean(mu_hip + mu_knee) = "
-              f"{result['best_cost_deg']:.4f} deg; fails on {result['best_corner_failures']}/2 corner plants"
-              f"{beta}; {rejected}/{len(result['candidates'])} rejected{note}"
-              if best else f"{name:<14} no usable candidate ({len(result['candidates'])} rejected)")
+        print(format_result(result), flush=True)
+        if target is not None:
+            try:
+                save(target, key, name, result["design"], source_line(result, base.source), TABLE_HEADER)
+            except OSError as err:
+                raise UserError(f"{target}: cannot write the designs table: {err.strerror}") from None
+    if target is not None:
+        print(f"saved {sum(r['design'] is not None for r in report.values())} design(s) for {key} in {target}"
+              + "".join(f"; {n}: none" for n, r in report.items() if r["design"] is None))
     if args.json:
         write_json(args.json, report)
     return 0

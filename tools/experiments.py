@@ -13,7 +13,7 @@ from exohil.model.metrics import VERDICTS, classify_run
 from exohil.plant.mismatch import MismatchParams
 from exohil.plant.sensors import SensorParams
 from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
-from exohil.scenario.loader import Scenario
+from exohil.scenario.loader import Scenario, ScenarioError
 from exohil.tools.tuning import TUNING_NOISE_DEG
 from exohil.design.gains_builder import compute_gains
 from exohil.tools.beta_ranges import beta_ranges
@@ -38,7 +38,7 @@ def run_one(scenario: Scenario, name: str, with_trace: bool = False, arith: str 
     scenario = scenario.with_sensor_for(name)
     gains = None
     if CONTROLLERS[name].needs_gains:
-        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
+        gains = compute_gains(name, scenario.params_for(name), scenario.run.ts_s,
                               beta_ranges=beta_ranges(scenario), timing=scenario.drives.timing)
     controller = make_controller(scenario, name, gains, arith)
     trace = run_closed_loop(scenario, controller)
@@ -81,14 +81,21 @@ def _parallel(fn, *iterables, progress=None, offset: int = 0, total: int | None 
 
 
 def improvement_pct(controllers: dict) -> dict:
-    """(μ_baseline − μ_x)/μ_baseline in % for each of the paper's ESO-MPCs x against each baseline."""
+    """(μ_baseline − μ_x)/μ_baseline in % for each of the paper's ESO-MPCs x against each baseline;
+    None where either run diverged (a percentage against a diverged run means nothing)."""
     out = {}
     for x in PAPER_CONTROLLERS:
         if x not in controllers:
             continue
-        out[x] = {b: {j: 100.0 * (controllers[b][j]["mu_deg"] - controllers[x][j]["mu_deg"]) / controllers[b][j]["mu_deg"]
-                      for j in ("hip", "knee")}
-                  for b in COMPARED if b != x and b in controllers}
+        out[x] = {}
+        for b in COMPARED:
+            if b == x or b not in controllers:
+                continue
+            if "diverged" in (controllers[b]["verdict"], controllers[x]["verdict"]):
+                out[x][b] = None
+                continue
+            out[x][b] = {j: 100.0 * (controllers[b][j]["mu_deg"] - controllers[x][j]["mu_deg"])
+                         / controllers[b][j]["mu_deg"] for j in ("hip", "knee")}
     return out
 
 
@@ -100,16 +107,57 @@ def with_timing(scenario: Scenario, mode: str) -> Scenario:
     return scenario.with_section(drives=dataclasses.replace(scenario.drives, rpdo_apply=mode))
 
 
+def fixed_refusal(scenario: Scenario, name: str) -> str | None:
+    """Why controller ``name``'s design for this scenario cannot run as the integer model (its
+    constants do not fit their Q formats), or None."""
+    from exohil.design.fixed_gains import check
+    from exohil.firmware.qformats import FormatError
+    from exohil.firmware.step_program import controller_program
+    gains = compute_gains(name, scenario.params_for(name), scenario.run.ts_s, with_stability=False,
+                          timing=scenario.drives.timing)
+    try:
+        check(controller_program(gains, scenario.leg, scenario.run.ts_s, scenario.actuators.limits_nm))
+    except FormatError as err:
+        return f"its design does not fit the fixed-point formats: {err}"
+    return None
+
+
+def with_design(scenario: Scenario, names) -> tuple[list[str], dict]:
+    """The controllers of ``names`` that have a design for the scenario's period and timing, and
+    for the others the one-line reason (``design/designs.py``)."""
+    have, skipped = [], {}
+    for n in names:
+        try:
+            scenario.params_for(n)
+            have.append(n)
+        except ScenarioError as err:
+            skipped[n] = str(err)
+    return have, skipped
+
+
 def compare(scenario: Scenario, names=COMPARED, progress=None, pool: TaskPool | None = None) -> tuple[dict, dict]:
     """Every controller on the same scenario and seed, plus its verdict under encoder noise;
     unless the scenario's drives already are ``ideal``, every controller also under the paper's
-    zero-delay timing (rows ``name@ideal``), so the cost of the real drive timing shows.
+    zero-delay timing (rows ``name@ideal``), so the cost of the real drive timing shows; each
+    on its design for that period and timing, a controller without one left out (``skipped``).
     Returns the JSON document and the traces (name -> Trace)."""
-    jobs = [(n, "float", scenario) for n in names] + [(n, "fixed", scenario) for n in FIXED_ROWS if n in names]
+    requested = list(names)
+    names, skipped = with_design(scenario, requested)
+    fixed = []
+    for n in (n for n in FIXED_ROWS if n in names):
+        why = fixed_refusal(scenario, n)
+        if why:
+            skipped[fixed_row(n)] = why
+        else:
+            fixed.append(n)
+    jobs = [(n, "float", scenario) for n in names] + [(n, "fixed", scenario) for n in fixed]
     labels = [n if a == "float" else fixed_row(n) for n, a, _ in jobs]
     if scenario.drives.rpdo_apply != "ideal":
-        jobs += [(n, "float", with_timing(scenario, "ideal")) for n in names]
-        labels += [timing_row(n, "ideal") for n in names]
+        ideal = with_timing(scenario, "ideal")
+        ideal_names, ideal_skipped = with_design(ideal, requested)
+        jobs += [(n, "float", ideal) for n in ideal_names]
+        labels += [timing_row(n, "ideal") for n in ideal_names]
+        skipped.update({timing_row(n, "ideal"): why for n, why in ideal_skipped.items()})
     job_names, ariths, scenarios = zip(*jobs)
     total = 2 * len(jobs)
     clean_and_traces = _parallel(run_one, scenarios, job_names, itertools.repeat(True), ariths,
@@ -123,7 +171,7 @@ def compare(scenario: Scenario, names=COMPARED, progress=None, pool: TaskPool | 
         controllers[label] = {**c, "noise_check": {"noise_std_deg": TUNING_NOISE_DEG, "verdict": n["verdict"],
                                                    "hip_mu_deg": n["hip"]["mu_deg"], "knee_mu_deg": n["knee"]["mu_deg"]}}
     return ({"scenario": scenario.source, "ts_s": scenario.run.ts_s, "rpdo_apply": scenario.drives.rpdo_apply,
-             "controllers": controllers,
+             "controllers": controllers, "skipped": skipped,
              "improvement_pct": improvement_pct(controllers), "fixed_vs_float": fixed_vs_float(controllers)}, traces)
 
 
@@ -170,7 +218,7 @@ def same_shaping_row(name: str) -> str:
 
 def without_prefilter(scenario: Scenario, name: str) -> Scenario:
     """Controller ``name`` with its own step prefilter off (the controllers that have one)."""
-    params = scenario.controller.params_for(name)
+    params = scenario.params_for(name)
     if not hasattr(params, "prefilter_s"):
         return scenario
     return scenario.with_section(controller=dataclasses.replace(
@@ -220,7 +268,11 @@ def sweep(scenario: Scenario, draws: int, percent: float = 20.0, names=None, fir
     """``draws`` seeded ±``percent`` % parameter draws for every controller (in fixed point:
     every controller that has a fixed-point form, with its saturation count per draw); the runs
     are tasks on ``pool``, draw i seeded ``first_seed + i`` whatever worker runs it."""
-    names = names or (COMPARED if arith == "float" else FIXED_POINT)
+    names, skipped = with_design(scenario, names or (COMPARED if arith == "float" else FIXED_POINT))
+    if arith == "fixed":
+        refused = {n: fixed_refusal(scenario, n) for n in names}
+        skipped.update({n: why for n, why in refused.items() if why})
+        names = [n for n in names if not refused[n]]
     jobs = [(name, first_seed + i) for name in names for i in range(draws)]
     results = map_tasks(_sweep_one, [(scenario, name, seed, percent, arith) for name, seed in jobs], pool,
                         progress=progress)
@@ -237,4 +289,4 @@ def sweep(scenario: Scenario, draws: int, percent: float = 20.0, names=None, fir
             summary["saturating_draws"] = sum(r["saturations"] > 0 for r in rows)
         out[name] = {**summary, "runs": rows}
     return {"scenario": scenario.source, "percent": percent, "first_seed": first_seed, "arith": arith,
-            "controllers": out}
+            "controllers": out, "skipped": skipped}

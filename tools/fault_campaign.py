@@ -5,6 +5,7 @@ ending and its faults), the child processes' stderr (tracebacks) and every outpu
 from __future__ import annotations
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -23,9 +24,9 @@ from exohil.record.reader import read_entities
 from exohil.tools.junit import Case, write_junit
 from exohil.tools.errors import RunError
 from exohil.tools.fault_injector import Injector
-from exohil.tools.fault_matrix import AT_CYCLE, ZERO_WITHIN_CYCLES, FaultCase
+from exohil.tools.fault_matrix import ZERO_WITHIN_CYCLES, FaultCase, fault_cycle
 from exohil.tools.rehearsal import rehearse
-from exohil.scenario.loader import load_scenario
+from exohil.scenario.loader import RunParams, load_scenario
 
 
 
@@ -65,11 +66,13 @@ class RowResult:
 
 def scenario_text(case: FaultCase, base: str = "") -> str:
     """The row's scenario: ``base`` (a scenario file's text, ``exohil faults --scenario``) with the
-    row's own sections over it, key by key."""
+    row's own sections over it, key by key; a fault of the plant or firmware starts at the
+    campaign's fault time in cycles of the row's period."""
     lines = [f"[gait]\ncycles = {case.gait_cycles}\n"]
     if case.plant_fault:
+        ts_s = tomllib.loads(base).get("run", {}).get("ts_s", RunParams().ts_s) if base else RunParams().ts_s
         lines.append("[fault]")
-        for key, value in case.plant_fault.items():
+        for key, value in {"at_cycle": fault_cycle(ts_s), **case.plant_fault}.items():
             lines.append(f"{key} = {json.dumps(value)}")
     text = "\n".join(lines) + "\n" + case.scenario_extra
     if not base:
@@ -109,7 +112,7 @@ def run_row(case: FaultCase, out: Path, config: BusConfig, base: str = "") -> Ro
     server = None
     if case.external_bus:
         server, config = start_bus_server(config.transport if config.is_embedded else "remote")
-    injector = Injector(case, AT_CYCLE, server.pid if server else None) if case.how in ("node", "signal") else None
+    injector = Injector(case, fault_cycle(scenario.run.ts_s), server.pid if server else None) if case.how in ("node", "signal") else None
     start = time.monotonic()
     try:
         rehearse(scenario, str(path), config, out, budget_s=120.0, during=injector, linger_s=case.linger_s)
@@ -138,14 +141,15 @@ def evaluate(case: FaultCase, out: Path, scenario, injected: dict) -> RowResult:
     r.faults = fw.get("fault_list", [])
     r.frames_dropped_by_hub = metrics.get("bus", {}).get("frames_dropped_by_hub")
     if case.how in ("plant", "firmware"):
-        r.fault_cycle = case.plant_fault["at_cycle"]
+        r.fault_cycle = scenario.fault.at_cycle
     else:
         r.fault_cycle = injected.get("cycle")
         r.injector = {k: injected[k] for k in ("behind_cycles", "bus_error") if k in injected}
         if not injected.get("injected"):
             r.problems.append(f"not injected: {injected.get('error', 'unknown')}")
     hit_cycles = plant.get("fault", {}).get("hit_cycles", []) + fw.get("fault", {}).get("hit_cycles", [])
-    r.observable_cycle = observable_cycle(case, r.fault_cycle, hit_cycles, fw.get("safe_since_cycle"))
+    r.observable_cycle = observable_cycle(case, r.fault_cycle, hit_cycles, fw.get("safe_since_cycle"),
+                                          knee_reference_deg(scenario) if case.reference_motion_deg else None)
     trace = np.load(out / "plant_trace.npz") if (out / "plant_trace.npz").exists() else None
     if trace is not None and r.fault_cycle is not None and len(trace["k"]):
         after = trace["k"] >= r.fault_cycle
@@ -171,19 +175,32 @@ def evaluate(case: FaultCase, out: Path, scenario, injected: dict) -> RowResult:
     return r
 
 
+def knee_reference_deg(scenario) -> list[float]:
+    """The knee's planned flexion per cycle (deg), as the firmware's reference table has it."""
+    from exohil.model.reference import build_reference
+    ref = build_reference(scenario)
+    return [math.degrees(ref.sample(k * scenario.run.ts_s)[0][1]) for k in range(scenario.run.periods(ref.duration_s))]
+
+
 def observable_cycle(case: FaultCase, fault_cycle: int | None, hit_cycles: list[int],
-                     detected: int | None = None) -> int | None:
+                     detected: int | None = None, knee_deg: list[float] | None = None) -> int | None:
     """The cycle the fault's rule can first see it: for a fault in the plant, the end of the
     first run of ``detect_cycles + 1`` cycles it acted in (a random drop is seen when enough
-    drops come in a row); otherwise ``detect_cycles`` after the fault. A firmware that reacted
-    sooner (its safe state, ``detected``, at or after the fault but before that cycle, by
-    another rule) saw it then."""
+    drops come in a row); otherwise ``detect_cycles`` after the fault. A rule that also needs
+    the reference to move (``reference_motion_deg``, a frozen encoder) sees it at the first such
+    cycle where the knee's reference ``knee_deg`` moved that far over ``detect_cycles``. A
+    firmware that reacted sooner (its safe state, ``detected``, at or after the fault but
+    before that cycle, by another rule) saw it then."""
     if case.observable_by_detection:
         return detected
     if case.how not in ("plant", "firmware"):
         return None if fault_cycle is None else fault_cycle + case.detect_cycles
     hits, run = set(hit_cycles), case.detect_cycles + 1
     seen = next((k for k in sorted(hits) if all(k - i in hits for i in range(run))), None)
+    if seen is not None and knee_deg:
+        n = case.detect_cycles
+        seen = next((k for k in range(seen, len(knee_deg)) if k - n >= 0
+                     and abs(knee_deg[k] - knee_deg[k - n]) > case.reference_motion_deg), None)
     if detected is not None and fault_cycle is not None and fault_cycle <= detected and (seen is None
                                                                                          or detected < seen):
         return detected

@@ -23,7 +23,12 @@ import signal
 from dataclasses import dataclass, field
 
 ZERO_WITHIN_CYCLES = 3
-AT_CYCLE = 150                 # mid-swing of the first gait cycle
+FAULT_AT_S = 1.5               # mid-swing of the first gait cycle (simulated s)
+
+
+def fault_cycle(ts_s: float) -> int:
+    """The control cycle k every row's fault starts at, at control period ``ts_s``."""
+    return round(FAULT_AT_S / ts_s)
 RIDE = ("completed",)
 SAFE = ("safe state",)
 SAFE_OR_RIDE = ("safe state", "completed")
@@ -36,17 +41,18 @@ class FaultCase:
     how: str                           # "plant", "node" or "signal"
     expected: str                      # the reaction, in words
     endings: tuple[str, ...]           # endings that pass
-    plant_fault: dict = field(default_factory=dict)     # [fault] keys for "plant"
+    plant_fault: dict = field(default_factory=dict)     # [fault] keys for "plant" (at_cycle: the campaign's)
     action: tuple = ()                 # the injector's action for "node" / "signal"
     detect_cycles: int = 0
     detect_s: float = 0.0
     ci: bool = False                   # in the CI subset (tests/test_fault_campaign.py)
     external_bus: bool = False         # the bus server as a process of its own
     linger_s: float = 0.0              # keep the plant up this long after the firmware ended
-    gait_cycles: int = 2               # run length (gait cycles of 200 periods)
+    gait_cycles: int = 2               # run length (gait cycles of 2 s)
     observable_by_detection: bool = False   # only the reaction is judged: from the firmware's detection
     scenario_extra: str = ""           # TOML added to the row's scenario (e.g. the torque sensor)
     sensor_losses: int = 0             # the torque sensor's feed-forward must be withdrawn at least this often
+    reference_motion_deg: float = 0.0  # seen only once the knee's reference moved this far over detect_cycles
 
     @property
     def plant_dead(self) -> bool:
@@ -56,7 +62,7 @@ class FaultCase:
 
 
 def _plant(name, fault, expected, endings, detect_cycles=0, ci=False, **keys):
-    return FaultCase(name, fault, "plant", expected, endings, plant_fault={"at_cycle": AT_CYCLE, **keys},
+    return FaultCase(name, fault, "plant", expected, endings, plant_fault=dict(keys),
                      detect_cycles=detect_cycles, ci=ci)
 
 
@@ -73,7 +79,8 @@ def _signal(name, fault, expected, endings, target, sig, resume_s=0.0, detect_cy
 
 def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, pdo_errors_to_safe: int = 3,
                  consumer_s: float = 0.5, drive_hb_s: float = 0.5, torque_mismatch_cycles: int = 3,
-                 frozen_cycles_to_safe: int = 5, feedback_timeout_s: float = 0.5) -> list[FaultCase]:
+                 frozen_samples: int = 21, feedback_timeout_s: float = 0.5,
+                 frozen_reference_deg: float = 0.5) -> list[FaultCase]:
     """The rows, with the detection allowances of the scenario's supervisor settings."""
     miss, impl, pdo = missed_cycles_to_safe - 1, implausible_to_safe - 1, pdo_errors_to_safe - 1
     late_windows = math.ceil(1.0 / feedback_timeout_s)     # delay_1s: windows that time out before stale data
@@ -93,7 +100,7 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
                 f"drop_{message.lower()}_{pct}pct", f"{who} lost with probability {pct} %", "plant" if message in (
                     "TPDO1", "TPDO2") else "firmware", ("ride through" if pct == 1 else "ride through, or ") + (
                     "" if pct == 1 else why), endings,
-                plant_fault={"at_cycle": AT_CYCLE, "kind": "drop", "message": message, "probability": pct / 100},
+                plant_fault={"kind": "drop", "message": message, "probability": pct / 100},
                 detect_cycles=miss if message == "TPDO1" else 0, observable_by_detection=message not in ("TPDO1",
                                                                                                       "TPDO2"),
                 ci=(message == "TPDO1" and pct == 50)))
@@ -104,7 +111,7 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
                SAFE_OR_RIDE, detect_cycles=miss, kind="delay", delay_s=0.02),
         FaultCase("delay_rpdo1_20ms", "the firmware's RPDO1 to the knee 20 ms late", "firmware", "the drive "
                   "applies each target one SYNC late: ride through, or torque mismatch → safe state", SAFE_OR_RIDE,
-                  plant_fault={"at_cycle": AT_CYCLE, "kind": "delay", "message": "RPDO1", "delay_s": 0.02},
+                  plant_fault={"kind": "delay", "message": "RPDO1", "delay_s": 0.02},
                   observable_by_detection=True),
         _plant("delay_1s", "TPDO1 knee 1 s late", f"{late_windows} windows time out, then stale answers: torque "
                f"actual ≠ the command in force for {torque_mismatch_cycles} cycles → safe state", SAFE,
@@ -118,9 +125,10 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
         _plant("encoder_jump", "knee encoder offset by 20° (slipped)", f"implausible step rejected → fault after "
                f"{implausible_to_safe} → safe state", SAFE, detect_cycles=impl, kind="encoder_jump", jump_deg=20.0,
                ci=True),
-        _plant("encoder_freeze", "knee encoder frozen at its value", f"same count for {frozen_cycles_to_safe} "
-               "samples while the reference moves → safe state", SAFE, detect_cycles=frozen_cycles_to_safe - 1,
-               kind="encoder_freeze", ci=True),
+        dataclasses.replace(_plant("encoder_freeze", "knee encoder frozen at its value", f"same count for "
+                                   f"{frozen_samples} samples while the reference moves → safe state", SAFE,
+                                   detect_cycles=frozen_samples - 1, kind="encoder_freeze", ci=True),
+                            reference_motion_deg=frozen_reference_deg),
         _plant("emcy_over_current", "knee drive faults, EMCY 0x2310 over-current", "EMCY → safe state in that "
                "cycle", SAFE, kind="drive_emcy", emcy_code=0x2310, ci=True),
         _plant("emcy_following_error", "hip drive faults, EMCY 0x8611 following error", "EMCY → safe state", SAFE,
@@ -129,7 +137,7 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
                kind="drive_fault", emcy_code=0x6100),
         FaultCase("drive_heartbeat_loss", "the knee drive's heartbeat stops", "plant",
                   f"drive heartbeat older than {drive_hb_s:g} s → safe state", SAFE,
-                  plant_fault={"at_cycle": AT_CYCLE, "kind": "drop", "message": "HB", "probability": 1.0},
+                  plant_fault={"kind": "drop", "message": "HB", "probability": 1.0},
                   detect_s=drive_hb_s, gait_cycles=8),          # long enough in wall time for the timeout
         _node("duplicate_sync", "a second SYNC from another node", "SYNC conflict → safe state", SAFE,
               ("frames", "sync"), ci=True),

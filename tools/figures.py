@@ -76,7 +76,7 @@ def tracking_figures(traces: dict, out: Path) -> list[Path]:
     return paths + [p]
 
 
-def table2_figure(controllers: dict, path: Path) -> Path:
+def table2_figure(controllers: dict, path: Path, scenario: str = "the default scenario") -> Path:
     """Bar chart of Me, μ, σ per joint and controller (Table 2 layout)."""
     plt = _plt()
     names = list(controllers)
@@ -90,7 +90,7 @@ def table2_figure(controllers: dict, path: Path) -> Path:
         ax.set(title=f"{joint}: tracking error (deg)", yscale="log")
         ax.grid(alpha=0.3, axis="y")
         ax.legend(fontsize=8)
-    fig.suptitle("Table 2 as measured on the default scenario (log scale)")
+    fig.suptitle(f"Table 2 as measured on {scenario} (log scale)")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

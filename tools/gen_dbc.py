@@ -24,8 +24,9 @@ from exohil.dbc.cia402 import (CONTROLLER_NODE_ID, SENSOR_NODE_ID, SENSOR_SATURA
 DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "exohil.dbc"
 DRIVES = {"Hip": 1, "Knee": 2}
 CONTROLLER_NODE = CONTROLLER_NODE_ID
-CYCLE_MS = 10          # the paper's Ts
+CYCLE_MS = 2           # SYNC and the PDOs: every SYNC, at the rig's default Ts (the AKD's default 60C2h)
 HEARTBEAT_MS = 100
+DIAG_MS = 10           # the controller's live diagnostics: 100 Hz, in whole periods (every 5th at 2 ms)
 SLOW_DIAG_MS = 100     # sticky counters: no need to spend bus time on them every period
 
 CONTROLWORD = value_table(Controlword)
@@ -155,20 +156,20 @@ def controller_messages() -> list[Message]:
             sig("DiagSaturation", 24, 8, lo=0, hi=255, unit="", comment="bit 0 hip, bit 1 knee torque clamped"),
             sig("DiagDeadlineMisses", 32, 16, lo=0, hi=65535, unit="", comment="cycles with late, missing or rejected feedback"),
             sig("DiagBadFrames", 48, 16, lo=0, hi=65535, unit="", comment="frames ignored: unknown ID, wrong DLC, RTR, error or extended frame"),
-        ], senders=["Controller"], cycle_time=CYCLE_MS, comment="controller diagnostics: state and faults"),
+        ], senders=["Controller"], cycle_time=DIAG_MS, comment="controller diagnostics: state and faults"),
         Message(0x280 + n, "DIAG_Timing", 8, [
             sig("DiagLastCycle", 0, 16, lo=0, hi=65535, unit="us", comment="compute time of the last cycle"),
             sig("DiagMaxCycle", 16, 16, lo=0, hi=65535, unit="us", comment="largest compute time so far"),
             sig("DiagFeedbackLatency", 32, 16, lo=0, hi=65535, unit="us", comment="SYNC to last feedback frame"),
             sig("DiagTimingCounter", 48, 8, lo=0, hi=255, unit="", comment="rolling counter"),
-        ], senders=["Controller"], cycle_time=CYCLE_MS, comment="controller diagnostics: timing"),
+        ], senders=["Controller"], cycle_time=DIAG_MS, comment="controller diagnostics: timing"),
         Message(0x380 + n, "DIAG_Disturbance", 8, [
             sig("DiagDHatHip", 0, 16, signed=True, scale=0.01, lo=-327.68, hi=327.67, unit="rad/s^2",
                 comment="ESO total-disturbance estimate, hip (paper's theta)"),
             sig("DiagDHatKnee", 16, 16, signed=True, scale=0.01, lo=-327.68, hi=327.67, unit="rad/s^2",
                 comment="ESO total-disturbance estimate, shank (paper's phi)"),
             sig("DiagCycle", 32, 32, lo=0, hi=4294967295, unit="", comment="control period index k"),
-        ], senders=["Controller"], cycle_time=CYCLE_MS, comment="controller diagnostics: ESO estimates"),
+        ], senders=["Controller"], cycle_time=DIAG_MS, comment="controller diagnostics: ESO estimates"),
         Message(0x480 + n, "DIAG_Arith", 8, [
             sig("DiagArithMode", 0, 2, lo=0, hi=3, unit="", choices=value_table(ArithMode),
                 comment="arithmetic of the control law: float64 or the fixed-point integer model"),
@@ -180,7 +181,7 @@ def controller_messages() -> list[Message]:
             sig("DiagArithSaturations", 32, 32, lo=0, hi=4294967295, unit="",
                 comment="sum of the sticky saturation counters since start"),
         ], senders=["Controller"], cycle_time=SLOW_DIAG_MS,
-            comment="controller diagnostics: fixed-point saturations (every 10th period and on stopping)"),
+            comment="controller diagnostics: fixed-point saturations (every 100 ms and on stopping)"),
         Message(0x4A0, "DIAG_Sensor", 8, [
             sig("DiagSensorState", 0, 2, lo=0, hi=3, unit="", choices={0: "active", 1: "lost"},
                 comment="torque sensor feed-forward: active, or withdrawn (ESO-only control)"),
@@ -193,7 +194,7 @@ def controller_messages() -> list[Message]:
             sig("DiagSensorLosses", 56, 8, lo=0, hi=255, unit="", comment="times the sensor was lost"),
         ], senders=["Controller"], cycle_time=SLOW_DIAG_MS,
             comment="controller diagnostics: the torque sensor's feed-forward (only with a controller that "
-                    "reads it; every 10th period, on a change of state and on stopping; ID 0x4A0, "
+                    "reads it; every 100 ms, on a change of state and on stopping; ID 0x4A0, "
                     "TPDO4 of the absent node 0x20)"),
     ]
 

@@ -45,11 +45,12 @@ def _table(formats) -> list[str]:
 
 def _program_rows() -> list[str]:
     from exohil.design.gains_builder import compute_gains
-    from exohil.firmware.registry import CONTROLLERS
     from exohil.firmware.step_program import controller_program
-    from exohil.model.leg_params import LegParams
-    gains = compute_gains("eso_mpc", CONTROLLERS["eso_mpc"].default_params(), 0.01, with_stability=False)
-    program = controller_program(gains, LegParams(), 0.01, (50.0, 25.0))
+    from exohil.scenario.loader import load_scenario
+    s = load_scenario()
+    gains = compute_gains("eso_mpc", s.params_for("eso_mpc"), s.run.ts_s, with_stability=False,
+                          timing=s.drives.timing)
+    program = controller_program(gains, s.leg, s.run.ts_s, s.actuators.limits_nm)
     fmts, worst = program.formats(), worst_sums(program)
     rows = ["| target | format | expression | sum at | worst sum | counter | eq. |", "|---|---|---|---|---|---|---|"]
     for s in walk(program.body):
@@ -65,7 +66,7 @@ def _program_rows() -> list[str]:
 
 def render() -> str:
     return "\n".join([INTRO, "## Signals", "", *_table(SIGNALS), "", "## Constants", "", *_table(CONSTANTS), "",
-                      "## The step program of `eso_mpc` (default parameters, Table 1 leg)", "",
+                      "## The step program of `eso_mpc` (the default scenario: Ts = 2 ms, next_sync, its design; Table 1 leg)", "",
                       "Statements in execution order, after normalisation (constant factors of exactly 1 "
                       "dropped, terms with a zero constant removed); `sum at` is the accumulator's format, "
                       "`worst sum` its bound (below 2^63), `counter` whether it has a saturation counter.", "", *_program_rows(), ""])

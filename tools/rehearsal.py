@@ -108,7 +108,7 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     if scenario.run.cycles:                  # both: a run longer than the reference extends it
         child += ["--cycles", str(scenario.run.cycles)]
     if CONTROLLERS[name].needs_gains:
-        gains = compute_gains(name, scenario.controller.params_for(name), scenario.run.ts_s,
+        gains = compute_gains(name, scenario.params_for(name), scenario.run.ts_s,
                               timing=scenario.drives.timing)
         if max(gains.stability[j]["rho_implemented"] for j in ("hip", "knee")) >= 1.0:
             raise UserError(f"refused: controller {name}'s implemented loop is unstable (exohil gains shows why)")

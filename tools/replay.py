@@ -35,21 +35,26 @@ class ReplayResult:
 
 
 def windows(frames, codec: Codec):
-    """The log as SYNC windows: [(SYNC frame, [(frame, name, values)], running)] in order."""
-    out, current = [], None
+    """The log as SYNC windows: [(SYNC frame, [(frame, name, values)], running)] in order. The
+    firmware's state is the last DIAG_Status's, carried over the windows without one (DIAG_Status
+    goes every 10 ms: every fifth window at 2 ms). A window is running when a DIAG_Status in it
+    says RUNNING (the last cycle's window also holds the final DONE), or when it has none and
+    the last one before it said RUNNING."""
+    out, current, running = [], None, False
     for frame in frames:
         decoded = codec.decode(frame)
         if decoded is None:
             continue
         name, values = decoded
         if name == "SYNC":
-            current = (frame, [], [False])
+            current = (frame, [], {"carried": running, "said": set()})
             out.append(current)
         elif current is not None:
             current[1].append((frame, name, values))
-            if name == "DIAG_Status" and int(values["DiagState"]) == ControllerState.RUNNING:
-                current[2][0] = True
-    return [(sync, items, running[0]) for sync, items, running in out]
+            if name == "DIAG_Status":
+                running = int(values["DiagState"]) == ControllerState.RUNNING
+                current[2]["said"].add(running)
+    return [(sync, items, True in flag["said"] or (not flag["said"] and flag["carried"])) for sync, items, flag in out]
 
 
 def drive_units(frames, codec: Codec) -> dict:

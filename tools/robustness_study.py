@@ -1,10 +1,11 @@
 """The targets of the torque-sensor and robustness issue, side by side in one run:
 ``python -m exohil.tools.robustness_study [--json FILE] [--draws N]``.
 
-For each configuration (Ts = 10 ms under ``ideal`` and ``next_sync`` timing, and the rig's
-2 ms design of ``model/scenarios/fast_2ms.toml`` under ``next_sync``) and each controller
-(``eso_mpc`` encoder only, ``eso_mpc_sensor`` with the torque sensor), on the default scenario
-with 0.01° encoder noise and the sensor's documented 0.1 N·m noise:
+For each configuration (the default scenario, Ts = 2 ms under ``next_sync``; the paper's set-up
+``paper_10ms.toml``, 10 ms ``ideal``; the same at 10 ms under ``next_sync``) and each controller
+(``eso_mpc`` encoder only, ``mpc_ff`` without the disturbance state, ``eso_mpc_sensor`` with the
+torque sensor), every one on its own design for that period (``design/designs.toml``), with
+0.01° encoder noise and the sensor's documented 0.1 N·m noise:
 
 * the nominal plant: μ hip / knee, verdict and the chattering measure;
 * the stable input-gain interval β of the design (the implemented loop under that timing);
@@ -18,7 +19,6 @@ numbers row by row.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import itertools
 import sys
 from importlib import resources
@@ -30,13 +30,14 @@ from exohil.tools.experiments import run_one, stressed, with_noise, with_timing
 from exohil.tools.output import progress_bar, run_script
 from exohil.tools.task_pool import add_pool_options, map_tasks, pool_from_args
 
-CONTROLLER_NAMES = ("eso_mpc", "eso_mpc_sensor")
+CONTROLLER_NAMES = ("eso_mpc", "mpc_ff", "eso_mpc_sensor")
 FIRST_SEED = 1000
 
 
-def configurations(base_10ms, base_2ms) -> list[tuple[str, object]]:
-    return [("10 ms ideal", with_timing(base_10ms, "ideal")), ("10 ms next_sync", with_timing(base_10ms, "next_sync")),
-            ("2 ms next_sync", with_timing(base_2ms, "next_sync"))]
+def configurations() -> list[tuple[str, object]]:
+    paper = load_scenario(resources.files("exohil.model.scenarios").joinpath("paper_10ms.toml"))
+    return [("2 ms next_sync", load_scenario()), ("10 ms ideal", paper),
+            ("10 ms next_sync", with_timing(paper, "next_sync"))]
 
 
 def _one(scenario, name: str) -> dict:
@@ -61,13 +62,8 @@ def summary(rows: list[dict]) -> dict:
 
 
 def study(draws: int, progress=None, pool=None) -> list[dict]:
-    base_2ms = load_scenario(resources.files("exohil.model.scenarios").joinpath("fast_2ms.toml"))
-    configs = configurations(load_scenario(), base_2ms)
     jobs = []
-    for (label, s), name in itertools.product(configs, CONTROLLER_NAMES):
-        if name == "eso_mpc_sensor" and s.run.ts_s != 0.01:      # the 2 ms design of fast_2ms.toml, with the sensor
-            s = s.with_section(controller=dataclasses.replace(
-                s.controller, params={**s.controller.params, name: _fast(s, name)}))
+    for (label, s), name in itertools.product(configurations(), CONTROLLER_NAMES):
         drawn = [s.with_section(mismatch=MismatchParams(percent=20.0, seed=FIRST_SEED + i)) for i in range(draws)]
         jobs.append((label, name, [s] + drawn + [stressed(d) for d in drawn]))
     flat = [(s, name) for _, name, group in jobs for s in group]
@@ -79,13 +75,6 @@ def study(draws: int, progress=None, pool=None) -> list[dict]:
         rows.append({"config": label, "controller": name, "nominal": chunk[0],
                      "draws": summary(chunk[1:1 + draws]), "stress": summary(chunk[1 + draws:])})
     return rows
-
-
-def _fast(s, name: str):
-    """``name`` with the 2 ms scenario's eso_mpc design (horizon, q, ω_o)."""
-    fast, own = s.controller.params_for("eso_mpc"), s.controller.params_for(name)
-    return dataclasses.replace(own, horizon_np=fast.horizon_np, q_hip=fast.q_hip, q_knee=fast.q_knee,
-                               omega_o_rad_s=fast.omega_o_rad_s)
 
 
 def format_row(r: dict) -> str:

@@ -9,10 +9,11 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from exohil.design.designs import packaged_table
 from exohil.firmware.registry import CONTROLLERS
 from exohil.model.fields import describe_range
 from exohil.plant.mismatch import FACTOR_META, MismatchParams
-from exohil.scenario.loader import SECTIONS, ControllerChoice
+from exohil.scenario.loader import SECTIONS, ControllerChoice, load_scenario
 
 INTRO = """# Scenario files
 
@@ -46,7 +47,14 @@ SECTION_NOTES = {
                 "uniformly in ±percent with `seed`; `[mismatch.factors]` sets factors by name "
                 f"(any `[leg]` key but `gravity_m_s2`, each {describe_range(FACTOR_META)}); "
                 "both multiply.",
-    "controller": "Which controller runs; each controller's parameters are in `[controller.<name>]`.",
+    "controller": "Which controller runs; each controller's parameters are in `[controller.<name>]`. "
+                  "A controller's *design* knobs (Np, q, ω_o of an MPC; ω_c of a PID) are chosen for each "
+                  "control period and drive timing by the design rule (docs/paper-notes.md, \"The design "
+                  "rule\") and looked up in `design/designs.toml` (or the user's table that `exohil tune "
+                  "--save` writes); a key set in `[controller.<name>]` overrides the design. A run at a period "
+                  "without a design is refused in one line that names the command that makes one. The "
+                  "defaults below are the design of the default scenario's period; the table after each "
+                  "controller gives its designs for every shipped period.",
 }
 
 
@@ -66,11 +74,28 @@ def render() -> str:
     sections["controller"] = ControllerChoice
     for name, cls in sections.items():
         out += [f"## [{name}]", "", SECTION_NOTES.get(name, ""), "", *_table(cls), ""]
+    base = load_scenario()
     for name, spec in CONTROLLERS.items():
         gains = " Runs on a gains file computed offline (`exohil gains`)." if spec.needs_gains else ""
         out += [f"## [controller.{name}]", "", spec.summary[0].upper() + spec.summary[1:] + "." + gains, "",
-                *_table(spec.params_cls, spec.defaults), ""]
+                *_table(spec.params_cls, dataclasses.asdict(base.params_for(name))), "", *_designs(spec), ""]
     return "\n".join(out)
+
+
+def _designs(spec) -> list[str]:
+    """The shipped designs of one controller, one row per period and drive timing."""
+    keys = spec.design_keys()
+    if not keys:
+        return ["No design knobs: the same at every period."]
+    table = packaged_table()
+    rows = ["| period | " + " | ".join(f"`{k}`" for k in keys) + " | made by |", "|---|" + "---|" * (len(keys) + 1)]
+    for period, entries in table.items():
+        if spec.name in entries:
+            e = entries[spec.name]
+            knobs = (f"no design: {e['no_design']}" + " |" * (len(keys) - 1) if "no_design" in e
+                     else " | ".join(f"{e[k]:g}" for k in keys))
+            rows.append(f"| {period} | {knobs} | {e.get('source', '')} |")
+    return rows
 
 
 def main() -> int:

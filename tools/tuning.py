@@ -1,48 +1,62 @@
-"""The tuning procedure every compared controller goes through (docs/paper-notes.md, "Tuning").
+"""The design rule every controller goes through, at every control period and drive timing
+(docs/paper-notes.md, "The design rule"); ``exohil tune`` runs it, ``design/designs.toml``
+holds its results.
 
-1. Tuning runs use a scenario of their own: the default gait, 2 cycles, with a human-torque
-   seed (101) and encoder noise (0.01°, seed 13) that the evaluation (seed 7, no noise) does not
-   use; on 23 plants: nominal, every mass and inertia × 0.8 and × 1.2, and 20 draws of every
-   leg parameter in ±20 % with seeds 500–519 (``exohil sweep`` evaluates on seeds 1000 on). A
-   controller that reads the torque sensor tunes with one (its documented defaults, seed 23).
-2. One grid per controller over its main knobs, the same grid for shared knobs:
-   PID/fuzzy PID: bandwidth ω_c; MPC: the move weight q (R = 1, so q is the Q/R ratio); and,
-   for observer-based MPC, the observer bandwidth ω_o.
-3. A candidate is admissible only if on every plant it neither diverges, loses the reference for a while (transient) nor chatters
-   (``model.metrics.classify_run``) and no joint spends more than 1 % of the cycles at its
-   torque limit; for MPC candidates also the implemented loop must have ρ < 1 over the
-   input-gain range β of ±20 % inertia (``design.stability``). (Over the far wider range that
-   ±20 % of every parameter produces, β in about [0.34, 3.1] over random draws and [0.27, 4.4]
-   at the box's corners, only designs with ω_o of a few rad/s are stable at 10 ms, at a large
-   loss of tracking; the two corner plants and the random ones stand in, in simulation.)
-4. Every admissible candidate also runs on two stress plants: the corners of the ±20 % box of
-   every leg parameter where the input gain β is smallest and largest
-   (``tools.beta_ranges.beta_extremes``; β from 0.27 to 4.4 on the default leg, wider than any
-   random draw). The admissible candidate that diverges or loses the reference on the fewest
-   corners wins, and among those the lowest mean (μ_hip + μ_knee) over the 23 plants
-   (``cheapest`` reports the lowest cost regardless of the corners).
-5. If no candidate is admissible, the one with ρ < 1 that fails (diverges or loses the
-   reference) on the fewest plants is taken, then the one with the fewest kinds of fault
-   (chattering, time at the limit), then the cheapest; the result says so
-   (``best_admissible: false``, ``best_failed_plants``, ``best_reason``): the controller
-   cannot meet the constraints.
+1. *Horizon.* Np = round(50 ms / Ts): the paper's Np = 5 at 10 ms kept as a 50 ms prediction
+   horizon, for every MPC but the paper-faithful ``eso_mpc_paper``, which keeps Np = 5 at every
+   period (``ControllerSpec.horizon``). Nc = 2.
+2. *Grid.* One grid per kind of controller over its main knobs, the same grid for shared knobs
+   and at every period: PID / fuzzy PID the bandwidth ω_c; MPC the move weight q (R = 1, so q
+   is the Q/R ratio) and, with an observer, its bandwidth ω_o.
+3. *Robustness screen*, against the ±20 % family of every leg parameter, in levels:
+   - MPC, by the model: the implemented loop of ``design.stability`` (plant, drive delay,
+     observer, MPC memory) has ρ < 1 over the whole input-gain range β the family produces
+     (``parameters_20pct``, ``tools/beta_ranges.py``); else it is stable at β = 1 and its
+     stable interval covers part of that range (``parameters_20pct_partial``). The other
+     reading, ``--fallback tracking``: else over ±20 % inertia (``inertia_20pct``), else stable
+     at β = 1 (``stable_at_nominal``), the lowest μ at each.
+   - PID / fuzzy PID (no loop model), by simulation on the 23 tuning plants (nominal, every
+     mass and inertia × 0.8 and × 1.2, 20 draws of ±20 % with seeds 500–519): ok on every one
+     (no divergence, lost reference or chattering, ``model.metrics.classify_run``, and no joint
+     more than 1 % of the cycles at its torque limit: ``tuning_plants``); else any (``any``).
+4. *Choice.* At the strictest level that has one, among the candidates whose run on the
+   nominal tuning plant (the default gait, 2 cycles, human-torque seed 101, encoder noise 0.01°
+   seed 13; a torque-sensor controller with its sensor, seed 23) is ok, at most 1 % at the
+   limit, and whose constants fit the integer model's formats (an observer + MPC controller:
+   the firmware must be able to run it in fixed point): the lowest μ_hip + μ_knee there; at
+   the partial level the largest share of the family's β range covered (in log β, to 1 %),
+   then the lowest μ. The level is reported (``screen``). If no candidate at any level runs
+   ok: one that fits the formats, then the least bad verdict (chattering before transient
+   before diverged), then the least time at the limit, then the lowest μ (``admissible: false``).
+
+The tuning seeds are never those of evaluations (human seed 7, held-out draws 1000 on).
 """
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import itertools
 import math
 
+from exohil.design.designs import period_key
 from exohil.design.gains_builder import compute_gains
-from exohil.design.stability import worst_rho
-from exohil.tools.beta_ranges import beta_extremes, beta_ranges
-from exohil.firmware.registry import CONTROLLERS, uses_torque_sensor
+from exohil.design.stability import stable_interval
+from exohil.design.fixed_gains import check
+from exohil.firmware.qformats import FormatError
+from exohil.firmware.registry import CONTROLLERS, FIXED_POINT, uses_torque_sensor
+from exohil.firmware.step_program import controller_program
 from exohil.model.metrics import classify_run
 from exohil.plant.mismatch import MismatchParams
 from exohil.plant.sensors import SensorParams
-from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from exohil.scenario.loader import Scenario
+from exohil.tools.beta_ranges import beta_ranges
+from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
 from exohil.tools.task_pool import TaskPool, map_tasks
+
+
+class NoDesign(ValueError):
+    """The rule finds no usable candidate (one line)."""
+
 
 def _log_grid(lo: float, hi: float, per_decade: int) -> tuple[float, ...]:
     n = int(round(math.log10(hi / lo) * per_decade))
@@ -59,17 +73,17 @@ TUNING_HUMAN_SEED = 101
 TUNING_NOISE_DEG = 0.01
 TUNING_SENSOR_SEED = 23
 MAX_AT_LIMIT_PCT = 1.0
-FAILED = ("diverged", "transient")      # verdicts of a plant the candidate failed on
 INERTIAL = ("thigh_mass_kg", "shank_mass_kg", "thigh_inertia_kg_m2", "shank_inertia_kg_m2")
 
 
 def tuning_scenarios(base: Scenario, torque_sensor: bool = False) -> list[Scenario]:
-    """The 23 plants of step 1 (with a torque sensor of its own seed for a controller that reads one)."""
+    """The 23 tuning plants, nominal first (with a torque sensor of its own seed for a controller
+    that reads one)."""
     if torque_sensor:
         base = base.with_section(torque_sensor=dataclasses.replace(base.torque_sensor, present=True,
                                                                    seed=TUNING_SENSOR_SEED))
     s = base.with_section(
-        run=dataclasses.replace(base.run, reference="gait"),
+        run=dataclasses.replace(base.run, reference="gait", cycles=0),
         gait=dataclasses.replace(base.gait, cycles=2),
         human=dataclasses.replace(base.human, seed=TUNING_HUMAN_SEED),
         sensors=SensorParams(base.sensors.encoder_counts_per_rev, TUNING_NOISE_DEG, 13))
@@ -80,88 +94,153 @@ def tuning_scenarios(base: Scenario, torque_sensor: bool = False) -> list[Scenar
     return scaled + drawn
 
 
-def corner_scenarios(plant: Scenario) -> list[Scenario]:
-    """The stress plants of step 4: the tuning scenario ``plant`` (any of :func:`tuning_scenarios`)
-    on the two corners of the ±20 % box of every leg parameter where β is smallest and largest."""
-    return [plant.with_section(mismatch=MismatchParams(factors=factors))
-            for _, factors in beta_extremes(plant.leg, plant.gait).values()]
-
-
-def candidates(name: str):
-    """Parameter overrides of step 2 for controller ``name``."""
+def candidates(name: str) -> list[dict]:
+    """The grid of step 2 for controller ``name`` (knob overrides)."""
     spec = CONTROLLERS[name]
-    base = spec.default_params()
-    if spec.params_cls.__name__ == "PidParams":
+    keys = spec.design_keys()
+    if "bandwidth_rad_s" in keys:
         return [{"bandwidth_rad_s": w} for w in BANDWIDTHS_RAD_S]
-    if base.observer == "fd":
+    if "omega_o_rad_s" not in keys:
         return [{"q_hip": q, "q_knee": q} for q in MOVE_WEIGHTS]
     return [{"q_hip": q, "q_knee": q, "omega_o_rad_s": w}
             for q, w in itertools.product(MOVE_WEIGHTS, OBSERVER_BANDWIDTHS_RAD_S)]
 
 
-def evaluate(name: str, overrides: dict, plants: list[Scenario], corners: list[Scenario] = ()) -> dict:
-    """Cost, verdicts and admissibility of one candidate (steps 3 to 5): every plant is run;
-    ``failed_plants`` counts those it diverges or loses the reference on, ``cost_deg`` is the
-    mean (μ_hip + μ_knee) over the others. An admissible one also runs on the ``corners`` and
-    counts the corners where it diverges or loses the reference (``corner_failures``)."""
-    params = dataclasses.replace(CONTROLLERS[name].default_params(), **overrides)
-    result = {"params": overrides, "admissible": False, "reason": "", "cost_deg": float("inf"),
-              "verdicts": [], "failed_plants": len(plants), "corner_verdicts": [], "corner_failures": len(corners)}
-    gains = None
-    if CONTROLLERS[name].needs_gains:
-        gains = compute_gains(name, params, plants[0].run.ts_s, beta_ranges=beta_ranges(plants[0]),
-                              timing=plants[0].drives.timing)
-        worst = worst_rho(gains.stability, "inertia_20pct")
-        result["rho_worst"] = worst
-        result["stable_beta_interval"] = gains.stability["hip"]["stable_beta_interval"]
-        if worst >= 1.0:
-            return {**result, "reason": f"rho {worst:.3f} >= 1 over the beta range"}
-    costs, reasons = [], []
-    for plant in plants:
-        s = plant.with_section(controller=dataclasses.replace(plant.controller, name=name,
-                                                              params={name: params}))
-        m = trace_metrics(run_closed_loop(s, make_controller(s, name, gains)), s)
-        verdict = classify_run(m)
-        at_limit = max(m[j]["at_limit_pct"] for j in m)
-        result["verdicts"].append(verdict)
-        if verdict != "ok":
-            reasons.append(verdict)
-        if verdict in FAILED:
-            continue
-        if at_limit > MAX_AT_LIMIT_PCT:
-            reasons.append(f"{at_limit:.1f} % of cycles at the limit")
-        costs.append(m["hip"]["mu_deg"] + m["knee"]["mu_deg"])
-    result["failed_plants"] = sum(v in FAILED for v in result["verdicts"])
-    if not reasons:
-        for plant in corners:
-            s = plant.with_section(controller=dataclasses.replace(plant.controller, name=name, params={name: params}))
-            result["corner_verdicts"].append(classify_run(trace_metrics(run_closed_loop(s, make_controller(s, name, gains)), s)))
-        result["corner_failures"] = sum(v in FAILED for v in result["corner_verdicts"])
-    return {**result, "admissible": not reasons, "reason": ", ".join(dict.fromkeys(reasons)),
-            "cost_deg": sum(costs) / len(costs) if costs else float("inf")}
+def candidate_params(name: str, base: Scenario, overrides: dict):
+    return CONTROLLERS[name].rule_params(base.run.ts_s, **overrides)
 
 
-def tune(name: str, base: Scenario, progress=None, pool: TaskPool | None = None) -> dict:
-    """All candidates of ``name`` evaluated, one task per candidate on ``pool``; ``best`` is the
-    winner's overrides (or None)."""
-    plants = tuning_scenarios(base, uses_torque_sensor(CONTROLLERS[name].default_params()))
-    corners = corner_scenarios(plants[0])
+def stable_range(name: str, base: Scenario, overrides: dict) -> list[float] | None:
+    """The β interval over which both joints' implemented loops are stable (None: unstable at β = 1)."""
+    g = compute_gains(name, candidate_params(name, base, overrides), base.run.ts_s, with_stability=False,
+                      timing=base.drives.timing)
+    iv = [stable_interval(g, j, points=40) for j in (g.hip, g.knee)]
+    if None in iv:
+        return None
+    return [max(a[0] for a in iv), min(a[1] for a in iv)]
+
+
+def fits_fixed_point(name: str, plant: Scenario, gains) -> bool:
+    """Whether the design's constants and sums fit the integer model's formats (True for a
+    controller without a fixed-point form): the firmware must be able to run it either way."""
+    if name not in FIXED_POINT:
+        return True
+    try:
+        check(controller_program(gains, plant.leg, plant.run.ts_s, plant.actuators.limits_nm))
+    except FormatError:
+        return False
+    return True
+
+
+def score(name: str, plant: Scenario, overrides: dict) -> dict:
+    """Verdict, μ sum (deg), time at the limit (%) and fixed-point fit of one candidate on one plant."""
+    s = plant.with_params(name, candidate_params(name, plant, overrides))
+    gains = (compute_gains(name, s.params_for(name), s.run.ts_s, with_stability=False, timing=s.drives.timing)
+             if CONTROLLERS[name].needs_gains else None)
+    m = trace_metrics(run_closed_loop(s, make_controller(s, name, gains)), s)
+    return {"verdict": classify_run(m), "cost_deg": m["hip"]["mu_deg"] + m["knee"]["mu_deg"],
+            "at_limit_pct": max(m[j]["at_limit_pct"] for j in ("hip", "knee")),
+            "fits_fixed_point": gains is None or fits_fixed_point(name, s, gains)}
+
+
+def _ok(r: dict) -> bool:
+    return r["verdict"] == "ok" and r["at_limit_pct"] <= MAX_AT_LIMIT_PCT and r.get("fits_fixed_point", True)
+
+
+def _covers(iv, lo_hi) -> bool:
+    return bool(iv) and iv[0] <= lo_hi[0] and iv[1] >= lo_hi[1]
+
+
+def coverage(iv, lo_hi) -> float:
+    """The share of the β range ``lo_hi`` (in log β) inside the stable interval ``iv``."""
+    if not iv:
+        return 0.0
+    inside = math.log(min(iv[1], lo_hi[1])) - math.log(max(iv[0], lo_hi[0]))
+    return max(0.0, inside) / math.log(lo_hi[1] / lo_hi[0])
+
+
+#: how bad a verdict is, for the rule's last fallback (lower is better)
+SEVERITY = {"ok": 0, "chattering": 1, "transient": 2, "diverged": 3}
+
+
+#: where the rule goes when no candidate covers the family and runs ok (``exohil tune --fallback``)
+FALLBACKS = ("coverage", "tracking")
+
+
+def screen_mpc(name: str, base: Scenario, grid: list[dict], pool,
+               fallback: str = "coverage") -> tuple[list[tuple[str, list[int]]], list]:
+    """Step 3 for an MPC: the screen levels, strictest first, each with the indices of the
+    candidates that pass it, and every candidate's stable β interval. Below the full cover of
+    the family: ``coverage``, every candidate stable at β = 1 (ranked by how much of the family
+    it covers); ``tracking``, those covering ±20 % inertia, then every stable one (ranked by μ)."""
+    ivs = map_tasks(stable_range, [(name, base, c) for c in grid], pool)
+    ranges = beta_ranges(base)
+    stable = [i for i, iv in enumerate(ivs) if iv]
+    levels = [("parameters_20pct", [i for i, iv in enumerate(ivs) if _covers(iv, ranges["parameters_20pct"])])]
+    if fallback == "coverage":
+        levels.append(("parameters_20pct_partial", stable))
+    else:
+        levels += [("inertia_20pct", [i for i, iv in enumerate(ivs) if _covers(iv, ranges["inertia_20pct"])]),
+                   ("stable_at_nominal", stable)]
+    if not levels[-1][1]:
+        raise NoDesign(f"{name}: no candidate of the grid is stable at β = 1 at {period_key(base.run.ts_s, base.drives.rpdo_apply)} "
+                       f"(Np = {CONTROLLERS[name].rule_params(base.run.ts_s).horizon_np}); no design")
+    return levels, ivs
+
+
+def screen_pid(name: str, plants: list[Scenario], grid: list[dict], pool, progress=None) -> tuple[list[tuple[str, list[int]]], list]:
+    """Step 3 for a PID: the candidates ok on every tuning plant, then every candidate; and
+    the number of plants each fails on."""
+    runs = map_tasks(score, [(name, p, c) for c in grid for p in plants], pool, progress=progress)
+    failed = [sum(not _ok(r) for r in runs[i * len(plants):(i + 1) * len(plants)]) for i in range(len(grid))]
+    return [("tuning_plants", [i for i, f in enumerate(failed) if f == 0]), ("any", list(range(len(grid))))], failed
+
+
+def design_rule(name: str, base: Scenario, pool: TaskPool | None = None, progress=None,
+                fallback: str = "coverage") -> dict:
+    """The design of ``name`` for ``base``'s Ts and drive timing by steps 1–4: ``design`` (the
+    knobs to store), ``screen`` (the strictest robustness level with a candidate that runs ok
+    on the nominal tuning plant), ``admissible`` (whether any level has one), the chosen run's
+    ``nominal`` score and every candidate's record."""
+    spec = CONTROLLERS[name]
+    plants = tuning_scenarios(base, uses_torque_sensor(spec.rule_params(base.run.ts_s)))
     grid = candidates(name)
-    results = map_tasks(evaluate, [(name, params, plants, corners) for params in grid], pool, progress=progress)
-    admissible = [r for r in results if r["admissible"]]
-    fallback = [r for r in results if not r["reason"].startswith("rho") and r["cost_deg"] < float("inf")]
-    pool_ = admissible or fallback
-    rank = ((lambda r: (r["corner_failures"], r["cost_deg"])) if admissible else
-            (lambda r: (r["failed_plants"], len(r["reason"].split(", ")), r["cost_deg"])))
-    best = min(pool_, key=rank) if pool_ else None
-    cheapest = min(pool_, key=lambda r: r["cost_deg"]) if pool_ else None
-    return {"controller": name, "best": best["params"] if best else None,
-            "best_cost_deg": best["cost_deg"] if best else None, "best_admissible": bool(admissible),
-            "best_corner_failures": best["corner_failures"] if best else None,
-            "best_failed_plants": best["failed_plants"] if best else None,
-            "best_reason": best["reason"] if best else None,
-            "best_stable_beta_interval": best.get("stable_beta_interval") if best else None,
-            "cheapest": cheapest["params"] if cheapest else None,
-            "cheapest_cost_deg": cheapest["cost_deg"] if cheapest else None,
-            "cheapest_corner_failures": cheapest["corner_failures"] if cheapest else None,
-            "candidates": results}
+    family = beta_ranges(base)["parameters_20pct"]
+    if spec.needs_gains:
+        levels, evidence = screen_mpc(name, base, grid, pool, fallback)
+    else:
+        levels, evidence = screen_pid(name, plants, grid, pool, progress)
+    scored: dict[int, dict] = {}
+    pick = level = None
+    for label, passed in levels:
+        new = [i for i in passed if i not in scored]
+        scored.update(zip(new, map_tasks(score, [(name, plants[0], grid[i]) for i in new], pool)))
+        ok = [i for i in passed if _ok(scored[i])]
+        if ok:
+            # full cover: the best tracking; partial: the most of the family covered, then tracking
+            rank = ((lambda i: scored[i]["cost_deg"]) if label != "parameters_20pct_partial" else
+                    (lambda i: (-round(coverage(evidence[i], family), 2), scored[i]["cost_deg"])))
+            pick, level = min(ok, key=rank), label
+            break
+    admissible = pick is not None
+    if not admissible:          # nothing runs ok anywhere: the least bad verdict, then the least time at the limit
+        pick = min(scored, key=lambda i: (not scored[i].get("fits_fixed_point", True), SEVERITY[scored[i]["verdict"]],
+                                          scored[i]["at_limit_pct"] > MAX_AT_LIMIT_PCT, scored[i]["cost_deg"]))
+        level = "none"
+    p = candidate_params(name, base, grid[pick])
+    design = {k: getattr(p, k) for k in spec.design_keys()}
+    return {"controller": name, "period": period_key(base.run.ts_s, base.drives.rpdo_apply), "design": design,
+            "screen": level, "admissible": admissible, "nominal": scored[pick],
+            "screened": {label: len(passed) for label, passed in levels}, "grid": len(grid),
+            "stable_beta_interval": (evidence[pick] if spec.needs_gains else None),
+            "family_beta": list(beta_ranges(base)["parameters_20pct"]),
+            "candidates": [{"params": c, ("stable_beta_interval" if spec.needs_gains else "failed_plants"): e,
+                            "nominal": scored.get(i)} for i, (c, e) in enumerate(zip(grid, evidence))]}
+
+
+def source_line(result: dict, scenario_source: str) -> str:
+    """How a stored design was made, for the designs table."""
+    day = datetime.date.today().isoformat()
+    return (f"exohil tune on {scenario_source}, {day}: screen {result['screen']}, "
+            f"{'admissible' if result['admissible'] else 'NOT admissible'}, nominal mu sum "
+            f"{result['nominal']['cost_deg']:.4f} deg")
