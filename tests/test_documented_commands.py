@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-SHORT = "short.toml"                      # one gait cycle
+SHORT = "short.toml"                      # 500 periods (1 s at the default 2 ms)
 #: extra arguments that make a documented command short, by subcommand
 SHORTER = {"rehearse": ["--cycles", "30"], "simulate": ["--cycles", "30"], "compare": ["--scenario", SHORT],
            "step": ["--scenario", SHORT], "sweep": ["--scenario", SHORT], "bench": ["--repeats", "1", "--sweep-draws", "0", "--startup-repeats", "0", "--soak-cycles", "0",
@@ -71,7 +71,7 @@ def documented_check_file() -> str:
 
 
 def test_every_documented_command_runs_without_a_traceback(tmp_path):
-    (tmp_path / SHORT).write_text("[gait]\ncycles = 1\n")
+    (tmp_path / SHORT).write_text("[run]\ncycles = 500\n[gait]\ncycles = 1\n")     # 1 s at the default 2 ms
     (tmp_path / "ci.toml").write_text(documented_check_file())
     ran = set()
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
