@@ -31,9 +31,11 @@ NAME = "eso_mpc"
 
 
 def at_period(base, ts_s: float, mode: str):
-    """``base`` at control period ``ts_s`` under drive timing ``mode`` (1 ms plant substeps)."""
-    run = dataclasses.replace(base.run, ts_s=ts_s, substeps=max(1, round(ts_s / 0.001)))
-    return with_timing(base, mode).with_section(run=run)
+    """``base`` at control period ``ts_s`` under drive timing ``mode`` (1 ms plant substeps), as
+    long in simulated time as ``base`` (a ``[run] cycles`` count is converted)."""
+    run = dataclasses.replace(base.run, ts_s=ts_s, substeps=max(1, round(ts_s / 0.001)), cycles=0)
+    s = with_timing(base, mode).with_section(run=run)
+    return s.with_cycles(max(1, round(base.run.cycles * base.run.ts_s / ts_s))) if base.run.cycles else s
 
 
 def run(s) -> dict:
