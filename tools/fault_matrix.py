@@ -116,9 +116,9 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
         _plant("delay_1s", "TPDO1 knee 1 s late", f"{late_windows} windows time out, then stale answers: torque "
                f"actual ≠ the command in force for {torque_mismatch_cycles} cycles → safe state", SAFE,
                detect_cycles=late_windows + torque_mismatch_cycles - 1, kind="delay", delay_s=1.0),
-        # a copy read in the drain before the next SYNC and one that reaches the next window count
-        # alike, but which one a copy is depends on when the processes run in lock-step: at 2 ms
-        # the rule saw it 2, 3 and 5 cycles after its third window in three runs (two more allowed)
+        # when each copy lands against the firmware's windows depends on when the processes run in
+        # lock-step: at 2 ms the rule saw the fault 2, 3 and 5 cycles after its third window in
+        # three runs of this row (two more cycles allowed; docs/faults.md)
         _plant("duplicate", "every TPDO1 knee sent twice", f"surplus TPDO1 → PDO sequence after {pdo_errors_to_safe} "
                "windows → safe state", SAFE, detect_cycles=pdo + 2, kind="duplicate", ci=True),
         _plant("corrupt", "TPDO1 knee payload random (passes the CRC)", "statusword / plausibility rules → safe state",
