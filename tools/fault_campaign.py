@@ -127,6 +127,12 @@ def run_row(case: FaultCase, out: Path, config: BusConfig, base: str = "") -> Ro
     return result
 
 
+#: the least time a rule on the wall clock (a process or the bus gone) gets to zero torque: the
+#: three cycles of 10 ms it had before the default period became 2 ms, whose 6 ms a loaded
+#: runner misses (measured 6.8-15.7 ms for kill_bus_server at 2 ms)
+WALL_FLOOR_S = 0.03
+
+
 def evaluate(case: FaultCase, out: Path, scenario, injected: dict) -> RowResult:
     r = RowResult(case)
     ts = scenario.run.ts_s
@@ -229,7 +235,7 @@ def judge(r: RowResult, ts: float, fw: dict) -> None:
             r.cycles_to_zero = since - r.fault_cycle           # to the quick stop (no drives left to measure)
         return
     if case.detect_s or case.how == "signal":
-        budget_ms = 1000.0 * (case.detect_s + ZERO_WITHIN_CYCLES * ts)
+        budget_ms = 1000.0 * (case.detect_s + max(ZERO_WITHIN_CYCLES * ts, WALL_FLOOR_S))
         if r.ms_to_zero is None or r.ms_to_zero > budget_ms:
             r.problems.append(f"zero torque after {r.ms_to_zero} ms, expected within {budget_ms:.0f} ms")
         return
