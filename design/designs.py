@@ -2,14 +2,14 @@
 
 A controller's parameters are its structure (``firmware/registry.py``: which model, observer,
 saturation; the same at every period) plus its *design*: the knobs the design rule chooses for a
-period Ts and a drive timing ``[drives] rpdo_apply`` (``tools/design_rule.py``,
+period Ts and a drive timing ``[drives] rpdo_apply`` (``tools/tuning.py``,
 docs/paper-notes.md, "The design rule"): the prediction horizon Np and the weights q and the
 observer bandwidth ω_o of an MPC, the bandwidth ω_c of a PID. Designs are looked up here, never
 carried from one period to another: a controller without a design for the run's (Ts, timing)
 is refused in one line that says how to make one.
 
-Two tables are read: the packaged ``design/designs.toml`` (the periods the rig ships:
-2 ms ``next_sync``, the default; 10 ms ``ideal``, the paper's set-up; 10 ms ``next_sync``) and
+Two tables are read: the packaged ``design/designs.toml`` (the periods the rig ships: 2 ms
+``next_sync``, the default; 10 ms ``ideal``, the paper's set-up; 2 ms ``ideal``, 10 ms ``next_sync``) and
 the user's cache, ``$XDG_CACHE_HOME/exohil/designs.toml`` (``~/.cache`` by default), that
 ``exohil tune --save`` writes for any other period; the cache wins where both have an entry.
 """
@@ -70,7 +70,13 @@ def packaged_table() -> dict:
 
 def _user_table() -> dict:
     path = user_table_path()
-    return _read(path.read_text(encoding="utf-8"), str(path)) if path.is_file() else {}
+    return _parsed(str(path), path.stat().st_mtime_ns) if path.is_file() else {}
+
+
+@functools.lru_cache(maxsize=4)
+def _parsed(path: str, mtime_ns: int) -> dict:
+    """The user's table parsed once per version of the file (every run setup looks designs up)."""
+    return _read(Path(path).read_text(encoding="utf-8"), path)
 
 
 def lookup(name: str, ts_s: float, rpdo_apply: str) -> dict | None:
