@@ -233,7 +233,7 @@ def design_rule(name: str, base: Scenario, pool: TaskPool | None = None, progres
             "screen": level, "admissible": admissible, "nominal": scored[pick],
             "screened": {label: len(passed) for label, passed in levels}, "grid": len(grid),
             "stable_beta_interval": (evidence[pick] if spec.needs_gains else None),
-            "family_beta": list(beta_ranges(base)["parameters_20pct"]),
+            "family_beta": list(family),
             "candidates": [{"params": c, ("stable_beta_interval" if spec.needs_gains else "failed_plants"): e,
                             "nominal": scored.get(i)} for i, (c, e) in enumerate(zip(grid, evidence))]}
 
