@@ -102,11 +102,16 @@ class BusRecorder:
 
     @property
     def error(self) -> str | None:
-        """The bus error the logger saw, if any (the log ends there)."""
-        return self._counter.error
+        """The bus error the logger saw, if any (the log ends there), or the log's write error."""
+        return self._counter.error or self.write_error
+
+    write_error: str | None = None
 
     def __exit__(self, *exc) -> None:
-        self._notifier.stop()        # stops its listeners too: the logger flushes and closes the file
+        try:
+            self._notifier.stop()    # stops its listeners too: the logger flushes and closes the file
+        except OSError as err:       # a full disk: the log ends where it could be written
+            self.write_error = f"the bus log could not be written to its end: {err.strerror or err}"
 
 
 def read_log(path: str | Path) -> Iterator[can.Message]:

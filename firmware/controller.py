@@ -20,3 +20,6 @@ class Controller(Protocol):
 
     def diagnostics(self) -> dict[str, float]:
         """Internal signals of the last step (estimates, flags), for traces."""
+
+    # optional: ``predicted_rad() -> (hip, knee) | None``, the joint angles (rad) the law
+    # predicted for this period's sample; the supervisor gates each sample's innovation on it

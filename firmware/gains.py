@@ -12,9 +12,15 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from exohil.firmware.mpc_params import MpcParams
 
 FORMAT = "exohil-gains/2"
+#: the largest |gain| on an angle a file may hold: one count of a 2^20 encoder (6.0 µrad) times
+#: it must stay inside the integer model's acceleration range, ±8192 rad/s² (firmware/qformats.py)
+#: -- 1.4e9; the shipped designs' largest is 5.5e4 (eso_mpc_paper's k_x at 2 ms)
+MAX_GAIN = 8192 / (2 * math.pi / 2 ** 20)
 
 
 class GainsError(ValueError):
@@ -78,6 +84,8 @@ class ControllerGains:
             ts_s = float(doc["ts_s"])
             if not math.isfinite(ts_s) or ts_s <= 0:
                 raise GainsError(f"{source}: ts_s = {ts_s}: expected a period > 0 s")
+            for j, g in joints.items():
+                check_design(g, ts_s, params, f"{source}: {j}")
             return cls(doc["controller"], ts_s, params, joints["hip"], joints["knee"], doc.get("stability", {}),
                        dict(doc["timing"]))
         except GainsError:
@@ -101,6 +109,34 @@ class ControllerGains:
         if self.params != params:
             diff = [f.name for f in dataclasses.fields(params) if getattr(params, f.name) != getattr(self.params, f.name)]
             raise GainsError(f"{source}: made with other [controller.{controller}] parameters: {', '.join(diff)}")
+
+
+def check_design(g: JointGains, ts_s: float, params: MpcParams, where: str) -> None:
+    """Refuse gains that no design makes: Ã_e (eq. (11)) must be the integrator chain of its
+    Ts (ones on the diagonal, Ts above it, 0 or Ts²/2 in the corner, zeros below); the
+    observer's error matrix (Ã_e − L·C_e, or Ã_e − L_c·C_e·Ã_e for the current form) must have
+    no pole outside the unit circle; no gain beyond ``MAX_GAIN``."""
+    phi = np.array(g.phi).reshape(3, 3)
+    chain = np.array([[1.0, ts_s, phi[0, 2]], [0.0, 1.0, ts_s], [0.0, 0.0, 1.0]])
+    if not (np.allclose(phi, chain, rtol=1e-9, atol=1e-12) and -1e-12 <= phi[0, 2] <= ts_s ** 2 / 2 * (1 + 1e-9)):
+        raise GainsError(f"{where}: phi = {list(g.phi)}: expected the extended model of eq. (11) for "
+                         f"Ts = {ts_s} s ([1, Ts, 0 or Ts²/2; 0, 1, Ts; 0, 0, 1])")
+    c = np.array([[1.0, 0.0, 0.0]])
+    gain = np.array(g.obs_gain).reshape(3, 1)
+    error = phi - gain @ c @ phi if params.observer_form == "current" else phi - gain @ c
+    radius = max(abs(np.linalg.eigvals(error)))
+    if not radius <= 1 + 1e-9:
+        raise GainsError(f"{where}: obs_gain = {list(g.obs_gain)}: the observer's error poles reach "
+                         f"|λ| = {radius:.4g}; expected a stable observer (|λ| <= 1)")
+    for name in ("gamma", "k_ref", "k_x", "k_y", "k_d", "b0", "gamma_late", "k_u"):
+        value = getattr(g, name)
+        if max(abs(x) for x in (value if isinstance(value, tuple) else (value,))) > MAX_GAIN:
+            raise GainsError(f"{where}: {name} = {_short(value)}: expected every value within ±{MAX_GAIN:.3g}")
+
+
+def _short(value) -> str:
+    text = repr(list(value) if isinstance(value, tuple) else value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _joint_gains(doc, horizon_np: int, where: str) -> JointGains:

@@ -14,12 +14,18 @@ Writes ``OUT/firmware_trace.npz`` and ``OUT/firmware.json``.
 """
 from __future__ import annotations
 
-import argparse
+import signal
+
+EARLY_SIGNALS: list[int] = []      # SIGTERM / SIGINT that came during the imports, before main() ran
+if __name__ == "__main__":         # a child of a rehearsal: armed before numpy, python-can and rerun load
+    for _sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(_sig, lambda sig, _frame: EARLY_SIGNALS.append(sig))
+
+import argparse  # noqa: E402 - after the early handler
 import dataclasses
 import json
 import logging
 import math
-import signal
 import sys
 import threading
 import time
@@ -44,7 +50,8 @@ from exohil.firmware.gains import GainsError, load_gains
 from exohil.firmware.registry import CONTROLLERS, ArithError, scenario_controller
 from exohil.firmware.observer_mpc import ARITH_MODES
 from exohil.firmware.qformats import FormatError
-from exohil.firmware.supervisor import Fault, angle_faults, describe, joint_acceleration_bounds, plausible_step
+from exohil.firmware.supervisor import (Fault, angle_faults, command_fault, describe, innovation_bound_rad,
+                                        joint_acceleration_bounds, plausible_step)
 from exohil.firmware.torque_report import TorqueReport
 from exohil.model import strict_json
 from exohil.model.reference import build_reference
@@ -123,6 +130,9 @@ class FirmwareNode:
         self.sync_echo_pending = False            # our SYNC sent, its loop-back not read yet
         self.sync_id = codec.db.get_message_by_name("SYNC").frame_id
         self.rejected_samples = 0                 # implausible position samples, counted as missed
+        self.gated_samples = 0                    # of those, rejected by the innovation gate
+        self.held_commands = 0                    # commands held at the last one (a step beyond the bound)
+        self.command_step_run = 0
         self.implausible_run = 0
         self.mismatch_run = 0
         self.sent_permille = {j: 0 for j in JOINTS}     # the command of the last cycle (in force now)
@@ -162,6 +172,7 @@ class FirmwareNode:
         self.escalated: set[str] = set()          # drives sent NMT pre-operational in the safe state
         self.started = False                      # the controller was reset at its first sample
         self.last_command = (0.0, 0.0)
+        self.commanded = False                    # a command of the law has left (the step rule compares)
         self.saturation = 0
         self.was_saturated = 0          # for the recording's saturation-onset events
         self.arith_signals_seen = 0     # for the recording's fixed-point saturation events
@@ -350,10 +361,19 @@ class FirmwareNode:
             self.started = True
         if self.started:       # a missing sample: the law advances on its own prediction
             measured = self.last_measurement if fresh else None
-            if self.reads_sensor:
-                command = self.controller.step(k, measured, self.sensor_reading(now))
-            else:
-                command = self.controller.step(k, measured)
+            try:
+                if self.reads_sensor:
+                    command = self.controller.step(k, measured, self.sensor_reading(now))
+                else:
+                    command = self.controller.step(k, measured)
+            except (ArithmeticError, ValueError) as err:      # float overflow, a domain error
+                log.error("cycle %d: the control law failed: %s", k, err)
+                command = (math.nan, math.nan)
+            command, fault = self.checked_command(command)
+            if fault:
+                self.faults |= fault
+                self.enter_safe_state(k)
+                return False
             self.last_command = command
             limits = self.s.actuators.limits_nm
             self.saturation = sum(1 << i for i, c in enumerate(command) if abs(c) >= limits[i] - 1e-9)
@@ -394,9 +414,10 @@ class FirmwareNode:
             faults |= Fault.PDO_SEQUENCE
         if fresh:
             sample = self.feedback_rad()
-            if self.last_measurement is not None and self.accepted_at >= 0 and not all(
+            if self.last_measurement is not None and self.accepted_at >= 0 and not (all(
                     plausible_step(a, v, b, k - self.accepted_at, ts, acc, sup)
-                    for a, v, b, acc in zip(self.last_measurement, self.accepted_rate, sample, self.accel_bounds)):
+                    for a, v, b, acc in zip(self.last_measurement, self.accepted_rate, sample, self.accel_bounds))
+                    and self.innovation_ok(sample, k - self.accepted_at)):
                 fresh = False                              # rejected: stepped on the law's own prediction
                 self.rejected_samples += 1
                 self.implausible_run += 1
@@ -435,6 +456,40 @@ class FirmwareNode:
             faults |= self.check_frozen(k)
         self.last_sample_fresh = fresh
         return faults
+
+    def innovation_ok(self, sample: tuple[float, float], periods: int) -> bool:
+        """The innovation gate: the sample within :func:`innovation_bound_rad` of the position the
+        law predicted for it, on both joints (a law without a prediction passes; counted in
+        ``gated_samples`` when it fails)."""
+        predict = getattr(self.controller, "predicted_rad", None)
+        predicted = predict() if predict is not None and self.started else None
+        if predicted is None:
+            return True
+        ok = all(abs(b - p) <= innovation_bound_rad(acc, periods, self.s.run.ts_s, self.s.supervisor)
+                 for b, p, acc in zip(sample, predicted, self.accel_bounds))
+        self.gated_samples += not ok
+        return ok
+
+    def checked_command(self, command: tuple[float, float]) -> tuple[tuple[float, float], Fault]:
+        """The law's command as it may leave: one that is not finite or beyond the limits is a
+        fault; a step beyond ``command_step_ratio`` holds the last command (counted), and
+        ``command_steps_to_safe`` of them in a row are a fault. The first command is not
+        compared (the drives held no torque before it)."""
+        sup = self.s.supervisor
+        fault = command_fault(command, self.last_command if self.commanded else None, self.limits_nm, sup)
+        if fault == Fault.COMMAND_INVALID:
+            return (0.0, 0.0), fault
+        self.commanded = True
+        if fault != Fault.COMMAND_STEP:
+            self.command_step_run = 0
+            return command, Fault.NONE
+        self.held_commands += 1
+        self.command_step_run += 1
+        if self.command_step_run == 1 or self.command_step_run >= sup.command_steps_to_safe:
+            log.warning("cycle %d: command step %s N·m from %s N·m beyond %.0f %% of the limits: held (%d in a row)",
+                        self.k_now, tuple(round(c, 2) for c in command), tuple(round(c, 2) for c in self.last_command),
+                        100 * sup.command_step_ratio, self.command_step_run)
+        return self.last_command, Fault.COMMAND_STEP if self.command_step_run >= sup.command_steps_to_safe else Fault.NONE
 
     def heartbeat_age_s(self, j: str, now: float) -> float:
         """How old drive ``j``'s last heartbeat is (s). Real time: on the wall clock. Lock-step:
@@ -556,7 +611,8 @@ class FirmwareNode:
                 "drive_config": self.drive_config, "config_error": self.config_error, "boot_ms": self.boot_ms,
                 "limits_nm": list(self.limits_nm), "consumers_disarmed": self.disarmed,
                 "torque_report_lag": {j: r.lag for j, r in self.torque_reports.items()},
-                "rejected_samples": self.rejected_samples, "surplus_feedback_frames": self.surplus_frames,
+                "rejected_samples": self.rejected_samples, "innovation_gated_samples": self.gated_samples,
+                "held_commands": self.held_commands, "surplus_feedback_frames": self.surplus_frames,
                 "stale_feedback_frames": self.stale_frames,
                 "fault": {"kind": self.s.fault.kind, "hits": self.frame_faults.log.hits,
                           "hit_cycles": self.frame_faults.log.cycles, "first_hit_wall_s": self.fault_wall_s},
@@ -989,7 +1045,44 @@ def reference_for(scenario) -> list:
     return [reference.sample(k * scenario.run.ts_s)[:2] for k in range(scenario.run.periods(reference.duration_s))]
 
 
+class StopRequest:
+    """SIGTERM / SIGINT from the first line of ``main``: noted until the loop exists, then the
+    loop's ``stop`` (it ends in order: zero torque, drives released), so a signal during the
+    imports, the gains or the boot still ends with firmware.json."""
+
+    def __init__(self):
+        self.requested, self.loop = bool(EARLY_SIGNALS), None
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self)
+
+    def __call__(self, *_):
+        self.requested = True
+        if self.loop is not None:
+            self.loop.stop = True
+
+    def attach(self, loop) -> None:
+        self.loop = loop
+        loop.stop = loop.stop or self.requested
+
+
+def write_outputs(out: Path, node, controller, name: str, args, code: int, timing: dict) -> int:
+    """firmware_trace.npz and firmware.json; a write that fails (disk full, not writable) is one
+    line and exit code 1 if the run had none, and the other file is still tried."""
+    writes = (("firmware.json", lambda p: p.write_text(strict_json.dumps(
+                  {"exit_code": code, "controller": name, "realtime": args.realtime, "arith": arith_summary(controller),
+                   **node.summary(timing)}, indent=2))),
+              ("firmware_trace.npz", lambda p: np.savez(p, **node.trace())))
+    for file, write in writes:
+        try:
+            write(out / file)
+        except OSError as err:
+            log.error("error: cannot write %s: %s", out / file, err.strerror or err)
+            code = code or 1
+    return code
+
+
 def main(argv=None) -> int:
+    stop = StopRequest()
     from exohil.scenario.loader import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="firmware: %(message)s")
@@ -1045,8 +1138,7 @@ def main(argv=None) -> int:
     if args.realtime:       # after the recorder's writer thread started: it stays on the normal scheduler
         os_policy = apply_realtime_policy(args.rt_priority, args.cpus)
         log.info("real time: %s", "; ".join(os_policy) or "normal scheduler (--rt-priority 0)")
-    for sig in (signal.SIGTERM, signal.SIGINT):       # both end in order: zero torque, drives released
-        signal.signal(sig, lambda *_: setattr(loop, "stop", True))
+    stop.attach(loop)                                 # SIGTERM / SIGINT end in order: zero torque, drives released
     code = 1
     try:
         code = loop.run(cycles)
@@ -1058,14 +1150,12 @@ def main(argv=None) -> int:
         code = bus_lost(node, err)
     finally:
         if args.out:
-            out = Path(args.out)
-            np.savez(out / "firmware_trace.npz", **node.trace())
-            (out / "firmware.json").write_text(strict_json.dumps({"exit_code": code, "controller": name,
-                                                           "realtime": args.realtime,
-                                                           "arith": arith_summary(controller),
-                                                           **node.summary(loop.timing_summary(os_policy))},
-                                                          indent=2))
-        recorder.close()
+            code = write_outputs(Path(args.out), node, controller, name, args, code, loop.timing_summary(os_policy))
+        try:
+            recorder.close()
+        except (OSError, RuntimeError) as err:          # a recording that cannot be flushed (disk full)
+            log.error("error: the recording could not be closed: %s", err)
+            code = code or 1
         shutdown_quietly(bus)
     return code
 

@@ -118,6 +118,15 @@ class ObserverMpc:
         f = self.run.from_machine
         return f(out[0], TORQUE), f(out[1], TORQUE)
 
+    def predicted_rad(self) -> tuple[float, float] | None:
+        """The joint angles (rad, hip and knee) the last step predicted for this period's sample,
+        the one a missing sample is replaced by (None before the first step): the supervisor's
+        innovation gate compares the sample with it."""
+        if self._predicted is None:
+            return None
+        f = self.run.from_machine
+        return f(self._predicted[0], ANGLE), f(self._predicted[1], ANGLE)
+
     def diagnostics(self):
         """Estimates (rad, rad/s, rad/s²), unclamped torques (N·m), whether the torque limit
         acted and, in fixed point, the total of the sticky saturation counters (computed once

@@ -30,6 +30,8 @@ class Fault(enum.IntFlag):
     BUS_LOST = 1 << 13
     ENABLE_TIMEOUT = 1 << 14
     ENCODER_FROZEN = 1 << 15
+    COMMAND_INVALID = 1 << 16
+    COMMAND_STEP = 1 << 17
 
 
 BRIEF = {
@@ -56,6 +58,11 @@ BRIEF = {
     Fault.BUS_LOST: ("the bus went away (interface error, bus server gone)", "check the bus and its server"),
     Fault.ENCODER_FROZEN: ("a joint's position stayed on the same count for frozen_window_s while "
                            "its reference moved more than frozen_reference_deg", "check the encoder and its cable"),
+    Fault.COMMAND_INVALID: ("the control law returned a torque that is not finite or beyond the torque limit",
+                            "check the gains file and the controller's arithmetic (--arith)"),
+    Fault.COMMAND_STEP: ("the command changed by more than command_step_ratio of the torque limit in one period, "
+                         "command_steps_to_safe periods in a row (each such command was held)",
+                         "check the encoders and the gains; a law that needs such steps needs a new design"),
     Fault.ENABLE_TIMEOUT: ("the drives did not reach Operation enabled within enable_timeout_s",
                            "read the drives' statuswords and EMCYs"),
 }
@@ -102,6 +109,15 @@ class SupervisorLimits:
                                    lo=0.001, hi=100)
     frozen_reference_deg: float = param(0.5, doc="how far the reference must move over that window for a "
                                                  "frozen encoder to count (deg)", lo=0.001, hi=90)
+    innovation_margin_deg: float = param(0.05, doc="feedback plausibility: noise and quantisation allowance of the "
+                                                   "innovation gate, on top of a·(n·Ts)² (deg; 0.05 covers about "
+                                                   "2.5 times the largest innovation of 0.01° encoder noise at 2 ms "
+                                                   "on the hip)", lo=0, hi=90)
+    command_step_ratio: float = param(0.4, doc="the largest change of a joint's command in one period, as a fraction "
+                                               "of its torque limit; a larger one is held at the last command "
+                                               "(nominal runs step at most 0.25 of it)", lo=0.01, hi=2)
+    command_steps_to_safe: int = param(3, doc="consecutive periods with a held command step before the safe state",
+                                       lo=1, hi=1000)
     implausible_to_safe: int = param(3, doc="consecutive implausible position samples before the safe state",
                                      lo=1, hi=1000)
     pdo_errors_to_safe: int = param(3, doc="consecutive SYNC windows with a surplus TPDO1 before the safe "
@@ -183,6 +199,35 @@ def plausible_step(previous_rad: float, rate_rad_s: float | None, sample_rad: fl
         return True
     allowance = periods * 0.5 * accel_rad_s2 * ts_s ** 2 + math.radians(limits.plausibility_margin_deg)
     return abs(sample_rad - (previous_rad + rate_rad_s * dt)) <= allowance
+
+
+def innovation_bound_rad(accel_rad_s2: float, periods: int, ts_s: float, limits: SupervisorLimits) -> float:
+    """The innovation gate (rad): how far a sample may lie from the position the law predicted
+    for it ``periods`` periods of ``ts_s`` after the last accepted sample. The true and the
+    predicted motion both accelerate by at most ``accel_rad_s2`` (the joint's bound,
+    :func:`joint_acceleration_bounds`), so they part by at most ½·2a·(n·Ts)² = a·(n·Ts)²; on top,
+    ``innovation_margin_deg`` for noise, quantisation and the observer's own error."""
+    return accel_rad_s2 * (periods * ts_s) ** 2 + math.radians(limits.innovation_margin_deg)
+
+
+def innovation_gate_deg(leg, limits_nm: tuple[float, float], limits: SupervisorLimits, ts_s: float) -> tuple:
+    """The innovation gate (deg, hip and knee) one period after an accepted sample."""
+    return tuple(math.degrees(innovation_bound_rad(a, 1, ts_s, limits))
+                 for a in joint_acceleration_bounds(leg, limits_nm, limits))
+
+
+def command_fault(command_nm: tuple[float, float], last_nm: tuple[float, float] | None,
+                  limits_nm: tuple[float, float], limits: SupervisorLimits) -> Fault:
+    """What is wrong with the law's command (N·m, hip and knee) before it leaves the firmware:
+    ``COMMAND_INVALID`` if a value is not finite or beyond its torque limit, ``COMMAND_STEP`` if
+    it moved from ``last_nm`` (the command in force; None at the first) by more than
+    ``command_step_ratio`` of a limit in one period."""
+    if not all(math.isfinite(c) and abs(c) <= lim * (1 + 1e-9) for c, lim in zip(command_nm, limits_nm)):
+        return Fault.COMMAND_INVALID
+    if last_nm is not None and any(abs(c - p) > limits.command_step_ratio * lim
+                                   for c, p, lim in zip(command_nm, last_nm, limits_nm)):
+        return Fault.COMMAND_STEP
+    return Fault.NONE
 
 
 def angle_faults(limits: SupervisorLimits, hip_rad: float, knee_rad: float) -> Fault:

@@ -21,6 +21,13 @@ class ParamError(ValueError):
         self.detail = message
 
 
+
+def shown(value, limit: int = 80, raw: bool = False) -> str:
+    """``repr(value)`` (``raw``: a string as it is) for an error message, cut to ``limit``
+    characters (a 6 MB value is not echoed)."""
+    text = value if raw and isinstance(value, str) else repr(value)
+    return text if len(text) <= limit else f"{text[:limit - 1]}… ({len(text)} characters)"
+
 def param(default: Any = dataclasses.MISSING, *, doc: str, lo: float | None = None,
           hi: float | None = None, lo_open: bool = False, choices: tuple | None = None):
     """A dataclass field with documentation and an accepted range.
@@ -50,7 +57,7 @@ def check_value(name: str, value: Any, meta: dict) -> None:
     """Raise :class:`ParamError` when ``value`` is outside the range declared in ``meta``."""
     if meta.get("choices"):
         if value not in meta["choices"]:
-            raise ParamError(name, f"expected {describe_range(meta)}, got {value!r}")
+            raise ParamError(name, f"expected {describe_range(meta)}, got {shown(value)}")
         return
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         lo, hi = meta.get("lo"), meta.get("hi")
@@ -60,7 +67,7 @@ def check_value(name: str, value: Any, meta: dict) -> None:
         if hi is not None:
             bad |= value > hi
         if bad:
-            raise ParamError(name, f"expected {describe_range(meta)}, got {value!r}")
+            raise ParamError(name, f"expected {describe_range(meta)}, got {shown(value)}")
 
 
 def check_ranges(obj: Any) -> None:

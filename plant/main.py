@@ -520,10 +520,18 @@ def main(argv=None) -> int:
         code = 1
     finally:
         if args.out:
-            out = Path(args.out)
-            np.savez(out / "plant_trace.npz", **node.trace())
-            (out / "plant.json").write_text(strict_json.dumps(node.report()))
-        recorder.close()
+            for file, write in (("plant.json", lambda p: p.write_text(strict_json.dumps(node.report()))),
+                                ("plant_trace.npz", lambda p: np.savez(p, **node.trace()))):
+                try:
+                    write(Path(args.out) / file)
+                except OSError as err:                 # disk full, not writable: one line, the rest tried
+                    log.error("error: cannot write %s: %s", Path(args.out) / file, err.strerror or err)
+                    code = code or 1
+        try:
+            recorder.close()
+        except (OSError, RuntimeError) as err:
+            log.error("error: the recording could not be closed: %s", err)
+            code = code or 1
         shutdown_quietly(bus)
     return code
 

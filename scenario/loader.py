@@ -15,7 +15,7 @@ from typing import Any
 
 from exohil.design.designs import DesignMissing
 from exohil.firmware.registry import CONTROLLERS, uses_torque_sensor
-from exohil.model.fields import ParamError, check_ranges, describe_range, param
+from exohil.model.fields import ParamError, check_ranges, describe_range, param, shown
 from exohil.model.fault_params import FaultParams
 from exohil.model.leg_params import MISMATCH_PARAMETERS, LegParams
 from exohil.model.reference import GaitParams, StepParams
@@ -154,7 +154,7 @@ def _check_type(where: str, value: Any, expected: type) -> Any:
     ok = (isinstance(value, expected) and not (expected is not bool and isinstance(value, bool))) or \
          (expected is float and isinstance(value, int) and not isinstance(value, bool))
     if not ok:
-        raise ScenarioError(f"{where}: expected {_type_name(expected)}, got {value!r}")
+        raise ScenarioError(f"{where}: expected {_type_name(expected)}, got {shown(value)}")
     return float(value) if expected is float else value
 
 
@@ -162,14 +162,14 @@ def _build(cls: type, table: Any, where: str, skip: tuple[str, ...] = (), defaul
     """Instance of ``cls`` from a TOML table, every key checked for name, type and range;
     keys not in the table take ``defaults``, then the field defaults."""
     if not isinstance(table, dict):
-        raise ScenarioError(f"{where}: expected a table, got {table!r}")
+        raise ScenarioError(f"{where}: expected a table, got {shown(table)}")
     fields = {f.name: f for f in dataclasses.fields(cls) if "doc" in f.metadata}
     values = {}
     for key, value in table.items():
         if key in skip:
             continue
         if key not in fields:
-            raise ScenarioError(f"{where} {key}: unknown key; expected one of {', '.join(fields)}")
+            raise ScenarioError(f"{where} {shown(key, raw=True)}: unknown key; expected one of {', '.join(fields)}")
         f = fields[key]
         values[key] = _check_type(f"{where} {key}", value, type(f.default))
     try:
@@ -177,7 +177,7 @@ def _build(cls: type, table: Any, where: str, skip: tuple[str, ...] = (), defaul
     except ParamError as err:
         meta = fields[err.key].metadata if err.key in fields else {}
         raise ScenarioError(f"{where} {err}" if not meta else
-                            f"{where} {err.key}: expected {describe_range(meta)}, got {table[err.key]!r}") from err
+                            f"{where} {err.key}: expected {describe_range(meta)}, got {shown(table[err.key])}") from err
     except (ValueError, TypeError) as err:
         raise ScenarioError(f"{where} {err}") from err
 
@@ -187,10 +187,10 @@ def parse_scenario(data: dict, source: str) -> Scenario:
     known = set(SECTIONS) | {"controller", "mismatch"}
     for name in data:
         if name not in known and not isinstance(data[name], dict):
-            raise ScenarioError(f"{source}: {name}: unknown top-level key; every key belongs to a "
+            raise ScenarioError(f"{source}: {shown(name, raw=True)}: unknown top-level key; every key belongs to a "
                                 f"section, one of {', '.join(sorted(known))}")
         if name not in known:
-            raise ScenarioError(f"{source}: [{name}]: unknown section; expected one of {', '.join(sorted(known))}")
+            raise ScenarioError(f"{source}: [{shown(name, raw=True)}]: unknown section; expected one of {', '.join(sorted(known))}")
     parts: dict[str, Any] = {name: _build(cls, data[name], f"{source}: [{name}]")
                              for name, cls in SECTIONS.items() if name in data}
     if "mismatch" in data:
@@ -199,14 +199,14 @@ def parse_scenario(data: dict, source: str) -> Scenario:
         factors = {}
         ftable = table.get("factors", {}) if isinstance(table, dict) else {}
         if not isinstance(ftable, dict):
-            raise ScenarioError(f"{source}: [mismatch] factors: expected a table, got {ftable!r}")
+            raise ScenarioError(f"{source}: [mismatch] factors: expected a table, got {shown(ftable)}")
         for key, value in ftable.items():
             where = f"{source}: [mismatch.factors] {key}"
             if key not in MISMATCH_PARAMETERS:
                 raise ScenarioError(f"{where}: unknown leg parameter; expected one of {', '.join(MISMATCH_PARAMETERS)}")
             factors[key] = _check_type(where, value, float)
             if not (factors[key] > FACTOR_META["lo"] and factors[key] <= FACTOR_META["hi"]):
-                raise ScenarioError(f"{where}: expected {describe_range(FACTOR_META)}, got {value!r}")
+                raise ScenarioError(f"{where}: expected {describe_range(FACTOR_META)}, got {shown(value)}")
         parts["mismatch"] = dataclasses.replace(base, factors=factors)
     if "controller" in data:
         table = data["controller"]

@@ -12,7 +12,7 @@ from exohil.bus.units import torque_to_permille
 from exohil.dbc.cia402 import JOINTS, Controlword, DriveState, NmtCommand, NmtState, statusword
 from exohil.firmware.main import FirmwareNode, Loop
 from exohil.firmware.registry import build_controller
-from exohil.firmware.supervisor import Fault
+from exohil.firmware.supervisor import Fault, innovation_bound_rad
 from exohil.firmware.torque_report import TorqueReport
 from exohil.model.reference import build_reference
 from exohil.scenario.loader import load_scenario
@@ -415,3 +415,92 @@ def test_a_drive_still_enabled_after_its_quick_stop_is_sent_nmt_pre_operational(
     assert nmt_frames(rig) == expected
     hold(rig, knee_state)
     assert nmt_frames(rig) == expected                                        # once
+
+
+class Scripted:
+    """A law whose commands and predictions the test writes (the rest: the PID's)."""
+
+    def __init__(self, inner):
+        self.inner, self.name = inner, inner.name
+        self.command = None          # (hip, knee) N·m to return instead of the PID's
+        self.prediction = None       # (hip, knee) rad the law predicts for the next sample
+
+    def reset(self, measured):
+        self.inner.reset(measured)
+
+    def step(self, k, measured):
+        out = self.inner.step(k, measured)
+        return out if self.command is None else self.command
+
+    def predicted_rad(self):
+        return self.prediction
+
+    def diagnostics(self):
+        return self.inner.diagnostics()
+
+
+@pytest.fixture
+def scripted(rig):
+    rig.node.controller = Scripted(rig.node.controller)
+    return rig
+
+
+@pytest.mark.parametrize("bad", [(math.nan, 0.0), (0.0, math.inf), (50.5, 0.0), (0.0, -25.5)])
+def test_a_command_that_is_not_finite_or_beyond_the_limit_is_a_fault_in_that_cycle(scripted, bad):
+    assert scripted.cycle()
+    scripted.node.controller.command = bad
+    assert not scripted.cycle()
+    assert_safe(scripted, Fault.COMMAND_INVALID)
+
+
+def test_a_law_that_raises_is_a_command_fault_not_a_crash(scripted):
+    def overflow(k, measured):
+        raise OverflowError("math range error")
+    scripted.node.controller.step = overflow
+    assert not scripted.cycle()
+    assert_safe(scripted, Fault.COMMAND_INVALID)
+
+
+def test_a_command_step_beyond_the_bound_is_held_and_three_in_a_row_are_a_fault(scripted):
+    law, node, limit = scripted.node.controller, scripted.node, scripted.s.actuators.limits_nm[0]
+    bound = scripted.s.supervisor.command_step_ratio * limit
+    hip, knee = node.last_command                            # the PID's command in force (N·m)
+    start = hip - 0.5 * bound * (1 if hip > 0 else -1)
+    law.command = (start, knee)                              # a step inside the bound: sent
+    assert scripted.cycle() and node.held_commands == 0
+    assert scripted.last_words()["Hip"][1] == torque_to_permille(start, node.rated["Hip"])
+    law.command = (start + 1.05 * bound * (1 if start < 0 else -1), knee)   # a step beyond: held
+    assert scripted.cycle() and node.held_commands == 1
+    assert scripted.last_words()["Hip"][1] == torque_to_permille(start, node.rated["Hip"])
+    law.command = (start + 0.95 * bound * (1 if start < 0 else -1), knee)   # just inside: sent
+    assert scripted.cycle() and node.command_step_run == 0 and node.held_commands == 1
+    law.command = (-limit if start > 0 else limit, knee)     # a kick that stays
+    results = [scripted.cycle() for _ in range(scripted.s.supervisor.command_steps_to_safe)]
+    assert results == [True] * (len(results) - 1) + [False]
+    assert_safe(scripted, Fault.COMMAND_STEP)
+
+
+def test_a_sample_outside_the_innovation_gate_is_rejected_and_three_are_a_fault(scripted):
+    law, node, sup, ts = scripted.node.controller, scripted.node, scripted.s.supervisor, scripted.s.run.ts_s
+    gate_deg = math.degrees(innovation_bound_rad(node.accel_bounds[0], 1, ts, sup))
+    hip = scripted.angles_deg["Hip"]
+    law.prediction = (math.radians(hip), math.radians(scripted.angles_deg["Knee"]))
+    scripted.angles_deg["Hip"] = hip + 0.9 * gate_deg        # inside the gate: used
+    assert scripted.cycle() and node.rejected_samples == 0
+    assert node.last_measurement[0] == pytest.approx(math.radians(hip + 0.9 * gate_deg), abs=1e-5)
+    scripted.angles_deg["Hip"] = hip + 1.2 * gate_deg        # inside the plausibility bound, outside the gate
+    assert scripted.cycle() and node.rejected_samples == 1 and node.gated_samples == 1
+    scripted.angles_deg["Hip"] = hip                         # back on the prediction: accepted
+    assert scripted.cycle() and node.implausible_run == 0
+    scripted.angles_deg["Hip"] = hip + 1.2 * gate_deg * 3 ** 2   # stays off: the gate grows as a·(n·Ts)²
+    results = [scripted.cycle() for _ in range(sup.implausible_to_safe)]
+    assert results == [True] * (len(results) - 1) + [False]
+    assert_safe(scripted, Fault.IMPLAUSIBLE_FEEDBACK)
+
+
+def test_the_innovation_gate_grows_with_the_periods_since_the_last_sample():
+    sup = load_scenario(None).supervisor
+    one, three = (innovation_bound_rad(300.0, n, 0.002, sup) for n in (1, 3))
+    margin = math.radians(sup.innovation_margin_deg)
+    assert one == pytest.approx(300.0 * 0.002 ** 2 + margin)
+    assert three - margin == pytest.approx(9 * (one - margin))

@@ -101,13 +101,21 @@ def corrupt(doc, kind):
         doc["knee"]["k_ref"] = [1.0]
     elif kind == "string gain":
         doc["hip"]["k_d"] = "0.5"
+    elif kind == "huge phi":
+        doc["knee"]["phi"][0] = 1e300
+    elif kind == "unstable observer":
+        doc["hip"]["obs_gain"][0] = 2.5
+    elif kind == "absurd gain":
+        doc["hip"]["k_ref"][3] = 1e12
     return json.dumps(doc).encode()
 
 
 @pytest.mark.parametrize("kind, message", [
     ("truncated", "not a valid gains file"), ("binary", "not UTF-8 text"), ("list", "format: expected"),
     ("joint not an object", "hip: expected an object of gains"), ("NaN gain", "knee: k_ref = "),
-    ("short vector", "expected a list of 25 numbers"), ("string gain", "hip: k_d = '0.5': expected a finite number")])
+    ("short vector", "expected a list of 25 numbers"), ("string gain", "hip: k_d = '0.5': expected a finite number"),
+    ("huge phi", "knee: phi = [1e+300"), ("unstable observer", "expected a stable observer"),
+    ("absurd gain", "hip: k_ref = ")])
 def test_a_bad_gains_file_is_one_line(tmp_path, capsys, kind, message):
     path = tmp_path / "gains.json"
     path.write_bytes(corrupt(gains_doc(tmp_path), kind))

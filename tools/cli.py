@@ -56,6 +56,12 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:                     # e.g. `exohil compare | head`
         sys.stdout = open(os.devnull, "w")
         return 0
+    except OSError as err:                      # a full disk, a file that cannot be written
+        if args.debug:
+            raise
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"error: {where}{err.strerror or err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -5,12 +5,13 @@ import time
 from pathlib import Path
 
 from exohil.bus.connect import BusConfigError, add_bus_arguments, add_transport_argument, resolve
-from exohil.firmware.supervisor import SupervisorLimits
+from exohil.firmware.supervisor import SupervisorLimits, innovation_gate_deg
 from exohil.plant.drive import DriveParams
 from exohil.scenario.loader import RunParams
 from exohil.tools.errors import UserError
 from exohil.tools.fault_campaign import junit, run_row, table
 from exohil.tools.fault_matrix import build_matrix
+from exohil.tools.rehearsal import run_directory_lock, writable_directory
 from exohil.tools.output import add_json_option, write_json
 from exohil.tools.task_pool import TaskPool, map_tasks
 
@@ -39,14 +40,18 @@ def add_subparser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def select(names: list[str] | None, ci: bool, ts_s: float | None = None):
+def select(names: list[str] | None, ci: bool, ts_s: float | None = None, scenario=None):
     """The rows named (all by default; ``ci``: the CI subset), with the detection allowances of
-    the default supervisor at control period ``ts_s`` (default: the default scenario's)."""
+    the default supervisor at control period ``ts_s`` (default: the scenario's, or the default
+    scenario's) and the innovation gate of ``scenario``'s leg (default: the default scenario)."""
+    from exohil.scenario.loader import load_scenario
     s, d = SupervisorLimits(), DriveParams()
-    ts_s = ts_s or RunParams().ts_s
+    ts_s = ts_s or (scenario.run.ts_s if scenario is not None else RunParams().ts_s)
+    leg = scenario if scenario is not None else load_scenario(None)
+    gate = innovation_gate_deg(leg.leg, leg.actuators.limits_nm, s, ts_s)
     rows = build_matrix(s.missed_cycles_to_safe, s.implausible_to_safe, s.pdo_errors_to_safe,
                         d.controller_timeout_s, s.drive_heartbeat_timeout_s, s.torque_mismatch_cycles,
-                        s.frozen_samples(ts_s), s.feedback_timeout_s, s.frozen_reference_deg)
+                        s.frozen_samples(ts_s), s.feedback_timeout_s, s.frozen_reference_deg, gate)
     if names:
         known = {r.name: r for r in rows}
         bad = [n for n in names if n not in known]
@@ -64,14 +69,14 @@ def _row_line(r) -> str:
 
 
 def run(args) -> int:
-    ts_s = None
+    scenario = None
     if args.scenario:
         from exohil.scenario.loader import ScenarioError, load_scenario
         try:
-            ts_s = load_scenario(args.scenario).run.ts_s
+            scenario = load_scenario(args.scenario)
         except ScenarioError as err:
             raise UserError(str(err)) from None
-    rows = select(args.only, args.ci, ts_s)
+    rows = select(args.only, args.ci, scenario=scenario)
     if args.list:
         for r in rows:
             print(f"{r.name:<26} {r.how:<6} {r.fault}  →  {r.expected}")
@@ -89,6 +94,22 @@ def run(args) -> int:
         except ScenarioError as err:
             raise UserError(str(err)) from None
         base = Path(args.scenario).read_text(encoding="utf-8")
+    writable_directory(out)
+    with run_directory_lock(out):           # a second campaign on this --out would delete this one's rows
+        results = _run_rows(args, rows, config, out, base)
+    if args.json:
+        write_json(args.json, {"rows": [r.to_dict() for r in results], "passed": sum(r.passed for r in results),
+                               "total": len(results)})
+    if args.junit:
+        try:
+            junit(results, Path(args.junit))
+        except OSError as err:
+            raise UserError(f"--junit {args.junit}: cannot write: {err.strerror}") from None
+    return 0 if all(r.passed for r in results) else 1
+
+
+def _run_rows(args, rows, config, out: Path, base: str) -> list:
+    """Every row, serially or on the task pool, with progress lines; prints the table."""
     pool = TaskPool(workers=args.workers, scheduler=args.scheduler)
     started = time.monotonic()
     results = []
@@ -105,12 +126,4 @@ def run(args) -> int:
             print(f"{case.name}: {case.fault}\n{_row_line(r)}")
     print(table(results))
     print(f"elapsed {time.monotonic() - started:.0f} s on {pool.describe()}")
-    if args.json:
-        write_json(args.json, {"rows": [r.to_dict() for r in results], "passed": sum(r.passed for r in results),
-                               "total": len(results)})
-    if args.junit:
-        try:
-            junit(results, Path(args.junit))
-        except OSError as err:
-            raise UserError(f"--junit {args.junit}: cannot write: {err.strerror}") from None
-    return 0 if all(r.passed for r in results) else 1
+    return results

@@ -47,6 +47,7 @@ class RowResult:
     problems: list = field(default_factory=list)
     injector: dict = field(default_factory=dict)     # how far behind the run it was, its bus error if any
     frames_dropped_by_hub: int | None = None
+    gait_peak_nm: tuple | None = None                # a peak-checked row: the fault-free run's peak |torque|
 
     @property
     def passed(self) -> bool:
@@ -61,7 +62,8 @@ class RowResult:
                 "max_abs_torque_after_nm": self.max_torque_after_nm, "outputs_complete": self.outputs_complete,
                 "missing_outputs": self.missing_outputs, "tracebacks": self.tracebacks,
                 "wall_s": round(self.wall_s, 2), "passed": self.passed, "problems": self.problems,
-                "injector": self.injector, "frames_dropped_by_hub": self.frames_dropped_by_hub}
+                "injector": self.injector, "frames_dropped_by_hub": self.frames_dropped_by_hub,
+                "gait_peak_nm": self.gait_peak_nm}
 
 
 def scenario_text(case: FaultCase, base: str = "") -> str:
@@ -177,8 +179,25 @@ def evaluate(case: FaultCase, out: Path, scenario, injected: dict) -> RowResult:
     r.missing_outputs = missing_outputs(out, case, codes)
     r.outputs_complete = not r.missing_outputs
     r.tracebacks = sum(p.read_text(errors="replace").count("Traceback") for p in out.glob("*.stderr.txt"))
-    judge(r, ts, fw)
+    if case.peak_check:
+        r.gait_peak_nm = gait_peak_nm(scenario)
+    judge(r, ts, fw, scenario.actuators.limits_nm)
     return r
+
+
+#: a peak-checked row may exceed the fault-free run's peak by this fraction of the torque limit
+#: (the ‰ rounding on the wire and the lock-step run against the in-process one)
+PEAK_ALLOWANCE = 0.02
+
+
+def gait_peak_nm(scenario) -> tuple[float, float]:
+    """The gait's own peak |torque| (N·m, hip and knee): the scenario without its fault, run
+    in-process as the drives apply it (‰ on the wire, their RPDO timing)."""
+    from exohil.model.fault_params import FaultParams
+    from exohil.tools.closed_loop import run_closed_loop
+    clean = scenario.with_section(fault=FaultParams())
+    trace = run_closed_loop(clean, permille_torque=True)
+    return tuple(round(float(x), 2) for x in np.nanmax(np.abs(trace.applied_nm), axis=0))
 
 
 def knee_reference_deg(scenario) -> list[float]:
@@ -213,7 +232,7 @@ def observable_cycle(case: FaultCase, fault_cycle: int | None, hit_cycles: list[
     return seen
 
 
-def judge(r: RowResult, ts: float, fw: dict) -> None:
+def judge(r: RowResult, ts: float, fw: dict, limits_nm: tuple[float, float] = (50.0, 25.0)) -> None:
     case = r.case
     if r.ending not in case.endings:
         r.problems.append(f"ending {r.ending!r}, expected {' or '.join(case.endings)}")
@@ -225,6 +244,11 @@ def judge(r: RowResult, ts: float, fw: dict) -> None:
     if losses < case.sensor_losses:
         r.problems.append(f"the torque sensor's feed-forward was withdrawn {losses} times, expected at least "
                           f"{case.sensor_losses}")
+    if case.peak_check and r.ending == "completed" and r.max_torque_after_nm and r.gait_peak_nm:
+        for j, got, peak, limit in zip(("hip", "knee"), r.max_torque_after_nm, r.gait_peak_nm, limits_nm):
+            if got > peak + PEAK_ALLOWANCE * limit:
+                r.problems.append(f"{j} torque reached {got} N·m after the fault, beyond the gait's own peak "
+                                  f"{peak} N·m (+{PEAK_ALLOWANCE * limit:g})")
     if r.ending == "completed" or r.fault_cycle is None:
         return
     if case.plant_dead:                    # no drives left to measure: the firmware must have seen it

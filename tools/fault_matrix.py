@@ -53,6 +53,7 @@ class FaultCase:
     scenario_extra: str = ""           # TOML added to the row's scenario (e.g. the torque sensor)
     sensor_losses: int = 0             # the torque sensor's feed-forward must be withdrawn at least this often
     reference_motion_deg: float = 0.0  # seen only once the knee's reference moved this far over detect_cycles
+    peak_check: bool = False           # a run that completes keeps |torque| within the fault-free run's peak
 
     @property
     def plant_dead(self) -> bool:
@@ -80,8 +81,10 @@ def _signal(name, fault, expected, endings, target, sig, resume_s=0.0, detect_cy
 def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, pdo_errors_to_safe: int = 3,
                  consumer_s: float = 0.5, drive_hb_s: float = 0.5, torque_mismatch_cycles: int = 3,
                  frozen_samples: int = 21, feedback_timeout_s: float = 0.5,
-                 frozen_reference_deg: float = 0.5) -> list[FaultCase]:
-    """The rows, with the detection allowances of the scenario's supervisor settings."""
+                 frozen_reference_deg: float = 0.5, gate_deg: tuple[float, float] = (0.13, 0.28)) -> list[FaultCase]:
+    """The rows, with the detection allowances of the scenario's supervisor settings;
+    ``gate_deg``: the innovation gate one period after a sample, hip and knee
+    (``firmware.supervisor.innovation_gate_deg``), for the spoofs just inside it."""
     miss, impl, pdo = missed_cycles_to_safe - 1, implausible_to_safe - 1, pdo_errors_to_safe - 1
     late_windows = math.ceil(1.0 / feedback_timeout_s)     # delay_1s: windows that time out before stale data
     rows = []
@@ -128,6 +131,19 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
         _plant("encoder_jump", "knee encoder offset by 20° (slipped)", f"implausible step rejected → fault after "
                f"{implausible_to_safe} → safe state", SAFE, detect_cycles=impl, kind="encoder_jump", jump_deg=20.0,
                ci=True),
+        # one bad sample: the probes of issue 24 (1.5° hip, 3° knee, inside the old plausibility
+        # bound) and one just inside the innovation gate on each joint
+        *(dataclasses.replace(_plant(f"encoder_glitch_{j}", f"one {j} sample {deg:g}° off", "outside the innovation "
+                                     "gate: rejected as a missed sample; ride through without a kick beyond the "
+                                     "gait's own peak", RIDE, kind="encoder_jump", joint=j, jump_deg=deg, cycles=1,
+                                     ci=j == "hip"), peak_check=True)
+          for j, deg in (("hip", 1.5), ("knee", 3.0))),
+        *(dataclasses.replace(_plant(f"encoder_glitch_{j}_in_gate", f"one {j} sample {0.9 * g:.3f}° off (0.9 of "
+                                     "the innovation gate)", "accepted: the command-step rule holds a step beyond "
+                                     "its bound; no torque beyond the gait's own peak, or the safe state", SAFE_OR_RIDE,
+                                     kind="encoder_jump", joint=j, jump_deg=round(0.9 * g, 4), cycles=1),
+                              peak_check=True)
+          for j, g in zip(("hip", "knee"), gate_deg)),
         dataclasses.replace(_plant("encoder_freeze", "knee encoder frozen at its value", f"same count for "
                                    f"{frozen_samples} samples while the reference moves → safe state", SAFE,
                                    detect_cycles=frozen_samples - 1, kind="encoder_freeze", ci=True),

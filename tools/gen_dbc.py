@@ -152,8 +152,8 @@ def controller_messages() -> list[Message]:
         Message(0x180 + n, "DIAG_Status", 8, [
             sig("DiagState", 0, 4, lo=0, hi=15, unit="", choices=CONTROLLER_STATE, comment="controller state"),
             sig("DiagCounter", 4, 4, lo=0, hi=15, unit="", comment="rolling counter"),
-            sig("DiagFaultBits", 8, 16, lo=0, hi=65535, unit="", comment="firmware.supervisor.Fault bits"),
-            sig("DiagSaturation", 24, 8, lo=0, hi=255, unit="", comment="bit 0 hip, bit 1 knee torque clamped"),
+            sig("DiagFaultBits", 8, 20, lo=0, hi=2 ** 20 - 1, unit="", comment="firmware.supervisor.Fault bits"),
+            sig("DiagSaturation", 28, 4, lo=0, hi=15, unit="", comment="bit 0 hip, bit 1 knee torque clamped"),
             sig("DiagDeadlineMisses", 32, 16, lo=0, hi=65535, unit="", comment="cycles with late, missing or rejected feedback"),
             sig("DiagBadFrames", 48, 16, lo=0, hi=65535, unit="", comment="frames ignored: unknown ID, wrong DLC, RTR, error or extended frame"),
         ], senders=["Controller"], cycle_time=DIAG_MS, comment="controller diagnostics: state and faults"),

@@ -87,6 +87,10 @@ def run_script(main, argv=None) -> int:
         return 2
 
 
+#: the longest run a length option may ask for (periods: 5.6 h at 2 ms)
+MAX_CYCLES = 10_000_000
+
+
 def add_length_options(parser) -> None:
     """``--cycles N`` / ``--duration S``: a run of that length instead of the scenario's."""
     group = parser.add_mutually_exclusive_group()
@@ -97,9 +101,13 @@ def add_length_options(parser) -> None:
 def with_length(args, scenario):
     """The scenario with ``--cycles``/``--duration`` applied."""
     if args.duration is not None:
-        if not args.duration > 0:
-            raise UserError(f"--duration {args.duration:g}: expected a number of seconds > 0")
+        longest = MAX_CYCLES * scenario.run.ts_s
+        if not 0 < args.duration <= longest:          # NaN and inf fail here too
+            raise UserError(f"--duration {args.duration:g}: expected a number of seconds > 0 and at most "
+                            f"{longest:g} ({MAX_CYCLES} periods)")
         return scenario.with_cycles(max(1, round(args.duration / scenario.run.ts_s)))
+    if args.cycles is not None and args.cycles > MAX_CYCLES:        # below 1: the scenario says so
+        raise UserError(f"--cycles {args.cycles}: expected at most {MAX_CYCLES} control periods")
     return scenario if args.cycles is None else scenario.with_cycles(args.cycles)
 
 

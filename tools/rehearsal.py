@@ -14,6 +14,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 import uuid
@@ -92,7 +93,7 @@ def rehearse(scenario, scenario_path: str | None, config: BusConfig, out: Path, 
     the normal scheduler); ``pin_cpus``: the firmware on the last CPU, the plant on the first;
     ``keep_awake``: SCHED_IDLE spinners keep every CPU from idling (``docs/timing.md``)."""
     timeline = {"rehearse_called": time.time()}      # wall clock (s) of each phase: where the time goes
-    out.mkdir(parents=True, exist_ok=True)
+    writable_directory(out)
     recording_id = uuid.uuid4().hex
     name = scenario.controller.name
     child = ["--out", str(out)] + (["--scenario", str(Path(scenario_path).resolve())] if scenario_path else [])
@@ -167,6 +168,16 @@ class RunHandle:
     out: Path
 
 
+def writable_directory(out: Path) -> None:
+    """Make ``out`` (and its parents) and check that files can be made in it: one line if not."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as err:
+        raise UserError(f"--out {out}: cannot write there: {err.strerror}; expected a writable directory") from None
+
+
 @contextlib.contextmanager
 def run_directory_lock(out: Path):
     """One rehearsal per run directory: a second one on the same ``--out`` is refused in one
@@ -193,7 +204,7 @@ def run_directory_lock(out: Path):
 def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recording_id, child, fw_extra,
               plant_extra, linger_s, signals: _Signals, during, gains, announce, fail_on_ending, log_format,
               scenario_text, log_time, live_url, timeline: dict, relay_priority: int, keep_awake: bool) -> dict:
-    status = {"plant": None, "firmware": None, "interrupted": False}
+    status = {"plant": None, "firmware": None, "interrupted": False, "over_budget": False}
     with contextlib.ExitStack() as stack:
         embedded = stack.enter_context(EmbeddedBus(transport=config.transport)) if config.is_embedded else None
         log_bus = embedded.local_bus() if embedded else open_bus(config)
@@ -241,12 +252,13 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
             while procs["firmware"].poll() is None:
                 if procs["plant"].poll() is not None and status["plant"] is None:
                     status["plant"] = procs["plant"].returncode          # the firmware will safe-stop
-                if time.monotonic() - start > budget_s:
-                    raise RunError(f"the run took longer than {budget_s:.0f} s; see {out}/firmware.stderr.txt")
+                if time.monotonic() - start > budget_s:     # stopped below; the outputs still written
+                    status["over_budget"] = budget_s
+                    break
                 if progress:
                     progress(min(max(recorder.syncs - 1, 0), cycles), cycles)
                 time.sleep(0.05)
-            status["firmware"] = procs["firmware"].returncode
+            status["firmware"] = procs["firmware"].returncode if not status["over_budget"] else None
             timeline["firmware_exited"] = time.time()
             time.sleep(linger_s)
             if progress:
@@ -281,16 +293,24 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
     if embedded is not None and embedded.transport == "exohil":
         result["bus"]["frames_dropped_by_hub"] = embedded.dropped_frames   # for nodes that did not read in time
     result["recording"] = {"id": recording_id, "files": []} if rerun else None
-    if rerun:
-        write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))
-        result["recording"]["files"] = sorted(p.name for p in [*out.glob("*.rrd"), *out.glob("*.rbl")])
-    timeline["overview_written"] = time.time()
     from_log = result.get("bus", {}).pop("timeline", {})            # the log's stamps: wall clock only with
     result["timeline"] = {**timeline, **(from_log if log_time == "wall" else {})}    # --log-time wall
-    (out / "metrics.json").write_text(strict_json.dumps(result))
-    (out / "summary.txt").write_text(summary_text(result) + "\n")
+    write_error = _write_outputs(out, result)            # first: the small files that say how it ended
+    if rerun and not write_error:
+        try:
+            write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))
+        except (OSError, RuntimeError) as err:           # rerun-sdk says a full disk as a RuntimeError
+            result["recording"]["error"] = f"overview not written: {err}"
+        result["recording"]["files"] = sorted(p.name for p in [*out.glob("*.rrd"), *out.glob("*.rbl")])
+        result["timeline"]["overview_written"] = time.time()
+        write_error = _write_outputs(out, result)
+    if write_error:
+        raise RunError(write_error)
     if status["interrupted"] or signals.received:
         raise KeyboardInterrupt
+    if status["over_budget"]:
+        raise RunError(f"the run took longer than {budget_s:.0f} s (stopped; metrics.json says where it was); "
+                       f"see {out}/firmware.stderr.txt")
     if not fail_on_ending:
         return result
     if status["firmware"] != 0:
@@ -303,13 +323,31 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
     return result
 
 
+def _write_outputs(out: Path, result: dict) -> str | None:
+    """metrics.json and summary.txt; the line that says what could not be written, or None."""
+    for name, text in (("metrics.json", lambda: strict_json.dumps(result)),
+                       ("summary.txt", lambda: summary_text(result) + "\n")):
+        try:
+            (out / name).write_text(text())
+        except OSError as err:
+            return f"cannot write {out / name}: {err.strerror or err} (the run's other outputs are in {out})"
+    return None
+
+
 def ending(status: dict, firmware: dict) -> dict:
     """How the run ended and why, for metrics.json: completed, interrupted, safe state, bus
     lost, configuration failed, plant died, firmware failed."""
     fw_code, plant_code = status["firmware"], status["plant"]
     if status["interrupted"]:
-        return {"kind": "interrupted", "cause": "SIGINT or SIGTERM to exohil rehearse; the firmware released "
-                                                f"the drives ({firmware.get('state', 'no firmware.json')})"}
+        if firmware.get("state") == "STOPPED":
+            return {"kind": "interrupted", "cause": "SIGINT or SIGTERM to exohil rehearse; the firmware released "
+                                                    "the drives (STOPPED)"}
+        return {"kind": "interrupted", "cause": "SIGINT or SIGTERM to exohil rehearse; the firmware's state: "
+                                                f"{firmware.get('state', 'no firmware.json')}"}
+    if status.get("over_budget"):
+        state = firmware.get("state", "no firmware.json")
+        return {"kind": "over budget", "cause": f"the run took longer than {status['over_budget']:.0f} s of wall "
+                                                f"time; the firmware was stopped ({state})"}
     if fw_code == 0:
         return {"kind": "completed", "cause": ""}
     if firmware.get("state") == "SAFE_STOP":
@@ -413,19 +451,34 @@ def dbc_load(db, bitrate: int, scenario, sensor: bool) -> dict:
     return {**load_at_period(db, bitrate, scenario.run.ts_s, heartbeats, exclude), "ts_s": scenario.run.ts_s}
 
 
+def _read_json(path: Path, unreadable: list) -> dict:
+    """A process's JSON output, {} if it is missing; one that does not read back is noted."""
+    if not path.exists():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        unreadable.append(path.name)
+        return {}
+
+
 def analyse(scenario, out: Path, config: BusConfig) -> dict:
     """Metrics (same layout as ``compare``) from the plant's ground truth, plus bus statistics."""
     name = scenario.controller.name
     doc = {"scenario": scenario.source, "ts_s": scenario.run.ts_s, "bus": {"interface": config.describe()}}
-    fw_file = out / "firmware.json"
-    doc["firmware"] = json.loads(fw_file.read_text()) if fw_file.exists() else {}
-    plant_file = out / "plant.json"
-    plant_doc = json.loads(plant_file.read_text()) if plant_file.exists() else {}
+    unreadable = doc["unreadable_outputs"] = []       # written only in part (a full disk, a killed process)
+    doc["firmware"] = _read_json(out / "firmware.json", unreadable)
+    plant_doc = _read_json(out / "plant.json", unreadable)
     if "cycles" in plant_doc:              # rows the plant recorded, the orderly end included
         plant_doc["recorded_cycles"] = plant_doc.pop("cycles")
     trace_file = out / "plant_trace.npz"
-    if trace_file.exists():
-        t = np.load(trace_file)
+    try:
+        t = np.load(trace_file) if trace_file.exists() else None
+        t = t if t is None else {key: t[key] for key in ("k", "true_rad", "applied_nm")}
+    except (OSError, ValueError, KeyError, EOFError):
+        unreadable.append(trace_file.name)
+        t = None
+    if t is not None:
         ref = build_reference(scenario)
         k = t["k"]
         reference = np.array([ref.sample(i * scenario.run.ts_s)[0] for i in k]).reshape(-1, 2)
@@ -439,8 +492,12 @@ def analyse(scenario, out: Path, config: BusConfig) -> dict:
     bitrate = config.bitrate or DEFAULT_BITRATE
     simulated_s = doc.get("plant", {}).get("cycles", 0) * scenario.run.ts_s or None
     realtime = doc["firmware"].get("realtime")
-    doc["bus"].update(bus_statistics(out, bitrate, simulated_s, scenario.torque_sensor.present,
-                                     scenario.run.ts_s if realtime else None, scenario) if find_log(out) else {})
+    log = find_log(out)
+    try:
+        doc["bus"].update(bus_statistics(out, bitrate, simulated_s, scenario.torque_sensor.present,
+                                         scenario.run.ts_s if realtime else None, scenario) if log else {})
+    except (ValueError, OSError, EOFError):            # a log cut mid-line (a full disk)
+        unreadable.append(log.name)
     return doc
 
 
