@@ -28,7 +28,7 @@ DEFAULT_TRANSPORT = "exohil"
 class EmbeddedBus:
     """Context manager running the server in a daemon thread."""
 
-    def __init__(self, channel: str | None = None, transport: str = DEFAULT_TRANSPORT):
+    def __init__(self, channel: str | None = None, transport: str = DEFAULT_TRANSPORT, allow_any_user: bool = False):
         if transport not in TRANSPORTS:
             raise ValueError(f"bus transport {transport!r}: expected one of {', '.join(TRANSPORTS)}")
         self.transport = transport
@@ -40,10 +40,12 @@ class EmbeddedBus:
         self._thread = None
         self._hub = None
         self._dropped = 0
+        self._stats: dict = {}
+        self.allow_any_user = allow_any_user     # the hub takes nodes of every local user (default: its own)
 
     def __enter__(self) -> "EmbeddedBus":
         if self.transport == "exohil":
-            self._hub = UnixHub(self.channel).__enter__()
+            self._hub = UnixHub(self.channel, allow_any_user=self.allow_any_user).__enter__()
             return self
         from can_remote.server import RemoteServer
         self._server = RemoteServer("127.0.0.1", 0, interface="virtual", channel=self.channel)
@@ -81,9 +83,16 @@ class EmbeddedBus:
         queues without bound); also after the bus ended."""
         return self._hub.dropped if self._hub is not None else self._dropped
 
+    @property
+    def hub_stats(self) -> dict:
+        """The hub's counters (``UnixHub.stats``: frames forwarded and dropped, connections
+        refused, accept errors, malformed datagrams); {} for ``remote``; also after the end."""
+        return self._hub.stats() if self._hub is not None else dict(self._stats)
+
     def __exit__(self, *exc) -> None:
         if self._hub is not None:
             self._dropped = self._hub.dropped
+            self._stats = self._hub.stats()
             self._hub.__exit__(*exc)
             self._hub = None
         if self._server is not None:

@@ -4,7 +4,7 @@ stops it to rehearse a bus loss; a user can attach ``can.logger`` or ``can.viewe
 Prints where clients connect on the first line of stdout (``remote``: the server's URL, for
 ``-i remote -c URL``; ``exohil``: the hub's channel, for ``-i exohil -c CHANNEL``), then serves
 until SIGTERM or SIGINT, on which it ends at once: every connection closes and each client sees
-the bus lost. Listens on 127.0.0.1 (``remote``) or an abstract Unix socket (``exohil``) only.
+the bus lost (the hub's counters on stderr). Listens on 127.0.0.1 (``remote``) or an abstract Unix socket (``exohil``) only.
 """
 from __future__ import annotations
 
@@ -20,13 +20,17 @@ from exohil.bus.embedded import DEFAULT_TRANSPORT, TRANSPORTS, EmbeddedBus
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m exohil.bus.serve", description="the embedded bus as a process")
     p.add_argument("--transport", choices=TRANSPORTS, default=DEFAULT_TRANSPORT)
+    p.add_argument("--allow-any-user", action="store_true",
+                   help="exohil hub: take nodes of every local user (default: only this user's, by SO_PEERCRED)")
     args = p.parse_args(argv)
     done = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: done.set())
-    with EmbeddedBus(transport=args.transport) as bus:
+    with EmbeddedBus(transport=args.transport, allow_any_user=args.allow_any_user) as bus:
         print(bus.url, flush=True)
         done.wait()
+        if bus.hub_stats:                       # what the hub met, for whoever started it
+            print("hub: " + ", ".join(f"{k} {v}" for k, v in bus.hub_stats.items()), file=sys.stderr, flush=True)
         sys.stdout.flush()
         os._exit(0)          # now: a server's shutdown would keep its client threads (and the bus) going ~0.5 s
     return 0

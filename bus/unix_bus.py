@@ -42,10 +42,23 @@ EXTENDED, REMOTE, ERROR, FD, BRS, ESI, ECHO = (1 << i for i in range(7))
 # node's frames back in wire order): with receive_own_messages a node knows where its frame sat on
 # the wire among the others
 ADDRESS_PREFIX = "\0exohil-can/"
-SEND_BUFFER_BYTES = 1 << 20      # asked per node; Linux caps it at net.core.wmem_max (about 200 KiB by
-                                 # default: some 400 queued frames) before frames are dropped
+#: each node's queue in the hub (its socket's send buffer): as SocketCAN's default socket receive
+#: buffer (net.core.rmem_default, 212 992 bytes): about 400 frames before a node that does not
+#: read loses frames, as a CAN controller whose receive queue overflows
+SEND_BUFFER_BYTES = 212_992
+#: the most nodes a hub takes: CANopen addresses 127 nodes, and a tool or two listen besides (an
+#: ISO 11898-2 segment carries typically up to 110 transceivers); a connection beyond is closed at
+#: once (counted). A node that never reads costs the hub no system call per frame (it is skipped
+#: while its queue is full), and its queue at most SEND_BUFFER_BYTES of kernel memory
+MAX_NODES = 128
+#: how long a node's send may wait for the hub to take a frame before the bus counts as lost (s):
+#: a hub that stopped reading (gone, or its thread dead) ends in bus_lost, not in a hang
+SEND_TIMEOUT_S = 2.0
 WELCOME = b"\x00"                # the hub's first datagram to a node it accepted (shorter than any frame)
 CONNECT_TIMEOUT_S = 5.0
+PEERCRED = struct.Struct("3i")   # struct ucred: pid, uid, gid
+FD_LENGTHS = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))
+KNOWN_FLAGS = (1 << 7) - 1
 
 
 def address(channel: str) -> str:
@@ -73,18 +86,51 @@ def decode(raw: bytes, channel: str) -> can.Message:
                        check=False)
 
 
-class UnixHub:
-    """The wire: a context manager serving ``channel`` in a daemon thread until it exits."""
+def is_can_frame(raw: bytes) -> bool:
+    """Could a CAN controller have sent this datagram? An identifier of 11 bits (29 extended),
+    a classic length of 0-8 (FD: 0-8, 12, 16, 20, 24, 32, 48, 64) that matches the data, no
+    data in a remote frame, no unknown flag."""
+    if len(raw) < HEADER.size:
+        return False
+    _, arbitration_id, flags, length = HEADER.unpack_from(raw)
+    data = len(raw) - HEADER.size
+    if flags & ~KNOWN_FLAGS or arbitration_id > (0x1FFFFFFF if flags & EXTENDED else 0x7FF):
+        return False
+    if flags & REMOTE:
+        return data == 0 and length <= 8 and not flags & FD
+    return data == length and (length in FD_LENGTHS if flags & FD else length <= 8)
 
-    def __init__(self, channel: str):
+
+class UnixHub:
+    """The wire: a context manager serving ``channel`` in a daemon thread until it exits.
+
+    Hardened against what a CAN wire never sees: a connection beyond ``max_nodes`` or from
+    another user (``SO_PEERCRED``; ``allow_any_user`` opens it) is closed at once
+    (``refused``); an ``accept`` that fails (no file descriptors left) is counted
+    (``accept_errors``) and the hub serves on; a datagram no CAN controller could send is
+    dropped (``malformed``). A node whose queue is full loses frames (``dropped``) without
+    the hub trying each one: it is skipped until its socket takes data again."""
+
+    def __init__(self, channel: str, max_nodes: int = MAX_NODES, allow_any_user: bool = False):
         self.channel = channel
+        self.max_nodes, self.allow_any_user = max_nodes, allow_any_user
         self.dropped = 0                 # frames a node did not take in time (its buffer was full)
         self.forwarded = 0
+        self.refused = 0                 # connections closed at once: over the limit, or another user
+        self.accept_errors = 0
+        self.malformed = 0               # datagrams no CAN controller could send
         self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self._wake_r, self._wake_w = os.pipe()
+        self._spare = os.open(os.devnull, os.O_RDONLY)   # given up to accept (and close) when no fd is left
         self._thread = threading.Thread(target=self._serve, name="exohil-can-hub", daemon=True)
         self._nodes: list[socket.socket] = []
+        self._stalled: set[socket.socket] = set()       # nodes whose queue is full: skipped until writable
+        self._reading: list[socket.socket] = []         # the others
         self._taps: list[queue.SimpleQueue] = []
+
+    def stats(self) -> dict:
+        return {"nodes": len(self._nodes), "forwarded": self.forwarded, "dropped": self.dropped,
+                "refused": self.refused, "accept_errors": self.accept_errors, "malformed": self.malformed}
 
     def __enter__(self) -> "UnixHub":
         try:
@@ -101,28 +147,70 @@ class UnixHub:
         self._thread.join(timeout=2.0)
         for s in (self._listener, *self._nodes):
             s.close()
-        os.close(self._wake_r)
-        os.close(self._wake_w)
+        for fd in (self._wake_r, self._wake_w, self._spare):
+            if fd >= 0:
+                os.close(fd)
+
+    def _accept(self, sel) -> None:
+        """One connection: a node on the bus from its WELCOME on, or closed at once."""
+        try:
+            node, _ = self._listener.accept()
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:                  # EMFILE / ENFILE: free the spare fd, take the connection, close it
+            self.accept_errors += 1
+            if self._spare >= 0:
+                os.close(self._spare)
+                try:
+                    self._listener.accept()[0].close()
+                except OSError:
+                    pass
+                self._spare = os.open(os.devnull, os.O_RDONLY)
+            return
+        _, uid, _ = PEERCRED.unpack(node.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, PEERCRED.size))
+        if len(self._nodes) >= self.max_nodes or (uid != os.getuid() and not self.allow_any_user):
+            self.refused += 1
+            node.close()
+            return
+        node.setblocking(False)
+        node.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
+        self._nodes.append(node)
+        self._regroup()
+        node.send(WELCOME)               # the node is on the bus from here: it sees every later frame
+        sel.register(node, selectors.EVENT_READ)
+
+    def _regroup(self) -> None:
+        """The nodes frames are sent to: every node whose queue is not full, in connection order."""
+        self._reading = [n for n in self._nodes if n not in self._stalled]
 
     def _serve(self) -> None:
         sel = selectors.DefaultSelector()
+        try:
+            self._forward(sel)
+        finally:                         # also on an error in this thread: every node sees the bus lost
+            sel.close()
+            for node in self._nodes:
+                node.close()
+            self._nodes = []
+
+    def _forward(self, sel) -> None:
         sel.register(self._listener, selectors.EVENT_READ)
         sel.register(self._wake_r, selectors.EVENT_READ)
-        header, clock = HEADER, time.time
+        header, clock, stalled = HEADER, time.time, self._stalled
         while True:
-            for key, _ in sel.select():
+            for key, events in sel.select():
                 src = key.fileobj
                 if src is self._listener:
-                    node, _ = self._listener.accept()
-                    node.setblocking(False)
-                    node.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
-                    self._nodes.append(node)
-                    node.send(WELCOME)           # the node is on the bus from here: it sees every later frame
-                    sel.register(node, selectors.EVENT_READ)
+                    self._accept(sel)
                     continue
                 if src == self._wake_r:
-                    sel.close()
                     return
+                if events & selectors.EVENT_WRITE:       # a stalled node read again: frames go to it again
+                    stalled.discard(src)
+                    sel.modify(src, selectors.EVENT_READ)
+                    self._regroup()
+                    if not events & selectors.EVENT_READ:
+                        continue
                 try:
                     raw = src.recv(128)
                 except (BlockingIOError, InterruptedError):
@@ -134,9 +222,12 @@ class UnixHub:
                 if not raw:                      # the node closed its end
                     sel.unregister(src)
                     self._nodes.remove(src)
+                    stalled.discard(src)
+                    self._regroup()
                     src.close()
                     continue
-                if len(raw) < header.size:       # not a frame (a foreign client's datagram): not on the wire
+                if not is_can_frame(raw):        # not a frame a controller could send: not on the wire
+                    self.malformed += 1
                     continue
                 _, arbitration_id, flags, length = header.unpack_from(raw)
                 now = clock()
@@ -145,7 +236,9 @@ class UnixHub:
                 self.forwarded += 1
                 for tap in self._taps:
                     tap.put(stamped)
-                for node in self._nodes:
+                if stalled:                      # the frame is lost to every node whose queue is full
+                    self.dropped += len(stalled) - (src in stalled and echo is None)
+                for node in self._reading:
                     out = echo if node is src else stamped     # the sender: its own frame only if it asked
                     if out is None:
                         continue
@@ -153,8 +246,12 @@ class UnixHub:
                         node.send(out)
                     except (BlockingIOError, InterruptedError):
                         self.dropped += 1
+                        stalled.add(node)
+                        sel.modify(node, selectors.EVENT_READ | selectors.EVENT_WRITE)
                     except OSError:              # a node going away: its read end reports it
                         pass
+                if len(stalled) + len(self._reading) != len(self._nodes):
+                    self._regroup()
 
 
 class UnixBus(can.BusABC):
@@ -173,19 +270,30 @@ class UnixBus(can.BusABC):
                                              f"({err.strerror or err}): start it with python -m exohil.bus.serve "
                                              f"--transport exohil, or let exohil rehearse start it") from None
         # connected once the hub has accepted: from then on this node receives every frame
-        if not select.select([self._sock], [], [], CONNECT_TIMEOUT_S)[0] or self._sock.recv(128) != WELCOME:
+        ready = select.select([self._sock], [], [], CONNECT_TIMEOUT_S)[0]
+        first = self._sock.recv(128) if ready else None
+        if first != WELCOME:
             self._sock.close()
-            raise can.CanInitializationError(f"exohil bus {channel!r}: the hub did not accept within "
-                                             f"{CONNECT_TIMEOUT_S:g} s")
+            raise can.CanInitializationError(
+                f"exohil bus {channel!r}: " + (f"the hub did not accept within {CONNECT_TIMEOUT_S:g} s" if first is None
+                                               else f"the hub refused this node (more than {MAX_NODES} nodes, or "
+                                                    f"another user's hub)"))
         super().__init__(channel=channel, **kwargs)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        """Hand the frame to the hub; blocks while the hub's receive buffer is full (a CAN
-        controller's transmit queue), up to ``timeout`` s if given."""
+        """Hand the frame to the hub; waits while the hub's receive buffer is full (a CAN
+        controller's transmit queue), up to ``timeout`` s (default ``SEND_TIMEOUT_S``), then
+        the bus counts as lost (``CanOperationError``)."""
         raw = encode(msg, msg.timestamp or time.time(), self._echo)
+        timeout = SEND_TIMEOUT_S if timeout is None else timeout
         try:
-            if timeout is not None and not select.select([], [self._sock], [], timeout)[1]:
-                raise can.CanOperationError(f"exohil bus {self._channel!r}: transmit buffer full for {timeout} s")
+            try:
+                self._sock.send(raw, socket.MSG_DONTWAIT)
+                return
+            except BlockingIOError:
+                pass
+            if not select.select([], [self._sock], [], timeout)[1]:
+                raise can.CanOperationError(f"exohil bus {self._channel!r}: the hub took no frame for {timeout:g} s")
             self._sock.send(raw)
         except OSError as err:
             raise can.CanOperationError(f"exohil bus {self._channel!r}: {err.strerror or err}") from None

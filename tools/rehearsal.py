@@ -292,6 +292,7 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
         result["bus"]["logger_error"] = recorder.error      # bus.log ends where the bus was lost
     if embedded is not None and embedded.transport == "exohil":
         result["bus"]["frames_dropped_by_hub"] = embedded.dropped_frames   # for nodes that did not read in time
+        result["bus"]["hub"] = embedded.hub_stats        # and what else it met: refused, malformed, accept errors
     result["recording"] = {"id": recording_id, "files": []} if rerun else None
     from_log = result.get("bus", {}).pop("timeline", {})            # the log's stamps: wall clock only with
     result["timeline"] = {**timeline, **(from_log if log_time == "wall" else {})}    # --log-time wall
