@@ -706,7 +706,8 @@ class Loop:
         self.last_sync = time.monotonic()
         self.timing = LoopTiming(scenario.run.ts_s) if realtime else None
         node.realtime = realtime
-        self.gc = IdleCollector() if realtime else None
+        # both clocks: the start-up's heap frozen (a gen-2 pass over it paused lock-step for 329-614 ms)
+        self.gc = IdleCollector(automatic=not realtime)
         self.gc_skipped = 0            # periods without the time left to collect garbage
         self.stop = False
 
@@ -780,7 +781,7 @@ class Loop:
     def run(self, cycles: int) -> int:
         node, sup = self.node, self.s.supervisor
         boot_started = time.monotonic()
-        deadline = boot_started + sup.boot_timeout_s
+        deadline = boot_started + sup.startup_s(self.realtime)
         while not self.stop and len(node.booted) < len(JOINTS) and time.monotonic() < deadline:
             # NMT reset communication: every node answers with its boot-up (a drive that joins
             # the bus later gets the next one, every RESET_REPEAT_S)
@@ -790,7 +791,8 @@ class Loop:
         if self.stop:
             return self.stopped_by_signal(-1)
         if len(node.booted) < len(JOINTS):
-            log.error("drives %s did not boot within %g s", sorted(set(JOINTS) - node.booted), sup.boot_timeout_s)
+            log.error("drives %s did not boot within %g s", sorted(set(JOINTS) - node.booted),
+                      sup.startup_s(self.realtime))
             return 1
         if not self.configure_drives(deadline):
             return EXIT_CONFIG
@@ -798,9 +800,9 @@ class Loop:
         node.state = "ENABLING"
         node.nmt_state = NmtState.OPERATIONAL
         self.heartbeat_now()     # a drive that came up after our last heartbeat arms its consumer now
-        if self.gc:
-            self.gc.start()      # start-up is over: what exists now is never scanned again (before the
-                                 # enable sequence: the first full collection takes tens of ms)
+        self.gc.start()          # start-up is over: what exists now is never scanned again (before the
+                                 # enable sequence: that first full collection takes tens of ms); real
+                                 # time: collected only in the idle part of a period
         if not self.enable(time.monotonic() + sup.enable_timeout_s):
             return self.safe_stop(0) if node.faults else self.stopped_by_signal(-1)
         node.state = "RUNNING"
@@ -838,8 +840,7 @@ class Loop:
                     self.gc.collect(k)
                 else:
                     self.gc_skipped += 1
-        if self.gc:
-            self.gc.stop()
+        self.gc.stop()
         self.sync_and_wait(None)      # closing SYNC: the plant integrates the last period
         node.state = "DONE"
         node.send_status()            # at once: the windows of the orderly end are not the run's
@@ -862,7 +863,7 @@ class Loop:
         torques and positions are scaled by what the drives reported. False: one line logged,
         no enable."""
         node = self.node
-        node.sdo = SdoMaster(node.send, list(JOINTS.values()), self.s.supervisor.sdo_timeout_s)
+        node.sdo = SdoMaster(node.send, list(JOINTS.values()), self.s.supervisor.sdo_answer_s(self.realtime))
         settings = settings_for(self.s, node.codec.db)
 
         def job(sdo):
@@ -878,7 +879,8 @@ class Loop:
         self.pump(deadline, lambda: not node.sdo.busy)
         sdo, node.sdo = node.sdo, None
         if sdo.busy:
-            node.config_error = f"drive configuration did not finish within {self.s.supervisor.boot_timeout_s:g} s"
+            node.config_error = (f"drive configuration did not finish within "
+                                 f"{self.s.supervisor.startup_s(self.realtime):g} s")
         elif sdo.error:
             node.config_error = sdo.error
         if node.config_error:
@@ -939,13 +941,15 @@ class Loop:
         """The CiA 402 enable sequence, one controlword per SYNC, supervised: angle limits, drive
         faults, EMCY and foreign frames, and ``enable_timeout_s``. True when both are enabled."""
         node, sup = self.node, self.s.supervisor
+        syncs = 0                  # lock-step: the timeout in simulated time, SYNC periods since NMT start
         while not self.stop:
             self.last_sync = self.sync_and_wait(None, min(sup.feedback_timeout_s, sup.enable_timeout_s))
+            syncs += 1
             states = node.drive_states()
             faults = node.alarms
             if node.have_feedback():
                 faults |= angle_faults(sup, *node.feedback_rad())
-            if time.monotonic() > deadline:
+            if (time.monotonic() > deadline if self.realtime else syncs * self.s.run.ts_s > sup.enable_timeout_s):
                 faults |= Fault.ENABLE_TIMEOUT
                 log.error("drives not in Operation enabled within %g s: %s", sup.enable_timeout_s, states)
             if faults:

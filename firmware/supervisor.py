@@ -73,6 +73,10 @@ def describe(faults: Fault) -> str:
     return "; ".join(f"{f.name.lower()}: {BRIEF[f][0]}" for f in Fault if f and f in faults)
 
 
+#: lock-step: the least time one SDO answer may take (s, wall clock), whatever sdo_timeout_s says
+LOCKSTEP_SDO_FLOOR_S = 5.0
+
+
 @dataclass(frozen=True)
 class SupervisorLimits:
     hip_min_deg: float = param(-40.0, doc="lowest hip flexion before the safe state (deg)", lo=-180, hi=180)
@@ -90,10 +94,17 @@ class SupervisorLimits:
                                       lo=0.01, hi=10)
     boot_timeout_s: float = param(10.0, doc="wait for both drives' boot-up before giving up (s)",
                                   lo=0.1, hi=600)
+    lockstep_startup_s: float = param(60.0, doc="lock-step: the wall-clock bound of the start-up (boot-up and SDO "
+                                                "configuration) in place of boot_timeout_s, and each SDO answer may "
+                                                "take up to max(sdo_timeout_s, 5 s): before the first SYNC nothing is "
+                                                "time-critical in lock-step, and a busy machine starts processes "
+                                                "slowly (s); real time keeps boot_timeout_s and sdo_timeout_s",
+                                   lo=0.1, hi=3600)
     sdo_timeout_s: float = param(0.5, doc="wait this long for a drive's answer to one SDO request (s, wall clock)",
                                  lo=0.01, hi=10)
     enable_timeout_s: float = param(2.0, doc="from NMT start, wait this long for both drives in Operation "
-                                             "enabled before the safe state (s, wall clock)", lo=0.05, hi=60)
+                                             "enabled before the safe state (s; real time: wall clock; lock-step: "
+                                             "simulated, in SYNC periods)", lo=0.05, hi=60)
     max_joint_rate_deg_s: float = param(1000.0, doc="feedback plausibility: a joint position sample that moved "
                                                     "faster than this since the last accepted one is rejected "
                                                     "as a missed sample (deg/s; gait peaks near 400)",
@@ -110,9 +121,9 @@ class SupervisorLimits:
     frozen_reference_deg: float = param(0.5, doc="how far the reference must move over that window for a "
                                                  "frozen encoder to count (deg)", lo=0.001, hi=90)
     innovation_margin_deg: float = param(0.05, doc="feedback plausibility: noise and quantisation allowance of the "
-                                                   "innovation gate, on top of a·(n·Ts)² (deg; 0.05 covers about "
-                                                   "2.5 times the largest innovation of 0.01° encoder noise at 2 ms "
-                                                   "on the hip)", lo=0, hi=90)
+                                                   "innovation gate, on top of a·(n·Ts)² (deg; at 2 ms the gate is "
+                                                   "then 0.128° hip / 0.282° knee against a largest nominal innovation "
+                                                   "of 0.072° / 0.138° with 0.01° encoder noise)", lo=0, hi=90)
     command_step_ratio: float = param(0.4, doc="the largest change of a joint's command in one period, as a fraction "
                                                "of its torque limit; a larger one is held at the last command "
                                                "(nominal runs step at most 0.25 of it)", lo=0.01, hi=2)
@@ -151,6 +162,14 @@ class SupervisorLimits:
             raise ValueError(f"hip_min_deg: expected < hip_max_deg ({self.hip_max_deg}), got {self.hip_min_deg}")
         if self.knee_min_deg >= self.knee_max_deg:
             raise ValueError(f"knee_min_deg: expected < knee_max_deg ({self.knee_max_deg}), got {self.knee_min_deg}")
+
+    def startup_s(self, realtime: bool) -> float:
+        """The wall-clock bound of boot-up and configuration (s)."""
+        return self.boot_timeout_s if realtime else max(self.boot_timeout_s, self.lockstep_startup_s)
+
+    def sdo_answer_s(self, realtime: bool) -> float:
+        """How long one SDO answer may take (s, wall clock)."""
+        return self.sdo_timeout_s if realtime else max(self.sdo_timeout_s, LOCKSTEP_SDO_FLOOR_S)
 
     def frozen_samples(self, ts_s: float) -> int:
         """Samples on one count in a row that make a frozen encoder at period ``ts_s``: the

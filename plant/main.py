@@ -74,6 +74,7 @@ class PlantNode:
         self.enable_syncs = 0              # SYNCs seen before k = 0 (the leg falls between them)
         self.rows = RowStore(7)            # k, true hip/knee (rad), applied hip/knee (N·m), human hip/knee (N·m)
         self.last_controller_hb = None
+        self.last_controller_hb_wall_s = None        # time.time() of it (the crash rehearsal's reference)
         self.emcy_sent = 0
         self.syncs_seen = 0
         self.speculation = None            # next_sync: the next period integrated ahead (see speculate)
@@ -135,6 +136,7 @@ class PlantNode:
             self.on_sync(lost)
         elif name == "HB_Controller":
             self.last_controller_hb = now
+            self.last_controller_hb_wall_s = time.time()
             for d in self.drives.values():
                 d.heartbeat_seen()
         elif name.startswith("SDO_Rx_"):
@@ -252,7 +254,7 @@ class PlantNode:
             enabled = d.state == DriveState.OPERATION_ENABLED
             if self._enabled[j] and not enabled:
                 self.torque_off.append({"joint": j, "k": self.k, "wall_s": time.time(), "state": d.state.value,
-                                        "reason": reason})
+                                        "reason": reason, "emcy": code})
             self._enabled[j] = enabled
 
     def emcy(self, j: str, code: int, reason: str, send: bool = True) -> None:
@@ -427,6 +429,7 @@ class PlantNode:
         return {"cycles": len(self.rows), "ignored_frames": dict(self.codec.ignored), "emcy_sent": self.emcy_sent,
                 "timing": self.timing.to_dict(), "end_sequence": self.end.report(),
                 "sync_counter_errors": self.sync_counter_errors, "torque_off": self.torque_off,
+                "last_controller_heartbeat_wall_s": self.last_controller_hb_wall_s,
                 "start_refused": self.start_refused, "os_policy": self.os_policy,
                 "speculated_periods": self.speculated_periods,
                 "recording_dropped": getattr(self.rec, "dropped", 0),
@@ -504,11 +507,10 @@ def main(argv=None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     log.info("bus %s, scenario %s", config.describe(), scenario.source)
-    collector = None
+    collector = IdleCollector(automatic=not args.realtime)     # the start-up's heap frozen on both clocks
     if args.realtime:
         node.os_policy = apply_realtime_policy(args.rt_priority, args.cpus)
         log.info("real time: %s", "; ".join(node.os_policy) or "normal scheduler (--rt-priority 0)")
-        collector = IdleCollector()
     code = 0
     try:
         serve(node, bus, scenario, stop, collector)
@@ -539,7 +541,8 @@ def main(argv=None) -> int:
 def serve(node: PlantNode, bus, scenario, stop: dict, collector: IdleCollector | None = None) -> None:
     """The plant's loop: frames in (the receive queue drained before the timers look at the
     clock, so a stall does not make queued heartbeats look late), heartbeats out, consumer.
-    ``collector`` (real time): garbage collected only once a SYNC's answers are out."""
+    ``collector``: the start-up's objects frozen; real time: garbage collected only once a
+    SYNC's answers are out (automatic collection off), lock-step: by the interpreter."""
     if collector:
         collector.start()
     handled_syncs = node.syncs_seen
@@ -567,7 +570,7 @@ def serve(node: PlantNode, bus, scenario, stop: dict, collector: IdleCollector |
             node.sensor.heartbeat()
             next_sensor_hb = now + scenario.torque_sensor.heartbeat_period_s
         node.check_controller(now)
-        if collector and node.syncs_seen != handled_syncs:       # the TPDOs of this SYNC are out
+        if collector and not collector.automatic and node.syncs_seen != handled_syncs:   # this SYNC's TPDOs are out
             handled_syncs = node.syncs_seen
             collector.collect(max(node.k, 0))
 

@@ -15,7 +15,14 @@ CI_ROWS = select(None, ci=True)
 pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
 
 
-@pytest.mark.parametrize("case", CI_ROWS, ids=[c.name for c in CI_ROWS])
+def _marked(case):
+    """A row whose rule runs on the wall clock (a signal to a process, a heartbeat timeout) is
+    ``wallclock``: on a loaded runner its budget can be missed by the machine, not the rig."""
+    wall = case.how == "signal" or case.detect_s
+    return pytest.param(case, id=case.name, marks=[pytest.mark.wallclock] if wall else [])
+
+
+@pytest.mark.parametrize("case", [_marked(c) for c in CI_ROWS])
 def test_fault_row(case, tmp_path):
     r = run_row(case, tmp_path / case.name, BusConfig(None, None, None, "embedded"))
     assert r.passed, f"{case.name}: {'; '.join(r.problems)} ({r.to_dict()})"

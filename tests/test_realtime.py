@@ -97,6 +97,7 @@ def _realtime_run(tmp_path, during=None, cycles_toml="[gait]\ncycles = 1\n"):
     return out, fw, json.loads((out / "metrics.json").read_text())
 
 
+@pytest.mark.wallclock
 def test_realtime_with_the_default_supervisor_holds_its_period(tmp_path):
     # the supervisor as shipped (3 misses in a row stop the run). Measured on this 2-core VM
     # (docs/timing.md), with --keep-awake: 6 misses in 24 000 cycles, runs of 2 at most, SYNC
@@ -138,6 +139,7 @@ def _stop_firmware_once(after_syncs: int, stop_s: float, report: dict):
     return hook
 
 
+@pytest.mark.wallclock
 def test_a_stall_of_the_firmware_shows_with_its_real_length(tmp_path):
     # 60 ms without the firmware (SIGSTOP) in the middle of a 100 Hz run: the SYNC after it is an
     # overrun, counted with its real lateness (the schedule re-anchors, the figure does not)

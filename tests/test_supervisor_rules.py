@@ -371,12 +371,19 @@ def enabling_loop(state, **supervisor):
     return h, bus, Loop(h.node, bus, h.s, realtime=False)
 
 
-def test_drives_that_never_enable_end_in_the_safe_state_at_the_enable_timeout():
+def test_drives_that_never_enable_end_in_the_safe_state_at_the_enable_timeout_in_simulated_time():
     h, bus, loop = enabling_loop(DriveState.SWITCH_ON_DISABLED, enable_timeout_s=0.2, feedback_timeout_s=0.05)
-    started = time.monotonic()
-    assert not loop.enable(time.monotonic() + 0.2)
-    assert 0.2 <= time.monotonic() - started < 5.0           # at the timeout, not before (generous above)
+    assert not loop.enable(time.monotonic() + 1e-3)          # lock-step: the wall clock's deadline does not count
+    syncs = sum(1 for f in bus.sent if h.codec.decode(f) and h.codec.decode(f)[0] == "SYNC")
+    assert syncs == math.floor(round(0.2 / h.s.run.ts_s, 6)) + 1        # the first SYNC period past 0.2 s
     assert_safe(h, Fault.ENABLE_TIMEOUT)
+
+
+def test_the_start_up_is_bounded_by_the_lockstep_allowance_not_the_boot_timeout():
+    sup = load_scenario(None).supervisor
+    assert sup.startup_s(realtime=True) == sup.boot_timeout_s
+    assert sup.startup_s(realtime=False) == max(sup.boot_timeout_s, sup.lockstep_startup_s) > sup.boot_timeout_s
+    assert sup.sdo_answer_s(realtime=True) == sup.sdo_timeout_s < sup.sdo_answer_s(realtime=False)
 
 
 def test_an_emcy_while_enabling_is_acted_on_at_once():

@@ -181,6 +181,8 @@ def evaluate(case: FaultCase, out: Path, scenario, injected: dict) -> RowResult:
     r.tracebacks = sum(p.read_text(errors="replace").count("Traceback") for p in out.glob("*.stderr.txt"))
     if case.peak_check:
         r.gait_peak_nm = gait_peak_nm(scenario)
+    if case.crash_reaction:
+        r.problems += crash_problems(metrics.get("crash"), ts)
     judge(r, ts, fw, scenario.actuators.limits_nm)
     return r
 
@@ -198,6 +200,23 @@ def gait_peak_nm(scenario) -> tuple[float, float]:
     clean = scenario.with_section(fault=FaultParams())
     trace = run_closed_loop(clean, permille_torque=True)
     return tuple(round(float(x), 2) for x in np.nanmax(np.abs(trace.applied_nm), axis=0))
+
+
+def crash_problems(crash: dict | None, ts: float) -> list[str]:
+    """A crash rehearsal's record (metrics.json ``crash``) against what the drives must do: each
+    sends EMCY 0x8130 (heartbeat error) and turns its torque off within its consumer time of the
+    firmware's last heartbeat, plus the wall-clock floor of the rows on the wall clock."""
+    if not crash:
+        return ["no crash record in metrics.json (the rehearsal did not see the firmware crash)"]
+    budget_ms = crash["consumer_ms"] + 1000 * max(ZERO_WITHIN_CYCLES * ts, WALL_FLOOR_S)
+    problems = []
+    for j, d in crash["drives"].items():
+        if d is None:
+            problems.append(f"the {j} drive's torque did not go off after the crash")
+        elif d["emcy"] != "0x8130" or d["ms_after_last_heartbeat"] is None or d["ms_after_last_heartbeat"] > budget_ms:
+            problems.append(f"the {j} drive: EMCY {d['emcy']}, torque off {d['ms_after_last_heartbeat']} ms after the "
+                            f"last heartbeat; expected 0x8130 within {budget_ms:.0f} ms")
+    return problems
 
 
 def knee_reference_deg(scenario) -> list[float]:

@@ -54,6 +54,7 @@ class FaultCase:
     sensor_losses: int = 0             # the torque sensor's feed-forward must be withdrawn at least this often
     reference_motion_deg: float = 0.0  # seen only once the knee's reference moved this far over detect_cycles
     peak_check: bool = False           # a run that completes keeps |torque| within the fault-free run's peak
+    crash_reaction: bool = False       # metrics.json crash: both drives off by their consumer, EMCY 0x8130
 
     @property
     def plant_dead(self) -> bool:
@@ -181,9 +182,9 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
                 "safe state", SAFE, "plant", signal.SIGKILL, detect_cycles=miss),
         _signal("term_plant", "SIGTERM to the plant", "the plant ends, writes its outputs; feedback timeout → "
                 "safe state", SAFE, "plant", signal.SIGTERM, detect_cycles=miss),
-        _signal("kill_firmware", "SIGKILL to the firmware", f"the drives' heartbeat consumer ({consumer_s:g} s) "
-                "faults them: torque off", ("firmware killed",), "firmware", signal.SIGKILL, detect_s=consumer_s,
-                ci=True),
+        dataclasses.replace(_signal("kill_firmware", "SIGKILL to the firmware", f"the drives' heartbeat consumer "
+                                    f"({consumer_s:g} s) faults them: EMCY 0x8130, torque off", ("firmware killed",),
+                                    "firmware", signal.SIGKILL, detect_s=consumer_s, ci=True), crash_reaction=True),
         _signal("term_firmware", "SIGTERM to the firmware", "zero torque, drives released in order", ("stopped",),
                 "firmware", signal.SIGTERM),
         _signal("stop_firmware_50ms", "SIGSTOP to the firmware for 50 ms", "ride through", RIDE, "firmware",

@@ -260,7 +260,14 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
                 time.sleep(0.05)
             status["firmware"] = procs["firmware"].returncode if not status["over_budget"] else None
             timeline["firmware_exited"] = time.time()
-            time.sleep(linger_s)
+            if status["firmware"] not in FIRMWARE_ENDINGS and not status["over_budget"]:
+                # a crash: the drives' heartbeat consumers must get their time to react, which is
+                # what rehearsing a crash is for
+                linger_s = max(linger_s, crash_linger_s(scenario))
+                status["crashed"] = True
+            end_linger = time.monotonic() + linger_s
+            while time.monotonic() < end_linger and procs["plant"].poll() is None:
+                time.sleep(0.02)
             if progress:
                 progress(cycles, cycles)
         except KeyboardInterrupt:
@@ -288,6 +295,8 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
     result.setdefault("bus", {})["log_time"] = log_time
     result["exit_codes"] = {"plant": status["plant"], "firmware": status["firmware"]}
     result["ending"] = ending(status, result.get("firmware", {}))
+    if status.get("crashed"):
+        result["crash"] = crash_reaction(result, timeline["firmware_exited"], scenario)
     if recorder.error:
         result["bus"]["logger_error"] = recorder.error      # bus.log ends where the bus was lost
     if embedded is not None and embedded.transport == "exohil":
@@ -322,6 +331,38 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
         raise RunError(f"plant process exited with code {status['plant']}: "
                         f"{_last_line(out / 'plant.stderr.txt')} (logs in {out})")
     return result
+
+
+#: the firmware's own exit codes (DONE, interrupted before the bus, SAFE_STOP, BUS_LOST,
+#: STOPPED); any other is a crash (a signal, an uncaught error)
+FIRMWARE_ENDINGS = (0, 2, 3, 4, 130)
+
+
+def crash_linger_s(scenario) -> float:
+    """How long the plant and the bus run on after a firmware crash: twice the drives'
+    heartbeat consumer time (1016h) and half a second, so that their reaction is seen."""
+    return 2 * scenario.drives.controller_timeout_s + 0.5
+
+
+def crash_reaction(result: dict, exited_wall_s: float, scenario) -> dict:
+    """What the drives did after the firmware died (metrics.json ``crash``): per drive, the EMCY
+    it sent and when its torque went off, from the firmware's last heartbeat on the bus (what
+    the consumer counts from) and from the moment the rig saw the firmware gone."""
+    plant = result.get("plant", {})
+    last_hb = plant.get("last_controller_heartbeat_wall_s")
+    drives = {}
+    for j in ("hip", "knee"):
+        off = next((e for e in plant.get("torque_off", []) if e["joint"].lower() == j
+                    and e["wall_s"] >= (last_hb or exited_wall_s)), None)
+        drives[j] = None if off is None else {
+            "emcy": None if off.get("emcy") is None else f"0x{off['emcy']:04X}", "reason": off["reason"],
+            "state": off["state"], "cycle": off["k"],
+            "ms_after_last_heartbeat": None if last_hb is None else round(1000 * (off["wall_s"] - last_hb), 1),
+            "ms_after_exit": round(1000 * (off["wall_s"] - exited_wall_s), 1)}
+    consumer_ms = 1000 * scenario.drives.controller_timeout_s
+    return {"firmware_exit_code": result["exit_codes"]["firmware"], "consumer_ms": consumer_ms,
+            "linger_s": crash_linger_s(scenario), "drives": drives,
+            "torque_off": all(d is not None for d in drives.values())}
 
 
 def _write_outputs(out: Path, result: dict) -> str | None:
@@ -527,6 +568,14 @@ def summary_text(result: dict) -> str:
     if result.get("ending"):
         e = result["ending"]
         lines.append(f"ending: {e['kind']}" + (f" ({e['cause']})" if e.get("cause") else ""))
+    if result.get("crash"):
+        c = result["crash"]
+        lines.append(f"crash rehearsal: the firmware exited with {c['firmware_exit_code']}; " + "; ".join(
+            f"{j} drive: " + ("torque still on" if d is None else
+                              f"EMCY {d['emcy']}, torque off {d['ms_after_last_heartbeat']} ms after the last "
+                              f"heartbeat (consumer {c['consumer_ms']:g} ms)") for j, d in c["drives"].items()))
+    if result.get("unreadable_outputs"):
+        lines.append(f"outputs that did not read back: {', '.join(result['unreadable_outputs'])}")
     if "controllers" in result:
         lines.append(table2({n: m for n, m in result["controllers"].items()}))
     fw = result.get("firmware", {})
