@@ -57,6 +57,7 @@ from exohil.model import strict_json
 from exohil.model.reference import build_reference
 from exohil.model.timing_stats import LoopTiming, bin_edges_us
 from exohil.record.recorder import NullRecorder
+from exohil.record.reserved_file import reserve, write_reserved
 from exohil.record.row_store import RowStore
 
 ROW_WIDTH = 11      # k, fresh, measured hip/knee (rad), command hip/knee (N·m), d̂ θ/φ, compute µs, latency µs,
@@ -1072,7 +1073,7 @@ class StopRequest:
 def write_outputs(out: Path, node, controller, name: str, args, code: int, timing: dict) -> int:
     """firmware_trace.npz and firmware.json; a write that fails (disk full, not writable) is one
     line and exit code 1 if the run had none, and the other file is still tried."""
-    writes = (("firmware.json", lambda p: p.write_text(strict_json.dumps(
+    writes = (("firmware.json", lambda p: write_reserved(p, strict_json.dumps(
                   {"exit_code": code, "controller": name, "realtime": args.realtime, "arith": arith_summary(controller),
                    **node.summary(timing)}, indent=2))),
               ("firmware_trace.npz", lambda p: np.savez(p, **node.trace())))
@@ -1094,6 +1095,12 @@ def main(argv=None) -> int:
     if out_error:
         print(f"error: {out_error}", file=sys.stderr)
         return 2
+    if args.out:
+        try:
+            reserve(Path(args.out) / "firmware.json")    # its room first: a full disk still gets it
+        except OSError as err:
+            print(f"error: --out {args.out}: cannot write: {err.strerror or err}", file=sys.stderr)
+            return 2
     try:
         scenario = load_scenario(args.scenario)
         if args.cycles is not None:
@@ -1118,25 +1125,29 @@ def main(argv=None) -> int:
     reference_rad = reference_for(scenario)
     cycles = len(reference_rad)
     node.reference_rad = reference_rad
-    recorder = NullRecorder()
+    recorder, recording_error = NullRecorder(), None
     if args.rrd:
-        from exohil.record.blueprint import apply_styles
-        from exohil.record.recorder import RunRecorder, lockstep_flush_every
-        from exohil.record.blueprint import run_blueprint
-        if args.realtime:        # rerun-sdk in a process of its own: none of its work in the loop's
-            from exohil.record.writer_process import RecordingClient
-            recorder = RecordingClient(args.rrd, args.recording_id or uuid.uuid4().hex, wall_time=True,
-                                       live_url=args.rerun_url, run_blueprint=bool(args.rerun_url))
-        else:
-            recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url,
-                                   blueprint=run_blueprint() if args.rerun_url else None,
-                                   flush_every=lockstep_flush_every(args.rerun_url))
-        recorder.states("/state/controller", [s.name for s in ControllerState])
-        apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
-            ("angle", "reference"), ("velocity", "reference"), ("angle", "measured"), ("angle", "estimated"),
-            ("velocity", "estimated"), ("torque", "commanded"),
-            ("torque", "saturated"), ("disturbance", "eso_estimate"))])
-        recorder.state(0, 0.0, "/state/controller", "BOOT")
+        try:
+            from exohil.record.blueprint import apply_styles
+            from exohil.record.recorder import RunRecorder, lockstep_flush_every
+            from exohil.record.blueprint import run_blueprint
+            if args.realtime:        # rerun-sdk in a process of its own: none of its work in the loop's
+                from exohil.record.writer_process import RecordingClient
+                recorder = RecordingClient(args.rrd, args.recording_id or uuid.uuid4().hex, wall_time=True,
+                                           live_url=args.rerun_url, run_blueprint=bool(args.rerun_url))
+            else:
+                recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url,
+                                       blueprint=run_blueprint() if args.rerun_url else None,
+                                       flush_every=lockstep_flush_every(args.rerun_url))
+            recorder.states("/state/controller", [s.name for s in ControllerState])
+            apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
+                ("angle", "reference"), ("velocity", "reference"), ("angle", "measured"), ("angle", "estimated"),
+                ("velocity", "estimated"), ("torque", "commanded"),
+                ("torque", "saturated"), ("disturbance", "eso_estimate"))])
+            recorder.state(0, 0.0, "/state/controller", "BOOT")
+        except (OSError, RuntimeError) as err:      # a full disk: the run goes on without its recording
+            log.error("error: recording off: %s", err)
+            recorder, recording_error = NullRecorder(), str(err)
     loop = Loop(node, bus, scenario, args.realtime, recorder, reference_rad)
     os_policy = []
     if args.realtime:       # after the recorder's writer thread started: it stays on the normal scheduler
@@ -1153,6 +1164,7 @@ def main(argv=None) -> int:
     except bus_errors() as err:
         code = bus_lost(node, err)
     finally:
+        code = code or (1 if recording_error else 0)
         if args.out:
             code = write_outputs(Path(args.out), node, controller, name, args, code, loop.timing_summary(os_policy))
         try:

@@ -42,6 +42,7 @@ from exohil.plant.sensor_node import SensorNode
 from exohil.plant.setup import build_plant
 from exohil.plant.torque_sensor import build_torque_sensor
 from exohil.record.recorder import NullRecorder
+from exohil.record.reserved_file import reserve, write_reserved
 from exohil.record.row_store import RowStore
 
 log = logging.getLogger("exohil.plant")
@@ -473,6 +474,12 @@ def main(argv=None) -> int:
     if out_error:
         print(f"error: {out_error}", file=sys.stderr)
         return 2
+    if args.out:
+        try:
+            reserve(Path(args.out) / "plant.json")       # its room first: a full disk still gets it
+        except OSError as err:
+            print(f"error: --out {args.out}: cannot write: {err.strerror or err}", file=sys.stderr)
+            return 2
     try:
         scenario = load_scenario(args.scenario)
         if args.cycles is not None:
@@ -483,20 +490,24 @@ def main(argv=None) -> int:
         return 2
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
-    recorder = NullRecorder()
+    recorder, recording_error = NullRecorder(), None
     if args.rrd:
-        from exohil.record.blueprint import apply_styles
-        from exohil.record.recorder import RunRecorder, lockstep_flush_every
-        if args.realtime:        # rerun-sdk in a process of its own: none of its work in the loop's
-            from exohil.record.writer_process import RecordingClient
-            recorder = RecordingClient(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url)
-        else:
-            recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url,
-                                   flush_every=lockstep_flush_every(args.rerun_url))
-        for j in JOINTS:
-            recorder.states(f"/state/drive_{j.lower()}", [s.value for s in DriveState])
-        apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
-            ("angle", "true"), ("torque", "applied"), ("disturbance", "human"))])
+        try:
+            from exohil.record.blueprint import apply_styles
+            from exohil.record.recorder import RunRecorder, lockstep_flush_every
+            if args.realtime:        # rerun-sdk in a process of its own: none of its work in the loop's
+                from exohil.record.writer_process import RecordingClient
+                recorder = RecordingClient(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url)
+            else:
+                recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url,
+                                       flush_every=lockstep_flush_every(args.rerun_url))
+            for j in JOINTS:
+                recorder.states(f"/state/drive_{j.lower()}", [s.value for s in DriveState])
+            apply_styles(recorder, [f"/{j}/{kind}/{part}" for j in ("hip", "knee") for kind, part in (
+                ("angle", "true"), ("torque", "applied"), ("disturbance", "human"))])
+        except (OSError, RuntimeError) as err:      # a full disk: the run goes on without its recording
+            log.error("error: recording off: %s", err)
+            recorder, recording_error = NullRecorder(), str(err)
     # the node is built before it joins the bus (as a drive boots before it listens): frames sent
     # while it builds (its human-torque tables take a second) are not queued for it
     node = PlantNode(scenario, Codec(), lambda frame: bus.send(frame), recorder)
@@ -521,8 +532,9 @@ def main(argv=None) -> int:
         node.bus_lost()
         code = 1
     finally:
+        code = code or (1 if recording_error else 0)
         if args.out:
-            for file, write in (("plant.json", lambda p: p.write_text(strict_json.dumps(node.report()))),
+            for file, write in (("plant.json", lambda p: write_reserved(p, strict_json.dumps(node.report()))),
                                 ("plant_trace.npz", lambda p: np.savez(p, **node.trace()))):
                 try:
                     write(Path(args.out) / file)

@@ -3,6 +3,7 @@
 that are not numbers, errors that would echo a huge value, a run over its budget, a signal
 to the firmware while it starts."""
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -83,3 +84,41 @@ def test_sigterm_while_the_firmware_starts_ends_it_in_order_with_its_outputs(tmp
     assert proc.returncode == 130, out
     doc = json.loads((tmp_path / "firmware.json").read_text())
     assert doc["state"] == "STOPPED" and doc["cycles"] == 0
+
+
+def test_a_reserved_file_takes_its_room_first_and_holds_the_text_exactly(tmp_path):
+    from exohil.record.reserved_file import RESERVE_BYTES, reserve, write_reserved
+    path = tmp_path / "metrics.json"
+    reserve(path)
+    assert path.stat().st_size == RESERVE_BYTES
+    write_reserved(path, '{"ending": "completed"}')
+    assert path.read_text() == '{"ending": "completed"}'
+    write_reserved(tmp_path / "new.json", "{}")                 # no reservation: written as a new file
+    assert (tmp_path / "new.json").read_text() == "{}"
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 400 kB tmpfs (root only): a rehearsal's recording does not fit in it."""
+    where = tmp_path / "disk"
+    where.mkdir()
+    if os.getuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=400k", "tmpfs", str(where)],
+                                          capture_output=True).returncode != 0:
+        pytest.skip("mounting a small tmpfs needs root")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], capture_output=True)
+
+
+def test_a_disk_that_fills_during_a_rehearsal_is_one_line_and_metrics_json_is_still_written(small_disk):
+    out = small_disk / "run"
+    run = subprocess.run([sys.executable, "-m", "exohil.tools.cli", "rehearse", "--duration", "1", "--out", str(out)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 1 and "Traceback" not in run.stderr, run.stderr
+    assert run.stderr.strip().count("\n") == 0 and run.stderr.startswith("error: ")
+    for name in ("firmware.stderr.txt", "plant.stderr.txt"):
+        assert "Traceback" not in (out / name).read_text()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["ending"]["kind"] in ("completed, outputs incomplete", "plant died", "firmware failed")
+    assert metrics["recording"]["error"].startswith("overview not written")

@@ -11,6 +11,7 @@ import contextlib
 from collections import Counter
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -28,6 +29,7 @@ from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_qu
 from exohil.bus.embedded import EmbeddedBus
 from exohil.bus.node_process import DEFAULT_RT_PRIORITY, cpus_kept_awake, realtime_threads
 from exohil.model.timing_stats import LogHistogram
+from exohil.record.reserved_file import reserve, write_reserved
 from exohil.bus.load import SENSOR_MESSAGES, load_at_period, load_from_counts, load_from_dbc
 from exohil.bus.recorder import LOG_FORMATS, SYNC_ID, BusRecorder, find_log, log_path, read_log
 from exohil.dbc.cia402 import JOINTS
@@ -205,6 +207,11 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
               plant_extra, linger_s, signals: _Signals, during, gains, announce, fail_on_ending, log_format,
               scenario_text, log_time, live_url, timeline: dict, relay_priority: int, keep_awake: bool) -> dict:
     status = {"plant": None, "firmware": None, "interrupted": False, "over_budget": False}
+    try:                                            # their room first: a run that fills the disk still
+        for name in ("metrics.json", "summary.txt"):   # ends with them (record/reserved_file.py)
+            reserve(out / name)
+    except OSError as err:
+        raise UserError(f"--out {out}: cannot write: {err.strerror or err}") from None
     with contextlib.ExitStack() as stack:
         embedded = stack.enter_context(EmbeddedBus(transport=config.transport)) if config.is_embedded else None
         log_bus = embedded.local_bus() if embedded else open_bus(config)
@@ -306,10 +313,16 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
     from_log = result.get("bus", {}).pop("timeline", {})            # the log's stamps: wall clock only with
     result["timeline"] = {**timeline, **(from_log if log_time == "wall" else {})}    # --log-time wall
     write_error = _write_outputs(out, result)            # first: the small files that say how it ended
-    if rerun and not write_error:
+    room = shutil.disk_usage(out).free
+    need = 2 * sum(p.stat().st_size for p in out.glob("*.rrd")) + OVERVIEW_ROOM_BYTES
+    if rerun and not write_error and room < need:       # rerun-sdk can hang on a disk that fills as it saves
+        result["recording"]["error"] = f"overview not written: {room} bytes free, about {need} needed"
+        write_error = _write_outputs(out, result)
+    elif rerun and not write_error:
         try:
             write_overview(scenario, out, recording_id, config.bitrate or DEFAULT_BITRATE, summary_text(result))
-        except (OSError, RuntimeError) as err:           # rerun-sdk says a full disk as a RuntimeError
+        except (OSError, RuntimeError, ValueError) as err:   # rerun-sdk says a full disk as a RuntimeError,
+                                                             # a log cut mid-line reads as a ValueError
             result["recording"]["error"] = f"overview not written: {err}"
         result["recording"]["files"] = sorted(p.name for p in [*out.glob("*.rrd"), *out.glob("*.rbl")])
         result["timeline"]["overview_written"] = time.time()
@@ -332,6 +345,9 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
                         f"{_last_line(out / 'plant.stderr.txt')} (logs in {out})")
     return result
 
+
+#: the room the overview recording needs beyond twice the processes' recordings (bytes)
+OVERVIEW_ROOM_BYTES = 1 << 20
 
 #: the firmware's own exit codes (DONE, interrupted before the bus, SAFE_STOP, BUS_LOST,
 #: STOPPED); any other is a crash (a signal, an uncaught error)
@@ -366,11 +382,12 @@ def crash_reaction(result: dict, exited_wall_s: float, scenario) -> dict:
 
 
 def _write_outputs(out: Path, result: dict) -> str | None:
-    """metrics.json and summary.txt; the line that says what could not be written, or None."""
+    """metrics.json and summary.txt (into the room reserved for them at the start); the line
+    that says what could not be written, or None."""
     for name, text in (("metrics.json", lambda: strict_json.dumps(result)),
                        ("summary.txt", lambda: summary_text(result) + "\n")):
         try:
-            (out / name).write_text(text())
+            write_reserved(out / name, text())
         except OSError as err:
             return f"cannot write {out / name}: {err.strerror or err} (the run's other outputs are in {out})"
     return None
@@ -392,6 +409,10 @@ def ending(status: dict, firmware: dict) -> dict:
                                                 f"time; the firmware was stopped ({state})"}
     if fw_code == 0:
         return {"kind": "completed", "cause": ""}
+    if fw_code == 1 and firmware.get("state") == "DONE":      # it ran to its end, then could not write
+        return {"kind": "completed, outputs incomplete",
+                "cause": "the firmware (and the plant: exit code " f"{plant_code}) could not write every output; "
+                         "their stderr says which"}
     if firmware.get("state") == "SAFE_STOP":
         kind = "safe state"
     elif firmware.get("state") == "BUS_LOST":
