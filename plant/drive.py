@@ -59,7 +59,14 @@ class DriveParams:
     heartbeat_period_s: float = param(0.1, doc="drive heartbeat producer time 1017h (s, wall clock)",
                                       lo=0.01, hi=10)
     controller_timeout_s: float = param(0.5, doc="heartbeat consumer time 1016h: no controller heartbeat "
-                                                 "for this long faults the drives (s, wall clock)", lo=0.05, hi=60)
+                                                 "for this long faults the drives (s; real time: wall clock; "
+                                                 "lock-step: see lockstep_silence_s)", lo=0.05, hi=60)
+    lockstep_silence_s: float = param(2.0, doc="lock-step: a heartbeat is lost when it is controller_timeout_s old on "
+                                               "the wall clock and either as old on the simulated one (SYNC periods "
+                                               "since it) or the SYNCs stopped this long (s, wall clock): a firmware "
+                                               "that stalls on a busy machine (the longest stall measured: 614 ms) "
+                                               "is not faulted, one that died is, this long after its last SYNC",
+                                      lo=0.05, hi=600)
 
     def __post_init__(self):
         check_ranges(self)

@@ -76,6 +76,9 @@ class PlantNode:
         self.rows = RowStore(7)            # k, true hip/knee (rad), applied hip/knee (N·m), human hip/knee (N·m)
         self.last_controller_hb = None
         self.last_controller_hb_wall_s = None        # time.time() of it (the crash rehearsal's reference)
+        self.controller_hb_sync = 0                  # SYNCs seen by then (lock-step: its simulated age)
+        self.last_sync_seen = None                   # monotonic s of the last SYNC
+        self.realtime = False                        # set by main: the consumer judged on the wall clock only
         self.emcy_sent = 0
         self.syncs_seen = 0
         self.speculation = None            # next_sync: the next period integrated ahead (see speculate)
@@ -134,10 +137,12 @@ class PlantNode:
                 lost = lost if lost <= MAX_LOST_SYNCS else 0       # a counter reset, not lost SYNCs
             self.sync_counter = counter
             self.syncs_seen += 1
+            self.last_sync_seen = now
             self.on_sync(lost)
         elif name == "HB_Controller":
             self.last_controller_hb = now
             self.last_controller_hb_wall_s = time.time()
+            self.controller_hb_sync = self.syncs_seen
             for d in self.drives.values():
                 d.heartbeat_seen()
         elif name.startswith("SDO_Rx_"):
@@ -412,10 +417,22 @@ class PlantNode:
         lost = False
         for j, d in self.drives.items():
             timeout = self.consumer_s[j]
-            if timeout and now - self.last_controller_hb >= timeout:
+            if timeout and self.controller_hb_age_s(now, timeout):
                 lost |= d.heartbeat_lost()
         if lost:
             self.after_state_change("controller heartbeat lost")
+
+    def controller_hb_age_s(self, now: float, timeout_s: float) -> bool:
+        """Is the controller's heartbeat ``timeout_s`` old? Real time: on the wall clock. Lock-step
+        (``[drives] lockstep_silence_s``): old on the wall clock and either on the simulated one
+        too (SYNC periods since it, × Ts) or with the SYNCs stopped for ``lockstep_silence_s``:
+        a firmware stalled by a busy machine sends neither, but comes back."""
+        wall = now - self.last_controller_hb
+        if self.realtime or wall < timeout_s:
+            return wall >= timeout_s
+        simulated = (self.syncs_seen - self.controller_hb_sync) * self.s.run.ts_s
+        silent = now - (self.last_sync_seen if self.last_sync_seen is not None else self.last_controller_hb)
+        return simulated >= timeout_s or silent >= self.s.drives.lockstep_silence_s
 
     def bus_lost(self) -> None:
         """No bus: the drives hear no heartbeat any more and fault, as their consumers would."""
@@ -519,6 +536,7 @@ def main(argv=None) -> int:
         return 2
     log.info("bus %s, scenario %s", config.describe(), scenario.source)
     collector = IdleCollector(automatic=not args.realtime)     # the start-up's heap frozen on both clocks
+    node.realtime = args.realtime
     if args.realtime:
         node.os_policy = apply_realtime_policy(args.rt_priority, args.cpus)
         log.info("real time: %s", "; ".join(node.os_policy) or "normal scheduler (--rt-priority 0)")

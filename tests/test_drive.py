@@ -171,3 +171,23 @@ def test_heartbeats_queued_during_a_plant_stall_are_counted_before_the_consumer_
     serve(node, StalledBus(), s, stop)
     assert all(d.state != DriveState.FAULT for d in node.drives.values())
     assert node.emcy_sent == 0
+
+
+def test_lockstep_consumer_spares_a_stalled_firmware_but_not_a_dead_one():
+    """[drives] lockstep_silence_s: in lock-step the controller's heartbeat is lost when old on
+    the wall clock and on the simulated one, or with the SYNCs silent that long (a firmware
+    that died); real time judges the wall clock alone."""
+    from types import SimpleNamespace
+    from exohil.plant.main import PlantNode
+    from exohil.scenario.loader import load_scenario
+    s = load_scenario(None)
+    node = SimpleNamespace(s=s, realtime=False, last_controller_hb=100.0, controller_hb_sync=50, syncs_seen=50,
+                           last_sync_seen=100.0)
+    age = lambda now: PlantNode.controller_hb_age_s(node, now, 0.5)   # noqa: E731
+    assert not age(100.4)                                   # young on the wall clock
+    assert not age(101.0)                                   # 1 s stalled, no SYNC since: a busy machine
+    assert age(100.0 + s.drives.lockstep_silence_s)         # SYNCs silent that long: it died
+    node.syncs_seen = 50 + round(0.5 / s.run.ts_s)          # SYNCs came, heartbeats did not: 0.5 s simulated
+    assert age(100.6)
+    node.syncs_seen, node.realtime = 50, True
+    assert age(100.6)                                       # real time: the wall clock alone

@@ -49,9 +49,10 @@ def select(names: list[str] | None, ci: bool, ts_s: float | None = None, scenari
     ts_s = ts_s or (scenario.run.ts_s if scenario is not None else RunParams().ts_s)
     leg = scenario if scenario is not None else load_scenario(None)
     gate = innovation_gate_deg(leg.leg, leg.actuators.limits_nm, s, ts_s)
+    crash_s = max(d.controller_timeout_s, d.lockstep_silence_s + s.heartbeat_period_s)   # crash_reaction_s
     rows = build_matrix(s.missed_cycles_to_safe, s.implausible_to_safe, s.pdo_errors_to_safe,
                         d.controller_timeout_s, s.drive_heartbeat_timeout_s, s.torque_mismatch_cycles,
-                        s.frozen_samples(ts_s), s.feedback_timeout_s, s.frozen_reference_deg, gate)
+                        s.frozen_samples(ts_s), s.feedback_timeout_s, s.frozen_reference_deg, gate, crash_s)
     if names:
         known = {r.name: r for r in rows}
         bad = [n for n in names if n not in known]

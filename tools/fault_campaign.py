@@ -205,10 +205,11 @@ def gait_peak_nm(scenario) -> tuple[float, float]:
 def crash_problems(crash: dict | None, ts: float) -> list[str]:
     """A crash rehearsal's record (metrics.json ``crash``) against what the drives must do: each
     sends EMCY 0x8130 (heartbeat error) and turns its torque off within its consumer time of the
-    firmware's last heartbeat, plus the wall-clock floor of the rows on the wall clock."""
+    firmware's last heartbeat (in lock-step after the SYNCs' silence the drives allow first,
+    ``expected_ms``), plus the wall-clock floor of the rows on the wall clock."""
     if not crash:
         return ["no crash record in metrics.json (the rehearsal did not see the firmware crash)"]
-    budget_ms = crash["consumer_ms"] + 1000 * max(ZERO_WITHIN_CYCLES * ts, WALL_FLOOR_S)
+    budget_ms = crash["expected_ms"] + 1000 * max(ZERO_WITHIN_CYCLES * ts, WALL_FLOOR_S)
     problems = []
     for j, d in crash["drives"].items():
         if d is None:

@@ -82,10 +82,13 @@ def _signal(name, fault, expected, endings, target, sig, resume_s=0.0, detect_cy
 def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, pdo_errors_to_safe: int = 3,
                  consumer_s: float = 0.5, drive_hb_s: float = 0.5, torque_mismatch_cycles: int = 3,
                  frozen_samples: int = 21, feedback_timeout_s: float = 0.5,
-                 frozen_reference_deg: float = 0.5, gate_deg: tuple[float, float] = (0.13, 0.28)) -> list[FaultCase]:
+                 frozen_reference_deg: float = 0.5, gate_deg: tuple[float, float] = (0.13, 0.28),
+                 crash_s: float = 2.1) -> list[FaultCase]:
     """The rows, with the detection allowances of the scenario's supervisor settings;
     ``gate_deg``: the innovation gate one period after a sample, hip and knee
-    (``firmware.supervisor.innovation_gate_deg``), for the spoofs just inside it."""
+    (``firmware.supervisor.innovation_gate_deg``), for the spoofs just inside it; ``crash_s``:
+    when the drives must react to a dead firmware in lock-step, after its last heartbeat
+    (``tools.rehearsal.crash_reaction_s``)."""
     miss, impl, pdo = missed_cycles_to_safe - 1, implausible_to_safe - 1, pdo_errors_to_safe - 1
     late_windows = math.ceil(1.0 / feedback_timeout_s)     # delay_1s: windows that time out before stale data
     rows = []
@@ -183,8 +186,9 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
         _signal("term_plant", "SIGTERM to the plant", "the plant ends, writes its outputs; feedback timeout → "
                 "safe state", SAFE, "plant", signal.SIGTERM, detect_cycles=miss),
         dataclasses.replace(_signal("kill_firmware", "SIGKILL to the firmware", f"the drives' heartbeat consumer "
-                                    f"({consumer_s:g} s) faults them: EMCY 0x8130, torque off", ("firmware killed",),
-                                    "firmware", signal.SIGKILL, detect_s=consumer_s, ci=True), crash_reaction=True),
+                                    f"({consumer_s:g} s, in lock-step once the SYNCs stopped for {crash_s:g} s) "
+                                    "faults them: EMCY 0x8130, torque off", ("firmware killed",),
+                                    "firmware", signal.SIGKILL, detect_s=crash_s, ci=True), crash_reaction=True),
         _signal("term_firmware", "SIGTERM to the firmware", "zero torque, drives released in order", ("stopped",),
                 "firmware", signal.SIGTERM),
         _signal("stop_firmware_50ms", "SIGSTOP to the firmware for 50 ms", "ride through", RIDE, "firmware",

@@ -270,7 +270,7 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
             if status["firmware"] not in FIRMWARE_ENDINGS and not status["over_budget"]:
                 # a crash: the drives' heartbeat consumers must get their time to react, which is
                 # what rehearsing a crash is for
-                linger_s = max(linger_s, crash_linger_s(scenario))
+                linger_s = max(linger_s, crash_linger_s(scenario, "--realtime" in fw_extra))
                 status["crashed"] = True
             end_linger = time.monotonic() + linger_s
             while time.monotonic() < end_linger and procs["plant"].poll() is None:
@@ -349,15 +349,26 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
 #: the room the overview recording needs beyond twice the processes' recordings (bytes)
 OVERVIEW_ROOM_BYTES = 1 << 20
 
-#: the firmware's own exit codes (DONE, interrupted before the bus, SAFE_STOP, BUS_LOST,
-#: STOPPED); any other is a crash (a signal, an uncaught error)
-FIRMWARE_ENDINGS = (0, 2, 3, 4, 130)
+#: the firmware's own exit codes (DONE, a user's mistake before the bus, SAFE_STOP, BUS_LOST,
+#: configuration failed, STOPPED); any other is a crash (a signal, an uncaught error)
+FIRMWARE_ENDINGS = (0, 2, 3, 4, 5, 130)
 
 
-def crash_linger_s(scenario) -> float:
-    """How long the plant and the bus run on after a firmware crash: twice the drives'
-    heartbeat consumer time (1016h) and half a second, so that their reaction is seen."""
-    return 2 * scenario.drives.controller_timeout_s + 0.5
+def crash_reaction_s(scenario, realtime: bool) -> float:
+    """When the drives must react to a dead firmware, after its last heartbeat (s): their
+    consumer time (1016h) in real time; in lock-step the SYNCs' silence they allow first
+    (``[drives] lockstep_silence_s``) plus a heartbeat period (the last heartbeat can precede
+    the last SYNC by one)."""
+    d = scenario.drives
+    if realtime:
+        return d.controller_timeout_s
+    return max(d.controller_timeout_s, d.lockstep_silence_s + scenario.supervisor.heartbeat_period_s)
+
+
+def crash_linger_s(scenario, realtime: bool = False) -> float:
+    """How long the plant and the bus run on after a firmware crash: the drives' reaction
+    time, their consumer time again and half a second, so that their reaction is seen."""
+    return crash_reaction_s(scenario, realtime) + scenario.drives.controller_timeout_s + 0.5
 
 
 def crash_reaction(result: dict, exited_wall_s: float, scenario) -> dict:
@@ -375,9 +386,11 @@ def crash_reaction(result: dict, exited_wall_s: float, scenario) -> dict:
             "state": off["state"], "cycle": off["k"],
             "ms_after_last_heartbeat": None if last_hb is None else round(1000 * (off["wall_s"] - last_hb), 1),
             "ms_after_exit": round(1000 * (off["wall_s"] - exited_wall_s), 1)}
-    consumer_ms = 1000 * scenario.drives.controller_timeout_s
-    return {"firmware_exit_code": result["exit_codes"]["firmware"], "consumer_ms": consumer_ms,
-            "linger_s": crash_linger_s(scenario), "drives": drives,
+    realtime = bool(result.get("firmware", {}).get("realtime"))
+    return {"firmware_exit_code": result["exit_codes"]["firmware"],
+            "consumer_ms": 1000 * scenario.drives.controller_timeout_s,
+            "expected_ms": round(1000 * crash_reaction_s(scenario, realtime), 1), "realtime": realtime,
+            "linger_s": crash_linger_s(scenario, realtime), "drives": drives,
             "torque_off": all(d is not None for d in drives.values())}
 
 
