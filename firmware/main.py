@@ -173,7 +173,7 @@ class FirmwareNode:
         self.escalated: set[str] = set()          # drives sent NMT pre-operational in the safe state
         self.started = False                      # the controller was reset at its first sample
         self.last_command = (0.0, 0.0)
-        self.commanded = False                    # a command of the law has left (the step rule compares)
+        self.law_command = None                   # the law's output of the last period (the step rule compares)
         self.saturation = 0
         self.was_saturated = 0          # for the recording's saturation-onset events
         self.arith_signals_seen = 0     # for the recording's fixed-point saturation events
@@ -473,14 +473,17 @@ class FirmwareNode:
 
     def checked_command(self, command: tuple[float, float]) -> tuple[tuple[float, float], Fault]:
         """The law's command as it may leave: one that is not finite or beyond the limits is a
-        fault; a step beyond ``command_step_ratio`` holds the last command (counted), and
-        ``command_steps_to_safe`` of them in a row are a fault. The first command is not
+        fault. A step of the law's output beyond ``command_step_ratio`` (from its output of the
+        period before) holds the command in force for this period (counted): a one-period spike
+        never reaches the drives, a step the law keeps goes out one period later (the start-up
+        catching a falling leg steps so: 25 → 50 N·m at 10 ms). ``command_steps_to_safe`` such
+        steps in a row (a law swinging between its limits) are a fault. The first command is not
         compared (the drives held no torque before it)."""
         sup = self.s.supervisor
-        fault = command_fault(command, self.last_command if self.commanded else None, self.limits_nm, sup)
+        fault = command_fault(command, self.law_command, self.limits_nm, sup)
         if fault == Fault.COMMAND_INVALID:
             return (0.0, 0.0), fault
-        self.commanded = True
+        self.law_command = command
         if fault != Fault.COMMAND_STEP:
             self.command_step_run = 0
             return command, Fault.NONE

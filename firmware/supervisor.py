@@ -60,8 +60,8 @@ BRIEF = {
                            "its reference moved more than frozen_reference_deg", "check the encoder and its cable"),
     Fault.COMMAND_INVALID: ("the control law returned a torque that is not finite or beyond the torque limit",
                             "check the gains file and the controller's arithmetic (--arith)"),
-    Fault.COMMAND_STEP: ("the command changed by more than command_step_ratio of the torque limit in one period, "
-                         "command_steps_to_safe periods in a row (each such command was held)",
+    Fault.COMMAND_STEP: ("the law's output stepped by more than command_step_ratio of the torque limit, "
+                         "command_steps_to_safe periods in a row (each such period held the command in force)",
                          "check the encoders and the gains; a law that needs such steps needs a new design"),
     Fault.ENABLE_TIMEOUT: ("the drives did not reach Operation enabled within enable_timeout_s",
                            "read the drives' statuswords and EMCYs"),
@@ -124,11 +124,13 @@ class SupervisorLimits:
                                                    "innovation gate, on top of a·(n·Ts)² (deg; at 2 ms the gate is "
                                                    "then 0.128° hip / 0.282° knee against a largest nominal innovation "
                                                    "of 0.072° / 0.138° with 0.01° encoder noise)", lo=0, hi=90)
-    command_step_ratio: float = param(0.4, doc="the largest change of a joint's command in one period, as a fraction "
-                                               "of its torque limit; a larger one is held at the last command "
-                                               "(nominal runs step at most 0.25 of it)", lo=0.01, hi=2)
-    command_steps_to_safe: int = param(3, doc="consecutive periods with a held command step before the safe state",
-                                       lo=1, hi=1000)
+    command_step_ratio: float = param(0.4, doc="the largest step of the law's output in one period, as a fraction "
+                                               "of the joint's torque limit; a larger one holds the command in "
+                                               "force for that period (a one-period spike never leaves, a step the "
+                                               "law keeps leaves a period late; nominal runs step at most 0.25 of "
+                                               "it, the start-up catching a falling leg 0.5)", lo=0.01, hi=2)
+    command_steps_to_safe: int = param(3, doc="consecutive periods with such a step (a law swinging between its "
+                                              "limits) before the safe state", lo=1, hi=1000)
     implausible_to_safe: int = param(3, doc="consecutive implausible position samples before the safe state",
                                      lo=1, hi=1000)
     pdo_errors_to_safe: int = param(3, doc="consecutive SYNC windows with a surplus TPDO1 before the safe "

@@ -468,21 +468,35 @@ def test_a_law_that_raises_is_a_command_fault_not_a_crash(scripted):
     assert_safe(scripted, Fault.COMMAND_INVALID)
 
 
-def test_a_command_step_beyond_the_bound_is_held_and_three_in_a_row_are_a_fault(scripted):
+def test_a_spike_of_the_law_is_held_a_step_it_keeps_goes_out_a_period_later(scripted):
     law, node, limit = scripted.node.controller, scripted.node, scripted.s.actuators.limits_nm[0]
     bound = scripted.s.supervisor.command_step_ratio * limit
     hip, knee = node.last_command                            # the PID's command in force (N·m)
     start = hip - 0.5 * bound * (1 if hip > 0 else -1)
+    away = 1.05 * bound * (1 if start < 0 else -1)
     law.command = (start, knee)                              # a step inside the bound: sent
     assert scripted.cycle() and node.held_commands == 0
-    assert scripted.last_words()["Hip"][1] == torque_to_permille(start, node.rated["Hip"])
-    law.command = (start + 1.05 * bound * (1 if start < 0 else -1), knee)   # a step beyond: held
-    assert scripted.cycle() and node.held_commands == 1
-    assert scripted.last_words()["Hip"][1] == torque_to_permille(start, node.rated["Hip"])
-    law.command = (start + 0.95 * bound * (1 if start < 0 else -1), knee)   # just inside: sent
-    assert scripted.cycle() and node.command_step_run == 0 and node.held_commands == 1
-    law.command = (-limit if start > 0 else limit, knee)     # a kick that stays
-    results = [scripted.cycle() for _ in range(scripted.s.supervisor.command_steps_to_safe)]
+    sent = lambda: scripted.last_words()["Hip"][1]           # noqa: E731
+    permille = lambda nm: torque_to_permille(nm, node.rated["Hip"])   # noqa: E731
+    assert sent() == permille(start)
+    law.command = (start + away, knee)                       # a spike: held
+    assert scripted.cycle() and node.held_commands == 1 and sent() == permille(start)
+    law.command = (start, knee)                              # and gone (a step back): it never reached the drive
+    assert scripted.cycle() and node.held_commands == 2 and sent() == permille(start)
+    assert scripted.cycle() and node.command_step_run == 0   # the law holds still: the run is over
+    law.command = (start + away, knee)                       # a step the law keeps (the start-up's 25 -> 50)
+    assert scripted.cycle() and sent() == permille(start)
+    assert scripted.cycle() and sent() == permille(start + away) and node.command_step_run == 0
+
+
+def test_a_law_swinging_between_its_limits_is_a_command_step_fault(scripted):
+    law, limit = scripted.node.controller, scripted.s.actuators.limits_nm[0]
+    results, knee = [], scripted.node.last_command[1]
+    law.command = (limit, knee)
+    assert scripted.cycle() and scripted.node.command_step_run == 0
+    for i in range(scripted.s.supervisor.command_steps_to_safe):    # each period a step of twice the limit
+        law.command = (limit if i % 2 else -limit, knee)
+        results.append(scripted.cycle())
     assert results == [True] * (len(results) - 1) + [False]
     assert_safe(scripted, Fault.COMMAND_STEP)
 
