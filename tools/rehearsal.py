@@ -607,7 +607,8 @@ def summary_text(result: dict) -> str:
         lines.append(f"crash rehearsal: the firmware exited with {c['firmware_exit_code']}; " + "; ".join(
             f"{j} drive: " + ("torque still on" if d is None else
                               f"EMCY {d['emcy']}, torque off {d['ms_after_last_heartbeat']} ms after the last "
-                              f"heartbeat (consumer {c['consumer_ms']:g} ms)") for j, d in c["drives"].items()))
+                              f"heartbeat (due by {c['expected_ms']:g} ms"
+                              + ("" if c["realtime"] else ", lock-step") + ")") for j, d in c["drives"].items()))
     if result.get("unreadable_outputs"):
         lines.append(f"outputs that did not read back: {', '.join(result['unreadable_outputs'])}")
     if "controllers" in result:
