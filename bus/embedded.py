@@ -39,8 +39,7 @@ class EmbeddedBus:
         self._server = None
         self._thread = None
         self._hub = None
-        self._dropped = 0
-        self._stats: dict = {}
+        self._stats: dict = {}                   # the hub's counters once it ended
         self.allow_any_user = allow_any_user     # the hub takes nodes of every local user (default: its own)
 
     def __enter__(self) -> "EmbeddedBus":
@@ -81,7 +80,7 @@ class EmbeddedBus:
     def dropped_frames(self) -> int:
         """Frames the hub could not hand to a node that did not read (0 for ``remote``, which
         queues without bound); also after the bus ended."""
-        return self._hub.dropped if self._hub is not None else self._dropped
+        return self.hub_stats.get("dropped", 0)
 
     @property
     def hub_stats(self) -> dict:
@@ -91,7 +90,6 @@ class EmbeddedBus:
 
     def __exit__(self, *exc) -> None:
         if self._hub is not None:
-            self._dropped = self._hub.dropped
             self._stats = self._hub.stats()
             self._hub.__exit__(*exc)
             self._hub = None

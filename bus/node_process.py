@@ -21,6 +21,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+from pathlib import Path
 import sys
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
@@ -209,16 +210,43 @@ class IdleCollector:
             gc.enable()
 
 
-def make_out_dir(path: str | None) -> str | None:
-    """Create a node's ``--out`` directory (with its parents) before the run, so that a bad
-    path is refused up front and not after the whole run; the one-line error, or None."""
+def make_out_dir(path: str | None, reserved: tuple[str, ...] = ()) -> str | None:
+    """Create a ``--out`` directory (with its parents) before the run, so that a bad path is
+    refused up front and not after the whole run, and take the room of the ``reserved`` files
+    in it (``record/reserved_file.py``: a full disk still gets them); the one-line error, or None."""
     if not path:
         return None
     import tempfile
+    from exohil.record.reserved_file import reserve
     try:
         os.makedirs(path, exist_ok=True)
         with tempfile.TemporaryFile(dir=path):      # a probe of its own: both nodes may share the directory
             pass
+        for name in reserved:
+            reserve(Path(path) / name)
     except OSError as err:
-        return f"--out {path}: {err.strerror or err}: expected a directory this process can write"
+        return f"--out {path}: cannot write there: {err.strerror or err}; expected a directory this process can write"
     return None
+
+
+def write_outputs(out: Path, writes, code: int, log) -> int:
+    """Each ``(file name, write(path))`` into ``out``: one that fails (a full disk) is one line
+    on ``log`` and exit code 1 if the run had none, and the others are still tried."""
+    for name, write in writes:
+        try:
+            write(out / name)
+        except OSError as err:
+            log.error("error: cannot write %s: %s", out / name, err.strerror or err)
+            code = code or 1
+    return code
+
+
+def close_recording(recorder, code: int, log) -> int:
+    """Close the process's recording; one that cannot be flushed (a full disk) is one line and
+    exit code 1 if the run had none."""
+    try:
+        recorder.close()
+    except (OSError, RuntimeError) as err:          # rerun-sdk says a full disk as a RuntimeError
+        log.error("error: the recording could not be closed: %s", err)
+        code = code or 1
+    return code

@@ -238,6 +238,7 @@ class UnixHub:
                     tap.put(stamped)
                 if stalled:                      # the frame is lost to every node whose queue is full
                     self.dropped += len(stalled) - (src in stalled and echo is None)
+                newly_stalled = False
                 for node in self._reading:
                     out = echo if node is src else stamped     # the sender: its own frame only if it asked
                     if out is None:
@@ -248,9 +249,10 @@ class UnixHub:
                         self.dropped += 1
                         stalled.add(node)
                         sel.modify(node, selectors.EVENT_READ | selectors.EVENT_WRITE)
+                        newly_stalled = True
                     except OSError:              # a node going away: its read end reports it
                         pass
-                if len(stalled) + len(self._reading) != len(self._nodes):
+                if newly_stalled:
                     self._regroup()
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from exohil.firmware.mpc_params import MpcParams
+from exohil.model.fields import shown
 
 FORMAT = "exohil-gains/2"
 #: the largest |gain| on an angle a file may hold: one count of a 2^20 encoder (6.0 µrad) times
@@ -131,12 +132,8 @@ def check_design(g: JointGains, ts_s: float, params: MpcParams, where: str) -> N
     for name in ("gamma", "k_ref", "k_x", "k_y", "k_d", "b0", "gamma_late", "k_u"):
         value = getattr(g, name)
         if max(abs(x) for x in (value if isinstance(value, tuple) else (value,))) > MAX_GAIN:
-            raise GainsError(f"{where}: {name} = {_short(value)}: expected every value within ±{MAX_GAIN:.3g}")
-
-
-def _short(value) -> str:
-    text = repr(list(value) if isinstance(value, tuple) else value)
-    return text if len(text) <= 80 else text[:77] + "..."
+            raise GainsError(f"{where}: {name} = {shown(list(value) if isinstance(value, tuple) else value)}: "
+                             f"expected every value within ±{MAX_GAIN:.3g}")
 
 
 def _joint_gains(doc, horizon_np: int, where: str) -> JointGains:

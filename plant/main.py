@@ -35,14 +35,14 @@ from exohil.plant.drive import Drive
 from exohil.plant.end_sequence import EndSequence
 from exohil.bus.drive_dictionary import DriveDictionary
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
-from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, cpu_list,
-                                     make_out_dir, rt_priority)
+from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, close_recording,
+                                     cpu_list, make_out_dir, rt_priority, write_outputs)
 from exohil.plant.faults import PlantFaults
 from exohil.plant.sensor_node import SensorNode
 from exohil.plant.setup import build_plant
 from exohil.plant.torque_sensor import build_torque_sensor
 from exohil.record.recorder import NullRecorder
-from exohil.record.reserved_file import reserve, write_reserved
+from exohil.record.reserved_file import write_reserved
 from exohil.record.row_store import RowStore
 
 log = logging.getLogger("exohil.plant")
@@ -417,12 +417,12 @@ class PlantNode:
         lost = False
         for j, d in self.drives.items():
             timeout = self.consumer_s[j]
-            if timeout and self.controller_hb_age_s(now, timeout):
+            if timeout and self.controller_hb_lost(now, timeout):
                 lost |= d.heartbeat_lost()
         if lost:
             self.after_state_change("controller heartbeat lost")
 
-    def controller_hb_age_s(self, now: float, timeout_s: float) -> bool:
+    def controller_hb_lost(self, now: float, timeout_s: float) -> bool:
         """Is the controller's heartbeat ``timeout_s`` old? Real time: on the wall clock. Lock-step
         (``[drives] lockstep_silence_s``): old on the wall clock and either on the simulated one
         too (SYNC periods since it, × Ts) or with the SYNCs stopped for ``lockstep_silence_s``:
@@ -487,16 +487,10 @@ def main(argv=None) -> int:
     from exohil.scenario.loader import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="plant: %(message)s")
-    out_error = make_out_dir(args.out)
+    out_error = make_out_dir(args.out, reserved=("plant.json",))
     if out_error:
         print(f"error: {out_error}", file=sys.stderr)
         return 2
-    if args.out:
-        try:
-            reserve(Path(args.out) / "plant.json")       # its room first: a full disk still gets it
-        except OSError as err:
-            print(f"error: --out {args.out}: cannot write: {err.strerror or err}", file=sys.stderr)
-            return 2
     try:
         scenario = load_scenario(args.scenario)
         if args.cycles is not None:
@@ -552,18 +546,10 @@ def main(argv=None) -> int:
     finally:
         code = code or (1 if recording_error else 0)
         if args.out:
-            for file, write in (("plant.json", lambda p: write_reserved(p, strict_json.dumps(node.report()))),
-                                ("plant_trace.npz", lambda p: np.savez(p, **node.trace()))):
-                try:
-                    write(Path(args.out) / file)
-                except OSError as err:                 # disk full, not writable: one line, the rest tried
-                    log.error("error: cannot write %s: %s", Path(args.out) / file, err.strerror or err)
-                    code = code or 1
-        try:
-            recorder.close()
-        except (OSError, RuntimeError) as err:
-            log.error("error: the recording could not be closed: %s", err)
-            code = code or 1
+            code = write_outputs(Path(args.out), (
+                ("plant.json", lambda p: write_reserved(p, strict_json.dumps(node.report()))),
+                ("plant_trace.npz", lambda p: np.savez(p, **node.trace()))), code, log)
+        code = close_recording(recorder, code, log)
         shutdown_quietly(bus)
     return code
 

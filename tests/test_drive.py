@@ -183,7 +183,7 @@ def test_lockstep_consumer_spares_a_stalled_firmware_but_not_a_dead_one():
     s = load_scenario(None)
     node = SimpleNamespace(s=s, realtime=False, last_controller_hb=100.0, controller_hb_sync=50, syncs_seen=50,
                            last_sync_seen=100.0)
-    age = lambda now: PlantNode.controller_hb_age_s(node, now, 0.5)   # noqa: E731
+    age = lambda now: PlantNode.controller_hb_lost(node, now, 0.5)   # noqa: E731
     assert not age(100.4)                                   # young on the wall clock
     assert not age(101.0)                                   # 1 s stalled, no SYNC since: a busy machine
     assert age(100.0 + s.drives.lockstep_silence_s)         # SYNCs silent that long: it died

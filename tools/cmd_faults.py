@@ -11,7 +11,7 @@ from exohil.scenario.loader import RunParams
 from exohil.tools.errors import UserError
 from exohil.tools.fault_campaign import junit, run_row, table
 from exohil.tools.fault_matrix import build_matrix
-from exohil.tools.rehearsal import run_directory_lock, writable_directory
+from exohil.tools.rehearsal import crash_reaction_s, run_directory_lock, writable_directory
 from exohil.tools.output import add_json_option, write_json
 from exohil.tools.task_pool import TaskPool, map_tasks
 
@@ -49,7 +49,7 @@ def select(names: list[str] | None, ci: bool, ts_s: float | None = None, scenari
     ts_s = ts_s or (scenario.run.ts_s if scenario is not None else RunParams().ts_s)
     leg = scenario if scenario is not None else load_scenario(None)
     gate = innovation_gate_deg(leg.leg, leg.actuators.limits_nm, s, ts_s)
-    crash_s = max(d.controller_timeout_s, d.lockstep_silence_s + s.heartbeat_period_s)   # crash_reaction_s
+    crash_s = crash_reaction_s(d, s, realtime=False)
     rows = build_matrix(s.missed_cycles_to_safe, s.implausible_to_safe, s.pdo_errors_to_safe,
                         d.controller_timeout_s, s.drive_heartbeat_timeout_s, s.torque_mismatch_cycles,
                         s.frozen_samples(ts_s), s.feedback_timeout_s, s.frozen_reference_deg, gate, crash_s)

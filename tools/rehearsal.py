@@ -15,7 +15,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import uuid
@@ -27,9 +26,9 @@ import numpy as np
 from exohil.bus.codec import Codec
 from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_quietly
 from exohil.bus.embedded import EmbeddedBus
-from exohil.bus.node_process import DEFAULT_RT_PRIORITY, cpus_kept_awake, realtime_threads
+from exohil.bus.node_process import DEFAULT_RT_PRIORITY, cpus_kept_awake, make_out_dir, realtime_threads
 from exohil.model.timing_stats import LogHistogram
-from exohil.record.reserved_file import reserve, write_reserved
+from exohil.record.reserved_file import write_reserved
 from exohil.bus.load import SENSOR_MESSAGES, load_at_period, load_from_counts, load_from_dbc
 from exohil.bus.recorder import LOG_FORMATS, SYNC_ID, BusRecorder, find_log, log_path, read_log
 from exohil.dbc.cia402 import JOINTS
@@ -170,14 +169,12 @@ class RunHandle:
     out: Path
 
 
-def writable_directory(out: Path) -> None:
-    """Make ``out`` (and its parents) and check that files can be made in it: one line if not."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as err:
-        raise UserError(f"--out {out}: cannot write there: {err.strerror}; expected a writable directory") from None
+def writable_directory(out: Path, reserved: tuple[str, ...] = ()) -> None:
+    """Make ``out`` (and its parents), check that files can be made in it and take the room of
+    the ``reserved`` files (``bus.node_process.make_out_dir``): one line if not."""
+    error = make_out_dir(str(out), reserved)
+    if error:
+        raise UserError(error)
 
 
 @contextlib.contextmanager
@@ -207,11 +204,8 @@ def _rehearse(scenario, config, out, progress, budget_s, rerun, cycles, recordin
               plant_extra, linger_s, signals: _Signals, during, gains, announce, fail_on_ending, log_format,
               scenario_text, log_time, live_url, timeline: dict, relay_priority: int, keep_awake: bool) -> dict:
     status = {"plant": None, "firmware": None, "interrupted": False, "over_budget": False}
-    try:                                            # their room first: a run that fills the disk still
-        for name in ("metrics.json", "summary.txt"):   # ends with them (record/reserved_file.py)
-            reserve(out / name)
-    except OSError as err:
-        raise UserError(f"--out {out}: cannot write: {err.strerror or err}") from None
+    writable_directory(out, ("metrics.json", "summary.txt"))   # their room first: a run that fills the
+                                                                # disk still ends with them
     with contextlib.ExitStack() as stack:
         embedded = stack.enter_context(EmbeddedBus(transport=config.transport)) if config.is_embedded else None
         log_bus = embedded.local_bus() if embedded else open_bus(config)
@@ -354,21 +348,21 @@ OVERVIEW_ROOM_BYTES = 1 << 20
 FIRMWARE_ENDINGS = (0, 2, 3, 4, 5, 130)
 
 
-def crash_reaction_s(scenario, realtime: bool) -> float:
-    """When the drives must react to a dead firmware, after its last heartbeat (s): their
-    consumer time (1016h) in real time; in lock-step the SYNCs' silence they allow first
-    (``[drives] lockstep_silence_s``) plus a heartbeat period (the last heartbeat can precede
-    the last SYNC by one)."""
-    d = scenario.drives
+def crash_reaction_s(drives, supervisor, realtime: bool) -> float:
+    """When the drives (``[drives]``) must react to a dead firmware (``[supervisor]``), after
+    its last heartbeat (s): their consumer time (1016h) in real time; in lock-step the SYNCs'
+    silence they allow first (``lockstep_silence_s``) plus a heartbeat period (the last
+    heartbeat can precede the last SYNC by one)."""
     if realtime:
-        return d.controller_timeout_s
-    return max(d.controller_timeout_s, d.lockstep_silence_s + scenario.supervisor.heartbeat_period_s)
+        return drives.controller_timeout_s
+    return max(drives.controller_timeout_s, drives.lockstep_silence_s + supervisor.heartbeat_period_s)
 
 
 def crash_linger_s(scenario, realtime: bool = False) -> float:
     """How long the plant and the bus run on after a firmware crash: the drives' reaction
     time, their consumer time again and half a second, so that their reaction is seen."""
-    return crash_reaction_s(scenario, realtime) + scenario.drives.controller_timeout_s + 0.5
+    return (crash_reaction_s(scenario.drives, scenario.supervisor, realtime)
+            + scenario.drives.controller_timeout_s + 0.5)
 
 
 def crash_reaction(result: dict, exited_wall_s: float, scenario) -> dict:
@@ -389,7 +383,8 @@ def crash_reaction(result: dict, exited_wall_s: float, scenario) -> dict:
     realtime = bool(result.get("firmware", {}).get("realtime"))
     return {"firmware_exit_code": result["exit_codes"]["firmware"],
             "consumer_ms": 1000 * scenario.drives.controller_timeout_s,
-            "expected_ms": round(1000 * crash_reaction_s(scenario, realtime), 1), "realtime": realtime,
+            "expected_ms": round(1000 * crash_reaction_s(scenario.drives, scenario.supervisor, realtime), 1),
+            "realtime": realtime,
             "linger_s": crash_linger_s(scenario, realtime), "drives": drives,
             "torque_off": all(d is not None for d in drives.values())}
 
