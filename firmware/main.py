@@ -37,8 +37,8 @@ import numpy as np
 from exohil.bus.codec import Codec
 from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
-from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, cpu_list,
-                                     make_out_dir, rt_priority)
+from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, close_recording,
+                                     cpu_list, make_out_dir, rt_priority, write_outputs)
 from exohil.bus.sdo_master import SdoError, SdoMaster
 from exohil.bus.units import counts_to_rad, torque_to_permille
 from exohil.dbc.cia402 import (JOINTS, NO_SATURATED_SIGNAL, SENSOR_SATURATED, ArithMode, ControllerState, DriveState, NmtCommand, NmtState,
@@ -57,7 +57,7 @@ from exohil.model import strict_json
 from exohil.model.reference import build_reference
 from exohil.model.timing_stats import LoopTiming, bin_edges_us
 from exohil.record.recorder import NullRecorder
-from exohil.record.reserved_file import reserve, write_reserved
+from exohil.record.reserved_file import write_reserved
 from exohil.record.row_store import RowStore
 
 ROW_WIDTH = 11      # k, fresh, measured hip/knee (rad), command hip/knee (N·m), d̂ θ/φ, compute µs, latency µs,
@@ -132,7 +132,7 @@ class FirmwareNode:
         self.sync_id = codec.db.get_message_by_name("SYNC").frame_id
         self.rejected_samples = 0                 # implausible position samples, counted as missed
         self.gated_samples = 0                    # of those, rejected by the innovation gate
-        self.held_commands = 0                    # commands held at the last one (a step beyond the bound)
+        self.held_commands = 0                    # periods whose law stepped too far: the command in force held
         self.command_step_run = 0
         self.implausible_run = 0
         self.mismatch_run = 0
@@ -207,9 +207,11 @@ class FirmwareNode:
                 if self.out_of_step:                      # the window it came too late for
                     self.out_of_step[-1] = True
                 return
-            if self.sync_echo_pending or self.stamped_before_sync(frame):   # on the wire before our SYNC
-                self.stale_frames += 1
-                self.window_stale = True
+            if self.sync_echo_pending or self.stamped_before_sync(frame):   # on the wire before our SYNC:
+                self.stale_frames += 1                    # an answer to the last SYNC that came after its
+                self.window_stale = True                  # cycle ran, so that window is out of step too
+                if self.out_of_step:
+                    self.out_of_step[-1] = True
                 return
             if j in self.feedback:                        # a second answer in one window: reject the window
                 self.surplus_frames += 1
@@ -1073,37 +1075,15 @@ class StopRequest:
         loop.stop = loop.stop or self.requested
 
 
-def write_outputs(out: Path, node, controller, name: str, args, code: int, timing: dict) -> int:
-    """firmware_trace.npz and firmware.json; a write that fails (disk full, not writable) is one
-    line and exit code 1 if the run had none, and the other file is still tried."""
-    writes = (("firmware.json", lambda p: write_reserved(p, strict_json.dumps(
-                  {"exit_code": code, "controller": name, "realtime": args.realtime, "arith": arith_summary(controller),
-                   **node.summary(timing)}, indent=2))),
-              ("firmware_trace.npz", lambda p: np.savez(p, **node.trace())))
-    for file, write in writes:
-        try:
-            write(out / file)
-        except OSError as err:
-            log.error("error: cannot write %s: %s", out / file, err.strerror or err)
-            code = code or 1
-    return code
-
-
 def main(argv=None) -> int:
     stop = StopRequest()
     from exohil.scenario.loader import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="firmware: %(message)s")
-    out_error = make_out_dir(args.out)
+    out_error = make_out_dir(args.out, reserved=("firmware.json",))
     if out_error:
         print(f"error: {out_error}", file=sys.stderr)
         return 2
-    if args.out:
-        try:
-            reserve(Path(args.out) / "firmware.json")    # its room first: a full disk still gets it
-        except OSError as err:
-            print(f"error: --out {args.out}: cannot write: {err.strerror or err}", file=sys.stderr)
-            return 2
     try:
         scenario = load_scenario(args.scenario)
         if args.cycles is not None:
@@ -1169,12 +1149,12 @@ def main(argv=None) -> int:
     finally:
         code = code or (1 if recording_error else 0)
         if args.out:
-            code = write_outputs(Path(args.out), node, controller, name, args, code, loop.timing_summary(os_policy))
-        try:
-            recorder.close()
-        except (OSError, RuntimeError) as err:          # a recording that cannot be flushed (disk full)
-            log.error("error: the recording could not be closed: %s", err)
-            code = code or 1
+            summary = {"exit_code": code, "controller": name, "realtime": args.realtime,
+                       "arith": arith_summary(controller), **node.summary(loop.timing_summary(os_policy))}
+            code = write_outputs(Path(args.out), (
+                ("firmware.json", lambda p: write_reserved(p, strict_json.dumps(summary, indent=2))),
+                ("firmware_trace.npz", lambda p: np.savez(p, **node.trace()))), code, log)
+        code = close_recording(recorder, code, log)
         shutdown_quietly(bus)
     return code
 
