@@ -1,5 +1,8 @@
 """Opening a bus the way python-can users expect.
 
+The options are python-can's own (``can.cli.add_bus_arguments``, as on ``can.logger`` and
+``can.viewer``): ``-i/-c/-b``, ``--fd``, ``--data-bitrate``, ``--timing``, ``--filter`` and
+``--bus-kwargs`` (passed to the interface, e.g. a PCAN, Kvaser or Vector device's own options).
 Resolution (logged by each process) is python-can's own, ``can.util.load_config``: the
 ``-i/--interface``, ``-c/--channel``, ``-b/--bitrate`` flags first, then python-can's
 environment (``CAN_INTERFACE``, ``CAN_CHANNEL``, ``CAN_BITRATE``, ``CAN_CONFIG``) and its
@@ -12,9 +15,10 @@ as ``-i exohil -c <hub channel>`` (``bus/unix_bus.py``) or, with ``--bus-transpo
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import can
+import can.cli
 
 DEFAULT_BITRATE = 1_000_000
 
@@ -30,6 +34,9 @@ class BusConfig:
     bitrate: int | None
     source: str          # "flags", "python-can config" or "embedded"
     transport: str = "exohil"    # the embedded bus's transport (bus/embedded.py TRANSPORTS, DEFAULT_TRANSPORT)
+    #: python-can's further options as given (fd, data_bitrate, timing, can_filters, and the
+    #: --bus-kwargs), for can.Bus; forwarded to the children as the same flags (``child_args``)
+    options: dict = field(default_factory=dict)
 
     @property
     def is_embedded(self) -> bool:
@@ -43,13 +50,65 @@ class BusConfig:
         return f"{self.interface} {self.channel}{rate} (from {self.source})"
 
 
+#: python-can's options besides -i/-c/-b, as ``can.cli.create_bus_from_namespace`` reads them
+EXTRA_OPTIONS = ("fd", "data_bitrate", "timing", "can_filters")
+
+
 def add_bus_arguments(parser) -> None:
-    """``-i/--interface``, ``-c/--channel``, ``-b/--bitrate``, as python-can's own tools."""
-    parser.add_argument("-i", "--interface", help="python-can interface (socketcan, virtual, remote, ...); "
-                                                  "default: python-can's configuration, else the embedded bus")
-    parser.add_argument("-c", "--channel", help="channel (vcan0, can0, ws://127.0.0.1:PORT/, ...)")
-    parser.add_argument("-b", "--bitrate", type=int, help=f"bit rate for the bus-load figures "
-                                                          f"(default {DEFAULT_BITRATE})")
+    """python-can's bus options (``can.cli.add_bus_arguments`` with ``--filter``): the same
+    flags as ``can.logger``; the interface is checked by :func:`resolve` (one line), and with
+    none given anywhere the bus is the embedded default."""
+    can.cli.add_bus_arguments(parser, filter_arg=True)
+    for action in parser._actions:          # argparse has no public lookup of an added option
+        if action.dest == "interface":
+            action.choices = None           # an unknown one: resolve() says so in one line
+            action.metavar = "INTERFACE"
+            action.help = ("python-can interface (socketcan, virtual, remote, exohil, pcan, kvaser, vector, ...); "
+                           "default: python-can's configuration, else the embedded bus")
+        elif action.dest == "bitrate":
+            action.help = f"bit rate of the bus, also for the bus-load figures (default {DEFAULT_BITRATE})"
+
+
+def resolve_args(args, transport: str = "exohil") -> BusConfig:
+    """:func:`resolve` for the parsed options of :func:`add_bus_arguments`."""
+    options = {key: getattr(args, key) for key in EXTRA_OPTIONS if hasattr(args, key)}
+    options.update(getattr(args, "bus_kwargs", {}))
+    config = resolve(getattr(args, "interface", None), getattr(args, "channel", None), getattr(args, "bitrate", None),
+                     transport)
+    if options and config.is_embedded:
+        raise BusConfigError(f"{', '.join(sorted(options))}: options of a python-can interface; expected "
+                             f"-i/--interface too (the embedded bus takes none)")
+    return BusConfig(config.interface, config.channel, config.bitrate, config.source, config.transport, options)
+
+
+def child_args(config: BusConfig) -> list[str]:
+    """The flags that open ``config``'s bus in a child process (as :func:`add_bus_arguments` reads them)."""
+    args = ["-i", config.interface]
+    if config.channel:
+        args += ["-c", str(config.channel)]
+    if config.bitrate:
+        args += ["-b", str(config.bitrate)]
+    o = dict(config.options)
+    if o.pop("fd", False):
+        args.append("--fd")
+    if "data_bitrate" in o:
+        args += ["--data-bitrate", str(o.pop("data_bitrate"))]
+    if "timing" in o:
+        timing = o.pop("timing")
+        args += ["--timing", *(f"{key}={value}" for key, value in _timing_fields(timing).items())]
+    if "can_filters" in o:
+        args += ["--filter", *(f"{f['can_id']:x}:{f['can_mask']:x}" for f in o.pop("can_filters"))]
+    if o:
+        args += ["--bus-kwargs", *(f"{key}={value}" for key, value in o.items())]
+    return args
+
+
+def _timing_fields(timing) -> dict:
+    """A ``can.BitTiming`` / ``can.BitTimingFd`` as the ``--timing`` key=value pairs."""
+    keys = (("f_clock", "nom_brp", "nom_tseg1", "nom_tseg2", "nom_sjw", "data_brp", "data_tseg1", "data_tseg2",
+             "data_sjw") if isinstance(timing, can.BitTimingFd) else
+            ("f_clock", "brp", "tseg1", "tseg2", "sjw", "nof_samples"))
+    return {key: getattr(timing, key) for key in keys}
 
 
 def add_transport_argument(parser) -> None:
@@ -95,7 +154,10 @@ def open_bus(config: BusConfig, **kwargs) -> can.BusABC:
     """Open the resolved bus. Errors become one-line :class:`BusConfigError`."""
     if config.interface is None:
         raise BusConfigError("no bus configured: start the embedded bus first (exohil rehearse does)")
-    options = {"interface": config.interface, "channel": config.channel, "ignore_config": True, **kwargs}
+    options = {"interface": config.interface, "channel": config.channel, "ignore_config": True,
+               **config.options, **kwargs}
+    if config.interface == "exohil":     # the rig's nodes: a hub closing under them is a lost bus
+        options.setdefault("on_hub_close", "raise")
     if config.bitrate and config.interface not in ("remote", "virtual", "exohil"):
         options["bitrate"] = config.bitrate
     where = f"{config.interface} {config.channel}" if config.channel else config.interface

@@ -30,6 +30,7 @@ import select
 import selectors
 import socket
 import struct
+import sys
 import threading
 import time
 
@@ -55,6 +56,9 @@ MAX_NODES = 128
 #: a hub that stopped reading (gone, or its thread dead) ends in bus_lost, not in a hang
 SEND_TIMEOUT_S = 2.0
 WELCOME = b"\x00"                # the hub's first datagram to a node it accepted (shorter than any frame)
+CLOSING = b"\x01"                # the hub's last datagram to every node when it closes in order (a lost
+                                 # hub sends none: its nodes see the bus lost)
+ON_HUB_CLOSE = ("exit", "raise")  # what a node does on CLOSING: end the process (python-can's tools), or raise
 CONNECT_TIMEOUT_S = 5.0
 PEERCRED = struct.Struct("3i")   # struct ucred: pid, uid, gid
 FD_LENGTHS = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))
@@ -143,6 +147,7 @@ class UnixHub:
         return self
 
     def __exit__(self, *exc) -> None:
+        """Close in order: every node gets CLOSING, then its connection closes."""
         os.write(self._wake_w, b"x")
         self._thread.join(timeout=2.0)
         for s in (self._listener, *self._nodes):
@@ -203,7 +208,12 @@ class UnixHub:
                 if src is self._listener:
                     self._accept(sel)
                     continue
-                if src == self._wake_r:
+                if src == self._wake_r:          # closing in order: announced to every node
+                    for node in self._nodes:
+                        try:
+                            node.send(CLOSING)
+                        except OSError:          # a full queue or a node gone: it sees the bus lost
+                            pass
                     return
                 if events & selectors.EVENT_WRITE:       # a stalled node read again: frames go to it again
                     stalled.discard(src)
@@ -257,11 +267,20 @@ class UnixHub:
 
 
 class UnixBus(can.BusABC):
-    """A node on the hub of ``channel`` (python-can interface ``exohil``)."""
+    """A node on the hub of ``channel`` (python-can interface ``exohil``).
 
-    def __init__(self, channel: str, receive_own_messages: bool = False, **kwargs):
+    ``on_hub_close``: when the hub closes in order (the end of a rehearsal, ``exohil.bus.serve``
+    stopped), ``"exit"`` (the default, for python-can's tools attached to a run: ``can.logger``,
+    ``can.viewer`` end as on Ctrl-C, their files flushed) says so in one line on stderr and raises
+    ``SystemExit(0)``; ``"raise"`` (the rig's own nodes) raises ``CanOperationError`` as for a
+    lost bus. A hub that dies without closing is always a ``CanOperationError``."""
+
+    def __init__(self, channel: str, receive_own_messages: bool = False, on_hub_close: str = "exit", **kwargs):
+        if on_hub_close not in ON_HUB_CLOSE:
+            raise ValueError(f"on_hub_close {on_hub_close!r}: expected one of {', '.join(ON_HUB_CLOSE)}")
         self.channel_info = f"exohil hub {channel}"
         self._channel = channel
+        self._on_hub_close = on_hub_close
         self._echo = receive_own_messages      # own frames come back from the hub, in its order
         self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         try:
@@ -316,7 +335,16 @@ class UnixBus(can.BusABC):
             raise can.CanOperationError(f"exohil bus {self._channel!r}: {err.strerror or err}") from None
         if not raw:
             raise can.CanOperationError(f"exohil bus {self._channel!r}: the hub closed the bus")
+        if raw == CLOSING:
+            self._hub_closed()
         return decode(raw, self._channel), False
+
+    def _hub_closed(self):
+        what = f"exohil bus {self._channel!r}: the hub closed the bus (its run ended)"
+        if self._on_hub_close == "raise":
+            raise can.CanOperationError(what)
+        print(what, file=sys.stderr, flush=True)
+        raise SystemExit(0)
 
     def fileno(self) -> int:
         return self._sock.fileno()

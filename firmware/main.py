@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from exohil.bus.codec import Codec
-from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
+from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve_args, shutdown_quietly
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
 from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, close_recording,
                                      cpu_list, make_out_dir, rt_priority, write_outputs)
@@ -1093,7 +1093,7 @@ def main(argv=None) -> int:
         if gains is None and CONTROLLERS[name].needs_gains:
             raise GainsError(f"controller {name!r} runs on a gains file: pass --gains FILE (exohil gains)")
         controller = scenario_controller(scenario, gains, args.arith)
-        config = resolve(args.interface, args.channel, args.bitrate)
+        config = resolve_args(args)
         echo = config.interface in WIRE_ORDER_ECHO         # our frames back in wire order
         bus = open_bus(config, **({"receive_own_messages": True} if echo else {}))
     except (ScenarioError, GainsError, BusConfigError, FormatError, ArithError) as err:

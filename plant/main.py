@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from exohil.bus.codec import Codec
-from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve, shutdown_quietly
+from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve_args, shutdown_quietly
 from exohil.bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
 from exohil.dbc.cia402 import (CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtCommand,
                         NmtState, next_sync_counter)
@@ -495,7 +495,7 @@ def main(argv=None) -> int:
         scenario = load_scenario(args.scenario)
         if args.cycles is not None:
             scenario = scenario.with_cycles(args.cycles)
-        config = resolve(args.interface, args.channel, args.bitrate)
+        config = resolve_args(args)
     except (ScenarioError, BusConfigError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

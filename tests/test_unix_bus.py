@@ -86,16 +86,53 @@ def test_a_node_that_does_not_read_loses_frames_and_stalls_nobody(channel):
                 b.shutdown()
 
 
-def test_a_hub_that_goes_away_is_a_bus_error_and_a_missing_hub_is_one_line(channel):
+def test_a_hub_that_closes_is_a_bus_error_for_the_rigs_nodes_and_a_missing_hub_is_one_line(channel):
     hub = UnixHub(channel).__enter__()
-    node = UnixBus(channel)
+    node = UnixBus(channel, on_hub_close="raise")
     hub.__exit__(None, None, None)
-    with pytest.raises(bus_errors()):
+    with pytest.raises(bus_errors(), match="the hub closed the bus \\(its run ended\\)"):
         for _ in range(20):
             node.recv(0.1)
     node.shutdown()
     with pytest.raises(can.CanInitializationError, match=f"no exohil bus '{channel}' on this machine"):
         UnixBus(channel)
+
+
+def test_an_attached_tool_ends_cleanly_when_the_hub_closes_in_order(channel, capsys):
+    with UnixHub(channel):
+        node = UnixBus(channel)                  # the default: python-can's tools attached to a run
+    with pytest.raises(SystemExit) as info:
+        for _ in range(20):
+            node.recv(0.1)
+    node.shutdown()
+    assert info.value.code == 0 and "the hub closed the bus (its run ended)" in capsys.readouterr().err
+
+
+def test_a_hub_that_dies_without_closing_is_a_bus_error_even_for_an_attached_tool(channel):
+    import socket
+    import threading
+    from exohil.bus.unix_bus import WELCOME, address
+    hub = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)     # a hub that dies: no CLOSING
+    hub.bind(address(channel))
+    hub.listen(1)
+    accepted = []
+
+    def accept():
+        conn = hub.accept()[0]
+        conn.send(WELCOME)
+        accepted.append(conn)
+    t = threading.Thread(target=accept, daemon=True)
+    t.start()
+    try:
+        node = UnixBus(channel)
+        t.join(5)
+        accepted[0].close()
+        with pytest.raises(can.CanOperationError, match="the hub closed the bus$"):
+            for _ in range(20):
+                node.recv(0.1)
+        node.shutdown()
+    finally:
+        hub.close()
 
 
 def test_a_second_hub_on_the_same_channel_is_refused(channel):

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from exohil.tools.experiments import FIXED_MU_TOLERANCE_PCT, compare
 from exohil.tools.output import (add_check_options, add_json_option, add_record_options, add_scenario_option,
-                                 finish_checks, load_check_file, output_dir, progress_bar, table2, write_json)
+                                 finish_checks, load_check_file, output_dir, table2, write_json)
+from exohil.tools.progress import Progress
 from exohil.scenario.loader import load_scenario
 from exohil.tools.task_pool import add_pool_options, pool_from_args
 
@@ -52,22 +53,30 @@ def run(args) -> int:
     checks = load_check_file(args, "compare")
     scenario = load_scenario(args.scenario)
     out = output_dir(args.out)
-    result, traces = compare(scenario, progress=progress_bar(None, "compare", "run"), pool=pool_from_args(args))
-    print(format_comparison(result))
-    if args.json:
-        write_json(args.json, result)
-    if not args.no_rerun:
-        from exohil.tools.comparison_record import record_traces
-        print(f"recording: {record_traces(out / 'compare.rrd', scenario, traces)} (exohil view {out})")
-    if args.plot:
-        from exohil.tools.experiments import FIXED_ROWS, fixed_row
-        from exohil.tools.figures import fixed_vs_float_figure, table2_figure, tracking_figures
-        fixed = {fixed_row(n) for n in FIXED_ROWS}
-        paper = {n: t for n, t in traces.items() if n not in fixed}          # the paper's figures: float runs
-        paths = tracking_figures(paper, out) + [
-            table2_figure({n: m for n, m in result["controllers"].items() if n not in fixed}, out / "table2.png",
-                          f"{scenario.source} (Ts = {1000 * scenario.run.ts_s:g} ms, {scenario.drives.rpdo_apply})"),
-            fixed_vs_float_figure(traces, {n: fixed_row(n) for n in FIXED_ROWS if fixed_row(n) in traces},
-                                  out / "fixed_vs_float.png")]
-        print("figures: " + ", ".join(str(p) for p in paths))
+    with Progress("compare", unit="run") as progress:     # its ticker covers the recording and figures too
+        result, traces = compare(scenario, progress=progress, pool=pool_from_args(args))
+        print(format_comparison(result), flush=True)
+        if args.json:
+            write_json(args.json, result)
+        if not args.no_rerun:
+            from exohil.tools.comparison_record import record_traces
+            progress.phase(f"recording {len(traces)} runs into {out / 'compare.rrd'}")
+            print(f"recording: {record_traces(out / 'compare.rrd', scenario, traces)} (exohil view {out})", flush=True)
+        if args.plot:
+            progress.phase("drawing the figures")
+            _figures(scenario, result, traces, out)
     return finish_checks(args, "compare", checks, result)
+
+
+def _figures(scenario, result: dict, traces: dict, out) -> None:
+    """--plot: the tracking figures, Table 2 and fixed point vs float (PNG)."""
+    from exohil.tools.experiments import FIXED_ROWS, fixed_row
+    from exohil.tools.figures import fixed_vs_float_figure, table2_figure, tracking_figures
+    fixed = {fixed_row(n) for n in FIXED_ROWS}
+    paper = {n: t for n, t in traces.items() if n not in fixed}          # the paper's figures: float runs
+    paths = tracking_figures(paper, out) + [
+        table2_figure({n: m for n, m in result["controllers"].items() if n not in fixed}, out / "table2.png",
+                      f"{scenario.source} (Ts = {1000 * scenario.run.ts_s:g} ms, {scenario.drives.rpdo_apply})"),
+        fixed_vs_float_figure(traces, {n: fixed_row(n) for n in FIXED_ROWS if fixed_row(n) in traces},
+                              out / "fixed_vs_float.png")]
+    print("figures: " + ", ".join(str(p) for p in paths), flush=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from exohil.bus.connect import BusConfigError, add_bus_arguments, add_transport_argument, resolve
+from exohil.bus.connect import BusConfigError, add_bus_arguments, add_transport_argument, resolve_args
 from exohil.firmware.supervisor import SupervisorLimits, innovation_gate_deg
 from exohil.plant.drive import DriveParams
 from exohil.scenario.loader import RunParams
@@ -83,7 +83,7 @@ def run(args) -> int:
             print(f"{r.name:<26} {r.how:<6} {r.fault}  →  {r.expected}")
         return 0
     try:
-        config = resolve(args.interface, args.channel, args.bitrate, args.bus_transport)
+        config = resolve_args(args, args.bus_transport)
     except BusConfigError as err:
         raise UserError(str(err)) from None
     out = Path(args.out)

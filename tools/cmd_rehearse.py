@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from exohil.bus.connect import BusConfigError, add_bus_arguments, add_transport_argument, resolve
+from exohil.bus.connect import BusConfigError, add_bus_arguments, add_transport_argument, resolve_args
 from exohil.bus.recorder import LOG_FORMATS
 from exohil.firmware.registry import check_arith
 from exohil.tools.closed_loop import control_steps
@@ -55,7 +55,7 @@ def run(args) -> int:
     scenario = with_length(args, load_scenario(args.scenario))
     check_arith(scenario.controller.name, args.arith)
     try:
-        config = resolve(args.interface, args.channel, args.bitrate, args.bus_transport)
+        config = resolve_args(args, args.bus_transport)
     except BusConfigError as err:
         raise UserError(str(err)) from None
     out = Path(args.out)

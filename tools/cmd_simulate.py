@@ -9,9 +9,10 @@ from exohil.firmware.registry import CONTROLLERS, check_arith
 from exohil.model.metrics import classify_run
 from exohil.tools.closed_loop import control_steps, make_controller, run_closed_loop, trace_metrics
 from exohil.tools.output import (add_arith_option, add_check_options, add_json_option, add_length_options,
-                                 add_scenario_option, finish_checks, load_check_file, progress_bar, table2,
+                                 add_scenario_option, finish_checks, load_check_file, table2,
                                  with_length, write_json)
 from exohil.scenario.loader import load_scenario
+from exohil.tools.progress import Progress
 
 
 def add_subparser(sub) -> None:
@@ -40,7 +41,8 @@ def simulate(scenario, arith: str = "float") -> dict:
     controller = make_controller(scenario, gains=gains, arith=arith)      # may refuse it (one line) first
     for warning in warnings:
         print(f"warning: {warning}", file=sys.stderr, flush=True)
-    trace = run_closed_loop(scenario, controller, progress=progress_bar(control_steps(scenario), "simulate"))
+    with Progress("simulate", control_steps(scenario)) as progress:
+        trace = run_closed_loop(scenario, controller, progress=progress)
     doc = {
         "scenario": scenario.source,
         "controller": scenario.controller.name,

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from exohil.tools.experiments import step_test
 from exohil.tools.output import (add_json_option, add_record_options, add_scenario_option, output_dir,
-                                 progress_bar, write_json)
+                                 write_json)
+from exohil.tools.progress import Progress
 from exohil.scenario.loader import load_scenario
 from exohil.tools.task_pool import add_pool_options, pool_from_args
 
@@ -20,7 +21,8 @@ def add_subparser(sub) -> None:
 def run(args) -> int:
     scenario = load_scenario(args.scenario)
     out = output_dir(args.out)
-    result, traces = step_test(scenario, progress=progress_bar(None, "step", "run"), pool=pool_from_args(args))
+    with Progress("step", unit="run") as progress:
+        result, traces = step_test(scenario, progress=progress, pool=pool_from_args(args))
     st = result["step"]
     print(f"hip step {st['hip_from_deg']:g}° → {st['hip_to_deg']:g}° at {st['step_time_s']:g} s "
           f"(settling band ±2 % of the step); rows ':shaped': every controller on the same reference, the step "

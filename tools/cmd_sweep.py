@@ -5,7 +5,8 @@ from exohil.firmware.registry import COMPARED, FIXED_POINT
 from exohil.tools.errors import UserError
 from exohil.tools.experiments import STRESS_HUMAN_SCALE, STRESS_SPASM_RATE_HZ, stressed, sweep
 from exohil.tools.output import (add_arith_option, add_check_options, add_json_option, add_scenario_option,
-                          finish_checks, load_check_file, progress_bar, write_json)
+                          finish_checks, load_check_file, write_json)
+from exohil.tools.progress import Progress
 from exohil.scenario.loader import load_scenario
 from exohil.tools.task_pool import add_pool_options, pool_from_args
 
@@ -47,8 +48,9 @@ def run(args) -> int:
         if name not in names:
             raise UserError(f"--controller {name}: expected one of {', '.join(names)}")
     names = tuple(args.controller or names)
-    result = sweep(scenario, args.draws, args.percent, names, first_seed=args.first_seed,
-                   progress=progress_bar(args.draws * len(names), "sweep", "run"), arith=args.arith, pool=pool)
+    with Progress("sweep", args.draws * len(names), "run") as progress:
+        result = sweep(scenario, args.draws, args.percent, names, first_seed=args.first_seed,
+                       progress=progress, arith=args.arith, pool=pool)
     print(f"{args.draws} draws of every leg parameter in ±{args.percent:g} % (seeds {result['first_seed']}…), "
           f"{args.arith}, drives {scenario.drives.rpdo_apply}, Ts {1000 * scenario.run.ts_s:g} ms"
           + (f"; stress: human ×{STRESS_HUMAN_SCALE:g}, spasms {STRESS_SPASM_RATE_HZ:g} Hz" if args.stress else "")

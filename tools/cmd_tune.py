@@ -7,7 +7,8 @@ from pathlib import Path
 from exohil.design.designs import period_key, save, user_table_path
 from exohil.firmware.registry import COMPARED, CONTROLLERS
 from exohil.tools.errors import UserError
-from exohil.tools.output import add_json_option, add_scenario_option, progress_bar, write_json
+from exohil.tools.output import add_json_option, add_scenario_option, write_json
+from exohil.tools.progress import Progress
 from exohil.scenario.loader import load_scenario
 from exohil.tools.task_pool import add_pool_options, pool_from_args
 from exohil.tools.tuning import FALLBACKS, NoDesign, candidates, design_rule, source_line
@@ -58,9 +59,11 @@ def run(args) -> int:
     print(f"design rule at {key} (scenario {base.source}; fallback {args.fallback})")
     report = {}
     for name in names:
-        bar = None if CONTROLLERS[name].needs_gains else progress_bar(len(candidates(name)) * 23, f"tune {name}", "run")
+        counted = not CONTROLLERS[name].needs_gains     # the PID screen counts its runs; the MPC's does not
         try:
-            result = design_rule(name, base, pool, bar, args.fallback)
+            with Progress(f"tune {name}", len(candidates(name)) * 23 if counted else None, "run") as progress:
+                progress.phase(f"design rule over {len(candidates(name))} candidates")
+                result = design_rule(name, base, pool, progress if counted else None, args.fallback)
         except NoDesign as err:
             print(f"{name:<14} {err}", flush=True)
             report[name] = {"controller": name, "design": None, "reason": str(err)}

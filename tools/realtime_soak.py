@@ -22,7 +22,7 @@ from exohil.bus.connect import BusConfig
 from exohil.bus.node_process import DEFAULT_RT_PRIORITY, rt_priority
 from exohil.scenario.loader import load_scenario
 from exohil.tools.errors import RunError, UserError
-from exohil.tools.output import progress_bar
+from exohil.tools.progress import Progress
 from exohil.tools.rehearsal import rehearse
 
 BUSY_LOOP = "while True: pass"
@@ -46,10 +46,10 @@ def one_run(scenario_path: str | None, seconds: float, load: int, out: Path, rt:
     scenario = load_scenario(scenario_path)
     cycles = max(1, int(round(seconds / scenario.run.ts_s)))
     scenario = scenario.with_cycles(cycles)
-    with busy_loops(load):
+    with busy_loops(load), Progress(f"load {load}", cycles) as progress:
         try:
             rehearse(scenario, scenario_path, BusConfig(None, None, None, "embedded"), out, realtime=True,
-                     progress=progress_bar(cycles, f"load {load}"), rerun=rerun, rt_priority=rt,
+                     progress=progress, rerun=rerun, rt_priority=rt,
                      budget_s=120.0 + 2 * seconds, keep_awake=keep_awake)
         except RunError:
             pass                                   # a safe stop is a figure of this benchmark

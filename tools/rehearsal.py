@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from exohil.bus.codec import Codec
-from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, open_bus, shutdown_quietly
+from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, child_args, open_bus, shutdown_quietly
 from exohil.bus.embedded import EmbeddedBus
 from exohil.bus.node_process import DEFAULT_RT_PRIORITY, cpus_kept_awake, make_out_dir, realtime_threads
 from exohil.model.timing_stats import LogHistogram
@@ -49,12 +49,7 @@ from exohil.tools.run_overview import write_overview
 def _child_bus_args(config: BusConfig, embedded: EmbeddedBus | None) -> list[str]:
     if embedded is not None:
         return ["-i", embedded.client_interface, "-c", embedded.client_channel]
-    args = ["-i", config.interface]
-    if config.channel:
-        args += ["-c", str(config.channel)]
-    if config.bitrate:
-        args += ["-b", str(config.bitrate)]
-    return args
+    return child_args(config)
 
 
 def _stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> None:

@@ -27,7 +27,8 @@ from exohil.model import strict_json
 from exohil.plant.mismatch import MismatchParams
 from exohil.scenario.loader import load_scenario
 from exohil.tools.experiments import run_one, stressed, with_noise, with_timing
-from exohil.tools.output import progress_bar, run_script
+from exohil.tools.output import run_script
+from exohil.tools.progress import Progress
 from exohil.tools.task_pool import add_pool_options, map_tasks, pool_from_args
 
 CONTROLLER_NAMES = ("eso_mpc", "mpc_ff", "eso_mpc_sensor")
@@ -99,7 +100,8 @@ def main(argv=None) -> int:
     ap.add_argument("--draws", type=int, default=20, help="held-out draws per row (default 20)")
     add_pool_options(ap)
     args = ap.parse_args(argv)
-    rows = study(max(1, args.draws), progress_bar(None, "study", "run"), pool_from_args(args))
+    with Progress("study", unit="run") as progress:
+        rows = study(max(1, args.draws), progress, pool_from_args(args))
     print("default scenario, 0.01 deg encoder noise, sensor noise 0.1 N.m; draws: seeds "
           f"{FIRST_SEED}..{FIRST_SEED + args.draws - 1} (div diverged, tr transient, ch chattering: torque ripple "
           "above 15 Hz, RMS over 5 % of the limit; chV: the earlier measure, > 5 % of the variance above 15 Hz; "
