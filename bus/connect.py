@@ -14,6 +14,7 @@ as ``-i exohil -c <hub channel>`` (``bus/unix_bus.py``) or, with ``--bus-transpo
 """
 from __future__ import annotations
 
+import errno
 import sys
 from dataclasses import dataclass, field
 
@@ -166,6 +167,12 @@ def open_bus(config: BusConfig, **kwargs) -> can.BusABC:
     except TypeError as err:              # an interface that needs an argument it did not get
         hint = "; expected -c/--channel" if config.channel is None else ""
         raise BusConfigError(f"cannot open {where}: {err}{hint}") from None
+    except OSError as err:
+        if err.errno == errno.EAFNOSUPPORT and config.interface == "socketcan":
+            raise BusConfigError(f"cannot open {where}: this kernel has no SocketCAN (errno {err.errno}, EAFNOSUPPORT); "
+                                 f"expected `sudo modprobe vcan` (and `sudo ip link add dev vcan0 type vcan && "
+                                 f"sudo ip link set up vcan0`), or no -i for the embedded bus") from None
+        raise BusConfigError(f"cannot open {where}: {type(err).__name__}: {err}") from None
     except Exception as err:              # noqa: BLE001 - each interface raises its own kinds
         raise BusConfigError(f"cannot open {where}: {type(err).__name__}: {err}") from None
 

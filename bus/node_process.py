@@ -250,3 +250,17 @@ def close_recording(recorder, code: int, log) -> int:
         log.error("error: the recording could not be closed: %s", err)
         code = code or 1
     return code
+
+
+def add_verbose_option(parser) -> None:
+    """``-v/--verbose``: the libraries' own INFO lines too (canopen's SDO transfers, python-can's)."""
+    parser.add_argument("-v", "--verbose", action="store_true",
+                        help="also the libraries' INFO logging (canopen, python-can); default: theirs at WARNING")
+
+
+def configure_logging(role: str, verbose: bool = False) -> None:
+    """A node's log on stderr as ``role: message``: its own at INFO, the libraries' (canopen logs
+    every SDO transfer at INFO) at WARNING unless ``verbose``."""
+    import logging
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format=f"{role}: %(message)s")
+    logging.getLogger("exohil").setLevel(logging.INFO)

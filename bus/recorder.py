@@ -42,9 +42,10 @@ class _SyncCounter(can.Listener):
 
 class SimulatedTime:
     """Stamps a frame with simulated time instead of the wall clock, for a lock-step run (which
-    runs faster than real time): the boot by the wall clock from the first frame, then SYNC n at
-    boot + n·Ts, and each frame of a period at its SYNC plus its wall-clock offset, clipped to
-    0.9·Ts so the stamps stay in order and inside their period."""
+    runs faster than real time): the first frame at its own wall-clock time (the log's date is
+    the run's), the boot by the wall clock from there, then SYNC n at boot + n·Ts, and each
+    frame of a period at its SYNC plus its wall-clock offset, clipped to 0.9·Ts so the stamps
+    stay in order and inside their period. Seconds of simulated time are stamps minus the first."""
 
     def __init__(self, ts_s: float):
         self.ts_s = ts_s
@@ -61,9 +62,9 @@ class SimulatedTime:
             self.syncs += 1
             self.last_sync_wall = wall
         if self.boot is None:
-            return wall - self.start
+            return wall
         offset = min(max(wall - self.last_sync_wall, 0.0), 0.9 * self.ts_s)
-        return self.boot + (self.syncs - 1) * self.ts_s + offset
+        return self.start + self.boot + (self.syncs - 1) * self.ts_s + offset
 
 
 class _Restamped(can.Listener):
@@ -81,19 +82,32 @@ class _Restamped(can.Listener):
         self.listener.stop()
 
 
+class _Watch(can.Listener):
+    """Hands each frame (as received) to ``watch``, until it says it is done."""
+
+    def __init__(self, watcher):
+        self.watcher = watcher
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if not self.watcher.done:
+            self.watcher.frame(msg)
+
+
 class BusRecorder:
     """Context manager: log every frame of ``bus`` to ``path``; ``syncs`` counts SYNC frames.
     ``simulated_ts_s``: stamp the log in simulated time with this period (lock-step runs; the
-    default is the wall clock the frames were received at)."""
+    default is the wall clock the frames were received at). ``watchers``: objects with
+    ``frame(msg)`` and ``done`` (``bus.phases.PhaseWatcher``) that see every frame too."""
 
-    def __init__(self, bus: can.BusABC, path: str | Path, simulated_ts_s: float | None = None):
+    def __init__(self, bus: can.BusABC, path: str | Path, simulated_ts_s: float | None = None, watchers=()):
         self._bus, self._path, self._ts = bus, str(path), simulated_ts_s
+        self._watchers = watchers
 
     def __enter__(self) -> "BusRecorder":
         self._counter = _SyncCounter()
         self._logger = can.Logger(self._path)
         writer = self._logger if self._ts is None else _Restamped(self._logger, SimulatedTime(self._ts))
-        self._notifier = can.Notifier(self._bus, [writer, self._counter], timeout=0.05)
+        self._notifier = can.Notifier(self._bus, [writer, self._counter, *map(_Watch, self._watchers)], timeout=0.05)
         return self
 
     @property

@@ -37,7 +37,7 @@ import numpy as np
 from exohil.bus.codec import Codec
 from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve_args, shutdown_quietly
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
-from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, close_recording,
+from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, add_verbose_option, configure_logging, IdleCollector, apply_realtime_policy, close_recording,
                                      cpu_list, make_out_dir, rt_priority, write_outputs)
 from exohil.bus.sdo_master import SdoError, SdoMaster
 from exohil.bus.units import counts_to_rad, torque_to_permille
@@ -1045,6 +1045,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--recording-id", help="Rerun recording id shared with the plant's file (default: new)")
     p.add_argument("--rerun-url", metavar="URL", help="with --rrd: also stream to the Rerun viewer at this URL, "
                                                       "with the run's blueprint")
+    add_verbose_option(p)
     add_bus_arguments(p)
     return p
 
@@ -1079,7 +1080,7 @@ def main(argv=None) -> int:
     stop = StopRequest()
     from exohil.scenario.loader import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="firmware: %(message)s")
+    configure_logging("firmware", args.verbose)
     out_error = make_out_dir(args.out, reserved=("firmware.json",))
     if out_error:
         print(f"error: {out_error}", file=sys.stderr)

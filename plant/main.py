@@ -35,7 +35,7 @@ from exohil.plant.drive import Drive
 from exohil.plant.end_sequence import EndSequence
 from exohil.bus.drive_dictionary import DriveDictionary
 from exohil.bus.frame_faults import DelayedFrames, FrameFaults, frame_id_sent_by, route
-from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, IdleCollector, apply_realtime_policy, close_recording,
+from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, add_verbose_option, configure_logging, IdleCollector, apply_realtime_policy, close_recording,
                                      cpu_list, make_out_dir, rt_priority, write_outputs)
 from exohil.plant.faults import PlantFaults
 from exohil.plant.sensor_node import SensorNode
@@ -444,7 +444,7 @@ class PlantNode:
         self.after_state_change("bus lost")
 
     def report(self) -> dict:
-        return {"cycles": len(self.rows), "ignored_frames": dict(self.codec.ignored), "emcy_sent": self.emcy_sent,
+        return {"cycles": len(self.rows), "run_cycles": self.s.run.cycles, "ignored_frames": dict(self.codec.ignored), "emcy_sent": self.emcy_sent,
                 "timing": self.timing.to_dict(), "end_sequence": self.end.report(),
                 "sync_counter_errors": self.sync_counter_errors, "torque_off": self.torque_off,
                 "last_controller_heartbeat_wall_s": self.last_controller_hb_wall_s,
@@ -463,10 +463,15 @@ class PlantNode:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="exohil plant", description="the leg and two CiA 402 drives on a CAN bus")
+    p = argparse.ArgumentParser(prog="exohil plant", description=(
+        "the leg and two CiA 402 drives on a CAN bus. It serves as drives do, until SIGTERM or SIGINT "
+        "(Ctrl-C), whatever --cycles says: the firmware ends a run, the drives stay on the bus; then it "
+        "writes its outputs (--out). exohil rehearse starts and stops it"))
     p.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
-    p.add_argument("--cycles", type=int, metavar="N", help="control periods the run lasts (default: [run] cycles); "
-                                                           "a run longer than the reference extends it")
+    p.add_argument("--cycles", type=int, metavar="N", help="control periods the run lasts (default: [run] cycles): "
+                                                           "the length of the human's and the reference's tables, a "
+                                                           "run longer than the reference extends it; the plant "
+                                                           "serves on after it (until SIGTERM)")
     p.add_argument("--out", metavar="DIR", help="write plant_trace.npz and plant.json here when stopping")
     p.add_argument("--rrd", metavar="FILE", help="record the plant's ground truth to this Rerun file")
     p.add_argument("--recording-id", help="Rerun recording id shared with the firmware's file (default: new)")
@@ -479,6 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"with --realtime: SCHED_FIFO priority 1-99, 0 for the normal scheduler (default "
                         f"{DEFAULT_RT_PRIORITY})")
     p.add_argument("--cpus", type=cpu_list, metavar="LIST", help="with --realtime: run on these CPUs (default any)")
+    add_verbose_option(p)
     add_bus_arguments(p)
     return p
 
@@ -486,7 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     from exohil.scenario.loader import ScenarioError, load_scenario
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="plant: %(message)s")
+    configure_logging("plant", args.verbose)
     out_error = make_out_dir(args.out, reserved=("plant.json",))
     if out_error:
         print(f"error: {out_error}", file=sys.stderr)
@@ -499,6 +505,8 @@ def main(argv=None) -> int:
     except (ScenarioError, BusConfigError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if args.out:
+        write_scenario_text(Path(args.out), args.scenario)
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
     recorder, recording_error = NullRecorder(), None
@@ -552,6 +560,19 @@ def main(argv=None) -> int:
         code = close_recording(recorder, code, log)
         shutdown_quietly(bus)
     return code
+
+
+def write_scenario_text(out: Path, scenario_path: str | None) -> None:
+    """The scenario as run, ``OUT/scenario.toml``, unless the run's orchestrator wrote it: a run by
+    hand's directory then says what ran (``exohil analyse``)."""
+    from exohil.scenario.loader import default_scenario_text
+    target = out / "scenario.toml"
+    if target.exists():
+        return
+    try:
+        target.write_text(Path(scenario_path).read_text(encoding="utf-8") if scenario_path else default_scenario_text())
+    except OSError as err:            # a full disk: the run goes on; analyse then needs --scenario
+        log.error("error: %s not written: %s", target, err.strerror or err)
 
 
 def serve(node: PlantNode, bus, scenario, stop: dict, collector: IdleCollector | None = None) -> None:

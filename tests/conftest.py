@@ -74,3 +74,13 @@ def plant_with_canopen_network(scenario_path):
 def canopen_plant():
     """:func:`plant_with_canopen_network`, for a test's ``with canopen_plant(path) as network``."""
     return plant_with_canopen_network
+
+
+#: a progress line of a long command on stderr (tools/progress.py): "rehearse: boot: ... (2 s)",
+#: "rehearse: 300/1000 cycles (30 %), 12 s", "compare: still at ..., 31 s"
+PROGRESS_LINE = __import__("re").compile(r"^[\w {}.-]+: .*(\(\d+ s\)|, \d+ s)$")
+
+
+def without_progress(stderr: str) -> str:
+    """stderr without the progress and phase lines: what a command said besides its progress."""
+    return "".join(line for line in stderr.splitlines(keepends=True) if not PROGRESS_LINE.match(line.rstrip("\n")))

@@ -1,6 +1,7 @@
 """``rehearse --log-format``: the bus log in python-can's other formats, read back by python-can
 and analysed as the candump log is."""
 import json
+import time
 
 import can
 import pytest
@@ -28,14 +29,18 @@ def test_the_bus_log_in_another_format_is_read_back_and_analysed(tmp_path, capsy
 
 def test_a_lock_step_log_in_simulated_time_spans_the_run_s_own_seconds(tmp_path, capsys):
     out = tmp_path / "run"
+    started = time.time()
     assert main(["rehearse", "--cycles", "200", "--no-rerun", "--log-time", "sim", "--out", str(out)]) == 0
     frames = list(can.LogReader(str(out / "bus.log")))
+    # dated by the run's own start (not the Unix epoch): the log's first frame came after it
+    assert started <= frames[0].timestamp <= time.time()
     syncs = [f.timestamp for f in frames if f.arbitration_id == 0x080]
     stamps = [f.timestamp for f in frames]
     assert stamps == sorted(stamps)                                   # in order, as cantools plot needs
     gaps = [b - a for a, b in zip(syncs, syncs[1:])]
-    assert min(gaps) == pytest.approx(0.002, abs=1e-9) and max(gaps) == pytest.approx(0.002, abs=1e-9)
-    assert syncs[-1] - syncs[0] == pytest.approx(0.002 * (len(syncs) - 1), rel=1e-9)   # 0.4 s of run, not wall
+    # the candump log keeps µs: each SYNC period Ts to within its rounding
+    assert min(gaps) == pytest.approx(0.002, abs=2e-6) and max(gaps) == pytest.approx(0.002, abs=2e-6)
+    assert syncs[-1] - syncs[0] == pytest.approx(0.002 * (len(syncs) - 1), abs=2e-6)   # 0.4 s of run, not wall
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["bus"]["log_time"] == "sim" and "wall_frames_per_s" not in doc["bus"]
 

@@ -1,6 +1,7 @@
 import json
 
 import pytest
+from conftest import without_progress
 
 from exohil.tools.cli import main
 
@@ -28,7 +29,7 @@ def test_bad_scenario_is_one_line_and_exit_2(write_toml, capsys):
 def test_unwritable_json_is_one_line_and_exit_2(tmp_path, write_toml, capsys):
     scenario = write_toml("[gait]\ncycles = 1\n")
     assert main(["simulate", "--scenario", str(scenario), "--json", str(tmp_path / "no" / "m.json")]) == 2
-    err = capsys.readouterr().err
+    err = without_progress(capsys.readouterr().err)
     assert err.startswith("error: --json ") and err.count("\n") == 1
 
 

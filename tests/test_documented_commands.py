@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import without_progress
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -89,7 +90,7 @@ def test_every_documented_command_runs_without_a_traceback(tmp_path):
         if "Traceback" in run.stderr:
             problems.append(f"{doc}: {command}: traceback:\n{run.stderr[-2000:]}")
         elif run.returncode != 0 and not (lacking and run.returncode == 2 and lacking in run.stderr
-                                          and run.stderr.count("\n") == 1):
+                                          and without_progress(run.stderr).count("\n") == 1):
             problems.append(f"{doc}: {command}: exit {run.returncode}: {run.stderr.strip()[-500:]}")
     assert not problems, "\n".join(problems)
 

@@ -10,6 +10,7 @@ import sys
 import time
 
 import pytest
+from conftest import without_progress
 
 from exohil.bus.embedded import EmbeddedBus
 from exohil.scenario.loader import load_scenario
@@ -116,7 +117,8 @@ def test_a_disk_that_fills_during_a_rehearsal_is_one_line_and_metrics_json_is_st
     run = subprocess.run([sys.executable, "-m", "exohil.tools.cli", "rehearse", "--duration", "1", "--out", str(out)],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 1 and "Traceback" not in run.stderr, run.stderr
-    assert run.stderr.strip().count("\n") == 0 and run.stderr.startswith("error: ")
+    said = without_progress(run.stderr)
+    assert said.strip().count("\n") == 0 and said.startswith("error: "), said
     for name in ("firmware.stderr.txt", "plant.stderr.txt"):
         assert "Traceback" not in (out / name).read_text()
     metrics = json.loads((out / "metrics.json").read_text())

@@ -9,6 +9,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from conftest import without_progress
 
 from exohil.bus.codec import Codec
 from exohil.bus.connect import BusConfig
@@ -275,7 +276,8 @@ def test_rehearse_command_writes_its_run_directory(tmp_path, capsys):
     scenario.write_text("[gait]\ncycles = 1\n")
     out = tmp_path / "run"
     assert main(["rehearse", "--scenario", str(scenario), "--out", str(out)]) == 0
-    for name in ("bus.log", "metrics.json", "summary.txt", "gains.json", "plant_trace.npz", "firmware.json"):
+    for name in ("bus.log", "metrics.json", "summary.txt", "gains.json", "plant_trace.npz", "firmware.json",
+                 "exohil.dbc", "drive.eds", "run.json", "scenario.toml"):
         assert (out / name).exists(), name
     doc = json.loads((out / "metrics.json").read_text())
     assert {"Me_deg", "mu_deg", "sigma_deg"} <= set(doc["controllers"]["eso_mpc"]["hip"])
@@ -283,8 +285,22 @@ def test_rehearse_command_writes_its_run_directory(tmp_path, capsys):
     # the log's traffic over simulated time is the DBC's periodic traffic, plus start-up frames
     assert doc["bus"]["from_log"]["load_nominal_pct"] >= doc["bus"]["from_dbc"]["load_nominal_pct"] * 0.95
     assert doc["exit_codes"]["firmware"] == 0 and doc["exit_codes"]["plant"] in (0, -15)   # -15: SIGTERM
-    text = capsys.readouterr().out
+    said = capsys.readouterr()
+    text = said.out
     assert "deadline misses" in text and "frames logged" in text
+    # the verdict against its yardsticks, at the end
+    assert f"verdict: {doc['verdict']['overall']}" in text and "of the 2 ms period" in text
+    # every start-up phase on stderr, in order, before the count
+    phases = [line.split(": ")[1] for line in said.err.splitlines() if line.startswith("rehearse: ")]
+    assert [p for p in phases if p in ("gains", "boot", "drives up", "configuration", "enable", "running")] == [
+        "gains", "boot", "boot", "drives up", "configuration", "enable", "running"]
+    # the decode hint works as printed, from the run directory's own DBC
+    hint = next(line for line in text.splitlines() if line.startswith("decode the log: "))
+    decoded = subprocess.run(hint.split(": ", 1)[1], shell=True, capture_output=True, text=True, timeout=120)
+    assert decoded.returncode == 0 and "TPDO1_Hip(" in decoded.stdout, decoded.stderr
+    # exohil analyse gives the same metrics.json from the run directory alone
+    written = (out / "metrics.json").read_bytes()
+    assert main(["analyse", str(out)]) == 0 and (out / "metrics.json").read_bytes() == written
 
 
 def test_a_failing_firmware_ends_the_run_with_exit_1_and_a_reason(tmp_path, capsys):
@@ -293,7 +309,7 @@ def test_a_failing_firmware_ends_the_run_with_exit_1_and_a_reason(tmp_path, caps
     scenario.write_text("[gait]\ncycles = 1\n[supervisor]\nhip_min_deg = -5.0\nhip_max_deg = 1.0\n")
     out = tmp_path / "run"
     assert main(["rehearse", "--scenario", str(scenario), "--out", str(out)]) == 1
-    err = capsys.readouterr().err
+    err = without_progress(capsys.readouterr().err)
     assert err.startswith("error: firmware process exited with code 3: hip_angle_limit") and err.count("\n") == 1
     assert (out / "bus.log").stat().st_size > 0                         # the log was flushed
 
@@ -330,7 +346,7 @@ def refused_rehearsal(tmp_path, capsys, sections: str):
     scenario.write_text("[gait]\ncycles = 1\n" + sections)
     out = tmp_path / "run"
     assert main(["rehearse", "--scenario", str(scenario), "--out", str(out), "--no-rerun"]) == 1
-    return capsys.readouterr().err, out
+    return without_progress(capsys.readouterr().err), out
 
 
 def test_a_drive_that_cannot_hold_the_torque_limit_is_refused_before_enable(tmp_path, capsys):

@@ -4,14 +4,16 @@ import json
 import math
 
 import pytest
+from conftest import without_progress
 
 from exohil.firmware.gains import GainsError, load_gains
 from exohil.tools.cli import main
 
 
 def one_line_error(capsys, argv, code=2) -> str:
+    """The command's error: one line (after any progress lines of work it began), no traceback."""
     assert main(argv) == code
-    err = capsys.readouterr().err
+    err = without_progress(capsys.readouterr().err)
     assert err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
     return err
 

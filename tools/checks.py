@@ -1,5 +1,5 @@
 """Verdicts for CI: thresholds from a TOML file (``--check FILE``) checked against the result
-document of ``rehearse``, ``simulate``, ``compare`` or ``sweep`` (pure: no I/O but reading the
+document of ``rehearse`` (and ``analyse``), ``simulate``, ``compare`` or ``sweep`` (pure: no I/O but reading the
 file). Layout and an example: docs/cli.md, "Checks in CI".
 
     [tracking]                 # every controller of the result; [tracking.NAME] for one of them
@@ -46,7 +46,8 @@ BUS = {"load_worst_pct": ("from_log", "load_worst_pct"), "load_nominal_pct": ("f
        "undecodable_frames": ("undecodable_frames",)}
 SWEEP = {"diverged_draws": "diverged", "transient_draws": "transient", "chattering_draws": "chattering", "hip_mu_worst_deg": "hip_mu_worst_deg",
          "knee_mu_worst_deg": "knee_mu_worst_deg", "saturating_draws": "saturating_draws"}
-SECTIONS = {"rehearse": ("tracking", "timing", "bus", "ending"), "simulate": ("tracking",),
+SECTIONS = {"rehearse": ("tracking", "timing", "bus", "ending"), "analyse": ("tracking", "timing", "bus", "ending"),
+            "simulate": ("tracking",),
             "compare": ("tracking",), "sweep": ("sweep",)}
 
 

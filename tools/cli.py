@@ -17,7 +17,7 @@ from exohil.scenario.loader import ScenarioError
 
 SUBCOMMANDS = ("exohil.tools.cmd_rehearse", "exohil.tools.cmd_processes", "exohil.tools.cmd_simulate", "exohil.tools.cmd_compare", "exohil.tools.cmd_step", "exohil.tools.cmd_sweep",
                "exohil.tools.cmd_gains", "exohil.tools.cmd_fixed_check", "exohil.tools.cmd_tune", "exohil.tools.cmd_bench", "exohil.tools.cmd_view", "exohil.tools.cmd_faults",
-               "exohil.tools.cmd_replay")
+               "exohil.tools.cmd_replay", "exohil.tools.cmd_analyse")
 
 
 def build_parser() -> argparse.ArgumentParser:

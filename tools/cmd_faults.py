@@ -11,7 +11,8 @@ from exohil.scenario.loader import RunParams
 from exohil.tools.errors import UserError
 from exohil.tools.fault_campaign import junit, run_row, table
 from exohil.tools.fault_matrix import build_matrix
-from exohil.tools.rehearsal import crash_reaction_s, run_directory_lock, writable_directory
+from exohil.tools.rehearsal import run_directory_lock, writable_directory
+from exohil.tools.run_analysis import crash_reaction_s
 from exohil.tools.output import add_json_option, write_json
 from exohil.tools.task_pool import TaskPool, map_tasks
 

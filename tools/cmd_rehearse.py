@@ -8,10 +8,12 @@ from exohil.bus.recorder import LOG_FORMATS
 from exohil.firmware.registry import check_arith
 from exohil.tools.closed_loop import control_steps
 from exohil.tools.errors import UserError
+from exohil.tools.hints import command
 from exohil.tools.output import (add_arith_option, add_check_options, add_length_options,
-                                 add_scenario_option, finish_checks, load_check_file, progress_bar,
-                                 with_length)
-from exohil.tools.rehearsal import rehearse, summary_text
+                                 add_scenario_option, finish_checks, load_check_file, with_length)
+from exohil.tools.progress import Progress
+from exohil.tools.rehearsal import rehearse
+from exohil.tools.run_analysis import summary_text
 from exohil.scenario.loader import load_scenario
 from exohil.bus.node_process import DEFAULT_RT_PRIORITY, rt_priority
 
@@ -71,14 +73,18 @@ def run(args) -> int:
         live_url, where, pid = start_live_viewer(out)
         print(f"live: streaming to {where} (viewer pid {pid}; it keeps running after the run: "
               f"stop it with kill -- -{pid})", flush=True)
-    result = rehearse(scenario, args.scenario, config, out, args.realtime,
-                      progress_bar(control_steps(scenario), "rehearse"), rerun=not args.no_rerun,
-                      arith=args.arith, announce=lambda line: print(line, flush=True),
-                      fail_on_ending=checks is None, log_format=args.log_format,
-                      log_time=args.log_time, live_url=live_url, rt_priority=args.rt_priority,
-                      pin_cpus=args.pin_cpus, keep_awake=args.keep_awake)
+    with Progress("rehearse", control_steps(scenario)) as progress:
+        result = rehearse(scenario, args.scenario, config, out, args.realtime, progress,
+                          rerun=not args.no_rerun, arith=args.arith, announce=progress.write,
+                          fail_on_ending=checks is None, log_format=args.log_format,
+                          log_time=args.log_time, live_url=live_url, rt_priority=args.rt_priority,
+                          pin_cpus=args.pin_cpus, keep_awake=args.keep_awake, phase=progress.phase)
     print(summary_text(result))
-    print(f"wrote {out}/metrics.json, {out}/summary.txt, {out}/bus.{args.log_format}")
+    log = f"{out}/bus.{args.log_format}"
+    print(f"wrote {out}/metrics.json, {out}/summary.txt, {log}, beside the bus's descriptions exohil.dbc and "
+          f"drive.eds")
+    if args.log_format == "log":
+        print(f"decode the log: {command('decode', f'{out}/exohil.dbc', tool='cantools')} < {log}")
     if result.get("recording"):
-        print(f"recording: {', '.join(result['recording']['files'])} in {out}; open with: exohil view {out}")
+        print(f"recording: {', '.join(result['recording']['files'])} in {out}; open with: {command('view', out)}")
     return finish_checks(args, "rehearse", checks, result)

@@ -88,7 +88,7 @@ def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, p
     ``gate_deg``: the innovation gate one period after a sample, hip and knee
     (``firmware.supervisor.innovation_gate_deg``), for the spoofs just inside it; ``crash_s``:
     when the drives must react to a dead firmware in lock-step, after its last heartbeat
-    (``tools.rehearsal.crash_reaction_s``)."""
+    (``tools.run_analysis.crash_reaction_s``)."""
     miss, impl, pdo = missed_cycles_to_safe - 1, implausible_to_safe - 1, pdo_errors_to_safe - 1
     late_windows = math.ceil(1.0 / feedback_timeout_s)     # delay_1s: windows that time out before stale data
     rows = []
