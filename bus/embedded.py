@@ -5,7 +5,7 @@ support), over one of two transports (``TRANSPORTS``; ``docs/bus.md``, "Transpor
   backend. Clients connect with ``interface="remote"``, ``channel=server.url`` and
   ``ignore_config=True`` (without it python-can forwards the user's CAN_* settings to the
   server's bus). Pitfalls measured on this kind of machine
-  (``../shared/reference/virtual-can-options.md``): the server must be told 127.0.0.1 (it
+  (``docs/sources.md, "Virtual CAN where the kernel has no SocketCAN"``): the server must be told 127.0.0.1 (it
   listens on 0.0.0.0 otherwise); ``shutdown`` waits for the server's poll interval (0.5 s
   unless told otherwise: ``SHUTDOWN_POLL_S``).
 * ``exohil``: the project's own interface (``bus/unix_bus.py``), a hub on an abstract Unix

@@ -3,7 +3,7 @@
 Frame length with 11-bit IDs, n data bytes, including the 3-bit interframe space:
 47 + 8n bits nominal, 55 + 10n with worst-case bit stuffing (Davis, Burns, Bril, Lukkien,
 Real-Time Systems 35, 2007; Linux ``include/linux/can/length.h``; see
-``../shared/reference/canopen-akd.md``).
+``docs/sources.md, "CANopen (CiA 301 / CiA 402) and the Kollmorgen AKD"``).
 """
 from __future__ import annotations
 

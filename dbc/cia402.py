@@ -1,7 +1,7 @@
 """CiA 402 and CiA 301 definitions both processes share (pure): the drive state machine's
 states and statusword masks, named controlwords, NMT commands and states.
 
-Values from ``../shared/reference/canopen-akd.md`` (CiA 402 summary, Kollmorgen AKD manual).
+Values from ``docs/sources.md, "CANopen (CiA 301 / CiA 402) and the Kollmorgen AKD"`` (CiA 402 summary, Kollmorgen AKD manual).
 """
 from __future__ import annotations
 

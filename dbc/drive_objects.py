@@ -3,7 +3,7 @@ the CiA 402 objects the rig uses, with data type, access, default and limits. ``
 builds a ``canopen`` object dictionary from it and writes ``dbc/drive.eds`` (CiA 306); the PDO
 mapping defaults come from the DBC's PDO layout (``PDO_OBJECTS``), so the two cannot disagree.
 
-Sources: CiA 301 and CiA 402 as summarised in ``../shared/reference/canopen-akd.md`` and the
+Sources: CiA 301 and CiA 402 as summarised in ``docs/sources.md, "CANopen (CiA 301 / CiA 402) and the Kollmorgen AKD"`` and the
 Kollmorgen AKD CANopen manual (Edition H). Where an AKD's factory value is not published, the
 default is what a drive straight out of the box would hold per the profile (e.g. no mode of
 operation, 6072h = 1000 ‰), so that a master has to configure it.

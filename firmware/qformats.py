@@ -2,7 +2,7 @@
 ``docs/fixed-point.md`` (generated from it, test-checked).
 
 Signed 32-bit words with ``frac`` fraction bits (Q``frac``): LSB = 2^−frac, range
-[−2^(31−frac), 2^(31−frac) − LSB]. Ranges follow ``../shared/reference/fixed-point.md``: one
+[−2^(31−frac), 2^(31−frac) − LSB]. Ranges follow ``docs/sources.md, "Fixed point on a microcontroller"``: one
 global Q cannot hold ω_o³·Ts and keep angle resolution, so every signal and constant has its
 own. Constant ranges cover every design of the tuning grid (ω_o up to 108 rad/s, q from 1e-5)
 with headroom; a design outside them is refused when its gains are generated.

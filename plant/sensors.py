@@ -2,7 +2,7 @@
 noise, and the torque clamp of each drive.
 
 The Kollmorgen AKD's fieldbus default FB1.PSCALE = 20 gives 2^20 counts per revolution
-(``../shared/reference/canopen-akd.md``). An incremental count is the floor of the angle in
+(``docs/sources.md, "CANopen (CiA 301 / CiA 402) and the Kollmorgen AKD"``). An incremental count is the floor of the angle in
 counts; the noise is added to the angle before quantisation.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Rerun recordings of a run: the one door to ``rerun-sdk`` (``../shared/reference/rerun-0.41.md``).
+"""Rerun recordings of a run: the one door to ``rerun-sdk`` (``docs/sources.md, "Rerun SDK 0.41"``).
 
 Signals are buffered in memory and sent in batches with ``send_columns`` (every
 ``flush_every`` cycles and at close), never one ``log`` call per scalar per cycle; state changes

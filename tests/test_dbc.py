@@ -82,3 +82,16 @@ def test_dbc_load_is_the_sum_of_its_periodic_messages():
     load = load_from_dbc(db, 500_000)
     expected = sum(1000 / m.cycle_time * frame_bits(m.length) for m in db.messages if m.cycle_time)
     assert load["bits_per_s_nominal"] == pytest.approx(expected)
+
+
+def test_the_attributes_canoe_reads_are_in_the_dbc():
+    from exohil.bus.connect import DEFAULT_BITRATE
+    db = cantools.database.load_file(str(DBC_PATH), strict=True)
+    assert db.dbc.attributes["BusType"].value == "CAN" and db.dbc.attributes["DBName"].value == "exohil"
+    assert db.buses[0].baudrate == DEFAULT_BITRATE
+    choices = db.dbc.attribute_definitions["GenMsgSendType"].choices
+    for m in db.messages:          # periodic: cyclic; NMT, EMCY, SDO: spontaneous (sent on an event)
+        sent = choices[m.dbc.attributes["GenMsgSendType"].value]
+        assert sent == ("Cyclic" if m.cycle_time else "Spontaneous"), m.name
+        assert bool(m.cycle_time) != (m.name == "NMT" or m.name.startswith(("EMCY_", "SDO_"))), m.name
+    assert all(n.dbc.attributes["NodeLayerModules"].value for n in db.nodes)

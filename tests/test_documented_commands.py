@@ -2,6 +2,7 @@
 one takes minutes), in one working directory in the order documented: each ends with exit 0,
 or, where it needs what this machine has not (SocketCAN, a display), with a one-line error and
 exit 2; never a traceback. And every option docs/cli.md lists exists on its command."""
+import functools
 import os
 import re
 import shlex
@@ -124,9 +125,28 @@ def cli_table_rows() -> list[tuple[str, set[str]]]:
     return rows
 
 
+@functools.lru_cache(maxsize=None)
+def help_of(command: str) -> str:
+    return subprocess.run([sys.executable, "-m", "exohil", command, "-h"], capture_output=True, text=True,
+                          timeout=60).stdout
+
+
 @pytest.mark.parametrize("command, options", cli_table_rows())
 def test_every_option_in_the_cli_table_exists(command, options):
-    helptext = subprocess.run([sys.executable, "-m", "exohil", command, "-h"], capture_output=True, text=True,
-                              timeout=60).stdout
+    helptext = help_of(command)
     missing = {o for o in options if not re.search(rf"(?<![\w-]){re.escape(o)}(?![\w-])", helptext)}
     assert not missing, f"docs/cli.md lists {sorted(missing)} for {command}; exohil {command} -h has no such option"
+
+
+def test_the_commands_take_scenario_and_the_bus_options_as_docs_cli_says():
+    text = (ROOT / "docs" / "cli.md").read_text()
+    said = re.search(r"Every command but ((?:`[\w-]+`(?:, | and )?)+) takes `--scenario FILE`", text)
+    assert said, "docs/cli.md no longer says which commands take --scenario"
+    without = set(re.findall(r"`([\w-]+)`", said.group(1)))
+    commands = {command for command, _ in cli_table_rows() if re.fullmatch(r"[a-z][\w-]*", command)}
+    wrong = {c for c in commands if ("--scenario" in help_of(c)) == (c in without)}
+    assert commands and not wrong, f"--scenario is not as docs/cli.md says for {sorted(wrong)}"
+    # python-can's bus options on every command that opens a bus
+    for command in ("rehearse", "plant", "firmware", "faults", "attach"):
+        assert all(o in help_of(command) for o in ("--fd", "--data-bitrate", "--timing", "--bus-kwargs")), command
+

@@ -46,3 +46,26 @@ def test_the_wheel_installed_in_a_fresh_venv_runs_a_rehearsal(tmp_path):
                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert run.returncode == 0 and "Traceback" not in run.stderr, run.stderr
     assert (tmp_path / "run" / "metrics.json").exists() and "ending: completed" in run.stdout
+    # the run directory stands alone: the bus's descriptions beside its log, also from the wheel
+    assert (tmp_path / "run" / "exohil.dbc").read_bytes() == (ROOT / "dbc" / "exohil.dbc").read_bytes()
+    assert (tmp_path / "run" / "drive.eds").exists()
+
+
+def tracked_files() -> list[Path]:
+    listed = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    return [ROOT / name for name in listed.stdout.splitlines()] if listed.returncode == 0 else []
+
+
+def test_nothing_in_the_repository_points_outside_it():
+    # a clone has no ../shared: every fact the code and docs cite is carried into docs/sources.md
+    outside = [str(p.relative_to(ROOT)) for p in tracked_files() if p.suffix in (".py", ".md", ".toml", ".txt")
+               and p.exists() and "../shared" in p.read_text(encoding="utf-8")]
+    assert tracked_files() and outside == []
+
+
+def test_the_license_is_the_one_the_metadata_names():
+    license_text = (ROOT / "LICENSE").read_text()
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    named = project.get("license")
+    named = named if isinstance(named, str) else (named or {}).get("text", "")
+    assert "MIT" in named and license_text.startswith("MIT License") and "exohil" in license_text

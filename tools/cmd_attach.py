@@ -37,7 +37,7 @@ def logger_argv(args: list[str], hubs: list[str], configured: bool) -> list[str]
     (``configured``: python-can's configuration names one). Raises ``ValueError`` (one line)
     when the embedded bus is meant but no single hub is running."""
     given = {a.split("=")[0] for a in args}
-    if given & {"-i", "--interface"} or configured:
+    if given & {"-i", "--interface", "-h", "--help"} or configured:
         return args
     if given & {"-c", "--channel"}:
         return ["-i", "exohil", *args]

@@ -39,10 +39,14 @@ def add_subparser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def time_steps(step, steps: int, repeats: int) -> dict:
-    """Median and spread of µs per call of ``step(k)`` over ``repeats`` runs of ``steps`` calls."""
+def time_steps(step, steps: int, repeats: int, reset=None) -> dict:
+    """Median and spread of µs per call of ``step(k)`` over ``repeats`` runs of ``steps`` calls;
+    ``reset()`` (untimed) before each run: a law fed one pose for thousands of steps leaves its
+    range (the float one to inf and NaN, whose arithmetic is not what a controller times)."""
     runs = []
     for _ in range(repeats):
+        if reset:
+            reset()
         t0 = time.perf_counter()
         for k in range(steps):
             step(k)
@@ -55,14 +59,12 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
     rows = {}
     for name in COMPARED:
         c = make_controller(scenario, name)
-        c.reset(measured)
-        rows[name] = time_steps(lambda k: c.step(k, measured), steps, repeats)
+        rows[name] = time_steps(lambda k: c.step(k, measured), steps, repeats, lambda: c.reset(measured))
     for name in FIXED_POINT:                        # the integer model, same controller and inputs
         if fixed_refusal(scenario, name):           # its design for this period does not fit the formats
             continue
         c = make_controller(scenario, name, arith="fixed")
-        c.reset(measured)
-        rows[f"{name} (fixed)"] = time_steps(lambda k: c.step(k, measured), steps, repeats)
+        rows[f"{name} (fixed)"] = time_steps(lambda k: c.step(k, measured), steps, repeats, lambda: c.reset(measured))
     for arith in ("float", "fixed"):                # the generated step alone, no conversions
         c = make_controller(scenario, "eso_mpc", arith=arith)
         c.reset(measured)
@@ -73,8 +75,7 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
                               timing=scenario.drives.timing)
         c = NumpyObserverMpc(gains, scenario.leg, build_reference(scenario), scenario.run.ts_s,
                              scenario.actuators.limits_nm, scenario.run.start_blend_s)
-        c.reset(measured)
-        rows[f"{name} (numpy)"] = time_steps(lambda k: c.step(k, measured), steps, repeats)
+        rows[f"{name} (numpy)"] = time_steps(lambda k: c.step(k, measured), steps, repeats, lambda: c.reset(measured))
     import tempfile
     from exohil.record.recorder import LOCKSTEP_FLUSH_EVERY, RunRecorder
     with tempfile.TemporaryDirectory() as tmp:              # batched as a lock-step firmware records

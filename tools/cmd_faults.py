@@ -1,6 +1,7 @@
 """``exohil faults``: the fault-injection campaign over the real two-process rig (docs/faults.md)."""
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from exohil.scenario.loader import RunParams
 from exohil.tools.errors import UserError
 from exohil.tools.fault_campaign import junit, run_row, table
 from exohil.tools.fault_matrix import build_matrix
+from exohil.tools.progress import Progress
 from exohil.tools.rehearsal import run_directory_lock, writable_directory
 from exohil.tools.run_analysis import crash_reaction_s
 from exohil.tools.output import add_json_option, write_json
@@ -115,17 +117,24 @@ def _run_rows(args, rows, config, out: Path, base: str) -> list:
     pool = TaskPool(workers=args.workers, scheduler=args.scheduler)
     started = time.monotonic()
     results = []
-    if pool.serial:
-        for i, case in enumerate(rows, 1):
-            print(f"[{i}/{len(rows)}] {case.name}: {case.fault} ...", flush=True)
-            results.append(run_row(case, out / case.name, config, base))
-            print(_row_line(results[-1]), flush=True)
-    else:
-        print(f"{len(rows)} rows on {pool.describe()}", flush=True)
-        results = map_tasks(run_row, [(case, (out / case.name).resolve(), config, base) for case in rows], pool,
-                            progress=lambda done, total: print(f"[{done}/{total}] rows done", flush=True))
-        for case, r in zip(rows, results):
-            print(f"{case.name}: {case.fault}\n{_row_line(r)}")
+    # the rows' own lines on stdout; the ticker says on stderr where a long row is, every 30 s
+    with Progress("faults", len(rows), "row", stream=sys.stderr) as progress:
+        if pool.serial:
+            for i, case in enumerate(rows, 1):
+                print(f"[{i}/{len(rows)}] {case.name}: {case.fault} ...", flush=True)
+                progress.current_phase = f"row {i}/{len(rows)}, {case.name}"
+                results.append(run_row(case, out / case.name, config, base))
+                print(_row_line(results[-1]), flush=True)
+        else:
+            print(f"{len(rows)} rows on {pool.describe()}", flush=True)
+
+            def done_rows(done, total):
+                print(f"[{done}/{total}] rows done", flush=True)
+                progress.current_phase = f"{done}/{total} rows done"
+            results = map_tasks(run_row, [(case, (out / case.name).resolve(), config, base) for case in rows], pool,
+                                progress=done_rows)
+            for case, r in zip(rows, results):
+                print(f"{case.name}: {case.fault}\n{_row_line(r)}")
     print(table(results))
     print(f"elapsed {time.monotonic() - started:.0f} s on {pool.describe()}")
     return results

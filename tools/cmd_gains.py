@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 from exohil.design.fixed_gains import c_header, check
@@ -32,12 +33,15 @@ def add_subparser(sub) -> None:
 
 def format_stability(st: dict) -> str:
     labels = list(st["beta_ranges"])
-    head = f"{'joint':<6}{'rho at beta=1':>15}" + "".join(f"{'worst, ' + l:>26}" for l in labels) + f"{'rho eq. (22)':>14}"
+    widths = {l: max(len("worst, " + l), 18) + 2 for l in labels}     # each column as wide as its title
+    head = (f"{'joint':<6}{'rho at beta=1':>15}" + "".join(f"{'worst, ' + l:>{widths[l]}}" for l in labels)
+            + f"{'rho eq. (22)':>14}")
     lines = [head]
     for j in ("hip", "knee"):
         r = st[j]
         lines.append(f"{j:<6}{r['rho_implemented']:>15.4f}" + "".join(
-            f"{r[f'rho_worst_{l}']:>15.4f} (b={r[f'beta_worst_{l}']:.2f})" for l in labels) + f"{r['rho_eq22']:>14.4f}")
+            f"{f'{r[ff]:.4f} (b={r[fb]:.2f})':>{widths[l]}}"
+            for l in labels for ff, fb in ((f"rho_worst_{l}", f"beta_worst_{l}"),)) + f"{r['rho_eq22']:>14.4f}")
     for l, (lo, hi) in st["beta_ranges"].items():
         lines.append(f"beta range {l}: [{lo:.3f}, {hi:.3f}]")
     for j in ("hip", "knee"):
@@ -91,6 +95,7 @@ def run(args) -> int:
             raise UserError(f"{option} {path}: cannot write: {err.strerror}") from None
     for label in gains.stability["beta_ranges"]:
         if worst_rho(gains.stability, label) >= 1.0:
-            print(f"warning: rho reaches {worst_rho(gains.stability, label):.4f} within the beta range {label}")
+            print(f"warning: rho reaches {worst_rho(gains.stability, label):.4f} within the beta range {label}",
+                  file=sys.stderr)
     print("wrote " + ", ".join(p for p in (args.out, args.header, args.c_source) if p))
     return 0

@@ -2,7 +2,7 @@
 ``create_can_dbc.py`` does; a test regenerates it and fails when the committed file differs.
 
 The message set follows a Kollmorgen AKD in CiA 402 cyclic synchronous torque mode
-(``../shared/reference/canopen-akd.md``): per drive (hip = node 1, knee = node 2) RPDO1 with
+(``docs/sources.md, "CANopen (CiA 301 / CiA 402) and the Kollmorgen AKD"``): per drive (hip = node 1, knee = node 2) RPDO1 with
 controlword 6040h and target torque 6071h (‰ of rated torque), TPDO1 with statusword 6041h,
 position actual 6064h (counts, 2^20 per revolution) and torque actual 6077h (‰), TPDO2 with
 velocity actual 606Ch, EMCY and heartbeat; the controller (node 0x10) produces SYNC, NMT, its
@@ -12,10 +12,12 @@ TPDO1_Sensor and sends its heartbeat. CANopen is little-endian throughout.
 from __future__ import annotations
 
 import sys
+from collections import OrderedDict
 from pathlib import Path
 
 import cantools
-from cantools.database.can import Database, Message, Node, Signal
+from cantools.database.can import Bus, Database, Message, Node, Signal
+from cantools.database.can.formats.dbc import DbcAttribute, DbcAttributeDefinition, DbcSpecifics
 from cantools.database.conversion import BaseConversion
 
 from exohil.dbc.cia402 import (CONTROLLER_NODE_ID, SENSOR_NODE_ID, SENSOR_SATURATED, NO_SATURATED_SIGNAL, SYNC_COUNTER_OVERFLOW, ArithMode, ControllerState, Controlword, EmcyCode, NmtCommand,
@@ -199,16 +201,45 @@ def controller_messages() -> list[Message]:
     ]
 
 
+BITRATE = 1_000_000        # the rig's default (bus.connect.DEFAULT_BITRATE): the DBC's Baudrate
+#: the attributes Vector CANoe/CANalyzer read from a DBC: the network's BusType and name, each
+#: message's send type (Vector's interaction-layer value list; the PDOs, heartbeats and
+#: diagnostics are cyclic, NMT, EMCY and SDO spontaneous) and each node's node layer (the
+#: interaction layer, so CANoe can simulate any node of the set)
+SEND_TYPES = ["Cyclic", "Spontaneous", "CyclicIfActive", "SpontanWithDelay", "CyclicAndSpontan",
+              "CyclicAndSpontanWithDelay", "SpontanWithRepitition", "CyclicIfActiveAndSpontanWD", "CyclicIfActiveFast",
+              "CyclicWithRepeatOnDemand", "none"]
+NODE_LAYER = "CANoeILNLVector.dll"
+BUS_TYPE = DbcAttributeDefinition("BusType", default_value="CAN", type_name="STRING")
+DB_NAME = DbcAttributeDefinition("DBName", default_value="", type_name="STRING")
+SEND_TYPE = DbcAttributeDefinition("GenMsgSendType", default_value="none", kind="BO_", type_name="ENUM",
+                                   choices=SEND_TYPES)
+NODE_LAYER_MODULES = DbcAttributeDefinition("NodeLayerModules", default_value="", kind="BU_", type_name="STRING")
+
+
+def _attributes(**values) -> DbcSpecifics:
+    """DBC attributes: name=(definition, value)."""
+    return DbcSpecifics(attributes=OrderedDict((d.name, DbcAttribute(v, d)) for d, v in values.values()))
+
+
 def build() -> Database:
     messages = controller_messages()
     for joint, node in DRIVES.items():
         messages += drive_messages(joint, node)
     messages += sensor_messages()
-    nodes = [Node("Controller", comment=f"exohil firmware, NMT master and SYNC producer, node 0x{CONTROLLER_NODE:02X}")]
-    nodes += [Node(f"Drive{j}", comment=f"Kollmorgen-style CiA 402 drive, {j.lower()} joint, node {n}")
-              for j, n in DRIVES.items()]
-    nodes.append(Node("TorqueSensor", comment=f"interaction-torque sensor (cuffs), node {SENSOR_NODE_ID}"))
-    return Database(messages=sorted(messages, key=lambda m: m.frame_id), nodes=nodes, version="1.0")
+    for m in messages:                   # an enum attribute holds the index of its value
+        m.dbc = _attributes(send=(SEND_TYPE, SEND_TYPES.index("Cyclic" if m.cycle_time else "Spontaneous")))
+    layer = _attributes(layer=(NODE_LAYER_MODULES, NODE_LAYER))
+    nodes = [Node("Controller", comment=f"exohil firmware, NMT master and SYNC producer, node 0x{CONTROLLER_NODE:02X}",
+                  dbc_specifics=layer)]
+    nodes += [Node(f"Drive{j}", comment=f"Kollmorgen-style CiA 402 drive, {j.lower()} joint, node {n}",
+                   dbc_specifics=layer) for j, n in DRIVES.items()]
+    nodes.append(Node("TorqueSensor", comment=f"interaction-torque sensor (cuffs), node {SENSOR_NODE_ID}",
+                      dbc_specifics=layer))
+    network = _attributes(bus=(BUS_TYPE, "CAN"), name=(DB_NAME, "exohil"))
+    network.attribute_definitions.update((d.name, d) for d in (BUS_TYPE, DB_NAME, SEND_TYPE, NODE_LAYER_MODULES))
+    return Database(messages=sorted(messages, key=lambda m: m.frame_id), nodes=nodes, version="1.0",
+                    buses=[Bus("exohil", baudrate=BITRATE)], dbc_specifics=network)
 
 
 def render() -> str:

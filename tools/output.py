@@ -34,21 +34,6 @@ def add_arith_option(p, help: str = "arithmetic of the observer + MPC law: float
     p.add_argument("--arith", choices=ARITH_MODES, default="float", help=help)
 
 
-def progress_bar(total: int | None, description: str, unit: str = "cycle"):
-    """A tqdm progress bar on stderr (silent when stderr is not a terminal), as a callback
-    ``update(done, total)``; tqdm itself limits the redraws (``mininterval``)."""
-    from tqdm import tqdm
-    bar = tqdm(total=total, desc=description, unit=unit, file=sys.stderr, leave=False,
-               disable=not sys.stderr.isatty(), mininterval=0.2)
-
-    def update(done: int, _total: int) -> None:
-        bar.total = _total
-        bar.update(done - bar.n)
-        if done >= _total:
-            bar.close()
-    return update
-
-
 def add_scenario_option(parser) -> None:
     """``--scenario FILE``, the same on every subcommand."""
     parser.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
