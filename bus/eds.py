@@ -16,8 +16,8 @@ from exohil.dbc.drive_objects import PDOS, drive_objects
 EDS_FILE = "drive.eds"
 FILE_INFO = {"FileName": EDS_FILE, "FileVersion": 1, "FileRevision": 0, "EdsVersion": "4.0",
              "Description": "exohil emulated Kollmorgen-style CiA 402 drive (cyclic synchronous torque)",
-             "CreationDate": "12-15-2026", "CreationTime": "12:00AM", "CreatedBy": "exohil tools/gen_eds.py",
-             "ModificationDate": "12-15-2026", "ModificationTime": "12:00AM", "ModifiedBy": "exohil tools/gen_eds.py"}
+             "CreationDate": "12-15-2026", "CreationTime": "12:00AM", "CreatedBy": "exohil tools/gen/eds.py",
+             "ModificationDate": "12-15-2026", "ModificationTime": "12:00AM", "ModifiedBy": "exohil tools/gen/eds.py"}
 DEVICE_INFO = {"vendor_name": "exohil (Kollmorgen-style)", "vendor_number": 0x6A, "product_name": "exohil drive",
                "product_number": 0, "revision_number": 1, "order_code": "", "simple_boot_up_master": False,
                "simple_boot_up_slave": True, "granularity": 8, "dynamic_channels_supported": False,

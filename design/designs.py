@@ -2,7 +2,7 @@
 
 A controller's parameters are its structure (``firmware/registry.py``: which model, observer,
 saturation; the same at every period) plus its *design*: the knobs the design rule chooses for a
-period Ts and a drive timing ``[drives] rpdo_apply`` (``tools/tuning.py``,
+period Ts and a drive timing ``[drives] rpdo_apply`` (``tools/studies/tuning.py``,
 docs/paper-notes.md, "The design rule"): the prediction horizon Np and the weights q and the
 observer bandwidth ω_o of an MPC, the bandwidth ω_c of a PID. Designs are looked up here, never
 carried from one period to another: a controller without a design for the run's (Ts, timing)

@@ -107,7 +107,7 @@ def uses_torque_sensor(params) -> bool:
 
 def scenario_controller(scenario, gains, arith: str, name: str | None = None):
     """Controller ``name`` (default: the scenario's) built from the scenario as the firmware
-    process runs it: in process (``tools/closed_loop.py``), in the firmware, in ``replay``."""
+    process runs it: in process (``tools/rig/closed_loop.py``), in the firmware, in ``replay``."""
     from exohil.model.reference import build_reference
     name = name or scenario.controller.name
     return build_controller(name, scenario.params_for(name), scenario.leg, build_reference(scenario),

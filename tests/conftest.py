@@ -76,7 +76,7 @@ def canopen_plant():
     return plant_with_canopen_network
 
 
-#: a progress line of a long command on stderr (tools/progress.py): "rehearse: boot: ... (2 s)",
+#: a progress line of a long command on stderr (tools/rig/progress.py): "rehearse: boot: ... (2 s)",
 #: "rehearse: 300/1000 cycles (30 %), 12 s", "compare: still at ..., 31 s"
 PROGRESS_LINE = __import__("re").compile(r"^[\w {}.-]+: .*(\(\d+ s\)|, \d+ s)$")
 

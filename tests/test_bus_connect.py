@@ -1,7 +1,7 @@
 import pytest
 
 from exohil.bus.connect import BusConfigError, resolve
-from exohil.tools.cli import main
+from exohil.tools.cli.main import main
 
 
 def test_flags_win(monkeypatch):

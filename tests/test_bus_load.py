@@ -6,7 +6,7 @@ from exohil.bus.codec import load_database
 from exohil.bus.connect import BusConfig
 from exohil.bus.load import load_at_period, load_from_dbc, sent_every_sync
 from exohil.scenario.loader import load_scenario
-from exohil.tools.rehearsal import rehearse
+from exohil.tools.rig.rehearsal import rehearse
 
 
 def test_every_sync_message_scales_with_the_period_and_the_diagnostics_keep_their_cycle_time():

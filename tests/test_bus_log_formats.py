@@ -7,7 +7,7 @@ import can
 import pytest
 
 from exohil.bus.codec import Codec
-from exohil.tools.cli import main
+from exohil.tools.cli.main import main
 
 
 @pytest.mark.parametrize("fmt", ["blf", "asc"])

@@ -13,9 +13,9 @@ import numpy as np
 
 from exohil.bus.embedded import EmbeddedBus
 from exohil.scenario.loader import load_scenario
-from exohil.tools.closed_loop import run_closed_loop, trace_metrics
+from exohil.tools.rig.closed_loop import run_closed_loop, trace_metrics
 
-EXOHIL = [sys.executable, "-u", "-m", "exohil.tools.cli"]
+EXOHIL = [sys.executable, "-u", "-m", "exohil.tools.cli.main"]
 CYCLES = 300
 
 

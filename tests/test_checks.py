@@ -7,9 +7,9 @@ import pytest
 from junitparser import Error, Failure, JUnitXml
 
 from exohil.model import strict_json
-from exohil.tools.checks import evaluate, load_checks
-from exohil.tools.cli import main
-from exohil.tools.errors import UserError
+from exohil.tools.rig.checks import evaluate, load_checks
+from exohil.tools.cli.main import main
+from exohil.tools.rig.errors import UserError
 
 RESULT = {"controllers": {"eso_mpc": {"hip": {"mu_deg": 0.2, "Me_deg": 1.0, "sigma_deg": 0.1, "at_limit_pct": 0.0},
                                       "knee": {"mu_deg": 0.7, "Me_deg": 3.0, "sigma_deg": 0.5, "at_limit_pct": 2.0},
@@ -89,7 +89,7 @@ def test_simulate_check_exit_code_and_junit_report(tmp_path, capsys):
 
 
 def test_a_check_the_run_cannot_measure_is_an_error_in_junit(tmp_path, capsys):
-    from exohil.tools.junit import Case, write_junit
+    from exohil.tools.rig.junit import Case, write_junit
     write_junit(tmp_path / "r.xml", "exohil rehearse", [Case("exohil.rehearse.timing", "timing.sync_jitter_p99_us",
                                                              error="not measured in this run")])
     suite = next(iter(JUnitXml.fromfile(str(tmp_path / "r.xml"))))
@@ -104,7 +104,7 @@ def test_strict_json_has_no_nan_and_says_why_a_value_is_null():
 
 
 def test_a_sweep_where_every_draw_diverges_fails_its_check(tmp_path, capsys, monkeypatch):
-    import exohil.tools.cmd_sweep as cmd
+    import exohil.tools.cli.sweep as cmd
     rows = {"eso_mpc": {"draws": 2, "diverged": 2, "transient": 0, "chattering": 0, "hip_mu_mean_deg": math.nan,
                         "hip_mu_worst_deg": math.nan, "knee_mu_mean_deg": math.nan, "knee_mu_worst_deg": math.nan,
                         "runs": []}}

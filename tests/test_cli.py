@@ -3,7 +3,7 @@ import json
 import pytest
 from conftest import without_progress
 
-from exohil.tools.cli import main
+from exohil.tools.cli.main import main
 
 
 def test_simulate_writes_the_documented_json(tmp_path, write_toml, capsys):

@@ -6,8 +6,8 @@ import pytest
 
 from exohil.firmware.registry import COMPARED, FIXED_POINT
 from exohil.model.metrics import VERDICTS
-from exohil.tools.experiments import fixed_row, timing_row
-from exohil.tools.cli import main
+from exohil.tools.studies.experiments import fixed_row, timing_row
+from exohil.tools.cli.main import main
 
 JOINT_KEYS = {"Me_deg", "mu_deg", "sigma_deg"}
 
@@ -59,7 +59,7 @@ def test_step_writes_its_json(one_cycle, tmp_path):
 
 def test_step_response_measures_a_known_curve():
     import numpy as np
-    from exohil.tools.experiments import step_response
+    from exohil.tools.studies.experiments import step_response
     t = np.arange(0, 3, 0.01)
     y = np.where(t < 0.5, 0.0, 10.0 * (1 - np.exp(-(t - 0.5) / 0.1)))    # first order, τ = 0.1 s
     r = step_response(t, y, 0.0, 10.0, 0.5)

@@ -2,7 +2,7 @@ import dataclasses
 
 import numpy as np
 
-from exohil.tools.closed_loop import make_controller, reference_torque_demand_nm, run_closed_loop, trace_metrics
+from exohil.tools.rig.closed_loop import make_controller, reference_torque_demand_nm, run_closed_loop, trace_metrics
 
 
 def test_the_loop_is_deterministic(short_gait):

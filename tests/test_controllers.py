@@ -11,8 +11,8 @@ from exohil.firmware.gains import GainsError, load_gains
 from exohil.firmware.registry import COMPARED, CONTROLLERS
 from exohil.firmware.reference_table import shape_steps
 from exohil.plant.sensors import ActuatorParams
-from exohil.tools.closed_loop import build_reference, make_controller, run_closed_loop, trace_metrics
-from exohil.tools.numpy_law import NumpyObserverMpc
+from exohil.tools.rig.closed_loop import build_reference, make_controller, run_closed_loop, trace_metrics
+from exohil.tools.bench.numpy_law import NumpyObserverMpc
 
 # μ bounds (deg) on two cycles of the default gait: an order of magnitude above what each
 # controller measures (docs/paper-notes.md), far below what an untracked gait gives (> 5°)

@@ -5,11 +5,11 @@ import pytest
 from exohil.bus.codec import Codec, load_database
 from exohil.bus.load import frame_bits, load_from_dbc, load_from_rates
 from exohil.dbc.cia402 import JOINTS, SENSOR_NODE_ID
-from exohil.tools.gen_dbc import DBC_PATH, render
+from exohil.tools.gen.dbc import DBC_PATH, render
 
 
 def test_committed_dbc_is_the_generated_one():
-    assert DBC_PATH.read_bytes() == render().encode(), "dbc/exohil.dbc is stale: run python -m exohil.tools.gen_dbc"
+    assert DBC_PATH.read_bytes() == render().encode(), "dbc/exohil.dbc is stale: run python -m exohil.tools.gen.dbc"
 
 
 def test_dbc_loads_strict_and_has_the_canopen_ids():

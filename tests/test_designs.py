@@ -10,8 +10,8 @@ from exohil.firmware.registry import COMPARED, CONTROLLERS
 from exohil.model.drive_timing import DriveTiming
 from exohil.scenario.loader import ScenarioError, load_scenario
 from exohil.tools import tuning
-from exohil.tools.cli import main
-from exohil.tools.task_pool import TaskPool
+from exohil.tools.cli.main import main
+from exohil.tools.rig.task_pool import TaskPool
 
 SHIPPED = ("2ms next_sync", "2ms ideal", "10ms ideal", "10ms next_sync")
 

@@ -90,10 +90,31 @@ def test_every_documented_command_runs_without_a_traceback(tmp_path):
         lacking = next((why for need, why in NEEDS if need in command.split() or need == sub), None)
         if "Traceback" in run.stderr:
             problems.append(f"{doc}: {command}: traceback:\n{run.stderr[-2000:]}")
+        elif stray_lines(run.stderr):
+            problems.append(f"{doc}: {command}: a library's logging on stderr: {stray_lines(run.stderr)[:3]}")
         elif run.returncode != 0 and not (lacking and run.returncode == 2 and lacking in run.stderr
                                           and without_progress(run.stderr).count("\n") == 1):
             problems.append(f"{doc}: {command}: exit {run.returncode}: {run.stderr.strip()[-500:]}")
+    for log in tmp_path.rglob("*.stderr.txt"):           # the processes' own logs in every run directory
+        if stray_lines(log.read_text()):
+            problems.append(f"{log.relative_to(tmp_path)}: a library's logging: {stray_lines(log.read_text())[:3]}")
     assert not problems, "\n".join(problems)
+
+
+#: what a library prints when its logging or warnings reach a user's terminal: Python's default
+#: logging format, a warning, python-can's complaint about a bus left open, canopen's SDO lines
+STRAY = re.compile(r"^(DEBUG|INFO|WARNING|CRITICAL):|Warning: |was not properly shut down|Expedited (upload|download)")
+
+
+def stray_lines(stderr: str) -> list[str]:
+    return [line for line in stderr.splitlines() if STRAY.search(line)]
+
+
+def test_stray_lines_are_recognised():
+    assert stray_lines("INFO:canopen.sdo.client:Expedited upload for 0x1018:1\nrehearse: boot (1 s)\n") == [
+        "INFO:canopen.sdo.client:Expedited upload for 0x1018:1"]
+    assert stray_lines("x.py:3: RuntimeWarning: overflow encountered in multiply\n")
+    assert not stray_lines("warning: rho reaches 1.0131 within the beta range parameters_20pct_extremes\n")
 
 
 def serves(argv, cwd, env, what: str, timeout_s: float = 60.0) -> list[str]:

@@ -140,7 +140,7 @@ def profile_runs(tmp_path_factory):
     heartbeat consumer time after the firmware ended."""
     from exohil.bus.connect import BusConfig
     from exohil.scenario.loader import load_scenario
-    from exohil.tools.rehearsal import rehearse
+    from exohil.tools.rig.rehearsal import rehearse
     runs = {}
     for profile in PROFILES:
         tmp = tmp_path_factory.mktemp(profile)
@@ -172,7 +172,7 @@ def test_a_drive_whose_torque_actual_lags_one_period_more_does_not_trip_the_mism
     """Over the bus: drives whose 6077h reports the torque of [k−2, k−1) (a slower current loop)."""
     from exohil.bus.connect import BusConfig
     from exohil.scenario.loader import load_scenario
-    from exohil.tools.rehearsal import rehearse
+    from exohil.tools.rig.rehearsal import rehearse
     path = tmp_path / "lag.toml"
     path.write_text("[gait]\ncycles = 1\n[drives]\ntorque_report_lag_periods = 1\n")
     rehearse(load_scenario(path), str(path), BusConfig(None, None, None, "embedded"), tmp_path / "run", rerun=False)

@@ -14,7 +14,7 @@ from exohil.firmware.registry import CONTROLLERS
 from exohil.model.drive_timing import DriveTiming
 from exohil.plant.main import PlantNode
 from conftest import configure_plant
-from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.tools.rig.closed_loop import make_controller, run_closed_loop, trace_metrics
 
 STEP_AT = 5          # the cycle whose command carries the torque step
 STEP_NM = 4.0

@@ -11,7 +11,7 @@ USED = (0x1000, 0x1001, 0x1016, 0x1017, 0x1018, 0x1400, 0x1600, 0x1800, 0x1A00, 
 
 
 def test_the_committed_eds_is_the_generated_one():
-    assert eds_path().read_text() == render(load_database()), "dbc/drive.eds is stale: run python -m exohil.tools.gen_eds"
+    assert eds_path().read_text() == render(load_database()), "dbc/drive.eds is stale: run python -m exohil.tools.gen.eds"
 
 
 def test_canopen_reads_every_object_the_rig_uses_with_access_and_limits():

@@ -5,9 +5,9 @@ process printed a traceback, or an output is missing or does not read back."""
 import pytest
 
 from exohil.bus.connect import BusConfig
-from exohil.tools.cmd_faults import select
-from exohil.tools.fault_campaign import observable_cycle, run_row
-from exohil.tools.fault_matrix import FaultCase
+from exohil.tools.cli.faults import select
+from exohil.tools.rig.fault_campaign import observable_cycle, run_row
+from exohil.tools.rig.fault_matrix import FaultCase
 
 CI_ROWS = select(None, ci=True)
 # python-can-remote's server thread raises when a SIGKILLed client's socket goes away (the
@@ -43,7 +43,7 @@ def test_rows_on_two_dask_workers_give_the_serial_verdicts_in_row_order(tmp_path
     # rows the plant injects at a cycle of its scenario: two timed rehearsals at once on two
     # cores load each other, and these do not depend on an observer keeping up
     import json
-    from exohil.tools.cli import main
+    from exohil.tools.cli.main import main
     rows = ["drop_tpdo2_1pct", "encoder_freeze"]
     assert main(["faults", "--only", *rows, "--workers", "2", "--out", str(tmp_path / "rows"),
                  "--json", str(tmp_path / "r.json")]) == 0

@@ -12,7 +12,7 @@ from exohil.firmware.qformats import CONSTANTS, FormatError, QFormat
 from exohil.firmware.registry import CONTROLLERS
 from exohil.firmware.step_program import controller_program
 from exohil.model.leg_params import LegParams
-from exohil.tools.cli import main
+from exohil.tools.cli.main import main
 
 MPC = [n for n, s in CONTROLLERS.items() if s.needs_gains]
 
@@ -77,7 +77,7 @@ def test_gains_header_refusal_is_one_line(tmp_path, capsys, monkeypatch):
 
 
 def test_fixed_point_docs_are_generated_from_the_table():
-    from exohil.tools.qformat_docs import render
+    from exohil.tools.gen.qformat_docs import render
     assert (Path(__file__).resolve().parents[1] / "docs" / "fixed-point.md").read_text() == render()
     assert set(CONSTANTS) >= {"l1", "l2", "l3", "k_ref"}
 

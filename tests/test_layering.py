@@ -67,7 +67,7 @@ def test_packages_do_not_import_each_other(package, forbidden):
 
 
 def test_only_bus_talks_to_python_can_and_cantools():
-    allowed = {ROOT / "tools" / "gen_dbc.py"}          # generates the DBC with cantools' objects
+    allowed = {ROOT / "tools" / "gen" / "dbc.py"}      # generates the DBC with cantools' objects
     for package in ("model", "plant", "firmware", "design", "dbc", "tools"):
         for path in modules(package):
             if path in allowed:
@@ -81,3 +81,24 @@ def test_only_record_talks_to_rerun():
         for path in modules(package):
             bad = {n for n in imports(path) if n.split(".")[0] == "rerun"}
             assert not bad, f"{path.relative_to(ROOT)} imports {bad}; go through record/"
+
+
+#: the rooms of tools/ and what each may import of the others: the command line on top (it
+#: parses, builds a run's options, calls the rig or a study, prints); studies and benchmarks
+#: use the rig; the generators stand alone but for the in-process loop; the rig uses none of them
+ROOMS = {"cli": {"rig", "studies", "bench", "gen"}, "studies": {"rig"}, "bench": {"rig", "studies"},
+         "gen": {"rig"}, "rig": set()}
+
+
+def test_tools_has_its_rooms_and_nothing_loose():
+    loose = [p.name for p in (ROOT / "tools").glob("*.py") if p.name != "__init__.py"]
+    assert loose == [] and {p.name for p in (ROOT / "tools").iterdir() if (p / "__init__.py").exists()} == set(ROOMS)
+
+
+@pytest.mark.parametrize("room", sorted(ROOMS))
+def test_each_room_of_tools_imports_only_the_rooms_below_it(room):
+    for path in modules(f"tools/{room}"):
+        used = {n.split(".")[1] for n in imports(path) if n.startswith("tools.") and n.count(".") >= 1}
+        bad = used - ROOMS[room] - {room}
+        assert not bad, f"{path.relative_to(ROOT)} imports tools.{bad}; tools/{room} may import {sorted(ROOMS[room])}"
+

@@ -7,7 +7,7 @@ import pytest
 
 from exohil.model.reference import build_reference
 from exohil.scenario.loader import ScenarioError
-from exohil.tools.closed_loop import control_steps, make_controller, run_closed_loop, trace_metrics
+from exohil.tools.rig.closed_loop import control_steps, make_controller, run_closed_loop, trace_metrics
 
 
 def test_a_run_longer_than_the_gait_extends_it_and_keeps_walking(scenario):

@@ -4,7 +4,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from exohil.tools.closed_loop import make_controller, run_closed_loop
+from exohil.tools.rig.closed_loop import make_controller, run_closed_loop
 from exohil.scenario.loader import load_scenario
 
 SKIP_AT = 600        # mid-swing of the first gait cycle (1.2 s at the default 2 ms)

@@ -14,9 +14,9 @@ from conftest import without_progress
 
 from exohil.bus.embedded import EmbeddedBus
 from exohil.scenario.loader import load_scenario
-from exohil.tools.cli import main
-from exohil.tools.errors import RunError
-from exohil.tools.rehearsal import rehearse, run_directory_lock
+from exohil.tools.cli.main import main
+from exohil.tools.rig.errors import RunError
+from exohil.tools.rig.rehearsal import rehearse, run_directory_lock
 from exohil.bus.connect import BusConfig
 
 
@@ -114,7 +114,7 @@ def small_disk(tmp_path):
 
 def test_a_disk_that_fills_during_a_rehearsal_is_one_line_and_metrics_json_is_still_written(small_disk):
     out = small_disk / "run"
-    run = subprocess.run([sys.executable, "-m", "exohil.tools.cli", "rehearse", "--duration", "1", "--out", str(out)],
+    run = subprocess.run([sys.executable, "-m", "exohil.tools.cli.main", "rehearse", "--duration", "1", "--out", str(out)],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 1 and "Traceback" not in run.stderr, run.stderr
     said = without_progress(run.stderr)

@@ -59,7 +59,7 @@ def tracked_files() -> list[Path]:
 def test_nothing_in_the_repository_points_outside_it():
     # a clone has no ../shared: every fact the code and docs cite is carried into docs/sources.md
     outside = [str(p.relative_to(ROOT)) for p in tracked_files() if p.suffix in (".py", ".md", ".toml", ".txt")
-               and p.exists() and "../shared" in p.read_text(encoding="utf-8")]
+               and p.exists() and p != Path(__file__) and "../" + "shared" in p.read_text(encoding="utf-8")]
     assert tracked_files() and outside == []
 
 

@@ -1,4 +1,4 @@
-"""Progress where its user looks (tools/progress.py): a tqdm bar on a terminal (a pty here), plain
+"""Progress where its user looks (tools/rig/progress.py): a tqdm bar on a terminal (a pty here), plain
 lines at every 10 % and at least every EVERY_S seconds without one (a pipe, a CI log)."""
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import sys
 import termios
 import time
 
-from exohil.tools.progress import Progress
+from exohil.tools.rig.progress import Progress
 
 
 def test_without_a_terminal_a_line_at_every_tenth_and_phases_on_lines_of_their_own():

@@ -15,8 +15,8 @@ from exohil.bus.node_process import IdleCollector, apply_realtime_policy
 from exohil.model.timing_stats import LogHistogram, LoopTiming, MissRuns
 from exohil.record.reader import read_entities
 from exohil.scenario.loader import load_scenario
-from exohil.tools.errors import RunError
-from exohil.tools.rehearsal import rehearse
+from exohil.tools.rig.errors import RunError
+from exohil.tools.rig.rehearsal import rehearse
 
 EMBEDDED = BusConfig(None, None, None, "embedded")
 

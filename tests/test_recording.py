@@ -7,9 +7,9 @@ import pytest
 from exohil.model.metrics import tracking_metrics_deg
 from exohil.record.reader import read_entities
 from exohil.record.recorder import RunRecorder
-from exohil.tools.cli import main
-from exohil.tools.closed_loop import make_controller, run_closed_loop
-from exohil.tools.comparison_record import record_traces
+from exohil.tools.cli.main import main
+from exohil.tools.rig.closed_loop import make_controller, run_closed_loop
+from exohil.tools.rig.comparison_record import record_traces
 
 RUN_ENTITIES = [f"/{j}/{kind}" for j in ("hip", "knee") for kind in (
     "angle/reference", "angle/measured", "angle/true", "angle/estimated", "velocity/reference",

@@ -17,8 +17,8 @@ from exohil.bus.embedded import EmbeddedBus
 from exohil.dbc.cia402 import NO_SATURATED_SIGNAL, ArithMode, ControllerState, DriveState, state_from_statusword
 from exohil.firmware.supervisor import Fault
 from exohil.design.gains_builder import compute_gains
-from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
-from exohil.tools.rehearsal import rehearse
+from exohil.tools.rig.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.tools.rig.rehearsal import rehearse
 from exohil.scenario.loader import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -271,7 +271,7 @@ def test_bad_frames_are_counted_and_ignored(rig):
 
 
 def test_rehearse_command_writes_its_run_directory(tmp_path, capsys):
-    from exohil.tools.cli import main
+    from exohil.tools.cli.main import main
     scenario = tmp_path / "one.toml"
     scenario.write_text("[gait]\ncycles = 1\n")
     out = tmp_path / "run"
@@ -304,7 +304,7 @@ def test_rehearse_command_writes_its_run_directory(tmp_path, capsys):
 
 
 def test_a_failing_firmware_ends_the_run_with_exit_1_and_a_reason(tmp_path, capsys):
-    from exohil.tools.cli import main
+    from exohil.tools.cli.main import main
     scenario = tmp_path / "tight.toml"
     scenario.write_text("[gait]\ncycles = 1\n[supervisor]\nhip_min_deg = -5.0\nhip_max_deg = 1.0\n")
     out = tmp_path / "run"
@@ -341,7 +341,7 @@ def test_the_firmware_scales_by_what_the_drives_report_not_by_its_own_scenario(r
 def refused_rehearsal(tmp_path, capsys, sections: str):
     """``exohil rehearse`` of one gait cycle with ``sections`` added, which must exit 1;
     (stderr, run directory)."""
-    from exohil.tools.cli import main
+    from exohil.tools.cli.main import main
     scenario = tmp_path / "refused.toml"
     scenario.write_text("[gait]\ncycles = 1\n" + sections)
     out = tmp_path / "run"
@@ -377,7 +377,7 @@ def test_a_drive_whose_clamp_cannot_hold_the_leg_is_refused_in_one_line_naming_t
 def test_a_drive_whose_clamp_still_holds_the_leg_runs_with_the_firmware_limit_lowered_to_it(tmp_path):
     # 6072h up to 1500 ‰: 37.5 N·m hip, 18.75 N·m knee, above what the leg needs to hold every
     # planned pose: the firmware clamps with a warning, lowers its own limits and runs
-    from exohil.tools.cli import main
+    from exohil.tools.cli.main import main
     scenario = tmp_path / "clamp.toml"
     scenario.write_text("[gait]\ncycles = 1\n[drives]\nmax_torque_limit_permille = 1500\n")
     out = tmp_path / "run"

@@ -13,9 +13,9 @@ from exohil.bus.codec import Codec
 from exohil.bus.connect import BusConfig
 from exohil.dbc.cia402 import SENSOR_NODE_ID
 from exohil.scenario.loader import load_scenario
-from exohil.tools.closed_loop import make_controller, run_closed_loop
-from exohil.tools.cli import main
-from exohil.tools.rehearsal import rehearse
+from exohil.tools.rig.closed_loop import make_controller, run_closed_loop
+from exohil.tools.cli.main import main
+from exohil.tools.rig.rehearsal import rehearse
 
 SENSOR_SCENARIO = '[gait]\ncycles = 1\n[controller]\nname = "eso_mpc_sensor"\n[torque_sensor]\npresent = true\n'
 

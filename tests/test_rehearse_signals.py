@@ -42,7 +42,7 @@ def bus_server():
 def test_sigterm_ends_the_run_and_both_children(tmp_path, request, external):
     out = tmp_path / "run"
     bus = ["-i", "remote", "-c", request.getfixturevalue("bus_server")] if external else []
-    run = subprocess.Popen([sys.executable, "-m", "exohil.tools.cli", "rehearse", *bus, "--out", str(out), "--no-rerun"],
+    run = subprocess.Popen([sys.executable, "-m", "exohil.tools.cli.main", "rehearse", *bus, "--out", str(out), "--no-rerun"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         end = time.monotonic() + 60

@@ -6,7 +6,7 @@ import json
 import pytest
 
 from exohil.design.gains_builder import compute_gains
-from exohil.tools.cli import main
+from exohil.tools.cli.main import main
 from exohil.scenario.loader import load_scenario
 
 

@@ -12,7 +12,7 @@ from exohil.firmware.registry import CONTROLLERS
 from exohil.firmware.step_program import controller_program
 from exohil.model.leg_params import LegParams
 from exohil.plant.mismatch import MismatchParams
-from exohil.tools.experiments import run_one, stressed, with_timing
+from exohil.tools.studies.experiments import run_one, stressed, with_timing
 
 LIMITS_NM = (50.0, 25.0)
 

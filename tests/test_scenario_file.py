@@ -96,5 +96,5 @@ def test_every_scenario_key_is_documented_with_its_range():
 
 
 def test_scenario_docs_are_generated_from_the_declarations():
-    from exohil.tools.scenario_docs import render
-    assert DOCS.read_text() == render(), "docs/scenarios.md is stale: run python -m exohil.tools.scenario_docs"
+    from exohil.tools.gen.scenario_docs import render
+    assert DOCS.read_text() == render(), "docs/scenarios.md is stale: run python -m exohil.tools.gen.scenario_docs"

@@ -13,7 +13,7 @@ from exohil.firmware.arith.runtime import CompiledProgram
 from exohil.model.leg_params import LegParams
 from exohil.plant.torque_sensor import TorqueSensorParams
 from exohil.scenario.loader import ScenarioError, parse_scenario
-from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.tools.rig.closed_loop import make_controller, run_closed_loop, trace_metrics
 
 
 def with_sensor(scenario, **sensor):

@@ -10,7 +10,7 @@ from exohil.design.stability import implemented_matrix, loop_states, paper_matri
 from exohil.firmware.joint_law import JointLaw
 from exohil.firmware.registry import CONTROLLERS
 from exohil.model.drive_timing import DriveTiming
-from exohil.tools.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.tools.rig.closed_loop import make_controller, run_closed_loop, trace_metrics
 
 
 def gains_for(name, timing="next_sync", **changes):

@@ -10,8 +10,8 @@ from exohil.bus.codec import Codec
 from exohil.bus.connect import BusConfig
 from exohil.dbc.cia402 import NmtCommand
 from exohil.model.reference import build_reference
-from exohil.tools.closed_loop import make_controller, run_closed_loop
-from exohil.tools.rehearsal import rehearse
+from exohil.tools.rig.closed_loop import make_controller, run_closed_loop
+from exohil.tools.rig.rehearsal import rehearse
 from exohil.scenario.loader import load_scenario
 
 # held still until enabled: the start pose is the one the firmware finds at k = 0

@@ -1,12 +1,12 @@
-"""Runs as tasks (tools/task_pool.py): the same results serially and on a local Dask cluster,
+"""Runs as tasks (tools/rig/task_pool.py): the same results serially and on a local Dask cluster,
 and the serial path never imports Dask."""
 import dataclasses
 import subprocess
 import sys
 
-from exohil.tools.bench_sweep import same
-from exohil.tools.experiments import sweep
-from exohil.tools.task_pool import TaskPool, map_tasks
+from exohil.tools.bench.sweep import same
+from exohil.tools.studies.experiments import sweep
+from exohil.tools.rig.task_pool import TaskPool, map_tasks
 
 
 def test_a_sweep_on_two_workers_equals_the_serial_sweep(short_gait):
@@ -22,9 +22,9 @@ def test_a_sweep_on_two_workers_equals_the_serial_sweep(short_gait):
 
 
 def test_the_serial_path_does_not_import_dask():
-    code = ("import sys, math; from exohil.tools.task_pool import TaskPool, map_tasks; "
+    code = ("import sys, math; from exohil.tools.rig.task_pool import TaskPool, map_tasks; "
             "assert map_tasks(math.sqrt, [(4.0,), (9.0,)], TaskPool(workers=1)) == [2.0, 3.0]; "
-            "import exohil.tools.cli, exohil.tools.experiments, exohil.tools.tuning; "
+            "import exohil.tools.cli.main, exohil.tools.studies.experiments, exohil.tools.studies.tuning; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.strip() == "[]"
@@ -42,7 +42,7 @@ def test_an_existing_scheduler_runs_the_tasks():
 
 def test_the_default_worker_count_comes_from_the_environment(monkeypatch):
     import pytest
-    from exohil.tools.errors import UserError
+    from exohil.tools.rig.errors import UserError
     monkeypatch.setenv("EXOHIL_WORKERS", "3")
     assert TaskPool().n_workers == 3 and not TaskPool().serial
     monkeypatch.setenv("EXOHIL_WORKERS", "1")

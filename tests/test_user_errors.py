@@ -7,7 +7,7 @@ import pytest
 from conftest import without_progress
 
 from exohil.firmware.gains import GainsError, load_gains
-from exohil.tools.cli import main
+from exohil.tools.cli.main import main
 
 
 def one_line_error(capsys, argv, code=2) -> str:
@@ -58,13 +58,13 @@ def test_a_bitrate_the_configuration_cannot_use_is_one_line(monkeypatch, capsys,
 
 def test_the_children_get_the_bitrate_too():
     from exohil.bus.connect import BusConfig
-    from exohil.tools.rehearsal import _child_bus_args
+    from exohil.tools.rig.rehearsal import _child_bus_args
     assert _child_bus_args(BusConfig("socketcan", "can0", 500000, "flags"), None) == [
         "-i", "socketcan", "-c", "can0", "-b", "500000"]
 
 
 def test_a_second_rehearsal_on_the_same_out_is_refused(capsys, earlier_run):
-    from exohil.tools.rehearsal import run_directory_lock
+    from exohil.tools.rig.rehearsal import run_directory_lock
     with run_directory_lock(earlier_run):
         err = one_line_error(capsys, ["rehearse", "--out", str(earlier_run), "--no-rerun"])
     assert f"--out {earlier_run}: in use by another rehearsal" in err
@@ -191,3 +191,17 @@ def test_simulate_warns_when_the_design_is_unstable_and_runs_it_anyway(tmp_path,
     assert main(["simulate", "--cycles", "30", "--json", str(tmp_path / "ok.json")]) == 0    # eso_mpc: stable
     assert "warning" not in capsys.readouterr().err
     assert json.loads((tmp_path / "ok.json").read_text())["warnings"] == []
+
+
+def test_a_kernel_without_socketcan_is_named_as_such_with_what_to_do(monkeypatch):
+    import errno
+    import can
+    from exohil.bus.connect import BusConfig, BusConfigError, open_bus
+
+    def no_can_family(**_):                     # what SocketCAN's socket() raises on such a kernel
+        raise OSError(errno.EAFNOSUPPORT, "Address family not supported by protocol")
+    monkeypatch.setattr(can, "Bus", no_can_family)
+    with pytest.raises(BusConfigError) as info:
+        open_bus(BusConfig("socketcan", "vcan0", None, "flags"))
+    said = str(info.value)
+    assert "this kernel has no SocketCAN" in said and "sudo modprobe vcan" in said and "\n" not in said
