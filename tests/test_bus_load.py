@@ -7,6 +7,7 @@ from exohil.bus.connect import BusConfig
 from exohil.bus.load import load_at_period, load_from_dbc, sent_every_sync
 from exohil.scenario.loader import load_scenario
 from exohil.tools.rig.rehearsal import rehearse
+from exohil.tools.rig.options import Recording, RehearsalOptions
 
 
 def test_every_sync_message_scales_with_the_period_and_the_diagnostics_keep_their_cycle_time():
@@ -25,7 +26,8 @@ def test_the_dbc_load_at_the_period_is_within_10_percent_of_the_logged_load(tmp_
     path = tmp_path / "s.toml"
     path.write_text(f"[run]\nts_s = {ts_s}\n[controller]\nname = \"pid\"\n[gait]\ncycles = 1\n")
     scenario = load_scenario(path).with_cycles(800)
-    result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), tmp_path / "run", rerun=False)
+    result = rehearse(scenario, RehearsalOptions(BusConfig(None, None, None, "embedded"), tmp_path / "run", str(path),
+                                                 recording=Recording(rerun=False)))
     bus = result["bus"]
     logged, dbc = bus["from_log"]["load_nominal_pct"], bus["from_dbc"]["load_nominal_pct"]
     assert bus["from_dbc"]["ts_s"] == ts_s

@@ -140,14 +140,16 @@ def profile_runs(tmp_path_factory):
     heartbeat consumer time after the firmware ended."""
     from exohil.bus.connect import BusConfig
     from exohil.scenario.loader import load_scenario
+    from exohil.tools.rig.options import Recording, RehearsalOptions
     from exohil.tools.rig.rehearsal import rehearse
     runs = {}
     for profile in PROFILES:
         tmp = tmp_path_factory.mktemp(profile)
         path = profile_scenario(tmp, profile)
         scenario = load_scenario(path)
-        result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), tmp / "run", rerun=False,
-                          linger_s=2 * scenario.drives.controller_timeout_s)
+        result = rehearse(scenario, RehearsalOptions(BusConfig(None, None, None, "embedded"), tmp / "run", str(path),
+                                                     recording=Recording(rerun=False),
+                                                     linger_s=2 * scenario.drives.controller_timeout_s))
         runs[profile] = (scenario, tmp / "run", result)
     return runs
 
@@ -172,9 +174,11 @@ def test_a_drive_whose_torque_actual_lags_one_period_more_does_not_trip_the_mism
     """Over the bus: drives whose 6077h reports the torque of [k−2, k−1) (a slower current loop)."""
     from exohil.bus.connect import BusConfig
     from exohil.scenario.loader import load_scenario
+    from exohil.tools.rig.options import Recording, RehearsalOptions
     from exohil.tools.rig.rehearsal import rehearse
     path = tmp_path / "lag.toml"
     path.write_text("[gait]\ncycles = 1\n[drives]\ntorque_report_lag_periods = 1\n")
-    rehearse(load_scenario(path), str(path), BusConfig(None, None, None, "embedded"), tmp_path / "run", rerun=False)
+    rehearse(load_scenario(path), RehearsalOptions(BusConfig(None, None, None, "embedded"), tmp_path / "run", str(path),
+                                                   recording=Recording(rerun=False)))
     fw = json.loads((tmp_path / "run" / "firmware.json").read_text())
     assert fw["state"] == "DONE" and fw["faults"] == "" and fw["cycles"] == 1000

@@ -102,3 +102,19 @@ def test_each_room_of_tools_imports_only_the_rooms_below_it(room):
         bad = used - ROOMS[room] - {room}
         assert not bad, f"{path.relative_to(ROOT)} imports tools.{bad}; tools/{room} may import {sorted(ROOMS[room])}"
 
+
+
+#: the most parameters a function of the rig takes (self aside): more travel in an options object
+MAX_PARAMETERS = 8
+
+
+def test_no_function_of_the_rig_takes_more_than_a_handful_of_parameters():
+    too_many = []
+    for path in modules("tools/rig"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                a = node.args
+                count = len(a.posonlyargs) + len(a.args) + len(a.kwonlyargs) - (a.args[:1] != [] and a.args[0].arg in ("self", "cls"))
+                if count > MAX_PARAMETERS:
+                    too_many.append(f"{path.relative_to(ROOT)}: {node.name} takes {count}")
+    assert not too_many, "; ".join(too_many)

@@ -16,7 +16,9 @@ from exohil.bus.embedded import EmbeddedBus
 from exohil.scenario.loader import load_scenario
 from exohil.tools.cli.main import main
 from exohil.tools.rig.errors import RunError
-from exohil.tools.rig.rehearsal import rehearse, run_directory_lock
+from exohil.tools.rig.rehearsal import rehearse
+from exohil.tools.rig.options import Recording, RehearsalOptions
+from exohil.tools.rig.run_directory import run_directory_lock
 from exohil.bus.connect import BusConfig
 
 
@@ -64,7 +66,8 @@ def test_a_scenario_error_does_not_echo_a_huge_value(tmp_path, capsys):
 def test_a_run_over_its_budget_still_writes_metrics_with_that_ending(tmp_path):
     scenario = load_scenario(None).with_cycles(2000)
     with pytest.raises(RunError, match="took longer than"):
-        rehearse(scenario, None, BusConfig(None, None, None, "embedded"), tmp_path, budget_s=0.5, rerun=False)
+        rehearse(scenario, RehearsalOptions(BusConfig(None, None, None, "embedded"), tmp_path, budget_s=0.5,
+                                            recording=Recording(rerun=False)))
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["ending"]["kind"] == "over budget"
     assert metrics["firmware"]["state"] in ("STOPPED", "BOOT", "ENABLING", "RUNNING", "DONE")

@@ -17,6 +17,7 @@ from exohil.record.reader import read_entities
 from exohil.scenario.loader import load_scenario
 from exohil.tools.rig.errors import RunError
 from exohil.tools.rig.rehearsal import rehearse
+from exohil.tools.rig.options import RealTime, RehearsalOptions, RunHooks
 
 EMBEDDED = BusConfig(None, None, None, "embedded")
 
@@ -90,7 +91,8 @@ def _realtime_run(tmp_path, during=None, cycles_toml="[gait]\ncycles = 1\n"):
     path.write_text(REALTIME_RUN + cycles_toml)
     out = tmp_path / "rt"
     try:
-        rehearse(load_scenario(path), str(path), EMBEDDED, out, realtime=True, during=during, keep_awake=True)
+        rehearse(load_scenario(path), RehearsalOptions(EMBEDDED, out, str(path), realtime=RealTime(True, keep_awake=True)),
+                 RunHooks(during=during))
     except RunError:
         pass                                     # judged from firmware.json below
     fw = json.loads((out / "firmware.json").read_text())

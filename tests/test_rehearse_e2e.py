@@ -18,6 +18,7 @@ from exohil.dbc.cia402 import NO_SATURATED_SIGNAL, ArithMode, ControllerState, D
 from exohil.firmware.supervisor import Fault
 from exohil.design.gains_builder import compute_gains
 from exohil.tools.rig.closed_loop import make_controller, run_closed_loop, trace_metrics
+from exohil.tools.rig.options import Recording, RehearsalOptions
 from exohil.tools.rig.rehearsal import rehearse
 from exohil.scenario.loader import load_scenario
 
@@ -29,11 +30,12 @@ KILLED_CLIENT = pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThread
 
 
 def one_cycle_rehearsal(out, **options):
-    """A lock-step rehearsal of one gait cycle (1000 periods at 2 ms) on the embedded bus."""
+    """A lock-step rehearsal of one gait cycle (1000 periods at 2 ms) on the embedded bus
+    (``options``: of :class:`RehearsalOptions`)."""
     path = out / "one.toml"
     path.write_text("[gait]\ncycles = 1\n")
     scenario = load_scenario(path)
-    result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, **options)
+    result = rehearse(scenario, RehearsalOptions(BusConfig(None, None, None, "embedded"), out, str(path), **options))
     return scenario, out, result
 
 
@@ -67,7 +69,8 @@ def test_lockstep_run_equals_the_in_process_run(lockstep_run):
 @pytest.fixture(scope="module")
 def fixed_lockstep_run(tmp_path_factory):
     """The same rehearsal with the firmware process running the fixed-point integer model."""
-    return one_cycle_rehearsal(tmp_path_factory.mktemp("rehearse_fixed"), rerun=False, arith="fixed")
+    return one_cycle_rehearsal(tmp_path_factory.mktemp("rehearse_fixed"), recording=Recording(rerun=False),
+                               arith="fixed")
 
 
 def test_fixed_point_firmware_on_the_bus_equals_the_in_process_integer_model(fixed_lockstep_run):

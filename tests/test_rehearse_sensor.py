@@ -16,6 +16,7 @@ from exohil.scenario.loader import load_scenario
 from exohil.tools.rig.closed_loop import make_controller, run_closed_loop
 from exohil.tools.cli.main import main
 from exohil.tools.rig.rehearsal import rehearse
+from exohil.tools.rig.options import Recording, RehearsalOptions
 
 SENSOR_SCENARIO = '[gait]\ncycles = 1\n[controller]\nname = "eso_mpc_sensor"\n[torque_sensor]\npresent = true\n'
 
@@ -24,7 +25,8 @@ def sensor_rehearsal(out, extra=""):
     path = out / "sensor.toml"
     path.write_text(SENSOR_SCENARIO + extra)
     scenario = load_scenario(path)
-    rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, rerun=False)
+    rehearse(scenario, RehearsalOptions(BusConfig(None, None, None, "embedded"), out, str(path),
+                                        recording=Recording(rerun=False)))
     return scenario
 
 

@@ -12,6 +12,7 @@ from exohil.dbc.cia402 import NmtCommand
 from exohil.model.reference import build_reference
 from exohil.tools.rig.closed_loop import make_controller, run_closed_loop
 from exohil.tools.rig.rehearsal import rehearse
+from exohil.tools.rig.options import Recording, RehearsalOptions
 from exohil.scenario.loader import load_scenario
 
 # held still until enabled: the start pose is the one the firmware finds at k = 0
@@ -49,8 +50,9 @@ def offset_rehearsal(tmp_path_factory):
     path.write_text("[gait]\ncycles = 1\n[plant]\nhip_offset_deg = -30.0\nknee_offset_deg = 30.0\n"
                     "hold_until_enabled = true\n")
     scenario = load_scenario(path)
-    result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded"), out, rerun=False,
-                      linger_s=scenario.drives.controller_timeout_s + 0.4)
+    result = rehearse(scenario, RehearsalOptions(BusConfig(None, None, None, "embedded"), out, str(path),
+                                                 recording=Recording(rerun=False),
+                                                 linger_s=scenario.drives.controller_timeout_s + 0.4))
     return scenario, out, result
 
 

@@ -167,13 +167,14 @@ def test_a_lockstep_rehearsal_over_it_equals_the_in_process_run(tmp_path):
     from exohil.bus.connect import BusConfig
     from exohil.scenario.loader import load_scenario
     from exohil.tools.rig.closed_loop import run_closed_loop
+    from exohil.tools.rig.options import Recording, RehearsalOptions, RunHooks
     from exohil.tools.rig.rehearsal import rehearse
     path = tmp_path / "one.toml"
     path.write_text("[gait]\ncycles = 1\n")
     scenario = load_scenario(path)
     lines = []
-    result = rehearse(scenario, str(path), BusConfig(None, None, None, "embedded", "exohil"), tmp_path,
-                      rerun=False, announce=lines.append)
+    result = rehearse(scenario, RehearsalOptions(BusConfig(None, None, None, "embedded", "exohil"), tmp_path, str(path),
+                                                 recording=Recording(rerun=False)), RunHooks(announce=lines.append))
     assert "exohil hub" in lines[0] and "exohil attach -c exohil-" in lines[0]      # how to attach, as printed
     assert result["ending"]["kind"] == "completed"
     plant = np.load(tmp_path / "plant_trace.npz")

@@ -58,13 +58,13 @@ def test_a_bitrate_the_configuration_cannot_use_is_one_line(monkeypatch, capsys,
 
 def test_the_children_get_the_bitrate_too():
     from exohil.bus.connect import BusConfig
-    from exohil.tools.rig.rehearsal import _child_bus_args
-    assert _child_bus_args(BusConfig("socketcan", "can0", 500000, "flags"), None) == [
+    from exohil.bus.connect import child_args
+    assert child_args(BusConfig("socketcan", "can0", 500000, "flags")) == [
         "-i", "socketcan", "-c", "can0", "-b", "500000"]
 
 
 def test_a_second_rehearsal_on_the_same_out_is_refused(capsys, earlier_run):
-    from exohil.tools.rig.rehearsal import run_directory_lock
+    from exohil.tools.rig.run_directory import run_directory_lock
     with run_directory_lock(earlier_run):
         err = one_line_error(capsys, ["rehearse", "--out", str(earlier_run), "--no-rerun"])
     assert f"--out {earlier_run}: in use by another rehearsal" in err

@@ -23,6 +23,7 @@ from exohil.bus.node_process import DEFAULT_RT_PRIORITY, rt_priority
 from exohil.scenario.loader import load_scenario
 from exohil.tools.rig.errors import RunError, UserError
 from exohil.tools.rig.progress import Progress
+from exohil.tools.rig.options import RealTime, Recording, RehearsalOptions, RunHooks
 from exohil.tools.rig.rehearsal import rehearse
 
 BUSY_LOOP = "while True: pass"
@@ -48,9 +49,10 @@ def one_run(scenario_path: str | None, seconds: float, load: int, out: Path, rt:
     scenario = scenario.with_cycles(cycles)
     with busy_loops(load), Progress(f"load {load}", cycles) as progress:
         try:
-            rehearse(scenario, scenario_path, BusConfig(None, None, None, "embedded"), out, realtime=True,
-                     progress=progress, rerun=rerun, rt_priority=rt,
-                     budget_s=120.0 + 2 * seconds, keep_awake=keep_awake)
+            rehearse(scenario, RehearsalOptions(BusConfig(None, None, None, "embedded"), out, scenario_path,
+                                                realtime=RealTime(True, rt_priority=rt, keep_awake=keep_awake),
+                                                recording=Recording(rerun=rerun), budget_s=120.0 + 2 * seconds),
+                     RunHooks(progress=progress))
         except RunError:
             pass                                   # a safe stop is a figure of this benchmark
     doc = json.loads((out / "metrics.json").read_text())

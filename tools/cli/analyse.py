@@ -13,7 +13,7 @@ from exohil.record.reserved_file import write_reserved
 from exohil.model import strict_json
 from exohil.tools.rig.errors import UserError
 from exohil.tools.cli.options import add_check_options, finish_checks, load_check_file
-from exohil.tools.rig.rehearsal import DESCRIPTIONS, copy_descriptions
+from exohil.tools.rig.run_directory import DESCRIPTIONS, copy_descriptions
 from exohil.tools.rig.run_analysis import read_facts, run_document, run_scenario, summary_text
 
 #: what makes a directory a run's: at least one of the processes' outputs or a bus log

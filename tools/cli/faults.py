@@ -11,9 +11,9 @@ from exohil.plant.drive import DriveParams
 from exohil.scenario.loader import RunParams
 from exohil.tools.rig.errors import UserError
 from exohil.tools.rig.fault_campaign import junit, run_row, table
-from exohil.tools.rig.fault_matrix import build_matrix
+from exohil.tools.rig.fault_matrix import Allowances, build_matrix
 from exohil.tools.rig.progress import Progress
-from exohil.tools.rig.rehearsal import run_directory_lock, writable_directory
+from exohil.tools.rig.run_directory import run_directory_lock, writable_directory
 from exohil.tools.rig.run_analysis import crash_reaction_s
 from exohil.tools.cli.options import add_json_option, write_json
 from exohil.tools.rig.task_pool import TaskPool, map_tasks
@@ -53,9 +53,9 @@ def select(names: list[str] | None, ci: bool, ts_s: float | None = None, scenari
     leg = scenario if scenario is not None else load_scenario(None)
     gate = innovation_gate_deg(leg.leg, leg.actuators.limits_nm, s, ts_s)
     crash_s = crash_reaction_s(d, s, realtime=False)
-    rows = build_matrix(s.missed_cycles_to_safe, s.implausible_to_safe, s.pdo_errors_to_safe,
-                        d.controller_timeout_s, s.drive_heartbeat_timeout_s, s.torque_mismatch_cycles,
-                        s.frozen_samples(ts_s), s.feedback_timeout_s, s.frozen_reference_deg, gate, crash_s)
+    rows = build_matrix(Allowances(s.missed_cycles_to_safe, s.implausible_to_safe, s.pdo_errors_to_safe,
+                                   d.controller_timeout_s, s.drive_heartbeat_timeout_s, s.torque_mismatch_cycles,
+                                   s.frozen_samples(ts_s), s.feedback_timeout_s, s.frozen_reference_deg, gate, crash_s))
     if names:
         known = {r.name: r for r in rows}
         bad = [n for n in names if n not in known]

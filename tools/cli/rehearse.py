@@ -12,6 +12,7 @@ from exohil.tools.rig.hints import command
 from exohil.tools.cli.options import (add_arith_option, add_check_options, add_length_options,
                                  add_scenario_option, finish_checks, load_check_file, with_length)
 from exohil.tools.rig.progress import Progress
+from exohil.tools.rig.options import RealTime, Recording, RehearsalOptions, RunHooks
 from exohil.tools.rig.rehearsal import rehearse
 from exohil.tools.rig.run_analysis import summary_text
 from exohil.scenario.loader import load_scenario
@@ -73,12 +74,13 @@ def run(args) -> int:
         live_url, where, pid = start_live_viewer(out)
         print(f"live: streaming to {where} (viewer pid {pid}; it keeps running after the run: "
               f"stop it with kill -- -{pid})", flush=True)
+    options = RehearsalOptions(
+        config, out, args.scenario, args.arith,
+        RealTime(args.realtime, args.rt_priority, args.pin_cpus, args.keep_awake),
+        Recording(not args.no_rerun, live_url, args.log_format, args.log_time),
+        fail_on_ending=checks is None)
     with Progress("rehearse", control_steps(scenario)) as progress:
-        result = rehearse(scenario, args.scenario, config, out, args.realtime, progress,
-                          rerun=not args.no_rerun, arith=args.arith, announce=progress.write,
-                          fail_on_ending=checks is None, log_format=args.log_format,
-                          log_time=args.log_time, live_url=live_url, rt_priority=args.rt_priority,
-                          pin_cpus=args.pin_cpus, keep_awake=args.keep_awake, phase=progress.phase)
+        result = rehearse(scenario, options, RunHooks(progress, progress.phase, progress.write))
     print(summary_text(result))
     log = f"{out}/bus.{args.log_format}"
     print(f"wrote {out}/metrics.json, {out}/summary.txt, {log}, beside the bus's descriptions exohil.dbc and "

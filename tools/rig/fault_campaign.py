@@ -25,6 +25,7 @@ from exohil.tools.rig.junit import Case, write_junit
 from exohil.tools.rig.errors import RunError
 from exohil.tools.rig.fault_injector import Injector
 from exohil.tools.rig.fault_matrix import ZERO_WITHIN_CYCLES, FaultCase, fault_cycle
+from exohil.tools.rig.options import RehearsalOptions, RunHooks
 from exohil.tools.rig.rehearsal import rehearse
 from exohil.scenario.loader import RunParams, load_scenario
 
@@ -117,7 +118,8 @@ def run_row(case: FaultCase, out: Path, config: BusConfig, base: str = "") -> Ro
     injector = Injector(case, fault_cycle(scenario.run.ts_s), server.pid if server else None) if case.how in ("node", "signal") else None
     start = time.monotonic()
     try:
-        rehearse(scenario, str(path), config, out, budget_s=120.0, during=injector, linger_s=case.linger_s)
+        rehearse(scenario, RehearsalOptions(config, out, str(path), budget_s=120.0, linger_s=case.linger_s),
+                 RunHooks(during=injector))
     except RunError:
         pass                               # a fault ending: the verdict reads what the run wrote
     finally:

@@ -72,23 +72,41 @@ def _node(name, fault, expected, endings, action, detect_cycles=0, ci=False):
     return FaultCase(name, fault, "node", expected, endings, action=action, detect_cycles=detect_cycles, ci=ci)
 
 
-def _signal(name, fault, expected, endings, target, sig, resume_s=0.0, detect_cycles=0, detect_s=0.0, ci=False):
+def _signal(name, fault, expected, endings, target, sig, resume_s=0.0, **row):
+    """A row that sends ``sig`` to ``target`` (SIGCONT ``resume_s`` after, if > 0); ``row``:
+    ``detect_cycles``, ``detect_s``, ``ci``."""
+    detect_cycles = row.get("detect_cycles", 0)
+    detect_s, ci = row.get("detect_s", 0.0), row.get("ci", False)
     linger = 2 * detect_s + 0.5 if target == "firmware" else 0.0    # the drives' consumer must get its time
     return FaultCase(name, fault, "signal", expected, endings, action=("signal", target, sig, resume_s),
                      detect_cycles=detect_cycles, detect_s=detect_s, ci=ci, external_bus=target == "bus",
                      linger_s=linger)
 
 
-def build_matrix(missed_cycles_to_safe: int = 3, implausible_to_safe: int = 3, pdo_errors_to_safe: int = 3,
-                 consumer_s: float = 0.5, drive_hb_s: float = 0.5, torque_mismatch_cycles: int = 3,
-                 frozen_samples: int = 21, feedback_timeout_s: float = 0.5,
-                 frozen_reference_deg: float = 0.5, gate_deg: tuple[float, float] = (0.13, 0.28),
-                 crash_s: float = 2.1) -> list[FaultCase]:
-    """The rows, with the detection allowances of the scenario's supervisor settings;
-    ``gate_deg``: the innovation gate one period after a sample, hip and knee
-    (``firmware.supervisor.innovation_gate_deg``), for the spoofs just inside it; ``crash_s``:
+@dataclass(frozen=True)
+class Allowances:
+    """The detection allowances the rows are judged by, from the supervisor's and the drives'
+    settings: ``gate_deg`` the innovation gate one period after a sample, hip and knee
+    (``firmware.supervisor.innovation_gate_deg``), for the spoofs just inside it; ``crash_s``
     when the drives must react to a dead firmware in lock-step, after its last heartbeat
     (``tools.rig.run_analysis.crash_reaction_s``)."""
+    missed_cycles_to_safe: int = 3
+    implausible_to_safe: int = 3
+    pdo_errors_to_safe: int = 3
+    consumer_s: float = 0.5                 # the drives' heartbeat consumer time
+    drive_hb_s: float = 0.5                 # the firmware's timeout on a drive's heartbeat
+    torque_mismatch_cycles: int = 3
+    frozen_samples: int = 21
+    feedback_timeout_s: float = 0.5
+    frozen_reference_deg: float = 0.5
+    gate_deg: tuple[float, float] = (0.13, 0.28)
+    crash_s: float = 2.1
+
+
+def build_matrix(allowances: Allowances = Allowances()) -> list[FaultCase]:
+    """The rows, with the detection ``allowances`` of the scenario's supervisor settings."""
+    (missed_cycles_to_safe, implausible_to_safe, pdo_errors_to_safe, consumer_s, drive_hb_s, torque_mismatch_cycles,
+     frozen_samples, feedback_timeout_s, frozen_reference_deg, gate_deg, crash_s) = dataclasses.astuple(allowances)
     miss, impl, pdo = missed_cycles_to_safe - 1, implausible_to_safe - 1, pdo_errors_to_safe - 1
     late_windows = math.ceil(1.0 / feedback_timeout_s)     # delay_1s: windows that time out before stale data
     rows = []
