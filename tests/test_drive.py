@@ -142,7 +142,8 @@ def test_heartbeats_queued_during_a_plant_stall_are_counted_before_the_consumer_
     import time
     from exohil.bus.codec import Codec
     from conftest import configure_plant
-    from exohil.plant.main import PlantNode, serve
+    from exohil.plant.loop import serve
+    from exohil.plant.node import PlantNode
     from exohil.scenario.loader import load_scenario
     codec = Codec()
     s = load_scenario(None)
@@ -178,7 +179,7 @@ def test_lockstep_consumer_spares_a_stalled_firmware_but_not_a_dead_one():
     the wall clock and on the simulated one, or with the SYNCs silent that long (a firmware
     that died); real time judges the wall clock alone."""
     from types import SimpleNamespace
-    from exohil.plant.main import PlantNode
+    from exohil.plant.node import PlantNode
     from exohil.scenario.loader import load_scenario
     s = load_scenario(None)
     node = SimpleNamespace(s=s, realtime=False, last_controller_hb=100.0, controller_hb_sync=50, syncs_seen=50,

@@ -9,7 +9,7 @@ import pytest
 from exohil.bus.codec import Codec
 from conftest import configure_plant
 from exohil.dbc.cia402 import DriveState, EmcyCode, NmtCommand, NmtState
-from exohil.plant.main import PlantNode
+from exohil.plant.node import PlantNode
 from exohil.scenario.loader import load_scenario
 
 

@@ -12,7 +12,7 @@ from exohil.design.discretize import joint_model
 from exohil.firmware.gains import GainsError
 from exohil.firmware.registry import CONTROLLERS
 from exohil.model.drive_timing import DriveTiming
-from exohil.plant.main import PlantNode
+from exohil.plant.node import PlantNode
 from conftest import configure_plant
 from exohil.tools.rig.closed_loop import make_controller, run_closed_loop, trace_metrics
 

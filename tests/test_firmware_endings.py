@@ -10,7 +10,8 @@ import time
 from exohil.bus.codec import Codec
 from exohil.dbc.cia402 import JOINTS, Controlword, DriveState, NmtState, statusword
 from exohil.firmware.cia402_master import enable_words
-from exohil.firmware.main import FirmwareNode, Loop
+from exohil.firmware.loop import Loop
+from exohil.firmware.node import FirmwareNode
 from exohil.firmware.registry import build_controller
 from exohil.firmware.supervisor import Fault
 from exohil.model.reference import build_reference

@@ -3,7 +3,7 @@ answer does not wait for the RK4 steps), and uses that only when nothing changed
 from exohil.bus.codec import Codec
 from exohil.dbc.cia402 import DriveState
 from exohil.dbc.drive_objects import CST_MODE
-from exohil.plant.main import PlantNode
+from exohil.plant.node import PlantNode
 from exohil.scenario.loader import load_scenario
 
 

@@ -164,7 +164,7 @@ def test_at_1_khz_the_diagnostics_keep_their_dbc_cycle_time():
     # the default 2 ms, every tenth at 1 kHz (the process data go every period); DIAG_Arith stays
     # at 100 ms (the computed-torque demo: a controller with no design to look up per period)
     from exohil.bus.codec import Codec
-    from exohil.firmware.main import FirmwareNode
+    from exohil.firmware.node import FirmwareNode
     from exohil.firmware.registry import scenario_controller
     counts = {}
     for ts in (0.01, 0.002, 0.001):

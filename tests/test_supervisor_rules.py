@@ -10,7 +10,8 @@ import pytest
 from exohil.bus.codec import Codec
 from exohil.bus.units import torque_to_permille
 from exohil.dbc.cia402 import JOINTS, Controlword, DriveState, NmtCommand, NmtState, statusword
-from exohil.firmware.main import FirmwareNode, Loop
+from exohil.firmware.loop import Loop
+from exohil.firmware.node import FirmwareNode
 from exohil.firmware.registry import build_controller
 from exohil.firmware.supervisor import Fault, innovation_bound_rad
 from exohil.firmware.torque_report import TorqueReport

@@ -16,7 +16,7 @@ from exohil.tools.cli.options import add_json_option, add_scenario_option, write
 from exohil.scenario.loader import load_scenario
 
 
-FIRMWARE_SIGNALS = 22      # what firmware/main.py records per cycle for an ESO controller
+FIRMWARE_SIGNALS = 22      # what firmware/node.py records per cycle for an ESO controller
 
 
 def add_subparser(sub) -> None:

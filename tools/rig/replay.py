@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from exohil.bus.codec import Codec
 from exohil.bus.units import permille_to_torque
 from exohil.dbc.cia402 import JOINTS, ControllerState
-from exohil.firmware.main import FirmwareNode, reference_for
+from exohil.firmware.node import FirmwareNode, reference_for
 from exohil.firmware.registry import scenario_controller
 
 SENT_BY_FIRMWARE = ("SYNC", "NMT", "HB_Controller")
