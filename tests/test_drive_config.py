@@ -131,7 +131,9 @@ def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(
     from exohil.scenario.loader import load_scenario
 
     scenario = tmp_path / "s.toml"
-    scenario.write_text("[gait]\ncycles = 1\n[supervisor]\nenable_timeout_s = 0.3\n")
+    # the LocalNodes answer no SYNC: each of the enable sequence's SYNCs waits its window out, so the
+    # timeout (in SYNC periods, lock-step) is the shortest it may be: 25 windows of 0.05 s, not 150 of 0.3 s
+    scenario.write_text("[gait]\ncycles = 1\n[supervisor]\nenable_timeout_s = 0.05\n")
     s = load_scenario(scenario)
     (tmp_path / "gains.json").write_text(compute_gains("eso_mpc", s.params_for("eso_mpc"), s.run.ts_s,
                                                        timing=s.drives.timing).to_json())
