@@ -9,6 +9,8 @@ from exohil.scenario.loader import load_scenario
 from exohil.tools.rig.rehearsal import rehearse
 from exohil.tools.rig.options import Recording, RehearsalOptions
 
+pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
+
 
 def test_every_sync_message_scales_with_the_period_and_the_diagnostics_keep_their_cycle_time():
     db = load_database()

@@ -9,6 +9,8 @@ import pytest
 from exohil.bus.codec import Codec
 from exohil.tools.cli.main import main
 
+pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
+
 
 @pytest.mark.parametrize("fmt", ["blf", "asc"])
 def test_the_bus_log_in_another_format_is_read_back_and_analysed(tmp_path, capsys, fmt):

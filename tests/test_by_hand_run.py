@@ -9,11 +9,14 @@ import subprocess
 import sys
 import time
 
+import pytest
 import numpy as np
 
 from exohil.bus.embedded import EmbeddedBus
 from exohil.scenario.loader import load_scenario
 from exohil.tools.rig.closed_loop import run_closed_loop, trace_metrics
+
+pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
 
 EXOHIL = [sys.executable, "-u", "-m", "exohil.tools.cli.main"]
 CYCLES = 300

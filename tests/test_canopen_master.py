@@ -9,6 +9,8 @@ import pytest
 
 from exohil.bus.eds import eds_path
 
+pytestmark = [pytest.mark.slow]   # docs/architecture.md, "Tests"
+
 TS = 0.01          # the master's SYNC period (a Python thread keeps 10 ms better than the rig's 2 ms)
 
 

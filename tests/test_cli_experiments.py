@@ -17,6 +17,7 @@ def one_cycle(write_toml):
     return str(write_toml("[gait]\ncycles = 1\n[step]\nduration_s = 1.5\n"))
 
 
+@pytest.mark.slow
 def test_compare_writes_table2_json(write_toml, tmp_path, capsys):
     # eso_mpc_paper with a move weight whose gains do not fit the integer model's formats: its
     # fixed-point row is left out, with the reason
@@ -47,6 +48,7 @@ def test_compare_writes_table2_json(write_toml, tmp_path, capsys):
     assert "not run: eso_mpc_paper:fixed: its design does not fit" in text
 
 
+@pytest.mark.slow
 def test_step_writes_its_json(one_cycle, tmp_path):
     out = tmp_path / "s.json"
     assert main(["step", "--scenario", one_cycle, "--json", str(out)]) == 0
@@ -68,6 +70,7 @@ def test_step_response_measures_a_known_curve():
     assert r["settling_time_s"] == pytest.approx(0.1 * np.log(50), abs=0.011)  # into ±2 %
 
 
+@pytest.mark.slow
 def test_sweep_counts_draws(one_cycle, tmp_path):
     out = tmp_path / "w.json"
     assert main(["sweep", "--draws", "2", "--scenario", one_cycle, "--json", str(out)]) == 0
@@ -77,6 +80,7 @@ def test_sweep_counts_draws(one_cycle, tmp_path):
         assert r["diverged"] + r["transient"] + r["chattering"] <= 2
 
 
+@pytest.mark.slow
 def test_sweep_in_fixed_point_counts_the_draws_that_saturate(one_cycle, tmp_path):
     out = tmp_path / "w.json"
     assert main(["sweep", "--draws", "1", "--arith", "fixed", "--scenario", one_cycle, "--json", str(out)]) == 0
@@ -115,6 +119,7 @@ def test_gains_rejects_a_controller_without_gains(tmp_path, capsys):
     assert "expected a controller that runs on gains" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_bench_prints_scalar_and_numpy_figures(capsys):
     assert main(["bench", "--repeats", "1", "--sweep-draws", "1", "--startup-repeats", "1", "--soak-cycles", "600",
                  "--lockstep-cycles", "500"]) == 0

@@ -9,7 +9,7 @@ from exohil.design.gains_builder import compute_gains
 from exohil.firmware.registry import COMPARED, CONTROLLERS
 from exohil.model.drive_timing import DriveTiming
 from exohil.scenario.loader import ScenarioError, load_scenario
-from exohil.tools import tuning
+from exohil.tools.studies import tuning
 from exohil.tools.cli.main import main
 from exohil.tools.rig.task_pool import TaskPool
 

@@ -2,7 +2,9 @@
 one takes minutes), in one working directory in the order documented: each ends with exit 0,
 or, where it needs what this machine has not (SocketCAN, a display), with a one-line error and
 exit 2; never a traceback. And every option docs/cli.md lists exists on its command."""
+import contextlib
 import functools
+import io
 import os
 import re
 import shlex
@@ -72,6 +74,8 @@ def documented_check_file() -> str:
     return "\n".join(line[4:] for line in block.splitlines()) + "\n"
 
 
+@pytest.mark.slow
+@pytest.mark.bus
 def test_every_documented_command_runs_without_a_traceback(tmp_path):
     (tmp_path / SHORT).write_text("[run]\ncycles = 500\n[gait]\ncycles = 1\n")     # 1 s at the default 2 ms
     (tmp_path / "ci.toml").write_text(documented_check_file())
@@ -142,14 +146,20 @@ def cli_table_rows() -> list[tuple[str, set[str]]]:
     for cells in re.findall(r"^\| `([^|]*?(?:\\\|[^|]*?)*)` \|", text, re.M):
         for part in cells.split("`, `"):
             words = part.split()
-            rows.append((words[0], set(re.findall(r"(?<![\w-])(--?[a-zA-Z][\w-]*)", part))))
+            if re.fullmatch(r"[a-z][\w-]*", words[0]):         # a command's row (not the checks' table)
+                rows.append((words[0], set(re.findall(r"(?<![\w-])(--?[a-zA-Z][\w-]*)", part))))
     return rows
 
 
 @functools.lru_cache(maxsize=None)
 def help_of(command: str) -> str:
-    return subprocess.run([sys.executable, "-m", "exohil", command, "-h"], capture_output=True, text=True,
-                          timeout=60).stdout
+    """``exohil COMMAND -h`` as a user sees it (in process: argparse prints it and exits 0)."""
+    from exohil.tools.cli.main import main
+    shown = io.StringIO()
+    with contextlib.redirect_stdout(shown), pytest.raises(SystemExit) as done:
+        main([command, "-h"])
+    assert done.value.code == 0, command
+    return shown.getvalue()
 
 
 @pytest.mark.parametrize("command, options", cli_table_rows())
@@ -164,7 +174,7 @@ def test_the_commands_take_scenario_and_the_bus_options_as_docs_cli_says():
     said = re.search(r"Every command but ((?:`[\w-]+`(?:, | and )?)+) takes `--scenario FILE`", text)
     assert said, "docs/cli.md no longer says which commands take --scenario"
     without = set(re.findall(r"`([\w-]+)`", said.group(1)))
-    commands = {command for command, _ in cli_table_rows() if re.fullmatch(r"[a-z][\w-]*", command)}
+    commands = {command for command, _ in cli_table_rows()}
     wrong = {c for c in commands if ("--scenario" in help_of(c)) == (c in without)}
     assert commands and not wrong, f"--scenario is not as docs/cli.md says for {sorted(wrong)}"
     # python-can's bus options on every command that opens a bus

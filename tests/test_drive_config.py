@@ -115,6 +115,8 @@ def test_a_torque_limit_the_drive_cannot_hold_is_refused():
     assert w.drives[2].get(0x6060) == 0                 # nothing written to that drive: it stays out of torque mode
 
 
+@pytest.mark.slow
+@pytest.mark.bus
 def test_the_firmware_configures_a_foreign_drive_canopen_localnode_from_our_eds(tmp_path):
     """exohil's firmware process against two canopen LocalNodes built from dbc/drive.eds, on the
     embedded bus: the whole SDO configuration completes and every value lands in their

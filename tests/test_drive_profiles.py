@@ -15,6 +15,8 @@ from exohil.dbc.drive_objects import pdo_mappings
 from exohil.dbc.drive_profiles import PROFILES, DriveProfile
 from exohil.firmware.drive_config import ConfigError, DriveSettings, configure
 
+pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
+
 
 class Wire:
     """The firmware's SDO client and two drives of the given profiles, each frame delivered at once."""

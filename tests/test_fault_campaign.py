@@ -12,7 +12,8 @@ from exohil.tools.rig.fault_matrix import FaultCase
 CI_ROWS = select(None, ci=True)
 # python-can-remote's server thread raises when a SIGKILLed client's socket goes away (the
 # library's, in this process; the run is unaffected): not a finding of these rows
-pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+pytestmark = [pytest.mark.slow, pytest.mark.bus,
+              pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")]
 
 
 def _marked(case):

@@ -7,6 +7,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from exohil.bus.codec import Codec
 from exohil.dbc.cia402 import JOINTS, Controlword, DriveState, NmtState, statusword
 from exohil.firmware.cia402_master import enable_words
@@ -99,6 +101,8 @@ def test_drive_heartbeats_are_judged_on_simulated_time_in_lock_step_and_on_the_w
     assert node.heartbeat_age_s("Hip", now=100.0) > timeout    # real time: the wall clock
 
 
+@pytest.mark.slow
+@pytest.mark.bus
 def test_a_firmware_or_plant_output_directory_that_cannot_be_made_is_refused_up_front(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")

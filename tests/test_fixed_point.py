@@ -158,6 +158,7 @@ def make_controller_for(gains, leg, arith="float"):
     return ObserverMpc(gains, leg, build_reference(s), gains.ts_s, (50.0, 25.0), arith)
 
 
+@pytest.mark.cross
 @NEEDS_ARM
 def test_cortex_m4_build_calls_no_soft_helper_and_m0_would(tmp_path):
     program = program_for("eso_mpc")
@@ -168,6 +169,7 @@ def test_cortex_m4_build_calls_no_soft_helper_and_m0_would(tmp_path):
     assert M4_FLAGS[0] == "-mcpu=cortex-m4"
 
 
+@pytest.mark.cross
 @NEEDS_M4
 def test_on_an_emulated_cortex_m4_the_c_step_is_bit_exact(short_gait, tmp_path):
     program, initial, inputs = nominal_vectors(short_gait, "eso_mpc")
@@ -185,6 +187,7 @@ def test_on_an_emulated_cortex_m4_the_c_step_is_bit_exact(short_gait, tmp_path):
     assert step_hashes(program, other, randoms)[0] != run["hashes"][0]
 
 
+@pytest.mark.slow
 @NEEDS_GCC
 def test_fixed_check_command_reports_bit_exact(tmp_path, capsys):
     assert main(["fixed-check", "--random-steps", "500", "--out", str(tmp_path), "--json", str(tmp_path / "r.json")]) == 0

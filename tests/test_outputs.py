@@ -21,6 +21,8 @@ from exohil.tools.rig.options import Recording, RehearsalOptions
 from exohil.tools.rig.run_directory import run_directory_lock
 from exohil.bus.connect import BusConfig
 
+pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
+
 
 def one_line(capsys, argv, code=2) -> str:
     assert main(argv) == code

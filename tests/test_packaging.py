@@ -7,6 +7,8 @@ import tomllib
 import zipfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -20,6 +22,8 @@ def test_every_folder_with_an_init_is_a_listed_subpackage():
     assert folders | {"exohil"} == listed_packages()
 
 
+@pytest.mark.slow
+@pytest.mark.bus
 def test_the_wheel_installed_in_a_fresh_venv_runs_a_rehearsal(tmp_path):
     built = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w",
                             str(tmp_path / "dist")], capture_output=True, text=True, timeout=300)

@@ -14,6 +14,8 @@ import sys
 import termios
 import time
 
+import pytest
+
 from exohil.tools.rig.progress import Progress
 
 
@@ -60,6 +62,8 @@ def _read_all(fd: int, proc, timeout_s: float = 120.0) -> str:
     return b"".join(chunks).decode(errors="replace")
 
 
+@pytest.mark.slow
+@pytest.mark.bus
 def test_on_a_terminal_a_bar_that_never_shares_a_line_with_the_lines_before_it(tmp_path):
     # exohil rehearse on a pty: the bar redraws with \r, and nothing printed before it is torn
     master, slave = pty.openpty()

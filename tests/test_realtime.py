@@ -19,6 +19,8 @@ from exohil.tools.rig.errors import RunError
 from exohil.tools.rig.rehearsal import rehearse
 from exohil.tools.rig.options import RealTime, RehearsalOptions, RunHooks
 
+pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
+
 EMBEDDED = BusConfig(None, None, None, "embedded")
 
 

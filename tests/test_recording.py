@@ -34,6 +34,8 @@ def test_recorder_batches_and_reads_back(tmp_path):
     assert e["/s"]["values"] == ["ONE", "TWO"]
 
 
+@pytest.mark.slow
+@pytest.mark.bus
 def test_a_rehearsal_records_every_entity_once_per_cycle(tmp_path):
     scenario = tmp_path / "one.toml"
     scenario.write_text("[gait]\ncycles = 1\n")
@@ -62,6 +64,8 @@ def test_a_rehearsal_records_every_entity_once_per_cycle(tmp_path):
         assert m["Me_deg"] == pytest.approx(metrics[j]["Me_deg"], rel=1e-9)
 
 
+@pytest.mark.slow
+@pytest.mark.bus
 def test_no_rerun_writes_no_recording(tmp_path):
     scenario = tmp_path / "one.toml"
     scenario.write_text("[gait]\ncycles = 1\n")
@@ -96,6 +100,7 @@ def test_view_lists_a_run_directory_and_refuses_bad_paths(tmp_path, capsys):
     assert "expected a run directory or an .rrd file" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_compare_and_step_write_recordings_and_figures(tmp_path, write_toml):
     scenario = str(write_toml("[gait]\ncycles = 1\n[step]\nduration_s = 1.0\n"))
     out = tmp_path / "cmp"

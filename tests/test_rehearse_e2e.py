@@ -22,6 +22,8 @@ from exohil.tools.rig.options import Recording, RehearsalOptions
 from exohil.tools.rig.rehearsal import rehearse
 from exohil.scenario.loader import load_scenario
 
+pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -18,6 +18,8 @@ from exohil.tools.cli.main import main
 from exohil.tools.rig.rehearsal import rehearse
 from exohil.tools.rig.options import Recording, RehearsalOptions
 
+pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
+
 SENSOR_SCENARIO = '[gait]\ncycles = 1\n[controller]\nname = "eso_mpc_sensor"\n[torque_sensor]\npresent = true\n'
 
 

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
+
 
 def alive_children(out: Path) -> list[str]:
     """Command lines of the live processes started for this run directory."""

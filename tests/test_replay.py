@@ -9,6 +9,8 @@ from exohil.design.gains_builder import compute_gains
 from exohil.tools.cli.main import main
 from exohil.scenario.loader import load_scenario
 
+pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
+
 
 @pytest.fixture(scope="module", params=["float", "fixed"])
 def recorded_run(request, tmp_path_factory):

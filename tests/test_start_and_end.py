@@ -15,6 +15,8 @@ from exohil.tools.rig.rehearsal import rehearse
 from exohil.tools.rig.options import Recording, RehearsalOptions
 from exohil.scenario.loader import load_scenario
 
+pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
+
 # held still until enabled: the start pose is the one the firmware finds at k = 0
 POSES = {"30deg-off": dict(hip_offset_deg=-30.0, knee_offset_deg=30.0, hold_until_enabled=True),
          "hanging": dict(start="hanging", hold_until_enabled=True)}

@@ -4,9 +4,12 @@ import dataclasses
 import subprocess
 import sys
 
+import pytest
 from exohil.tools.bench.sweep import same
 from exohil.tools.studies.experiments import sweep
 from exohil.tools.rig.task_pool import TaskPool, map_tasks
+
+pytestmark = [pytest.mark.slow]   # docs/architecture.md, "Tests"
 
 
 def test_a_sweep_on_two_workers_equals_the_serial_sweep(short_gait):

@@ -162,6 +162,8 @@ def test_canopen_sdo_client_and_server_talk_over_it(channel):
             client_net.disconnect()
 
 
+@pytest.mark.slow
+@pytest.mark.bus
 def test_a_lockstep_rehearsal_over_it_equals_the_in_process_run(tmp_path):
     import numpy as np
     from exohil.bus.connect import BusConfig

@@ -16,8 +16,9 @@ import pytest
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 playwright = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install -e '.[dev]')")
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (scripts/setup.sh "
-                                                         "installs it where apt is usable)")
+pytestmark = [pytest.mark.slow, pytest.mark.bus, pytest.mark.browser,
+              pytest.mark.skipif(CHROMIUM is None, reason="Debian's chromium is not installed (scripts/setup.sh "
+                                                         "installs it where apt is usable)")]
 LOCAL = re.compile(r"^(https?|wss?)://127\.0\.0\.1[:/]")
 FLAGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 VIEWS = ("hip: angle (deg)", "knee: motor torque (N", "leg (sagittal)", "controller and drive states")

@@ -14,7 +14,7 @@ class RunError(Exception):
 
 
 def run_script(main, argv=None) -> int:
-    """``python -m exohil.tools.X``: ``main(argv)``, with a user's mistake (a bad scenario or
+    """``python -m exohil.tools.ROOM.X``: ``main(argv)``, with a user's mistake (a bad scenario or
     value) as one line and exit code 2, as on the ``exohil`` commands."""
     from exohil.scenario.loader import ScenarioError
     try:
