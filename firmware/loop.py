@@ -16,7 +16,7 @@ from exohil.firmware.drive_config import Boot, ConfigError, configure, disarm, s
 from exohil.firmware.qformats import FormatError
 from exohil.firmware.supervisor import (Fault, angle_faults, describe)
 from exohil.model.timing_stats import LoopTiming
-from exohil.record.recorder import NullRecorder
+from exohil.record.null_recorder import NullRecorder
 
 from exohil.firmware.node import (DRAIN_MAX, IDLE_GC_MARGIN_S, RESET_REPEAT_S, SENSOR_GRACE_S, SPIN_S, FirmwareNode,
                                   record_cycle, log)

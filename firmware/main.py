@@ -39,7 +39,7 @@ from exohil.firmware.observer_mpc import ARITH_MODES
 from exohil.firmware.qformats import FormatError
 from exohil.model import strict_json
 from exohil.model.timing_stats import bin_edges_us
-from exohil.record.recorder import NullRecorder
+from exohil.record.null_recorder import NullRecorder
 from exohil.record.reserved_file import write_reserved
 
 from exohil.firmware.node import WALL_CLOCK_STAMPS, WIRE_ORDER_ECHO, FirmwareNode, arith_summary, log, reference_for

@@ -25,7 +25,7 @@ from exohil.plant.faults import PlantFaults
 from exohil.plant.sensor_node import SensorNode
 from exohil.plant.setup import build_plant
 from exohil.plant.torque_sensor import build_torque_sensor
-from exohil.record.recorder import NullRecorder
+from exohil.record.null_recorder import NullRecorder
 from exohil.record.row_store import RowStore
 
 

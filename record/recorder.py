@@ -199,9 +199,5 @@ class RunRecorder:
         self.closed = True
 
 
-class NullRecorder:
-    """``--no-rerun``: the same calls, nothing recorded."""
-    dropped = 0
+from exohil.record.null_recorder import NullRecorder  # noqa: E402,F401 - where it was imported from
 
-    def __getattr__(self, name):
-        return lambda *args, **kwargs: None

@@ -22,8 +22,11 @@ def test_compare_writes_table2_json(write_toml, tmp_path, capsys):
     # eso_mpc_paper with a move weight whose gains do not fit the integer model's formats: its
     # fixed-point row is left out, with the reason
     one_cycle = str(write_toml("[gait]\ncycles = 1\n[controller.eso_mpc_paper]\nq_hip = 1e-6\nq_knee = 1e-6\n"))
-    out = tmp_path / "c.json"
-    assert main(["compare", "--scenario", one_cycle, "--json", str(out)]) == 0
+    out, run = tmp_path / "c.json", tmp_path / "cmp"
+    assert main(["compare", "--scenario", one_cycle, "--json", str(out), "--out", str(run), "--plot"]) == 0
+    # the recording and the figures of the same run (one compare for both: it is the slow part)
+    for name in ("compare.rrd", "fig5_hip_tracking.png", "fig6_knee_tracking.png", "fig7_torques.png", "table2.png"):
+        assert (run / name).stat().st_size > 1000, name
     doc = json.loads(out.read_text())
     assert doc["rpdo_apply"] == "next_sync" and doc["ts_s"] == 0.002
     assert set(doc["controllers"]) == (set(COMPARED) | {fixed_row("eso_mpc")} | {timing_row(n, "ideal") for n in COMPARED})
@@ -50,8 +53,9 @@ def test_compare_writes_table2_json(write_toml, tmp_path, capsys):
 
 @pytest.mark.slow
 def test_step_writes_its_json(one_cycle, tmp_path):
-    out = tmp_path / "s.json"
-    assert main(["step", "--scenario", one_cycle, "--json", str(out)]) == 0
+    out, run = tmp_path / "s.json", tmp_path / "stp"
+    assert main(["step", "--scenario", one_cycle, "--json", str(out), "--out", str(run), "--plot"]) == 0
+    assert (run / "step.rrd").exists() and (run / "fig4_step.png").stat().st_size > 1000
     doc = json.loads(out.read_text())
     for r in doc["controllers"].values():
         assert set(r) >= {"rise_time_s", "overshoot_pct", "settling_time_s", "terminal_error_deg"}

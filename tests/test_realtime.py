@@ -19,7 +19,6 @@ from exohil.tools.rig.errors import RunError
 from exohil.tools.rig.rehearsal import rehearse
 from exohil.tools.rig.options import RealTime, RehearsalOptions, RunHooks
 
-pytestmark = [pytest.mark.slow, pytest.mark.bus]   # docs/architecture.md, "Tests"
 
 EMBEDDED = BusConfig(None, None, None, "embedded")
 
@@ -72,6 +71,9 @@ def test_garbage_is_collected_only_when_the_loop_says_so_and_restored_after():
     assert gc.isenabled() == enabled and gc.get_freeze_count() == 0
 
 
+@pytest.mark.slow
+@pytest.mark.bus
+@pytest.mark.wallclock
 def test_a_scheduler_that_is_not_permitted_gives_one_note_and_the_normal_scheduler(monkeypatch):
     def refuse(*_):
         raise PermissionError(1, "Operation not permitted")
@@ -101,6 +103,8 @@ def _realtime_run(tmp_path, during=None, cycles_toml="[gait]\ncycles = 1\n"):
     return out, fw, json.loads((out / "metrics.json").read_text())
 
 
+@pytest.mark.slow
+@pytest.mark.bus
 @pytest.mark.wallclock
 def test_realtime_with_the_default_supervisor_holds_its_period(tmp_path):
     # the supervisor as shipped (3 misses in a row stop the run). Measured on this 2-core VM
@@ -143,6 +147,8 @@ def _stop_firmware_once(after_syncs: int, stop_s: float, report: dict):
     return hook
 
 
+@pytest.mark.slow
+@pytest.mark.bus
 @pytest.mark.wallclock
 def test_a_stall_of_the_firmware_shows_with_its_real_length(tmp_path):
     # 60 ms without the firmware (SIGSTOP) in the middle of a 100 Hz run: the SYNC after it is an

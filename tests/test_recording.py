@@ -99,14 +99,3 @@ def test_view_lists_a_run_directory_and_refuses_bad_paths(tmp_path, capsys):
     assert main(["view", str(tmp_path / "x.txt")]) == 2
     assert "expected a run directory or an .rrd file" in capsys.readouterr().err
 
-
-@pytest.mark.slow
-def test_compare_and_step_write_recordings_and_figures(tmp_path, write_toml):
-    scenario = str(write_toml("[gait]\ncycles = 1\n[step]\nduration_s = 1.0\n"))
-    out = tmp_path / "cmp"
-    assert main(["compare", "--scenario", scenario, "--out", str(out), "--plot"]) == 0
-    for name in ("compare.rrd", "fig5_hip_tracking.png", "fig6_knee_tracking.png", "fig7_torques.png", "table2.png"):
-        assert (out / name).stat().st_size > 1000, name
-    out = tmp_path / "stp"
-    assert main(["step", "--scenario", scenario, "--out", str(out), "--plot"]) == 0
-    assert (out / "step.rrd").exists() and (out / "fig4_step.png").stat().st_size > 1000

@@ -103,8 +103,9 @@ class Progress:
         self._bar.update(self.done - self._bar.n)
 
     def _tick(self) -> None:
-        while not self._closed.wait(min(1.0, self.every_s)):
-            if time.monotonic() - self.last_line >= self.every_s:
+        step = min(1.0, self.every_s / 4)          # a line comes at most every_s after the last one
+        while not self._closed.wait(step):
+            if time.monotonic() - self.last_line >= self.every_s - step:
                 what = self.current_phase or self._counted()
                 self._line(f"{self.description}: still at {what}, {self._elapsed()}")
 
