@@ -23,7 +23,7 @@ SHORTER = {"rehearse": ["--cycles", "30"], "simulate": ["--cycles", "30"], "comp
            "step": ["--scenario", SHORT], "sweep": ["--scenario", SHORT], "bench": ["--repeats", "1", "--sweep-draws", "0", "--startup-repeats", "0", "--soak-cycles", "0",
                      "--lockstep-cycles", "0"],
            "fixed-check": ["--random-steps", "200"], "faults": ["--only", "emcy_over_current"],
-           "ablation": ["--scenario", SHORT], "timing_study": ["--scenario", SHORT, "--draws", "1", "--periods-ms", "10"]}
+           "ablation": ["--scenario", SHORT], "timing_study": ["--scenario", SHORT, "--draws", "1", "--periods-ms", "10", "--timing", "next_sync"]}
 REPLACE = {("sweep", "--draws"): "1", ("timing_study", "--draws"): "1",
            ("realtime_soak", "--minutes"): "0.05", ("realtime_soak", "--loads"): "0",
            ("realtime_soak", "--seconds"): "3"}

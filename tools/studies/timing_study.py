@@ -28,6 +28,7 @@ from exohil.tools.studies.tuning import NoDesign, candidate_params, design_rule
 PERIODS_S = (0.002, 0.004, 0.005, 0.01)
 HELD_OUT_SEEDS = tuple(range(1000, 1020))
 NAME = "eso_mpc"
+MODES = ("ideal", "next_sync")     # [drives] rpdo_apply: the paper's zero-delay torque, CiA 301 sync RPDO
 
 
 def at_period(base, ts_s: float, mode: str):
@@ -44,7 +45,7 @@ def run(s) -> dict:
             "hf_rms_pct": max(m[j]["hf_rms_pct"] for j in ("hip", "knee"))}
 
 
-def study(base, periods=PERIODS_S, modes=("ideal", "next_sync"), draws=len(HELD_OUT_SEEDS), pool=None) -> list[dict]:
+def study(base, periods=PERIODS_S, modes=MODES, draws=len(HELD_OUT_SEEDS), pool=None) -> list[dict]:
     rows = []
     for ts, mode in itertools.product(periods, modes):
         s = at_period(base, ts, mode)
@@ -85,8 +86,13 @@ def main(argv=None) -> int:
     ap.add_argument("--periods-ms", default=",".join(f"{1000 * t:g}" for t in PERIODS_S), metavar="LIST",
                     help="control periods to study, ms, comma-separated (default %(default)s)")
     ap.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the packaged default.toml)")
+    ap.add_argument("--timing", default=",".join(MODES), metavar="LIST",
+                    help="drive timings to study, comma-separated, of " + ", ".join(MODES) + " (default %(default)s)")
     add_pool_options(ap)
     args = ap.parse_args(argv)
+    modes = tuple(args.timing.split(","))
+    if not modes or not set(modes) <= set(MODES):
+        raise UserError(f"--timing {args.timing}: expected a comma-separated list of {', '.join(MODES)}")
     try:
         periods = tuple(float(x) / 1000 for x in args.periods_ms.split(","))
     except ValueError:
@@ -95,7 +101,7 @@ def main(argv=None) -> int:
         raise UserError(f"--periods-ms {args.periods_ms}: expected periods from 0.1 to 100 ms")
     base = load_scenario(args.scenario)
     print(f"eso_mpc by the design rule, scenario {base.source}, 0.01 deg encoder noise")
-    rows = study(base, periods=periods, draws=max(1, min(args.draws, len(HELD_OUT_SEEDS))), pool=pool_from_args(args))
+    rows = study(base, periods=periods, modes=modes, draws=max(1, min(args.draws, len(HELD_OUT_SEEDS))), pool=pool_from_args(args))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)
