@@ -1,12 +1,11 @@
-"""The firmware's loop on the bus: boot (NMT reset, the drives' boot-up), SDO configuration,
+"""The firmware's sequence on the bus: boot (NMT reset, the drives' boot-up), SDO configuration,
 the CiA 402 enable sequence, the run (SYNC, feedback window, cycle; lock-step or by the wall
 clock), the safe state and the orderly end, and the end on a lost bus. It drives a
-``firmware/node.py`` node.
+``firmware/node.py`` node; when it reads frames and sends SYNCs is ``firmware/loop_clock.py``.
 """
 from __future__ import annotations
 
 import time
-
 
 from exohil.bus.node_process import IdleCollector
 from exohil.bus.sdo_master import SdoError, SdoMaster
@@ -14,20 +13,18 @@ from exohil.dbc.cia402 import (JOINTS, DriveState, NmtCommand, NmtState)
 from exohil.firmware.cia402_master import DISABLE, SAFE_STOP, SHUTDOWN, enable_words, next_controlword
 from exohil.firmware.drive_config import Boot, ConfigError, configure, disarm, settings_for
 from exohil.firmware.qformats import FormatError
-from exohil.firmware.supervisor import (Fault, angle_faults, describe)
+from exohil.firmware.supervisor import Fault, angle_faults, describe
 from exohil.model.timing_stats import LoopTiming
 from exohil.record.null_recorder import NullRecorder
 
-from exohil.firmware.node import (DRAIN_MAX, IDLE_GC_MARGIN_S, RESET_REPEAT_S, SENSOR_GRACE_S, SPIN_S, FirmwareNode,
-                                  record_cycle, log)
-
-EXIT_SAFE_STOP = 3
-EXIT_BUS_LOST = 4
-EXIT_CONFIG = 5
-EXIT_STOPPED = 130
+from exohil.firmware.loop_clock import LoopClock
+from exohil.firmware.node import FirmwareNode, record_cycle
+from exohil.firmware.node_constants import (EXIT_BUS_LOST, EXIT_CONFIG, EXIT_SAFE_STOP, EXIT_STOPPED, IDLE_GC_MARGIN_S,
+                                            RESET_REPEAT_S, log)
 
 
-class Loop:
+
+class Loop(LoopClock):
     """The firmware's timing: receive with timeouts, produce SYNC and heartbeats."""
 
     def __init__(self, node: FirmwareNode, bus, scenario, realtime: bool, recorder=None, reference_rad=()):
@@ -43,72 +40,10 @@ class Loop:
         self.gc_skipped = 0            # periods without the time left to collect garbage
         self.stop = False
 
-    def pump(self, until: float, done=lambda: False) -> None:
-        """Receive frames until ``until`` (monotonic s) or ``done()``; keep the heartbeat going."""
-        while not self.stop:
-            now = time.monotonic()
-            for frame in self.node.delayed.due(now):       # the delay fault's frames
-                self.node.bus_send(frame)
-            if now >= self.next_hb:
-                self.node.send_heartbeat()
-                self.next_hb = now + self.s.supervisor.heartbeat_period_s
-            if done() or now >= until:
-                return
-            frame = self.bus.recv(timeout=max(0.0, min(until - now, 0.005)))
-            if frame is not None:
-                self.node.on_frame(frame, time.monotonic())
 
-    def drain(self) -> None:
-        """Read every frame already queued, with the SYNC window closed: a TPDO1 among them came
-        before the SYNC about to go out, so it is counted late (``late_feedback_frames``) and can
-        never be taken for that SYNC's answer (a stalled drive's answer to the last SYNC would
-        otherwise shift every later sample by one period). Bounded by ``DRAIN_MAX`` frames."""
-        self.node.window_open = False
-        for _ in range(DRAIN_MAX):
-            frame = self.bus.recv(timeout=0.0)
-            if frame is None:
-                return
-            self.node.on_frame(frame, time.monotonic())
 
-    def heartbeat_now(self) -> None:
-        """Send the heartbeat at once (our NMT state changed) and restart its period. The drives'
-        heartbeat consumers start monitoring at the first heartbeat they receive (CiA 301), so
-        one must reach them before they are operational."""
-        self.node.send_heartbeat()
-        self.next_hb = time.monotonic() + self.s.supervisor.heartbeat_period_s
 
-    def wait_until(self, instant: float) -> None:
-        """Receive until ``SPIN_S`` before ``instant``, then spin on the clock to it."""
-        while time.monotonic() < instant - SPIN_S and not self.stop:
-            self.pump(instant - SPIN_S)
-        while time.monotonic() < instant:
-            pass
 
-    def sync_and_wait(self, scheduled: float | None, wait_s: float | None = None, slot: float | None = None,
-                      owed=None) -> float:
-        """SYNC (at ``scheduled`` in real time), then receive until both TPDO1 are in, an alarm
-        (EMCY, a foreign frame) ends the wait, or ``wait_s`` (default: the feedback window).
-        ``slot``: the instant this SYNC was due (its lateness is measured against it).
-        ``owed``: the joints whose answer is owed (the safe state's hold: the drives still
-        NMT-operational); the wait then ends when those are in, whatever the alarms."""
-        if scheduled is not None:
-            self.wait_until(scheduled)
-        now = time.monotonic()
-        if slot is not None:
-            self.node.sync_lateness_us = self.timing.sync_sent(now, slot)
-        self.drain()                 # what is queued now came before this SYNC: never its answer
-        self.node.send_sync()
-        wait = self.s.supervisor.feedback_timeout_s if wait_s is None else wait_s
-        if self.realtime:
-            wait = min(wait, 0.8 * self.s.run.ts_s)
-        if owed is None:
-            self.pump(now + wait, lambda: self.node.have_feedback() or bool(self.node.alarms))
-        else:
-            self.pump(now + wait, lambda: all(j in self.node.feedback for j in owed))
-        if self.node.expects_sensor_sample():      # it may queue behind the drives' frames
-            until = now + wait if self.realtime else min(now + wait, time.monotonic() + SENSOR_GRACE_S)
-            self.pump(until, lambda: self.node.sensor_sample is not None)
-        return now
 
     def run(self, cycles: int) -> int:
         node, sup = self.node, self.s.supervisor
@@ -181,13 +116,6 @@ class Loop:
         node.send_diagnostics(cycles, final=True)
         return 0
 
-    def timing_summary(self, os_policy: list[str]) -> dict:
-        """The real-time loop's own figures for firmware.json (empty in lock-step)."""
-        if not self.realtime:
-            return {}
-        return {**self.timing.summary(), "os_policy": os_policy, "spin_s": SPIN_S,
-                "gc": {"collections_by_generation": self.gc.runs, "periods_without_time_to_collect": self.gc_skipped},
-                "recording_dropped": getattr(self.rec, "dropped", 0)}
 
     def configure_drives(self, deadline: float) -> bool:
         """SDO configuration of both drives in pre-operational (``firmware/drive_config.py``),

@@ -42,7 +42,8 @@ from exohil.model.timing_stats import bin_edges_us
 from exohil.record.null_recorder import NullRecorder
 from exohil.record.reserved_file import write_reserved
 
-from exohil.firmware.node import WALL_CLOCK_STAMPS, WIRE_ORDER_ECHO, FirmwareNode, arith_summary, log, reference_for
+from exohil.firmware.node import FirmwareNode, arith_summary, reference_for
+from exohil.firmware.node_constants import WALL_CLOCK_STAMPS, WIRE_ORDER_ECHO, log
 from exohil.firmware.loop import Loop, bus_lost
 
 

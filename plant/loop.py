@@ -11,7 +11,8 @@ from pathlib import Path
 from exohil.dbc.cia402 import (JOINTS, NmtState)
 from exohil.bus.node_process import IdleCollector
 
-from exohil.plant.node import DRAIN_MAX, PlantNode, log
+from exohil.plant.node import PlantNode
+from exohil.plant.node_constants import DRAIN_MAX, log
 
 
 def write_scenario_text(out: Path, scenario_path: str | None) -> None:

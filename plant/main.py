@@ -27,7 +27,8 @@ from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, add_verbose_option, co
 from exohil.record.null_recorder import NullRecorder
 from exohil.record.reserved_file import write_reserved
 
-from exohil.plant.node import PlantNode, log
+from exohil.plant.node import PlantNode
+from exohil.plant.node_constants import log
 from exohil.plant.loop import serve, write_scenario_text
 
 

@@ -5,17 +5,12 @@ Frames go out through an injected ``send``; ``plant/loop.py`` is its loop on the
 """
 from __future__ import annotations
 
-import logging
 import math
 import time
 
-
 from exohil.bus.codec import Codec
 from exohil.bus.units import permille_to_torque, rad_s_to_rpm, torque_to_permille
-from exohil.dbc.cia402 import (CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW, DriveState, EmcyCode, NmtCommand,
-                        NmtState, next_sync_counter)
-from exohil.dbc.drive_objects import COB_ID_INVALID, PDOS, interpolation_period_s
-from exohil.dbc.drive_profiles import PROFILES
+from exohil.dbc.cia402 import (JOINTS, SYNC_COUNTER_OVERFLOW, NmtCommand, NmtState, next_sync_counter)
 from exohil.model.drive_timing import TorqueSchedule, substeps_for
 from exohil.plant.drive import Drive
 from exohil.plant.end_sequence import EndSequence
@@ -29,12 +24,12 @@ from exohil.record.null_recorder import NullRecorder
 from exohil.record.row_store import RowStore
 
 
-log = logging.getLogger("exohil.plant")
-DRAIN_MAX = 1000        # frames handled before the timers run again
-MAX_LOST_SYNCS = 10     # a larger gap in the SYNC counter is a restart of the counter
+from exohil.plant.node_constants import MAX_LOST_SYNCS
+from exohil.plant.node_dictionary import DriveSetup
+from exohil.plant.node_supervision import DriveSupervision
 
 
-class PlantNode:
+class PlantNode(DriveSetup, DriveSupervision):
     """Frame handling of the two drives and the leg (no I/O of its own: ``send`` is injected).
 
     RPDO timing (``[drives] rpdo_apply``, ``model/drive_timing.py``): with ``next_sync`` the
@@ -145,73 +140,7 @@ class PlantNode:
             self.schedule.received(tuple(self.targets.values()))
 
     # -- the object dictionaries ---------------------------------------------------------
-    def reset_dictionary(self, j: str) -> None:
-        """A drive's dictionary at power-up / NMT reset: the EDS defaults, plus what this drive
-        is (rated torque, encoder resolution)."""
-        od = DriveDictionary(self.drives[j].node_id, self.send,
-                             highest={(0x6072, 0): self.s.drives.max_torque_limit_permille},
-                             profile=PROFILES[self.s.drives.profile])
-        if od.has(0x6076):
-            od.set(0x6076, 0, round(1000 * self.rated[j]))                   # mN·m
-        if od.has(0x608F):
-            od.set(0x608F, 1, self.s.sensors.encoder_counts_per_rev)
-        self.dictionaries[j] = od
-        self.apply_dictionary(j)
 
-    def apply_dictionary(self, j: str) -> None:
-        """What the drive does by its dictionary, read once per change rather than per cycle:
-        the mode (and its display 6061h), the 6072h clamp, the heartbeat producer (1017h) and
-        consumer (1016h:1) times, whether SYNC carries the counter (1019h). A drive without
-        6072h clamps at its peak only, one without 1019h takes SYNC without the counter, one
-        without 6007h faults on a lost connection (its own fixed reaction)."""
-        d, od = self.drives[j], self.dictionaries[j]
-        d.mode = od.get(0x6060)
-        od.set(0x6061, 0, d.mode)                                            # mode display follows
-        d.max_torque_nm = od.get_or(0x6072, 0, math.inf) / 1000.0 * self.rated[j]
-        self.producer_s[j] = od.get(0x1017) / 1000.0                         # 0: no heartbeat
-        entry = od.get(0x1016, 1)
-        node, ms = entry >> 16 & 0x7F, entry & 0xFFFF
-        self.consumer_s[j] = ms / 1000.0 if node == CONTROLLER_NODE_ID and ms else None
-        self.sync_with_counter[j] = od.get_or(0x1019, 0, 0) > 0
-        d.abort_option = od.get_or(0x6007, 0, 1)
-        self.pdo_valid[j] = {message: not od.get(comm, 1) & COB_ID_INVALID for message, (comm, _, _) in PDOS.items()}
-
-    def refuse_start(self, j: str) -> bool:
-        """NMT start of a drive whose PDOs or interpolation period it does not support: EMCY
-        0x6320 (parameter error) and the drive stays pre-operational (docs/bus.md)."""
-        why = self.start_error(j)
-        if why:
-            self.start_refused.append({"joint": j, "why": why})
-            log.warning("drive %s refuses NMT start: %s", j, why)
-            self.emcy(j, EmcyCode.PARAMETER_ERROR, f"NMT start refused: {why}")
-        return why is not None
-
-    def start_error(self, j: str) -> str | None:
-        od, ts = self.dictionaries[j], self.s.run.ts_s
-        period = interpolation_period_s(od.get(0x60C2, 1), od.get(0x60C2, 2))
-        if abs(period - ts) > 1e-9:
-            return f"60C2h interpolation period {1000 * period:g} ms is not the SYNC period {1000 * ts:g} ms"
-        cycle_us = od.get_or(0x1006, 0, 0)
-        if cycle_us and cycle_us != round(ts * 1e6):
-            return f"1006h communication cycle period {cycle_us} µs is not the SYNC period {round(ts * 1e6)} µs"
-        return od.pdo_error(self.timing.mode)
-
-    def check_sync_length(self, has_counter: bool) -> None:
-        """CiA 301: a SYNC carries the counter exactly when 1019h > 0. A drive that gets the other
-        kind sends EMCY 0x8240 (unexpected SYNC data length), once until it matches again."""
-        for j in JOINTS:
-            wrong = has_counter != self.sync_with_counter[j]
-            if wrong and not self.sync_length_reported[j] and self.drives[j].nmt != NmtState.STOPPED:
-                self.emcy(j, EmcyCode.SYNC_LENGTH, "unexpected SYNC data length (1019h)")
-            self.sync_length_reported[j] = wrong
-
-    def on_sdo(self, j: str, frame) -> None:
-        """An SDO request to a drive (served in pre-operational and operational, not in stopped);
-        the values that drive the drive take effect at once."""
-        if self.drives[j].nmt == NmtState.STOPPED:
-            return
-        self.dictionaries[j].on_sdo_request(frame)
-        self.apply_dictionary(j)
 
     def apply_controlword(self, j: str, cw: int) -> None:
         d = self.drives[j]
@@ -234,27 +163,6 @@ class PlantNode:
         for f in self.delayed.due(now):
             self.bus_send(f)
 
-    def after_state_change(self, reason: str) -> None:
-        """Send the EMCY of every new drive fault (not in NMT stopped: CiA 301 allows no EMCY
-        there) and note each drive that stopped producing torque."""
-        for j, d in self.drives.items():
-            code = d.take_emcy()
-            if code is not None:
-                self.emcy(j, code, reason)
-            enabled = d.state == DriveState.OPERATION_ENABLED
-            if self._enabled[j] and not enabled:
-                self.torque_off.append({"joint": j, "k": self.k, "wall_s": time.time(), "state": d.state.value,
-                                        "reason": reason, "emcy": code})
-            self._enabled[j] = enabled
-
-    def emcy(self, j: str, code: int, reason: str, send: bool = True) -> None:
-        self.emcy_sent += 1
-        at = max(self.k, 0)
-        self.rec.event(at, at * self.s.run.ts_s, f"EMCY {j}: 0x{code:04X} {reason}", "ERROR")
-        self.end.fault(j)
-        if send and self.drives[j].nmt != NmtState.STOPPED:
-            self.send(self.codec.encode(f"EMCY_{j}", {f"EmcyErrorCode_{j}": code, f"EmcyErrorRegister_{j}": 0x11,
-                                                      f"EmcyCategory_{j}": 0, f"EmcyInfo_{j}": 0}))
 
     def on_sync(self, lost: int = 0) -> None:
         """A SYNC: integrate the period(s) that ended, apply the latched RPDOs, sample the
@@ -393,39 +301,6 @@ class PlantNode:
     def send_heartbeat(self, joint: str, state: int) -> None:
         self.send(self.codec.encode(f"HB_{joint}", {f"NmtState_{joint}": int(state)}))
 
-    def check_controller(self, now: float) -> None:
-        """Heartbeat consumer: fault the drives when the controller's heartbeat stopped. Called
-        with the receive queue drained, so heartbeats that waited in it during a stall count."""
-        if self.last_controller_hb is None:
-            return
-        lost = False
-        for j, d in self.drives.items():
-            timeout = self.consumer_s[j]
-            if timeout and self.controller_hb_lost(now, timeout):
-                lost |= d.heartbeat_lost()
-        if lost:
-            self.after_state_change("controller heartbeat lost")
-
-    def controller_hb_lost(self, now: float, timeout_s: float) -> bool:
-        """Is the controller's heartbeat ``timeout_s`` old? Real time: on the wall clock. Lock-step
-        (``[drives] lockstep_silence_s``): old on the wall clock and either on the simulated one
-        too (SYNC periods since it, × Ts) or with the SYNCs stopped for ``lockstep_silence_s``:
-        a firmware stalled by a busy machine sends neither, but comes back."""
-        wall = now - self.last_controller_hb
-        if self.realtime or wall < timeout_s:
-            return wall >= timeout_s
-        simulated = (self.syncs_seen - self.controller_hb_sync) * self.s.run.ts_s
-        silent = now - (self.last_sync_seen if self.last_sync_seen is not None else self.last_controller_hb)
-        return simulated >= timeout_s or silent >= self.s.drives.lockstep_silence_s
-
-    def bus_lost(self) -> None:
-        """No bus: the drives hear no heartbeat any more and fault, as their consumers would."""
-        for d in self.drives.values():
-            d.connection_lost(EmcyCode.HEARTBEAT_ERROR)          # bus-off: 6007h's reaction
-        for j, d in self.drives.items():
-            if d.take_emcy() is not None:
-                self.emcy(j, EmcyCode.HEARTBEAT_ERROR, "bus lost", send=False)
-        self.after_state_change("bus lost")
 
     def report(self) -> dict:
         return {"cycles": len(self.rows), "run_cycles": self.s.run.cycles, "ignored_frames": dict(self.codec.ignored), "emcy_sent": self.emcy_sent,

@@ -7,7 +7,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 IO_LIBRARIES = {"can", "cantools", "rerun", "socket", "subprocess", "tqdm", "time"}
 PURE_PACKAGES = ("model", "plant", "firmware", "scenario")
-EDGE_MODULES = {"main.py", "node.py", "loop.py"}   # a process's entry, its node (the clock) and its loop do the I/O
+EDGE_MODULES = {"main.py", "node.py", "loop.py", "loop_clock.py", "node_supervision.py"}   # a process's entry, its node, loop and watchdogs read the clock
 
 
 PACKAGE = "exohil"
