@@ -84,3 +84,16 @@ PROGRESS_LINE = __import__("re").compile(r"^[\w {}.-]+: .*(\(\d+ s\)|, \d+ s)$")
 def without_progress(stderr: str) -> str:
     """stderr without the progress and phase lines: what a command said besides its progress."""
     return "".join(line for line in stderr.splitlines(keepends=True) if not PROGRESS_LINE.match(line.rstrip("\n")))
+
+
+#: the test files that take the longest, longest first: under xdist (scripts/test.sh, one file per
+#: worker) a long file handed out last is the whole suite's tail while the other worker idles
+LONGEST_FIRST = ("test_documented_commands.py", "test_fault_campaign.py", "test_web_viewer.py",
+                 "test_cli_experiments.py", "test_rehearse_e2e.py", "test_drive_profiles.py", "test_outputs.py",
+                 "test_recording.py", "test_rehearse_sensor.py", "test_drive_config.py", "test_task_pool.py")
+
+
+def pytest_collection_modifyitems(items):
+    """The longest files first (a stable sort: every other file, and every file's tests, keep their order)."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONGEST_FIRST)))
