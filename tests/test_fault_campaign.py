@@ -54,3 +54,25 @@ def test_rows_on_two_dask_workers_give_the_serial_verdicts_in_row_order(tmp_path
     assert [r["name"] for r in doc["rows"]] == rows and doc["passed"] == 2
     assert doc["rows"][0]["ending"] == "completed" and doc["rows"][1]["ending"] == "safe state"
     assert all((tmp_path / "rows" / name / "metrics.json").exists() for name in rows)
+
+
+def test_a_node_row_is_timed_from_the_cycle_its_frame_was_on_the_wire(tmp_path):
+    # an injector that read DIAG_Disturbance of cycle 750 but whose frame reached the wire only
+    # after two more SYNCs: the fault is in cycle 752, not the 751 it believed; a frame like the
+    # injected one sent before it (here: the same NMT earlier) is not it
+    import can
+    from exohil.bus.codec import Codec
+    from exohil.tools.rig.fault_campaign import wire_cycle
+    codec = Codec()
+    nmt = codec.encode("NMT", {"NmtCommand": 2, "NmtNodeId": 2})
+    frames = [(1.0, nmt), (2.0, codec.encode("DIAG_Disturbance", {"DiagDHatHip": 0, "DiagDHatKnee": 0,
+                                                     "DiagCycle": 750})),
+              (2.1, codec.sync(1)), (2.2, codec.sync(2)), (2.3, nmt)]
+    with can.Logger(str(tmp_path / "bus.log")) as log:
+        for t, frame in frames:
+            frame.timestamp = t
+            log(frame)
+    first = [nmt.arbitration_id, bytes(nmt.data).hex(), False, 2.25]
+    assert wire_cycle(tmp_path, first) == 752
+    assert wire_cycle(tmp_path, [*first[:3], 0.0]) == 752          # the earlier one has no DIAG before it
+    assert wire_cycle(tmp_path, None) is None and wire_cycle(tmp_path / "none", first) is None

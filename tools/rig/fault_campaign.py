@@ -153,8 +153,11 @@ def evaluate(case: FaultCase, out: Path, scenario, injected: dict) -> RowResult:
     if case.how in ("plant", "firmware"):
         r.fault_cycle = scenario.fault.at_cycle
     else:
-        r.fault_cycle = injected.get("cycle")
-        r.injector = {k: injected[k] for k in ("behind_cycles", "bus_error") if k in injected}
+        # the cycle the fault was on the wire (the bus log's order); the injector's own estimate
+        # (the cycle after the last DIAG_Disturbance it read) where the log does not show it
+        wire = wire_cycle(out, injected.get("first_frame"))
+        r.fault_cycle = wire if wire is not None else injected.get("cycle")
+        r.injector = {k: injected[k] for k in ("behind_cycles", "bus_error", "cycle") if k in injected}
         if not injected.get("injected"):
             r.problems.append(f"not injected: {injected.get('error', 'unknown')}")
     hit_cycles = plant.get("fault", {}).get("hit_cycles", []) + fw.get("fault", {}).get("hit_cycles", [])
@@ -220,6 +223,41 @@ def crash_problems(crash: dict | None, ts: float) -> list[str]:
             problems.append(f"the {j} drive: EMCY {d['emcy']}, torque off {d['ms_after_last_heartbeat']} ms after the "
                             f"last heartbeat; expected 0x8130 within {budget_ms:.0f} ms")
     return problems
+
+
+#: the hub stamps a frame as it forwards it, after the injector's clock read before sending: a
+#: frame stamped before that (less this slack, s) is not the injected one
+WIRE_STAMP_SLACK_S = 0.001
+
+
+def wire_cycle(out: Path, first_frame) -> int | None:
+    """The firmware cycle a fault's first frame (``[id, data hex, remote, wall time it was sent]``:
+    a frame like it that came before, e.g. the firmware's own SYNC, is not it) came on the wire in,
+    from the bus log's order: after the firmware's DIAG_Disturbance of cycle k (sent at the end of
+    cycle k) and n SYNCs, it is in cycle k + max(1, n) (before SYNC k + 1 or in its window, the
+    firmware meets it in cycle k + 1). None when the log does not show it."""
+    from exohil.bus.codec import Codec
+    from exohil.bus.recorder import SYNC_ID, find_log, read_log
+    log = find_log(out)
+    if not first_frame or log is None:
+        return None
+    fid, data, remote, sent_wall_s = first_frame
+    codec = Codec()
+    diag_id = codec.db.get_message_by_name("DIAG_Disturbance").frame_id
+    k = syncs = None
+    try:
+        for msg in read_log(log):
+            if (msg.arbitration_id == fid and bytes(msg.data).hex() == data and msg.is_remote_frame == remote
+                    and k is not None and msg.timestamp >= sent_wall_s - WIRE_STAMP_SLACK_S):
+                return k + max(1, syncs)
+            if msg.arbitration_id == diag_id and not msg.is_remote_frame:
+                decoded = codec.decode(msg)
+                k, syncs = (int(decoded[1]["DiagCycle"]), 0) if decoded else (k, syncs)
+            elif msg.arbitration_id == SYNC_ID and not msg.is_remote_frame and syncs is not None:
+                syncs += 1
+    except (ValueError, OSError, EOFError):        # a log cut mid-line: the injector's estimate stands
+        return None
+    return None
 
 
 def knee_reference_deg(scenario) -> list[float]:

@@ -80,25 +80,33 @@ class Injector:
         enc = self.codec.encode
         if kind == "frames":
             frame = enc("SYNC", {"SyncCounter": 1}) if args[0] == "sync" else remote_frame(0x080)
-            bus.send(frame)
+            self.sent(bus, frame)
         elif kind == "babble":
             self.repeat(bus, raw_frame(0x001, bytes(8)), args[0], rate_hz=None)
         elif kind == "foreign_rpdo":
             self.repeat(bus, enc("RPDO1_Knee", {"Controlword_Knee": 0x000F, "TargetTorque_Knee": 500}), args[0],
                         rate_hz=100.0)
         elif kind == "nmt":
-            bus.send(enc("NMT", {"NmtCommand": int(NMT[args[0]]), "NmtNodeId": args[1]}))
+            self.sent(bus, enc("NMT", {"NmtCommand": int(NMT[args[0]]), "NmtNodeId": args[1]}))
         elif kind == "spoof":
             self.spoof_after_sync(bus, args[0])
         elif kind == "signal":
             self.signal(procs, *args)
         self.report["done_wall_s"] = time.time()
 
+    def sent(self, bus, frame) -> None:
+        """Send ``frame``; the first frame of the fault is noted (id, data, remote) so that the
+        row finds it on the wire, in the bus log's order (``fault_campaign.wire_cycle``)."""
+        sent_wall_s = time.time()
+        bus.send(frame)
+        self.report.setdefault("first_frame", [frame.arbitration_id, bytes(frame.data).hex(), frame.is_remote_frame,
+                                               sent_wall_s])
+
     def repeat(self, bus, frame, duration_s: float, rate_hz: float | None) -> None:
         """``frame`` for ``duration_s``, at ``rate_hz`` or as fast as the bus takes it."""
         end, sent = time.monotonic() + duration_s, 0
         while time.monotonic() < end:
-            bus.send(frame)
+            self.sent(bus, frame)
             sent += 1
             if rate_hz:
                 time.sleep(1.0 / rate_hz)
@@ -112,8 +120,9 @@ class Injector:
             decoded = self.codec.decode(frame) if frame is not None else None
             if decoded and decoded[0] == "SYNC":
                 counts = round(hip_deg / 360.0 * 2 ** 20)
-                bus.send(self.codec.encode("TPDO1_Hip", {"Statusword_Hip": statusword(DriveState.OPERATION_ENABLED),
-                                                         "PositionActual_Hip": counts, "TorqueActual_Hip": 0}))
+                self.sent(bus, self.codec.encode("TPDO1_Hip", {
+                    "Statusword_Hip": statusword(DriveState.OPERATION_ENABLED), "PositionActual_Hip": counts,
+                    "TorqueActual_Hip": 0}))
                 return
 
     def signal(self, procs, target: str, sig: int, resume_s: float) -> None:
