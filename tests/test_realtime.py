@@ -155,10 +155,13 @@ def test_a_stall_of_the_firmware_shows_with_its_real_length(tmp_path):
     # overrun, counted with its real lateness (the schedule re-anchors, the figure does not)
     # The figure is under test here, not the supervisor (the test above keeps it as shipped): a
     # miss run of this VM before the stall must not end the run before the stall is injected
-    # (seen once in CI: a safe state at cycle 50, the stall then fell into the safe-state hold)
+    # (seen once in CI: a safe state at cycle 50, the stall then fell into the safe-state hold),
+    # nor a run of held command steps (a late start-up catching the falling leg: seen twice, the
+    # run in its safe-state hold from cycle ~60 and the stall counted as no overrun)
     report = {}
     out, fw, doc = _realtime_run(tmp_path, _stop_firmware_once(100, 0.06, report),
-                                 cycles_toml="[gait]\ncycles = 1\n[supervisor]\nmissed_cycles_to_safe = 20\n")
+                                 cycles_toml="[gait]\ncycles = 1\n[supervisor]\nmissed_cycles_to_safe = 20\n"
+                                             "command_steps_to_safe = 1000\n")
     assert report.get("stopped")
     t = fw["timing"]
     assert t["overruns"] >= 1 and t["skipped_slots"] >= 4, t["sync_lateness_us"]
