@@ -19,13 +19,13 @@ from pathlib import Path
 import can
 
 from exohil.bus.embedded import TRANSPORTS, EmbeddedBus
+from exohil.dbc.cia402 import SYNC_ID
 
 #: frames per cycle of a default rehearsal at 100 Hz (its bus log): the firmware's SYNC, two RPDO1
 #: and three diagnostics (DIAG_Status, DIAG_Disturbance, DIAG_Timing); the plant's two TPDO1 and
 #: two TPDO2
 MASTER_FRAMES = 6
 RESPONDER_FRAMES = 4
-SYNC_ID = 0x080
 
 
 def _master(interface: str, channel: str, cycles: int, answers: int, frames: int, out) -> None:

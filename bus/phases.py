@@ -9,9 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from exohil.dbc.cia402 import JOINTS, DriveState, NmtCommand, state_from_statusword
+from exohil.dbc.cia402 import JOINTS, SYNC_ID, DriveState, NmtCommand, state_from_statusword
 
-SYNC_ID = 0x080
 NMT_ID = 0x000
 SDO_REQUEST_BASE, HEARTBEAT_BASE, TPDO1_BASE = 0x600, 0x700, 0x180
 PHASES = ("boot", "drives up", "configuration", "enable", "running")

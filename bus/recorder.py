@@ -8,7 +8,7 @@ from typing import Iterator
 
 import can
 
-SYNC_ID = 0x080
+from exohil.dbc.cia402 import SYNC_ID  # noqa: E402 - the SYNC's COB-ID, as this module's users import it
 LOG_FORMATS = ("log", "blf", "asc")      # candump, Vector BLF, Vector ASC: python-can's Logger by suffix
 
 

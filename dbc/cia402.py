@@ -157,3 +157,4 @@ def value_table(enum_cls) -> dict[int, str]:
     """An enum as a DBC value table (value -> name)."""
     return {int(m): m.name for m in enum_cls}
 JOINTS = {"Hip": 1, "Knee": 2}   # DBC joint name -> node-ID
+SYNC_ID = 0x080                  # CiA 301 predefined connection set: the SYNC's COB-ID

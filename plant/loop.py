@@ -18,12 +18,12 @@ from exohil.plant.node_constants import DRAIN_MAX, log
 def write_scenario_text(out: Path, scenario_path: str | None) -> None:
     """The scenario as run, ``OUT/scenario.toml``, unless the run's orchestrator wrote it: a run by
     hand's directory then says what ran (``exohil analyse``)."""
-    from exohil.scenario.loader import default_scenario_text
+    from exohil.scenario.loader import scenario_text
     target = out / "scenario.toml"
     if target.exists():
         return
     try:
-        target.write_text(Path(scenario_path).read_text(encoding="utf-8") if scenario_path else default_scenario_text())
+        target.write_text(scenario_text(scenario_path))
     except OSError as err:            # a full disk: the run goes on; analyse then needs --scenario
         log.error("error: %s not written: %s", target, err.strerror or err)
 

@@ -247,6 +247,12 @@ def default_scenario_text() -> str:
     return resources.files("exohil.model.scenarios").joinpath(DEFAULT_SCENARIO).read_text(encoding="utf-8")
 
 
+def scenario_text(path: str | Path | None = None) -> str:
+    """The text of a scenario file (``None``: the packaged default's), as it ran: what a run
+    directory keeps as ``scenario.toml``."""
+    return Path(path).read_text(encoding="utf-8") if path else default_scenario_text()
+
+
 def load_scenario(path: str | Path | None = None) -> Scenario:
     """Load a scenario file (``None``: the default scenario shipped with the package)."""
     if path is None:

@@ -9,15 +9,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from exohil.record.reserved_file import write_reserved
-from exohil.model import strict_json
+from exohil.bus.recorder import find_log, log_path
 from exohil.tools.rig.errors import UserError
 from exohil.tools.cli.options import add_check_options, finish_checks, load_check_file
-from exohil.tools.rig.run_directory import DESCRIPTIONS, copy_descriptions
+from exohil.tools.rig.run_directory import DESCRIPTIONS, copy_descriptions, write_outputs
 from exohil.tools.rig.run_analysis import read_facts, run_document, run_scenario, summary_text
 
 #: what makes a directory a run's: at least one of the processes' outputs or a bus log
-RUN_FILES = ("plant_trace.npz", "plant.json", "firmware.json", "bus.log", "bus.blf", "bus.asc")
+RUN_FILES = ("plant_trace.npz", "plant.json", "firmware.json")
 
 
 def add_subparser(sub) -> None:
@@ -35,8 +34,9 @@ def run(args) -> int:
     out = Path(args.run_dir)
     if not out.is_dir():
         raise UserError(f"{args.run_dir}: no such directory; expected a run directory (exohil rehearse --out)")
-    if not any((out / name).exists() for name in RUN_FILES):
-        raise UserError(f"{args.run_dir}: not a run directory; expected one of {', '.join(RUN_FILES)} in it")
+    if not any((out / name).exists() for name in RUN_FILES) and find_log(out) is None:
+        raise UserError(f"{args.run_dir}: not a run directory; expected one of {', '.join(RUN_FILES)} or "
+                        f"{log_path(out).name} (.blf, .asc) in it")
     facts = read_facts(out)
     scenario, note = run_scenario(out, facts, args.scenario)
     if note:
@@ -45,12 +45,13 @@ def run(args) -> int:
     text = summary_text(result)
     print(text)
     if not args.no_write:
-        try:
-            write_reserved(out / "metrics.json", strict_json.dumps(result))
-            write_reserved(out / "summary.txt", text + "\n")
-            if not all((out / name).exists() for name in DESCRIPTIONS):
+        error = write_outputs(out, result)
+        if error:
+            raise UserError(error)
+        if not all((out / name).exists() for name in DESCRIPTIONS):
+            try:
                 copy_descriptions(out)          # a run by hand's directory: it decodes alone too
-        except OSError as err:
-            raise UserError(f"{out}: cannot write metrics.json / summary.txt: {err.strerror or err}") from None
+            except OSError as err:
+                raise UserError(f"{out}: cannot copy the bus's descriptions: {err.strerror or err}") from None
         print(f"wrote {out}/metrics.json, {out}/summary.txt (the bus's descriptions exohil.dbc, drive.eds beside)")
     return finish_checks(args, "analyse", checks, result)

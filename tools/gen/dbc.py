@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import sys
 from collections import OrderedDict
-from pathlib import Path
 
 import cantools
 from cantools.database.can import Bus, Database, Message, Node, Signal
@@ -22,8 +21,10 @@ from cantools.database.conversion import BaseConversion
 
 from exohil.dbc.cia402 import (CONTROLLER_NODE_ID, SENSOR_NODE_ID, SENSOR_SATURATED, NO_SATURATED_SIGNAL, SYNC_COUNTER_OVERFLOW, ArithMode, ControllerState, Controlword, EmcyCode, NmtCommand,
                        NmtState, value_table)
+from exohil.tools.gen import ROOT, write_generated
 
-DBC_PATH = Path(__file__).resolve().parents[2] / "dbc" / "exohil.dbc"
+DBC_FILE = "dbc/exohil.dbc"
+DBC_PATH = ROOT / DBC_FILE
 DRIVES = {"Hip": 1, "Knee": 2}
 CONTROLLER_NODE = CONTROLLER_NODE_ID
 CYCLE_MS = 2           # SYNC and the PDOs: every SYNC, at the rig's default Ts (the AKD's default 60C2h)
@@ -247,9 +248,8 @@ def render() -> str:
 
 
 def main() -> int:
-    DBC_PATH.write_text(render())
-    cantools.database.load_file(str(DBC_PATH), strict=True)   # refuses overlaps and bad ranges
-    print(f"wrote {DBC_PATH}")
+    path = write_generated(DBC_FILE, render())
+    cantools.database.load_file(str(path), strict=True)   # refuses overlaps and bad ranges
     return 0
 
 

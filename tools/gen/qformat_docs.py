@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import math
 import sys
-from pathlib import Path
 
 from exohil.firmware.arith.program import Assign, accumulator_frac, needs_saturation, walk, worst_sums
 from exohil.firmware.qformats import CONSTANTS, GUARD_BITS, SIGNALS
+from exohil.tools.gen import write_generated
 
 INTRO = f"""# Fixed point: formats and the step program
 
@@ -73,9 +73,7 @@ def render() -> str:
 
 
 def main() -> int:
-    path = Path(__file__).resolve().parents[2] / "docs" / "fixed-point.md"
-    path.write_text(render())
-    print(f"wrote {path}")
+    write_generated("docs/fixed-point.md", render())
     return 0
 
 

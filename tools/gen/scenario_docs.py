@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from pathlib import Path
 
 from exohil.design.designs import packaged_table
 from exohil.firmware.registry import CONTROLLERS
 from exohil.model.fields import describe_range
 from exohil.plant.mismatch import FACTOR_META, MismatchParams
 from exohil.scenario.loader import SECTIONS, ControllerChoice, load_scenario
+from exohil.tools.gen import write_generated
 
 INTRO = """# Scenario files
 
@@ -99,9 +99,7 @@ def _designs(spec) -> list[str]:
 
 
 def main() -> int:
-    path = Path(__file__).resolve().parents[2] / "docs" / "scenarios.md"
-    path.write_text(render())
-    print(f"wrote {path}")
+    write_generated("docs/scenarios.md", render())
     return 0
 
 

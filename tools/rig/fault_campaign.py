@@ -23,7 +23,7 @@ from exohil.bus.recorder import read_log
 from exohil.record.reader import read_entities
 from exohil.tools.rig.junit import Case, write_junit
 from exohil.tools.rig.errors import RunError
-from exohil.tools.rig.fault_injector import Injector
+from exohil.tools.rig.fault_injector import Injector, diag_cycle
 from exohil.tools.rig.fault_matrix import ZERO_WITHIN_CYCLES, FaultCase, fault_cycle
 from exohil.tools.rig.options import RehearsalOptions, RunHooks
 from exohil.tools.rig.rehearsal import rehearse
@@ -243,16 +243,15 @@ def wire_cycle(out: Path, first_frame) -> int | None:
         return None
     fid, data, remote, sent_wall_s = first_frame
     codec = Codec()
-    diag_id = codec.db.get_message_by_name("DIAG_Disturbance").frame_id
     k = syncs = None
     try:
         for msg in read_log(log):
             if (msg.arbitration_id == fid and bytes(msg.data).hex() == data and msg.is_remote_frame == remote
                     and k is not None and msg.timestamp >= sent_wall_s - WIRE_STAMP_SLACK_S):
                 return k + max(1, syncs)
-            if msg.arbitration_id == diag_id and not msg.is_remote_frame:
-                decoded = codec.decode(msg)
-                k, syncs = (int(decoded[1]["DiagCycle"]), 0) if decoded else (k, syncs)
+            cycle = diag_cycle(codec, msg)
+            if cycle is not None:
+                k, syncs = cycle, 0
             elif msg.arbitration_id == SYNC_ID and not msg.is_remote_frame and syncs is not None:
                 syncs += 1
     except (ValueError, OSError, EOFError):        # a log cut mid-line: the injector's estimate stands

@@ -21,6 +21,15 @@ NMT = {"stop": NmtCommand.STOP, "pre_operational": NmtCommand.ENTER_PRE_OPERATIO
 WAIT_S = 60.0          # longest wait for the fault's cycle
 
 
+def diag_cycle(codec: Codec, frame) -> int | None:
+    """The firmware's cycle k a DIAG_Disturbance frame reports (sent at the end of cycle k), or
+    None for any other frame."""
+    if frame is None or frame.is_remote_frame or frame.arbitration_id != codec.message("DIAG_Disturbance").frame_id:
+        return None
+    decoded = codec.decode(frame)
+    return int(decoded[1]["DiagCycle"]) if decoded else None
+
+
 class Injector:
     def __init__(self, case, at_cycle: int, bus_server_pid: int | None = None):
         self.case, self.at_cycle, self.bus_server_pid = case, at_cycle, bus_server_pid
@@ -53,13 +62,9 @@ class Injector:
         k is the run's latest cycle, not one of a backlog that an injector on a loaded machine
         fell behind on (``report["behind_cycles"]``: how far behind it was)."""
         end = time.monotonic() + WAIT_S
-        diag_id = self.codec.db.get_message_by_name("DIAG_Disturbance").frame_id
 
         def cycle_of(frame):
-            if frame is None or frame.arbitration_id != diag_id:
-                return None
-            decoded = self.codec.decode(frame)
-            return int(decoded[1]["DiagCycle"]) if decoded else None
+            return diag_cycle(self.codec, frame)
 
         while time.monotonic() < end and procs["firmware"].poll() is None:
             k = cycle_of(bus.recv(timeout=0.05))

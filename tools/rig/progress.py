@@ -53,10 +53,7 @@ class Progress:
     def _line(self, text: str) -> None:
         with self._lock:
             self.last_line = time.monotonic()
-            if self._bar is not None:
-                self._bar.write(text, file=self.stream)
-            else:
-                print(text, file=self.stream, flush=True)
+            self.write(text, self.stream)
 
     def _elapsed(self) -> str:
         return f"{time.monotonic() - self.started:.0f} s"

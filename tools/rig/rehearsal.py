@@ -29,7 +29,7 @@ from exohil.design.gains_builder import compute_gains
 from exohil.firmware.arith.program import check_int64
 from exohil.firmware.registry import CONTROLLERS
 from exohil.firmware.step_program import controller_program
-from exohil.scenario.loader import default_scenario_text
+from exohil.scenario.loader import scenario_text
 from exohil.tools.rig.closed_loop import control_steps
 from exohil.tools.rig.errors import RunError, UserError
 from exohil.tools.rig.hints import command
@@ -109,9 +109,8 @@ def plan_children(scenario, options: RehearsalOptions, phase) -> ChildPlan:
         firmware += ["--gains", str(out / "gains.json")]
     cycles = control_steps(scenario)
     budget_s = options.budget_s or 60.0 + cycles * (0.05 + (scenario.run.ts_s if rt.enabled else 0.0))
-    text = (Path(options.scenario_path).read_text(encoding="utf-8") if options.scenario_path
-            else default_scenario_text())
-    return ChildPlan(common, firmware, plant, gains, cycles, budget_s, text, uuid.uuid4().hex)
+    return ChildPlan(common, firmware, plant, gains, cycles, budget_s, scenario_text(options.scenario_path),
+                     uuid.uuid4().hex)
 
 
 class Rehearsal:

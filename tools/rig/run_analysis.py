@@ -211,11 +211,7 @@ FACTS_FILE = "run.json"
 
 def read_facts(out: Path) -> dict:
     """``run.json`` of a run directory; {} for a run made by hand (or one that did not write it)."""
-    path = Path(out) / FACTS_FILE
-    try:
-        return json.loads(path.read_text()) if path.exists() else {}
-    except (OSError, ValueError):
-        return {}
+    return _read_json(Path(out) / FACTS_FILE, [])
 
 
 def run_scenario(out: Path, facts: dict, scenario_path: str | None = None):

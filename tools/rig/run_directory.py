@@ -58,12 +58,13 @@ def run_directory_lock(out: Path):
         lock.close()
 
 
-def write_outputs(out: Path, result: dict, facts: dict) -> str | None:
-    """metrics.json, summary.txt and run.json (into the room reserved for them at the start);
-    the line that says what could not be written, or None."""
-    for name, text in (("metrics.json", lambda: strict_json.dumps(result)),
-                       ("summary.txt", lambda: summary_text(result) + "\n"),
-                       (FACTS_FILE, lambda: strict_json.dumps(facts))):
+def write_outputs(out: Path, result: dict, facts: dict | None = None) -> str | None:
+    """metrics.json, summary.txt and, with ``facts``, run.json (into the room reserved for them at
+    the start); the line that says what could not be written, or None."""
+    files = [("metrics.json", lambda: strict_json.dumps(result)), ("summary.txt", lambda: summary_text(result) + "\n")]
+    if facts is not None:
+        files.append((FACTS_FILE, lambda: strict_json.dumps(facts)))
+    for name, text in files:
         try:
             write_reserved(out / name, text())
         except OSError as err:
