@@ -1,5 +1,7 @@
 """The DBC codec: the one place that turns signal dictionaries into CAN frames and back, through
-cantools and ``dbc/exohil.dbc`` (loaded once, ``strict=True``). No hand-packed bytes anywhere.
+cantools and ``dbc/exohil.dbc`` (loaded once, ``strict=True``). No hand-packed bytes anywhere:
+the per-cycle messages go through packers compiled from cantools' parsed database at load
+(``bus/packers.py``, bit for bit cantools' encoding, which handles every case they do not).
 
 Error frames, remote (RTR) frames, extended-ID frames, frames that the DBC does not know, and
 frames whose length differs from the DBC's are counted by kind and ignored (``decode`` returns
@@ -13,6 +15,8 @@ from importlib import resources
 
 import can
 import cantools
+
+from exohil.bus.packers import compile_database
 
 DBC_FILE = "exohil.dbc"
 
@@ -28,6 +32,11 @@ class Codec:
         self.db = database or load_database()
         self._by_id = {m.frame_id: m for m in self.db.messages}
         self._by_name = {m.name: m for m in self.db.messages}
+        self._packers = compile_database(self.db)
+        self._encoders = {name: p.encode for name, p in self._packers.items()}
+        self._decoders = {m.frame_id: self._packers[m.name].decode if m.name in self._packers
+                          else (lambda data, m=m: m.decode(data, decode_choices=False, scaling=True))
+                          for m in self.db.messages}
         self.ignored = Counter()          # "error_frame" / "rtr" / "extended_id" / "unknown_id" / "wrong_dlc" -> count
 
     def message(self, name: str):
@@ -36,7 +45,11 @@ class Codec:
     def encode(self, name: str, signals: dict | None = None) -> can.Message:
         """A frame of message ``name`` with ``signals`` (physical values; choices by name or value)."""
         m = self._by_name[name]
-        data = m.encode(signals or {}, strict=True) if m.signals else b""
+        if not m.signals:
+            data = b""
+        else:
+            encoder = self._encoders.get(name)
+            data = encoder(signals or {}) if encoder else m.encode(signals or {}, strict=True)
         return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)
 
     def sync(self, counter: int | None) -> can.Message:
@@ -66,7 +79,7 @@ class Codec:
                 return m.name, {}
             self.ignored["wrong_dlc"] += 1
             return None
-        values = m.decode(bytes(frame.data), decode_choices=False, scaling=True) if m.signals else {}
+        values = self._decoders[m.frame_id](bytes(frame.data)) if m.signals else {}
         return m.name, values
 
     @property

@@ -56,6 +56,8 @@ class DriveDictionary:
         self.node._write_callbacks.clear()     # canopen's NMT slave would start its own heartbeat on 1017h
         self.node.add_write_callback(self._check_write)
         self.writes: list[tuple[int, int, int]] = []      # (index, subindex, value) accepted by SDO
+        self.process: dict[tuple[int, int], int] = {}     # the drive's measured values (6041h, 6064h, ...)
+        self.node.add_read_callback(self._read_process)
 
     def on_sdo_request(self, frame) -> None:
         """An SDO request frame (0x600 + node) from the bus."""
@@ -156,6 +158,16 @@ class DriveDictionary:
 
     def get(self, index: int, subindex: int = 0) -> int:
         return od_entry(self.node.object_dictionary, index, subindex).decode_raw(self.node.get_data(index, subindex))
+
+    def _read_process(self, index: int, subindex: int, od) -> int | None:
+        return self.process.get((index, subindex))
+
+    def set_process(self, index: int, subindex: int, value: int) -> None:
+        """A value the drive measures (statusword, position, torque at a SYNC): kept as it is and
+        encoded only when an SDO upload reads it, not at every SYNC (canopen's LocalNode read
+        callback). The object must exist in the dictionary: an upload of an absent one aborts
+        (0602 0000h) as before."""
+        self.process[(index, subindex)] = value
 
     def set(self, index: int, subindex: int, value: int) -> None:
         """The drive's own value of an object (no SDO, no access check)."""

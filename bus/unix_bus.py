@@ -24,8 +24,8 @@ project does not send outside a private namespace.
 """
 from __future__ import annotations
 
+import collections
 import os
-import queue
 import select
 import selectors
 import socket
@@ -63,6 +63,17 @@ CONNECT_TIMEOUT_S = 5.0
 PEERCRED = struct.Struct("3i")   # struct ucred: pid, uid, gid
 FD_LENGTHS = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))
 KNOWN_FLAGS = (1 << 7) - 1
+#: a node may hand the hub several frames in one datagram (``UnixBus.send_burst``: one system call
+#: and one hub wake-up instead of one per frame); the hub puts them on the wire one after the other
+#: and delivers each to the other nodes as a datagram of its own, so every reader sees ordinary frames
+MAX_BURST = 32
+MAX_DATAGRAM = MAX_BURST * (HEADER.size + 64)
+#: the interpreter's switch interval while a hub serves in this process: the hub thread waits at most
+#: this long for the interpreter lock when another thread of the process (the log writer draining
+#: the tap, the orchestrator) holds it, instead of Python's default 5 ms (which showed as lock-step
+#: cycles of 1.5-3 ms at the 99th percentile)
+HUB_SWITCH_INTERVAL_S = 0.0002
+TAP_POLL_S = 0.005           # the log tap's reader looks this often when it has read everything
 
 
 def address(channel: str) -> str:
@@ -105,6 +116,26 @@ def is_can_frame(raw: bytes) -> bool:
     return data == length and (length in FD_LENGTHS if flags & FD else length <= 8)
 
 
+def split_burst(raw: bytes) -> list[bytes] | None:
+    """The frames of a datagram (one, or a burst of up to ``MAX_BURST`` back to back), or None
+    when any part of it is not a frame a CAN controller could send (the whole datagram is then
+    malformed)."""
+    if len(raw) >= HEADER.size and is_can_frame(raw):
+        return [raw]
+    frames, i = [], 0
+    while i < len(raw):
+        if len(raw) - i < HEADER.size or len(frames) == MAX_BURST:
+            return None
+        _, _, flags, length = HEADER.unpack_from(raw, i)
+        end = i + HEADER.size + (0 if flags & REMOTE else length)
+        piece = raw[i:end]
+        if end > len(raw) or not is_can_frame(piece):
+            return None
+        frames.append(piece)
+        i = end
+    return frames or None
+
+
 class UnixHub:
     """The wire: a context manager serving ``channel`` in a daemon thread until it exits.
 
@@ -130,7 +161,7 @@ class UnixHub:
         self._nodes: list[socket.socket] = []
         self._stalled: set[socket.socket] = set()       # nodes whose queue is full: skipped until writable
         self._reading: list[socket.socket] = []         # the others
-        self._taps: list[queue.SimpleQueue] = []
+        self._taps: list[collections.deque] = []
 
     def stats(self) -> dict:
         return {"nodes": len(self._nodes), "forwarded": self.forwarded, "dropped": self.dropped,
@@ -143,6 +174,8 @@ class UnixHub:
             self._listener.close()
             raise can.CanInitializationError(f"exohil bus {self.channel!r}: {err.strerror or err}") from None
         self._listener.listen(64)
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(HUB_SWITCH_INTERVAL_S)
         self._thread.start()
         return self
 
@@ -150,6 +183,7 @@ class UnixHub:
         """Close in order: every node gets CLOSING, then its connection closes."""
         os.write(self._wake_w, b"x")
         self._thread.join(timeout=2.0)
+        sys.setswitchinterval(self._switch_interval)
         for s in (self._listener, *self._nodes):
             s.close()
         for fd in (self._wake_r, self._wake_w, self._spare):
@@ -222,7 +256,7 @@ class UnixHub:
                     if not events & selectors.EVENT_READ:
                         continue
                 try:
-                    raw = src.recv(128)
+                    raw = src.recv(MAX_DATAGRAM)
                 except (BlockingIOError, InterruptedError):
                     continue
                 except ConnectionResetError:     # the node closed with frames unread: reported once, and
@@ -236,34 +270,37 @@ class UnixHub:
                     self._regroup()
                     src.close()
                     continue
-                if not is_can_frame(raw):        # not a frame a controller could send: not on the wire
+                frames = split_burst(raw)
+                if frames is None:               # not a frame a controller could send: not on the wire
                     self.malformed += 1
                     continue
-                _, arbitration_id, flags, length = header.unpack_from(raw)
-                now = clock()
-                stamped = header.pack(now, arbitration_id, flags & ~ECHO, length) + raw[header.size:]
-                echo = header.pack(now, arbitration_id, flags, length) + raw[header.size:] if flags & ECHO else None
-                self.forwarded += 1
-                for tap in self._taps:
-                    tap.put(stamped)
-                if stalled:                      # the frame is lost to every node whose queue is full
-                    self.dropped += len(stalled) - (src in stalled and echo is None)
                 newly_stalled = False
-                for node in self._reading:
-                    out = echo if node is src else stamped     # the sender: its own frame only if it asked
-                    if out is None:
-                        continue
-                    try:
-                        node.send(out)
-                    except (BlockingIOError, InterruptedError):
-                        self.dropped += 1
-                        stalled.add(node)
-                        sel.modify(node, selectors.EVENT_READ | selectors.EVENT_WRITE)
-                        newly_stalled = True
-                    except OSError:              # a node going away: its read end reports it
-                        pass
-                if newly_stalled:
-                    self._regroup()
+                for raw in frames:
+                    _, arbitration_id, flags, length = header.unpack_from(raw)
+                    now = clock()
+                    stamped = header.pack(now, arbitration_id, flags & ~ECHO, length) + raw[header.size:]
+                    echo = header.pack(now, arbitration_id, flags, length) + raw[header.size:] if flags & ECHO else None
+                    self.forwarded += 1
+                    for tap in self._taps:
+                        tap.append(stamped)
+                    if stalled:                  # the frame is lost to every node whose queue is full
+                        self.dropped += len(stalled) - (src in stalled and echo is None)
+                    for node in self._reading:
+                        out = echo if node is src else stamped     # the sender: its own frame only if it asked
+                        if out is None:
+                            continue
+                        try:
+                            node.send(out)
+                        except (BlockingIOError, InterruptedError):
+                            self.dropped += 1
+                            stalled.add(node)
+                            sel.modify(node, selectors.EVENT_READ | selectors.EVENT_WRITE)
+                            newly_stalled = True
+                        except OSError:          # a node going away: its read end reports it
+                            pass
+                    if newly_stalled:
+                        self._regroup()
+                        newly_stalled = False
 
 
 class UnixBus(can.BusABC):
@@ -319,6 +356,30 @@ class UnixBus(can.BusABC):
         except OSError as err:
             raise can.CanOperationError(f"exohil bus {self._channel!r}: {err.strerror or err}") from None
 
+    def send_burst(self, msgs) -> None:
+        """Several frames in one datagram, in order (at most ``MAX_BURST``; more go as several
+        bursts): the hub puts them on the wire back to back and every other node receives them
+        as ordinary frames. Errors as ``send``."""
+        msgs = list(msgs)
+        for i in range(0, len(msgs), MAX_BURST):
+            part = msgs[i:i + MAX_BURST]
+            if len(part) == 1:
+                self.send(part[0])
+                continue
+            raw = b"".join(encode(m, m.timestamp or time.time(), self._echo) for m in part)
+            try:
+                try:
+                    self._sock.send(raw, socket.MSG_DONTWAIT)
+                    continue
+                except BlockingIOError:
+                    pass
+                if not select.select([], [self._sock], [], SEND_TIMEOUT_S)[1]:
+                    raise can.CanOperationError(f"exohil bus {self._channel!r}: the hub took no frame for "
+                                                f"{SEND_TIMEOUT_S:g} s")
+                self._sock.send(raw)
+            except OSError as err:
+                raise can.CanOperationError(f"exohil bus {self._channel!r}: {err.strerror or err}") from None
+
     def _recv_internal(self, timeout: float | None):
         try:
             # the socket stays blocking (for send): a poll (timeout 0, the drain after each frame)
@@ -357,12 +418,17 @@ class UnixBus(can.BusABC):
 class TapBus(can.BusABC):
     """Every frame of a hub, in the hub's process, without a socket: the rehearsal's log tap.
     Its queue is unbounded, so the log never loses a frame to a reader that fell behind (a
-    socket node would, like a CAN controller); receive only."""
+    socket node would, like a CAN controller); receive only.
+
+    The hub appends to a deque and wakes no one: the reader polls it every ``TAP_POLL_S`` when
+    it is empty and then takes everything queued. A queue that signalled each frame woke the
+    logging thread up to ten times a cycle, each time taking the interpreter lock from the
+    hub's thread in the same process (lock-step measured 10-15 % faster without)."""
 
     def __init__(self, hub: UnixHub, **kwargs):
         self.channel_info = f"exohil hub {hub.channel} (tap)"
         self._hub, self._channel = hub, hub.channel
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._queue: collections.deque = collections.deque()
         hub._taps.append(self._queue)
         super().__init__(channel=hub.channel, **kwargs)
 
@@ -370,9 +436,17 @@ class TapBus(can.BusABC):
         raise can.CanOperationError("the exohil hub's tap is receive only")
 
     def _recv_internal(self, timeout: float | None):
+        q = self._queue
+        if not q and timeout != 0:
+            deadline = None if timeout is None else time.monotonic() + timeout
+            while not q:
+                left = TAP_POLL_S if deadline is None else min(TAP_POLL_S, deadline - time.monotonic())
+                if left <= 0:
+                    return None, False
+                time.sleep(left)
         try:
-            raw = self._queue.get(timeout=timeout) if timeout != 0 else self._queue.get_nowait()
-        except queue.Empty:
+            raw = q.popleft()
+        except IndexError:
             return None, False
         return decode(raw, self._channel), False
 

@@ -5,6 +5,7 @@ clock), the safe state and the orderly end, and the end on a lost bus. It drives
 """
 from __future__ import annotations
 
+import functools
 import time
 
 from exohil.bus.node_process import IdleCollector
@@ -80,7 +81,8 @@ class Loop(LoopClock):
         ts = self.s.run.ts_s
         start = self.last_sync        # real time: SYNC k is due at start + k·Ts (k = 0 opened the run)
         t_sync = self.last_sync
-        for k in range(cycles):
+        deferred = None               # lock-step: cycle k is recorded once SYNC k+1 is out, while the
+        for k in range(cycles):       # plant works (the same values: no frame is read in between)
             misses_before = node.deadline_misses
             if k > 0:
                 if self.realtime:
@@ -89,14 +91,18 @@ class Loop(LoopClock):
                         start = time.monotonic() - k * ts     # of SYNCs); the lateness counts from the slot
                     t_sync = self.sync_and_wait(start + k * ts, slot=slot)
                 else:
-                    t_sync = self.sync_and_wait(None)
+                    t_sync = self.sync_and_wait(None, after_sync=deferred)
             if self.stop:
                 return self.stopped_by_signal(k)
             running = node.cycle(k, t_sync)
             if self.realtime:
                 if node.commands_sent_at > start + (k + 1) * ts:
                     node.deadline_misses += 1                  # the command left after the next slot
-            record_cycle(self.rec, node, k, self.reference_rad[k])
+            if self.realtime or not running:
+                record_cycle(self.rec, node, k, self.reference_rad[k])
+                deferred = None
+            else:
+                deferred = functools.partial(record_cycle, self.rec, node, k, self.reference_rad[k])
             if self.realtime and k > 0:
                 self.rec.scalars(k, k * ts, {"/timing/sync_jitter_us": node.sync_lateness_us})
             if not running:
@@ -108,7 +114,7 @@ class Loop(LoopClock):
                 else:
                     self.gc_skipped += 1
         self.gc.stop()
-        self.sync_and_wait(None)      # closing SYNC: the plant integrates the last period
+        self.sync_and_wait(None, after_sync=deferred)      # closing SYNC: the plant integrates the last period
         node.state = "DONE"
         node.send_status()            # at once: the windows of the orderly end are not the run's
         self.rec.state(cycles - 1, (cycles - 1) * ts, "/state/controller", "DONE")

@@ -7,7 +7,7 @@ import time
 
 
 
-from exohil.firmware.node_constants import DRAIN_MAX, SENSOR_GRACE_S, SPIN_S
+from exohil.firmware.node_constants import DECODE, DRAIN_MAX, LOOP, SENSOR_GRACE_S, SPIN_S, WAIT
 
 
 
@@ -17,7 +17,10 @@ class LoopClock:
 
     def pump(self, until: float, done=lambda: False) -> None:
         """Receive frames until ``until`` (monotonic s) or ``done()``; keep the heartbeat going."""
+        budget = self.node.budget
         while not self.stop:
+            self.node.flush()                              # nothing gathered waits through a receive
+            budget.enter(LOOP)
             now = time.monotonic()
             for frame in self.node.delayed.due(now):       # the delay fault's frames
                 self.node.bus_send(frame)
@@ -26,8 +29,10 @@ class LoopClock:
                 self.next_hb = now + self.s.supervisor.heartbeat_period_s
             if done() or now >= until:
                 return
+            budget.enter(WAIT)
             frame = self.bus.recv(timeout=max(0.0, min(until - now, 0.005)))
             if frame is not None:
+                budget.enter(DECODE)
                 self.node.on_frame(frame, time.monotonic())
 
     def drain(self) -> None:
@@ -36,10 +41,13 @@ class LoopClock:
         never be taken for that SYNC's answer (a stalled drive's answer to the last SYNC would
         otherwise shift every later sample by one period). Bounded by ``DRAIN_MAX`` frames."""
         self.node.window_open = False
+        budget = self.node.budget
         for _ in range(DRAIN_MAX):
+            budget.enter(WAIT)
             frame = self.bus.recv(timeout=0.0)
             if frame is None:
                 return
+            budget.enter(DECODE)
             self.node.on_frame(frame, time.monotonic())
 
     def heartbeat_now(self) -> None:
@@ -57,12 +65,14 @@ class LoopClock:
             pass
 
     def sync_and_wait(self, scheduled: float | None, wait_s: float | None = None, slot: float | None = None,
-                      owed=None) -> float:
+                      owed=None, after_sync=None) -> float:
         """SYNC (at ``scheduled`` in real time), then receive until both TPDO1 are in, an alarm
         (EMCY, a foreign frame) ends the wait, or ``wait_s`` (default: the feedback window).
         ``slot``: the instant this SYNC was due (its lateness is measured against it).
         ``owed``: the joints whose answer is owed (the safe state's hold: the drives still
-        NMT-operational); the wait then ends when those are in, whatever the alarms."""
+        NMT-operational); the wait then ends when those are in, whatever the alarms.
+        ``after_sync``: work done once the SYNC is out, before any frame is read (lock-step: the
+        last cycle's recording, while the plant integrates)."""
         if scheduled is not None:
             self.wait_until(scheduled)
         now = time.monotonic()
@@ -70,6 +80,8 @@ class LoopClock:
             self.node.sync_lateness_us = self.timing.sync_sent(now, slot)
         self.drain()                 # what is queued now came before this SYNC: never its answer
         self.node.send_sync()
+        if after_sync is not None:
+            after_sync()
         wait = self.s.supervisor.feedback_timeout_s if wait_s is None else wait_s
         if self.realtime:
             wait = min(wait, 0.8 * self.s.run.ts_s)

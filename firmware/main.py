@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from exohil.bus.codec import Codec
+from exohil.bus.outbox import Outbox
 from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve_args, shutdown_quietly
 from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, add_verbose_option, configure_logging, apply_realtime_policy, close_recording, cpu_list,
                                      make_out_dir, rt_priority, write_outputs)
@@ -40,10 +41,11 @@ from exohil.firmware.qformats import FormatError
 from exohil.model import strict_json
 from exohil.model.timing_stats import bin_edges_us
 from exohil.record.null_recorder import NullRecorder
+from exohil.record.stage_budget import StageBudget
 from exohil.record.reserved_file import write_reserved
 
 from exohil.firmware.node import FirmwareNode, arith_summary, reference_for
-from exohil.firmware.node_constants import WALL_CLOCK_STAMPS, WIRE_ORDER_ECHO, log
+from exohil.firmware.node_constants import SEND, STAGES, WALL_CLOCK_STAMPS, WIRE_ORDER_ECHO, log
 from exohil.firmware.loop import Loop, bus_lost
 
 
@@ -116,7 +118,10 @@ def main(argv=None) -> int:
         return 2
     log.info("bus %s, scenario %s, controller %s (%s), %s", config.describe(), scenario.source, name, args.arith,
              "real time" if args.realtime else "lock-step")
-    node = FirmwareNode(scenario, controller, Codec(), bus.send)
+    budget = StageBudget(STAGES)
+    outbox = Outbox(bus, budget, SEND)       # the system calls charged to their own stage of the budget
+    node = FirmwareNode(scenario, controller, Codec(), outbox.send)
+    node.budget, node.cork, node.flush = budget, outbox.cork, outbox.flush
     node.wire_echo = echo
     node.wall_stamps = not echo and config.interface in WALL_CLOCK_STAMPS
     node.controller_for = lambda lowered: scenario_controller(lowered, gains, args.arith)
@@ -155,6 +160,7 @@ def main(argv=None) -> int:
     code = 1
     try:
         code = loop.run(cycles)
+        outbox.flush()                                # the last diagnostics
         if loop.timing is not None and loop.timing.lateness.n:
             h = loop.timing.lateness
             recorder.histogram(max(0, len(node.rows) - 1), (len(node.rows) - 1) * scenario.run.ts_s,
@@ -165,7 +171,8 @@ def main(argv=None) -> int:
         code = code or (1 if recording_error else 0)
         if args.out:
             summary = {"exit_code": code, "controller": name, "realtime": args.realtime,
-                       "arith": arith_summary(controller), **node.summary(loop.timing_summary(os_policy))}
+                       "arith": arith_summary(controller), **node.summary(loop.timing_summary(os_policy)),
+                       "budget_us": budget.summary()}
             code = write_outputs(Path(args.out), (
                 ("firmware.json", lambda p: write_reserved(p, strict_json.dumps(summary, indent=2))),
                 ("firmware_trace.npz", lambda p: np.savez(p, **node.trace()))), code, log)

@@ -22,10 +22,12 @@ from exohil.firmware.supervisor import (Fault, describe, joint_acceleration_boun
 from exohil.firmware.torque_report import TorqueReport
 from exohil.model.reference import build_reference
 from exohil.record.row_store import RowStore
+from exohil.record.stage_budget import NullBudget
 
 
 from exohil.firmware.node_rules import NodeRules
-from exohil.firmware.node_constants import (ROW_WIDTH, log, STAMP_TRUST_S, ENDINGS)
+from exohil.firmware.node_constants import (ROW_WIDTH, log, STAMP_TRUST_S, ENDINGS, CONTROL, ENCODE, ROWS,
+                                            SUPERVISION)
 
 
 
@@ -34,6 +36,8 @@ class FirmwareNode(NodeRules):
 
     def __init__(self, scenario, controller, codec: Codec, send):
         self.s, self.controller, self.codec, self.bus_send = scenario, controller, codec, send
+        self.budget = NullBudget()                # the cycle's stages (the process sets a StageBudget)
+        self.cork = self.flush = lambda: None     # frames gathered into one burst (bus/outbox.py)
         self.frame_faults = FrameFaults(scenario.fault, frame_id_sent_by(codec, scenario.fault, "Controller"))
         self.delayed = DelayedFrames()
         self.k_now = -1                           # the cycle being run (-1: booting, enabling)
@@ -221,6 +225,8 @@ class FirmwareNode(NodeRules):
             self.fault_wall_s = time.time()
 
     def send_sync(self) -> None:
+        self.budget.cycle_done()                  # a cycle of the budget is SYNC to SYNC
+        self.budget.enter(ENCODE)
         self.feedback = {}
         self.sensor_sample = None
         self.window_surplus = False
@@ -232,14 +238,19 @@ class FirmwareNode(NodeRules):
         self.sync_wall = time.time()
         self.sync_echo_pending = self.wire_echo
         self.send(self.codec.sync(self.sync_counter if self.sync_with_counter else None))   # no 1019h: no data
+        self.flush()                              # with the diagnostics gathered since the last cycle
 
     def send_commands(self, words: dict, torques_nm: tuple[float, float]) -> None:
-        for (j, cw), torque in zip(words.items(), torques_nm):
+        self.budget.enter(ENCODE)
+        self.cork()                               # the pair leaves in one burst: in real time at once,
+        for (j, cw), torque in zip(words.items(), torques_nm):     # in lock-step with the next SYNC
             self.last_cw[j] = int(cw)
             self.sent_permille[j] = torque_to_permille(torque, self.rated[j])
             self.torque_reports[j].sent(self.sent_permille[j])
             self.send(self.codec.encode(f"RPDO1_{j}", {f"Controlword_{j}": int(cw),
                                                         f"TargetTorque_{j}": self.sent_permille[j]}))
+        if self.realtime or self.state != "RUNNING":     # lock-step: they act at the next SYNC, whenever
+            self.flush()                                  # it goes; so they go with it, one system call
         self.commands_sent_at = time.monotonic()
 
     def send_heartbeat(self) -> None:
@@ -254,6 +265,8 @@ class FirmwareNode(NodeRules):
         10 ms; DIAG_Arith, sticky counters, every 100 ms), and all of them when the loop stops.
         DIAG_Status also goes at once when the state leaves RUNNING."""
         due = lambda name: final or k % self.every[name] == 0
+        self.budget.enter(ENCODE)
+        self.cork()                               # they go with the next SYNC (or before any wait)
         d = self.controller.diagnostics()
         last = self.last_compute_us
         if due("DIAG_Status"):
@@ -296,6 +309,8 @@ class FirmwareNode(NodeRules):
         """One control period: freshness → supervisor → controller → words → frames.
         Returns False when the loop must go to the safe state."""
         t0 = time.perf_counter()
+        budget = self.budget
+        budget.enter(SUPERVISION)
         self.k_now = k
         self.window_open = False
         faults = self.check_feedback(k, now)
@@ -309,6 +324,7 @@ class FirmwareNode(NodeRules):
             self.started = True
         if self.started:       # a missing sample: the law advances on its own prediction
             measured = self.last_measurement if fresh else None
+            budget.enter(CONTROL)
             try:
                 if self.reads_sensor:
                     command = self.controller.step(k, measured, self.sensor_reading(now))
@@ -317,6 +333,7 @@ class FirmwareNode(NodeRules):
             except (ArithmeticError, ValueError) as err:      # float overflow, a domain error
                 log.error("cycle %d: the control law failed: %s", k, err)
                 command = (math.nan, math.nan)
+            budget.enter(SUPERVISION)
             command, fault = self.checked_command(command)
             if fault:
                 self.faults |= fault
@@ -329,6 +346,7 @@ class FirmwareNode(NodeRules):
         self.compute_us.append((self.last_compute_us,))
         self.max_compute_us = max(self.max_compute_us, self.last_compute_us)
         self.send_commands({j: next_controlword(DriveState.OPERATION_ENABLED, 0) for j in JOINTS}, self.last_command)
+        budget.enter(ROWS)
         self.append_row(k, fresh)
         self.send_diagnostics(k)
         return True
@@ -439,6 +457,7 @@ def arith_summary(controller) -> dict:
 def record_cycle(rec, node: FirmwareNode, k: int, reference) -> None:
     """The firmware's internals of cycle k into the recording (buffered, sent in batches).
     ``reference`` is ((hip, knee) rad, (hip, knee) rad/s) of cycle k."""
+    node.budget.enter(ROWS)
     t = k * node.s.run.ts_s
     d = node.controller.diagnostics()
     (ref_h, ref_k), (rate_h, rate_k) = reference

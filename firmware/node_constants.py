@@ -24,3 +24,7 @@ DRAIN_MAX = 1000            # frames read before a SYNC at most (a babbling node
 ENDINGS = {"DONE": "completed", "SAFE_STOP": "safe state after a fault", "STOPPED": "stopped by a signal",
            "BUS_LOST": "bus lost", "RUNNING": "ended while running", "ENABLING": "ended while enabling",
            "BOOT": "ended before the drives booted", "CONFIG_FAILED": "a drive's configuration failed"}
+#: the stages of the firmware's cycle budget (record/stage_budget.py); a cycle ends as its SYNC goes out
+STAGES = ("wait for frames", "receive/decode", "supervision", "control step", "encode", "send (system call)",
+          "rows/recording", "loop")
+WAIT, DECODE, SUPERVISION, CONTROL, ENCODE, SEND, ROWS, LOOP = range(len(STAGES))

@@ -12,7 +12,7 @@ from exohil.dbc.cia402 import (JOINTS, NmtState)
 from exohil.bus.node_process import IdleCollector
 
 from exohil.plant.node import PlantNode
-from exohil.plant.node_constants import DRAIN_MAX, log
+from exohil.plant.node_constants import DECODE, DRAIN_MAX, TIMERS, WAIT, log
 
 
 def write_scenario_text(out: Path, scenario_path: str | None) -> None:
@@ -42,13 +42,19 @@ def serve(node: PlantNode, bus, scenario, stop: dict, collector: IdleCollector |
         node.sensor.boot_up()
     next_hb = {j: 0.0 for j in JOINTS}      # each drive's next heartbeat, by its 1017h
     next_sensor_hb = 0.0
+    budget = node.budget
     while not stop["now"]:
+        node.flush()                        # nothing gathered waits through a receive
+        budget.enter(WAIT)
         frame = bus.recv(timeout=0.01)
         for _ in range(DRAIN_MAX):          # bounded: a babbling node must not starve the timers
             if frame is None:
                 break
+            budget.enter(DECODE)
             node.on_frame(frame, time.monotonic())
+            budget.enter(WAIT)
             frame = bus.recv(timeout=0.0)
+        budget.enter(TIMERS)
         now = time.monotonic()
         node.release_delayed(now)
         for j, d in node.drives.items():

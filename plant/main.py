@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from exohil.bus.codec import Codec
+from exohil.bus.outbox import Outbox
 from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve_args, shutdown_quietly
 from exohil.dbc.cia402 import (JOINTS, DriveState)
 from exohil.model import strict_json
@@ -26,9 +27,10 @@ from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, add_verbose_option, co
                                      cpu_list, make_out_dir, rt_priority, write_outputs)
 from exohil.record.null_recorder import NullRecorder
 from exohil.record.reserved_file import write_reserved
+from exohil.record.stage_budget import StageBudget
 
 from exohil.plant.node import PlantNode
-from exohil.plant.node_constants import log
+from exohil.plant.node_constants import SEND, STAGES, log
 from exohil.plant.loop import serve, write_scenario_text
 
 
@@ -99,9 +101,13 @@ def main(argv=None) -> int:
             recorder, recording_error = NullRecorder(), str(err)
     # the node is built before it joins the bus (as a drive boots before it listens): frames sent
     # while it builds (its human-torque tables take a second) are not queued for it
-    node = PlantNode(scenario, Codec(), lambda frame: bus.send(frame), recorder)
+    budget = StageBudget(STAGES)
+    outbox = Outbox(None, budget, SEND)      # the system calls charged to their own stage of the budget
+    node = PlantNode(scenario, Codec(), outbox.send, recorder)
+    node.budget, node.cork, node.flush = budget, outbox.cork, outbox.flush
     try:
         bus = open_bus(config)
+        outbox.attach(bus)
     except BusConfigError as err:
         recorder.close()
         print(f"error: {err}", file=sys.stderr)

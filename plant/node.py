@@ -22,9 +22,10 @@ from exohil.plant.setup import build_plant
 from exohil.plant.torque_sensor import build_torque_sensor
 from exohil.record.null_recorder import NullRecorder
 from exohil.record.row_store import RowStore
+from exohil.record.stage_budget import NullBudget
 
 
-from exohil.plant.node_constants import MAX_LOST_SYNCS
+from exohil.plant.node_constants import DRIVE_STATE, ENCODE, INTEGRATION, MAX_LOST_SYNCS, ROWS
 from exohil.plant.node_dictionary import DriveSetup
 from exohil.plant.node_supervision import DriveSupervision
 
@@ -40,6 +41,8 @@ class PlantNode(DriveSetup, DriveSupervision):
 
     def __init__(self, scenario, codec: Codec, send, recorder=None):
         self.s, self.codec, self.bus_send = scenario, codec, send
+        self.budget = NullBudget()         # the cycle's stages (the process sets a StageBudget)
+        self.cork = self.flush = lambda: None     # frames gathered into one burst (bus/outbox.py)
         self.rec = recorder or NullRecorder()
         self.plant, self.encoders = build_plant(scenario)
         limits = scenario.actuators.limits_nm
@@ -117,6 +120,7 @@ class PlantNode(DriveSetup, DriveSupervision):
             self.sync_counter = counter
             self.syncs_seen += 1
             self.last_sync_seen = now
+            self.budget.cycle_done()                      # a cycle of the budget is SYNC to SYNC
             self.on_sync(lost)
         elif name == "HB_Controller":
             self.last_controller_hb = now
@@ -176,6 +180,8 @@ class PlantNode(DriveSetup, DriveSupervision):
         (the command sent after SYNC k−2), before the latched RPDOs act; otherwise the torque in
         force after this SYNC's update (on receipt: the last command received; ideal: the
         paper's zero-delay hold). ``[drives] torque_report_lag_periods`` delays it further."""
+        budget = self.budget
+        budget.enter(DRIVE_STATE)
         acted_nm = {j: d.torque_nm() for j, d in self.drives.items()}      # over [k−1, k)
         for d in self.drives.values():
             d.on_sync()                                       # quick stop active → switch on disabled
@@ -205,6 +211,7 @@ class PlantNode(DriveSetup, DriveSupervision):
             if not with_emcy:
                 self.drives[j].take_emcy()                    # the fault without its EMCY
                 self.end.fault(j)
+        budget.enter(DRIVE_STATE)
         self.stamp_fault()
         self.after_state_change("SYNC")
         running = all(d.state.name == "OPERATION_ENABLED" for d in self.drives.values())
@@ -212,30 +219,36 @@ class PlantNode(DriveSetup, DriveSupervision):
             self.k = 0
             self.rec.event(0, 0.0, "plant: both drives enabled, the leg is released")
         at = max(self.k, 0)
+        budget.enter(ROWS)
         for j, d in self.drives.items():
             self.rec.state(at, at * ts, f"/state/drive_{j.lower()}", d.state.value)
+        budget.enter(DRIVE_STATE)
         true = self.plant.joint_angles_rad()
         counts = self.encoders.counts(*true) if self.k >= 0 else self.encoders.quantise(*true)
         per_deg = self.s.sensors.encoder_counts_per_rev / 360.0
         counts = [self.faults.encoder(j.lower(), c, self.k, per_deg) for j, c in zip(JOINTS, counts)]
         rates = (self.plant.state[1], self.plant.state[1] - self.plant.state[3])
+        self.cork()                        # this SYNC's TPDOs leave in one burst
         if self.sensor is not None:        # first: the firmware's window closes on the drives' TPDO1s
             self.sensor.on_sync(self.k, self.plant.t_s, self.faults.sensor_saturated(self.k))
         for i, (j, d) in enumerate(self.drives.items()):
+            budget.enter(DRIVE_STATE)
             torque_permille = self.torque_actual_permille(
                 j, acted_nm[j] if self.timing.mode == "next_sync" else d.torque_nm())
             od = self.dictionaries[j]                          # what an SDO read of them returns
-            od.set(0x6041, 0, d.statusword())
-            od.set(0x6064, 0, counts[i])
-            od.set(0x6077, 0, torque_permille)
+            od.set_process(0x6041, 0, d.statusword())
+            od.set_process(0x6064, 0, counts[i])
+            od.set_process(0x6077, 0, torque_permille)
             if not d.pdo_active:
                 continue
+            budget.enter(ENCODE)
             if self.pdo_valid[j]["TPDO1"]:
                 self.send(self.codec.encode(f"TPDO1_{j}", {
                     f"Statusword_{j}": d.statusword(), f"PositionActual_{j}": counts[i],
                     f"TorqueActual_{j}": torque_permille}))
             if self.pdo_valid[j]["TPDO2"]:
                 self.send(self.codec.encode(f"TPDO2_{j}", {f"VelocityActual_{j}": round(rad_s_to_rpm(rates[i]), 3)}))
+        self.flush()
         self.speculate()
 
     def torque_actual_permille(self, j: str, acted_nm: float) -> int:
@@ -260,6 +273,7 @@ class PlantNode(DriveSetup, DriveSupervision):
         self.speculation = None
         if self.timing.mode != "next_sync" or self.k < 0:
             return
+        self.budget.enter(INTEGRATION)
         pieces = self.pieces([(self.s.run.ts_s, self.schedule.in_force)])
         start = (list(self.plant.state), self.plant.t_s)
         self.step_pieces(pieces)
@@ -276,9 +290,11 @@ class PlantNode(DriveSetup, DriveSupervision):
         """Integrate [k, k+1] with the torques in force (``segments``: (s, targets)), record row k."""
         pieces = self.pieces(segments)
         _, hip, knee = pieces[-1]
+        self.budget.enter(ROWS)
         human = self.plant.human(self.plant.t_s)
         self.rows.append((self.k, *self.plant.joint_angles_rad(), hip, knee, *human))
         self.record(hip, knee, human)
+        self.budget.enter(INTEGRATION)
         spec, self.speculation = self.speculation, None
         if spec is not None and spec[0] == (self.plant.state, self.plant.t_s) and spec[1] == pieces:
             self.plant.state, self.plant.t_s = spec[2]
@@ -286,6 +302,7 @@ class PlantNode(DriveSetup, DriveSupervision):
         else:
             self.step_pieces(pieces)
         self.k += 1
+        self.budget.enter(DRIVE_STATE)
 
     def record(self, hip_nm: float, knee_nm: float, human) -> None:
         """Ground truth of cycle k (before integrating it) into the recording."""
@@ -308,7 +325,7 @@ class PlantNode(DriveSetup, DriveSupervision):
                 "sync_counter_errors": self.sync_counter_errors, "torque_off": self.torque_off,
                 "last_controller_heartbeat_wall_s": self.last_controller_hb_wall_s,
                 "start_refused": self.start_refused, "os_policy": self.os_policy,
-                "speculated_periods": self.speculated_periods,
+                "speculated_periods": self.speculated_periods, "budget_us": self.budget.summary(),
                 "recording_dropped": getattr(self.rec, "dropped", 0),
                 "torque_sensor": self.sensor.report() if self.sensor is not None else None,
                 "fault": {"kind": self.s.fault.kind, "at_cycle": self.s.fault.at_cycle,

@@ -68,6 +68,24 @@ def test_lockstep_run_equals_the_in_process_run(lockstep_run):
     assert fw["state"] == "DONE" and fw["deadline_misses"] == 0
 
 
+def test_each_node_keeps_its_cycle_budget_and_the_stages_add_up_to_the_cycle(lockstep_run):
+    """firmware.json and plant.json carry the per-cycle budget (record/stage_budget.py): one row
+    per SYNC (the run's 1000, the enable sequence's and the orderly end's), every stage of the
+    node named, the mean of the stages adding up to the mean cycle, and the wait for frames a
+    part of it (lock-step: each node waits for the other)."""
+    from exohil.firmware.node_constants import STAGES as FIRMWARE_STAGES
+    from exohil.plant.node_constants import STAGES as PLANT_STAGES
+    _, out, _ = lockstep_run
+    for name, stages in (("firmware", FIRMWARE_STAGES), ("plant", PLANT_STAGES)):
+        budget = json.loads((out / f"{name}.json").read_text())["budget_us"]
+        assert list(budget["stages_us"]) == list(stages)
+        assert 1000 <= budget["cycles"] <= 1020
+        means = [s["mean"] for s in budget["stages_us"].values()]
+        assert abs(sum(means) - budget["cycle_us"]["mean"]) <= 0.01 * len(means) + 1e-6
+        assert all(m >= 0 for m in means) and budget["stages_us"]["wait for frames"]["mean"] > 0
+        assert min(means[1:]) >= 0 and sum(means[1:]) > 0
+
+
 @pytest.fixture(scope="module")
 def fixed_lockstep_run(tmp_path_factory):
     """The same rehearsal with the firmware process running the fixed-point integer model."""

@@ -1,0 +1,78 @@
+"""The per-cycle budget of a process, as firmware teams keep one: every moment of a lock-step
+cycle is charged to one stage (waiting for frames, decoding them, supervision, the control
+step, encoding, the send system calls, rows and recording, ...) on the monotonic clock, so the
+stages of a cycle add up to the cycle's wall time. A cycle ends at a boundary the process
+chooses (the firmware: its SYNC going out; the plant: a SYNC coming in; the hub: a SYNC
+forwarded). ``summary()`` gives µs per cycle per stage (median, p99, mean) for the run's JSON;
+``exohil bench`` prints them side by side with the bare loop (``docs/bus.md``, "Budget").
+
+Cost: one ``perf_counter_ns`` call and a list update per stage change (about 0.1 µs).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from exohil.record.row_store import RowStore
+
+
+class StageBudget:
+    """Nanoseconds charged to ``stages`` (their names, in order) per cycle."""
+
+    def __init__(self, stages: tuple[str, ...], clock=time.perf_counter_ns):
+        self.stages = tuple(stages)
+        self.index = {name: i for i, name in enumerate(self.stages)}
+        self._clock = clock
+        self._open = [0] * len(self.stages)
+        self._current = 0
+        self._mark = clock()
+        self.rows = RowStore(len(self.stages))
+
+    def enter(self, stage: int) -> int:
+        """Charge the time since the last change to the current stage and make ``stage``
+        current; returns the stage that was current (to go back to it)."""
+        now = self._clock()
+        self._open[self._current] += now - self._mark
+        self._mark = now
+        was, self._current = self._current, stage
+        return was
+
+    def cycle_done(self) -> None:
+        """Close the cycle: its row (ns per stage) is kept, the next one starts now."""
+        self.enter(self._current)
+        self.rows.append(self._open)
+        self._open = [0] * len(self.stages)
+
+    def summary(self, skip: int = 1) -> dict:
+        """µs per cycle of each stage and of the whole cycle: median, p99, mean over the closed
+        cycles (the first ``skip`` left out: the start-up's time before the first boundary)."""
+        a = self.rows.array()[skip:] / 1000.0
+        if not len(a):
+            return {"cycles": 0, "stages_us": {}}
+        def stats(v):
+            return {"median": round(float(np.median(v)), 2), "p99": round(float(np.percentile(v, 99)), 2),
+                    "mean": round(float(np.mean(v)), 2)}
+        out = {name: stats(a[:, i]) for i, name in enumerate(self.stages)}
+        return {"cycles": int(len(a)), "stages_us": out, "cycle_us": stats(a.sum(axis=1))}
+
+    def close(self) -> None:
+        self.rows.close()
+
+
+class NullBudget:
+    """A budget that keeps nothing (a node driven by a test or a replay)."""
+    stages: tuple = ()
+    index: dict = {}
+
+    def enter(self, stage: int) -> int:
+        return 0
+
+    def cycle_done(self) -> None:
+        pass
+
+    def summary(self, skip: int = 1) -> dict:
+        return {"cycles": 0, "stages_us": {}}
+
+    def close(self) -> None:
+        pass
