@@ -1,6 +1,6 @@
 """``python -m exohil``: the command line, as ``exohil``."""
 import sys
 
-from exohil.tools.cli.main import main
+from exohil.tools.cli.main import console
 
-sys.exit(main())
+console()

@@ -264,3 +264,25 @@ def configure_logging(role: str, verbose: bool = False) -> None:
     import logging
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format=f"{role}: %(message)s")
     logging.getLogger("exohil").setLevel(logging.INFO)
+
+
+def exit_fast(code: int):
+    """End the process with ``code`` once its work is written: the ``atexit`` handlers run,
+    logging and stdio are flushed, then ``os._exit`` skips the interpreter's finalization (the
+    teardown of every module: 0.3-0.5 s with rerun-sdk, scipy and canopen loaded, *measured*;
+    at the end of every rehearsal, once per process). Only for a process's own entry point,
+    never for a ``main()`` called in process (tests)."""
+    import atexit
+    import logging
+    try:
+        run_exit_functions = getattr(atexit, "_run_exitfuncs", None)
+        if run_exit_functions is not None:
+            run_exit_functions()
+        logging.shutdown()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):          # a closed pipe: nothing more to say
+                pass
+        os._exit(code if isinstance(code, int) else 1)

@@ -32,7 +32,7 @@ from exohil.bus.codec import Codec
 from exohil.bus.outbox import Outbox
 from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, open_bus, resolve_args, shutdown_quietly
 from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, add_verbose_option, configure_logging, apply_realtime_policy, close_recording, cpu_list,
-                                     make_out_dir, rt_priority, write_outputs)
+                                     exit_fast, make_out_dir, rt_priority, write_outputs)
 from exohil.dbc.cia402 import ControllerState
 from exohil.firmware.gains import GainsError, load_gains
 from exohil.firmware.registry import CONTROLLERS, ArithError, scenario_controller
@@ -182,4 +182,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_fast(main())

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from exohil.model.lowpass import butter2_lowpass, sosfilt2
+
 from exohil.model.fields import check_ranges, param
 
 GRID_S = 0.5e-3   # resolution of the precomputed noise and spasm samples (s)
@@ -62,10 +64,9 @@ class HumanTorque:
         self._grid = np.arange(0.0, duration_s + 1.0, GRID_S)
         extra = np.zeros((2, self._grid.size))
         if params.noise_std_nm > 0:
-            from scipy import signal            # here, not at import: scipy.signal costs ~1 s to import
-            sos = signal.butter(2, params.noise_bandwidth_hz, fs=1.0 / GRID_S, output="sos")
+            coefficients = butter2_lowpass(params.noise_bandwidth_hz, 1.0 / GRID_S)
             white = rng.standard_normal((2, self._grid.size + 2000))
-            coloured = signal.sosfilt(sos, white, axis=1)[:, 2000:]   # drop the filter's start-up
+            coloured = sosfilt2(coefficients, white)[:, 2000:]      # drop the filter's start-up
             extra += params.noise_std_nm * coloured / coloured.std(axis=1, keepdims=True)
         if params.spasm_rate_hz > 0:
             count = rng.poisson(params.spasm_rate_hz * duration_s)

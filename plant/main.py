@@ -24,7 +24,7 @@ from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, op
 from exohil.dbc.cia402 import (JOINTS, DriveState)
 from exohil.model import strict_json
 from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, add_verbose_option, configure_logging, IdleCollector, apply_realtime_policy, close_recording,
-                                     cpu_list, make_out_dir, rt_priority, write_outputs)
+                                     cpu_list, exit_fast, make_out_dir, rt_priority, write_outputs)
 from exohil.record.null_recorder import NullRecorder
 from exohil.record.reserved_file import write_reserved
 from exohil.record.stage_budget import StageBudget
@@ -139,4 +139,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_fast(main())

@@ -147,6 +147,18 @@ class RunRecorder:
     def event(self, k: int, t_s: float, text: str, level: str = "INFO", path: str = "events") -> None:
         self._log(k, t_s, time.time(), path, lambda: rr.TextLog(text, level=level))
 
+    def static(self, path: str, archetype) -> None:
+        """An archetype that holds at every time (styles: colours, radii)."""
+        self.rec.log(path, archetype, static=True)
+
+    def columns_at(self, ks, t_s, path: str, columns) -> None:
+        """Component columns (``Archetype.columns(...)``) at many cycles ``ks`` (simulated
+        times ``t_s``, s) in one ``send_columns``."""
+        self.flush()                          # what is buffered goes first, in order
+        self.rec.send_columns(path, indexes=[rr.TimeColumn("cycle", sequence=np.asarray(ks, dtype=np.int64)),
+                                             rr.TimeColumn("sim_time", duration=np.asarray(t_s, dtype=float))],
+                              columns=columns)
+
     def log_at(self, k: int, t_s: float, path: str, archetype) -> None:
         """Any archetype at one cycle (for the few things that are not scalars)."""
         self._log(k, t_s, time.time(), path, lambda: archetype)

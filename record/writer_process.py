@@ -3,25 +3,30 @@ rerun-sdk work at all (rerun-sdk holds the GIL for milliseconds while it convert
 measured, a writer *thread* in the firmware's process delayed its SYNCs by up to 7 ms).
 
 ``RecordingClient`` has the calls of ``RunRecorder`` that the firmware and plant use. Each call
-is queued (bounded, ``QUEUE_ITEMS``; a full queue drops the call and counts it in ``dropped``,
-which must stay 0); a feeder thread pickles the calls and writes them to the writer's stdin
-(``os.write`` releases the GIL); the writer process (``python -m exohil.record.writer_process``)
-replays them on a ``RunRecorder``. ``close`` waits for the writer to finish its files.
+is pickled where it is made and written to the writer's stdin without blocking (the pipe is
+widened to ``PIPE_BYTES``); what the pipe does not take at once waits in the client's buffer
+and goes with the next call, and beyond ``PENDING_BYTES_MAX`` a call is dropped and counted in
+``dropped``, which must stay 0. No thread: a feeder thread in the loop's process took the
+interpreter lock from the loop at every call (at 2 ms, with the recording on, 337 missed cycles
+in 9 128 against 30 in 14 929 without it; *measured*, docs/timing.md). The writer process
+(``python -m exohil.record.writer_process``) replays the calls on a ``RunRecorder``. ``close``
+waits for the writer to finish its files.
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import pickle
-import queue
 import struct
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
-QUEUE_ITEMS = 4096             # calls waiting for the feeder thread
+PIPE_BYTES = 1 << 20           # the pipe to the writer (F_SETPIPE_SZ; Linux caps it at pipe-max-size)
+PENDING_BYTES_MAX = 64 << 20   # the client's own buffer when the pipe is full; beyond it calls are dropped
 CLOSE_TIMEOUT_S = 60.0
+F_SETPIPE_SZ = 1031
 _HEADER = struct.Struct(">I")
 
 
@@ -38,28 +43,38 @@ class RecordingClient:
         self._states: dict[str, str] = {}
         self._proc = subprocess.Popen([sys.executable, "-m", "exohil.record.writer_process"],
                                       stdin=subprocess.PIPE, stdout=subprocess.DEVNULL)
-        self._queue: queue.Queue = queue.Queue(maxsize=QUEUE_ITEMS)
-        self._feeder = threading.Thread(target=self._feed, name="recording-feeder", daemon=True)
-        self._feeder.start()
+        self._fd = self._proc.stdin.fileno()
+        try:
+            fcntl.fcntl(self._fd, F_SETPIPE_SZ, PIPE_BYTES)
+        except OSError:                  # a smaller pipe: the client's buffer takes the rest
+            pass
+        os.set_blocking(self._fd, False)
+        self._pending = bytearray()      # bytes the pipe has not taken yet
+        self._writer_gone = False
         self._call("__init__", str(path), recording_id, flush_every=flush_every, wall_time=wall_time,
                    live_url=live_url, run_blueprint=run_blueprint)
 
-    def _feed(self) -> None:
-        fd = self._proc.stdin.fileno()
-        try:
-            while (item := self._queue.get()) is not None:
-                data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
-                view = memoryview(_HEADER.pack(len(data)) + data)
-                while view:
-                    view = view[os.write(fd, view):]
-        except OSError:             # the writer died: the rest is lost, the run goes on
-            pass
-
     def _call(self, name: str, *args, **kwargs) -> None:
-        try:
-            self._queue.put_nowait((name, args, kwargs))
-        except queue.Full:
+        if self._writer_gone:
+            return
+        data = pickle.dumps((name, args, kwargs), protocol=pickle.HIGHEST_PROTOCOL)
+        if len(self._pending) + len(data) > PENDING_BYTES_MAX:
             self.dropped += 1
+            return
+        self._pending += _HEADER.pack(len(data)) + data
+        self._write()
+
+    def _write(self) -> None:
+        """Hand the pipe what it takes now (never waits)."""
+        try:
+            taken = os.write(self._fd, self._pending)
+        except BlockingIOError:
+            return
+        except OSError:                 # the writer died: the rest is lost, the run goes on
+            self._writer_gone = True
+            self._pending.clear()
+            return
+        del self._pending[:taken]
 
     # -- the RunRecorder calls the loops use --------------------------------------------
     def style(self, path: str, name: str, color: int | None = None) -> None:
@@ -72,7 +87,7 @@ class RecordingClient:
         self._call("scalars_at", k, t_s, time.time(), values)
 
     def state(self, k: int, t_s: float, path: str, value: str) -> None:
-        # the loops call this every cycle; only a change is worth a queue item (RunRecorder
+        # the loops call this every cycle; only a change is worth a message (RunRecorder
         # would drop the repeats too, after the pickling)
         if self._states.get(path) == value:
             return
@@ -97,8 +112,15 @@ class RecordingClient:
         if self.closed:
             return
         self.closed = True
-        self._queue.put(None)
-        self._feeder.join(CLOSE_TIMEOUT_S)
+        if self._pending and not self._writer_gone:
+            os.set_blocking(self._fd, True)
+            try:
+                view = memoryview(self._pending)
+                while view:
+                    view = view[os.write(self._fd, view):]
+            except OSError:
+                pass
+            self._pending.clear()
         try:
             self._proc.stdin.close()
         except OSError:
@@ -114,7 +136,21 @@ def _read_exactly(stream, n: int) -> bytes | None:
     return data if len(data) == n else None
 
 
+def yield_the_cpus() -> None:
+    """The writer takes the CPUs only when the loops leave them idle: SCHED_IDLE (its threads,
+    rerun-sdk's included, inherit it), else the lowest nice. With the writers on the normal
+    scheduler, a 2 ms run missed 176 cycles in 15 000 (*measured*, docs/timing.md)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (OSError, AttributeError):
+        try:
+            os.nice(19)
+        except OSError:
+            pass
+
+
 def main() -> int:
+    yield_the_cpus()
     from exohil.record.recorder import RunRecorder
     stream = sys.stdin.buffer
     recorder = None

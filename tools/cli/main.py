@@ -64,5 +64,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
+def console() -> None:
+    """The ``exohil`` command: ``main`` and a fast exit (bus/node_process.py, ``exit_fast``)."""
+    from exohil.bus.node_process import exit_fast
+    exit_fast(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

@@ -9,6 +9,7 @@ What to do comes in one :class:`~exohil.tools.rig.options.RehearsalOptions`.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import os
 import shutil
 import signal
@@ -22,7 +23,7 @@ from pathlib import Path
 
 from exohil.bus.connect import DEFAULT_BITRATE, BusConfig, child_args, open_bus, shutdown_quietly
 from exohil.bus.embedded import EmbeddedBus
-from exohil.bus.node_process import cpus_kept_awake, realtime_threads
+from exohil.bus.node_process import IdleCollector, cpus_kept_awake, realtime_threads
 from exohil.bus.phases import PhaseWatcher
 from exohil.bus.recorder import LOG_FORMATS, BusRecorder, log_path
 from exohil.design.gains_builder import compute_gains
@@ -37,7 +38,6 @@ from exohil.tools.rig.options import RehearsalOptions, RunHooks
 from exohil.tools.rig.run_analysis import FIRMWARE_ENDINGS, analyse, crash_linger_s, run_document, summary_text
 from exohil.tools.rig.run_directory import (RESERVED, copy_descriptions, run_directory_lock, writable_directory,
                                             write_outputs)
-from exohil.tools.rig.run_overview import write_overview
 
 #: the room the overview recording needs beyond twice the processes' recordings (bytes)
 OVERVIEW_ROOM_BYTES = 1 << 20
@@ -79,6 +79,31 @@ def rehearse(scenario, options: RehearsalOptions, hooks: RunHooks | None = None)
     timeline["gains_computed"] = time.time()
     with _interrupts() as signals, run_directory_lock(options.out):
         return Rehearsal(scenario, options, hooks, plan, signals, timeline).run()
+
+
+#: what the end of a run imports (the ripple metric's filter; rerun-sdk for the overview): about
+#: 1.3 s of imports, done by a thread at the lowest CPU priority while the run goes (lock-step),
+#: not after it
+END_OF_RUN_IMPORTS = ("scipy.signal", "exohil.tools.rig.run_overview")
+
+
+def warm_up(modules=END_OF_RUN_IMPORTS) -> threading.Thread:
+    """Import ``modules`` in a daemon thread at nice 19 (a thread has a nice value of its own on
+    Linux): the children, which are starting up or running, keep the CPUs; an import the main
+    thread needs before the thread finished waits for it (Python's per-module import lock)."""
+    def run():
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+        except OSError:
+            pass
+        for name in modules:
+            try:
+                importlib.import_module(name)
+            except ImportError:              # the main thread's own import reports it
+                pass
+    thread = threading.Thread(target=run, name="warm-up imports", daemon=True)
+    thread.start()
+    return thread
 
 
 def plan_children(scenario, options: RehearsalOptions, phase) -> ChildPlan:
@@ -193,6 +218,11 @@ class Rehearsal:
                                                 stdout=err, stderr=subprocess.STDOUT)
             stack.callback(_stop, self.procs[role])
         self.timeline["children_started"] = time.time()
+        collector = IdleCollector(automatic=True)      # this process relays and logs every frame: a full
+        collector.start()                              # collection of its start-up heap paused the relay for
+        stack.callback(collector.stop)                 # milliseconds; frozen, it is never scanned again
+        if not self.options.realtime.enabled:        # real time: nothing but the relay in this process
+            warm_up()
         self.hooks.phase("boot: plant and firmware processes started")
         if self.hooks.during:          # e.g. a fault injector: a node of its own on the same bus
             client = self.options.bus if e is None else BusConfig(e.client_interface, e.client_channel, None, "flags")
@@ -267,6 +297,7 @@ class Rehearsal:
             facts["recording"]["error"] = f"overview not written: {room} bytes free, about {need} needed"
         elif rec.rerun and not write_error:
             self.hooks.phase("recording: the overview (figures of the run for the Rerun viewer)")
+            from exohil.tools.rig.run_overview import write_overview
             try:
                 write_overview(scenario, out, self.plan.recording_id, config.bitrate or DEFAULT_BITRATE,
                                summary_text(result))

@@ -12,7 +12,7 @@ from exohil.bus.load import frame_bits
 from exohil.bus.recorder import SYNC_ID, find_log, read_log
 from exohil.model.reference import build_reference
 from exohil.record.blueprint import run_blueprint
-from exohil.record.leg_figure import log_leg
+from exohil.record.leg_figure import log_legs
 from exohil.record.recorder import RunRecorder
 
 OVERVIEW = "overview.rrd"
@@ -51,9 +51,10 @@ def write_overview(scenario, out: Path, recording_id: str, bitrate: int, summary
     if fw is not None:
         leg = scenario.leg
         step = max(1, math.ceil(len(fw["k"]) / STICK_FIGURES_MAX))     # a soak: every step-th cycle
-        for k, measured in zip(fw["k"][::step], fw["measured_rad"][::step]):
-            if np.all(np.isfinite(measured)):
-                log_leg(rec, int(k), k * ts, leg.thigh_length_m, leg.shank_length_m, measured, reference[k])
+        ks, measured = fw["k"][::step], fw["measured_rad"][::step]
+        finite = np.all(np.isfinite(measured), axis=1)
+        ks, measured = ks[finite], measured[finite]
+        log_legs(rec, ks, ts, leg.thigh_length_m, leg.shank_length_m, measured, np.array([reference[k] for k in ks]))
     log = find_log(out)
     if log is not None:
         frames, bits = per_cycle_traffic(log, bitrate)
