@@ -1,8 +1,9 @@
 """The bare lock-step loop over a bus transport: the rig's topology and frame count without the
-rig. A master process sends SYNC and the rest of its frames, a responder process answers every
-SYNC with its frames, the master waits for all of them before the next cycle, and the process
-that hosts the embedded bus logs every frame (python-can's Logger, as ``exohil rehearse``
-does). Cycles/s of this loop is what the transport allows; ``exohil bench`` prints it next to
+rig. A master process sends its frames and the SYNC (one burst where the transport takes bursts,
+its own frames echoed back, as the firmware does), a responder process answers every SYNC with
+its frames (one burst, as the plant does), the master waits for all of them before the next
+cycle, and the process that hosts the embedded bus logs every frame (python-can's Logger, as
+``exohil rehearse`` does). Cycles/s of this loop is what the transport allows; ``exohil bench`` prints it next to
 the rehearsal's lock-step rate over the same transport.
 
 ``python -m exohil.bus.bare_loop [--cycles N] [--transports remote,exohil]``
@@ -21,28 +22,44 @@ import can
 from exohil.bus.embedded import TRANSPORTS, EmbeddedBus
 from exohil.dbc.cia402 import SYNC_ID
 
-#: frames per cycle of a default rehearsal at 100 Hz (its bus log): the firmware's SYNC, two RPDO1
-#: and three diagnostics (DIAG_Status, DIAG_Disturbance, DIAG_Timing); the plant's two TPDO1 and
-#: two TPDO2
-MASTER_FRAMES = 6
+#: frames per cycle of a default rehearsal at 2 ms (its bus log: 38 794 frames in 5 000 cycles, 7.8 per
+#: cycle) and how they go, as the rig's nodes send them (bus/outbox.py): the firmware's two RPDO1, one
+#: diagnostics frame (DIAG_Status, DIAG_Timing and DIAG_Disturbance each go every fifth period) and the
+#: SYNC in one burst, with its own frames echoed back (receive_own_messages, as the firmware reads its
+#: SYNC's place on the wire); the plant's two TPDO1 and two TPDO2 in one burst answering the SYNC
+MASTER_FRAMES = 4
 RESPONDER_FRAMES = 4
 
 
+def _open(interface: str, channel: str, **kwargs):
+    options = {"bursts": True} if interface == "exohil" else {}
+    return can.Bus(interface=interface, channel=channel, ignore_config=True, **options, **kwargs)
+
+
+def _send_all(bus, frames) -> None:
+    burst = getattr(bus, "send_burst", None)
+    if burst is not None:
+        burst(frames)
+    else:
+        for m in frames:
+            bus.send(m)
+
+
 def _master(interface: str, channel: str, cycles: int, answers: int, frames: int, out) -> None:
-    bus = can.Bus(interface=interface, channel=channel, ignore_config=True)
-    sync = can.Message(arbitration_id=SYNC_ID, data=b"", is_extended_id=False)
-    rest = [can.Message(arbitration_id=0x200 + i, data=bytes(8), is_extended_id=False) for i in range(frames - 1)]
+    bus = _open(interface, channel, receive_own_messages=interface == "exohil")
+    sync = can.Message(arbitration_id=SYNC_ID, data=b"\x01", is_extended_id=False)
+    burst = [can.Message(arbitration_id=0x200 + i, data=bytes(8), is_extended_id=False) for i in range(frames - 1)]
+    burst.append(sync)
     time.sleep(0.2)                                 # the responder is connected
     got = 0
     t0 = time.perf_counter()
     for k in range(cycles):
-        bus.send(sync)
-        for m in rest:
-            bus.send(m)
+        _send_all(bus, burst)
         need = answers * (k + 1)
         deadline = time.perf_counter() + 1.0
         while got < need and time.perf_counter() < deadline:
-            if bus.recv(0.5) is not None:
+            m = bus.recv(0.5)
+            if m is not None and m.is_rx:             # the echoes of our own frames are not answers
                 got += 1
         if got < need:
             break
@@ -51,13 +68,12 @@ def _master(interface: str, channel: str, cycles: int, answers: int, frames: int
 
 
 def _responder(interface: str, channel: str, frames: int, stop) -> None:
-    bus = can.Bus(interface=interface, channel=channel, ignore_config=True)
+    bus = _open(interface, channel)
     answers = [can.Message(arbitration_id=0x180 + i, data=bytes(8), is_extended_id=False) for i in range(frames)]
     while not stop.is_set():
         m = bus.recv(0.2)
         if m is not None and m.arbitration_id == SYNC_ID:
-            for a in answers:
-                bus.send(a)
+            _send_all(bus, answers)
     bus.shutdown()
 
 

@@ -157,8 +157,9 @@ def open_bus(config: BusConfig, **kwargs) -> can.BusABC:
         raise BusConfigError("no bus configured: start the embedded bus first (exohil rehearse does)")
     options = {"interface": config.interface, "channel": config.channel, "ignore_config": True,
                **config.options, **kwargs}
-    if config.interface == "exohil":     # the rig's nodes: a hub closing under them is a lost bus
-        options.setdefault("on_hub_close", "raise")
+    if config.interface == "exohil":     # the rig's nodes: a hub closing under them is a lost bus, and
+        options.setdefault("on_hub_close", "raise")      # they read bursts (bus/unix_bus.py, fewer wake-ups)
+        options.setdefault("bursts", True)
     if config.bitrate and config.interface not in ("remote", "virtual", "exohil"):
         options["bitrate"] = config.bitrate
     where = f"{config.interface} {config.channel}" if config.channel else config.interface

@@ -19,10 +19,13 @@ import uuid
 import can
 
 from exohil.bus.unix_bus import TapBus, UnixHub
+from exohil.dbc.cia402 import SYNC_ID
+from exohil.record.stage_budget import StageBudget
 
 SHUTDOWN_POLL_S = 0.02
 TRANSPORTS = ("remote", "exohil")        # also the python-can interface names their clients open
 DEFAULT_TRANSPORT = "exohil"
+HUB_STAGES = ("wait for frames", "forward")     # the hub thread's cycle budget, SYNC to SYNC
 
 
 class EmbeddedBus:
@@ -44,7 +47,9 @@ class EmbeddedBus:
 
     def __enter__(self) -> "EmbeddedBus":
         if self.transport == "exohil":
-            self._hub = UnixHub(self.channel, allow_any_user=self.allow_any_user).__enter__()
+            hub = UnixHub(self.channel, allow_any_user=self.allow_any_user)
+            hub.budget, hub.cycle_id = StageBudget(HUB_STAGES), SYNC_ID      # the hub's cycle budget
+            self._hub = hub.__enter__()
             return self
         from can_remote.server import RemoteServer
         self._server = RemoteServer("127.0.0.1", 0, interface="virtual", channel=self.channel)

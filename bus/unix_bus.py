@@ -58,6 +58,7 @@ SEND_TIMEOUT_S = 2.0
 WELCOME = b"\x00"                # the hub's first datagram to a node it accepted (shorter than any frame)
 CLOSING = b"\x01"                # the hub's last datagram to every node when it closes in order (a lost
                                  # hub sends none: its nodes see the bus lost)
+TAKES_BURSTS = b"\x02"           # a node's datagram to the hub: deliver my frames in bursts (``bursts=True``)
 ON_HUB_CLOSE = ("exit", "raise")  # what a node does on CLOSING: end the process (python-can's tools), or raise
 CONNECT_TIMEOUT_S = 5.0
 PEERCRED = struct.Struct("3i")   # struct ucred: pid, uid, gid
@@ -161,11 +162,17 @@ class UnixHub:
         self._nodes: list[socket.socket] = []
         self._stalled: set[socket.socket] = set()       # nodes whose queue is full: skipped until writable
         self._reading: list[socket.socket] = []         # the others
+        self._bursts: set[socket.socket] = set()         # nodes that take several frames per datagram
         self._taps: list[collections.deque] = []
+        self.budget = None               # a StageBudget (record/stage_budget.py) of ("wait", "forward"), and the
+        self.cycle_id = None             # identifier whose frame ends a cycle of it (the rig: SYNC); set by its owner
 
     def stats(self) -> dict:
-        return {"nodes": len(self._nodes), "forwarded": self.forwarded, "dropped": self.dropped,
-                "refused": self.refused, "accept_errors": self.accept_errors, "malformed": self.malformed}
+        out = {"nodes": len(self._nodes), "forwarded": self.forwarded, "dropped": self.dropped,
+               "refused": self.refused, "accept_errors": self.accept_errors, "malformed": self.malformed}
+        if self.budget is not None:
+            out["budget_us"] = self.budget.summary()
+        return out
 
     def __enter__(self) -> "UnixHub":
         try:
@@ -236,8 +243,14 @@ class UnixHub:
         sel.register(self._listener, selectors.EVENT_READ)
         sel.register(self._wake_r, selectors.EVENT_READ)
         header, clock, stalled = HEADER, time.time, self._stalled
+        budget = self.budget
         while True:
-            for key, events in sel.select():
+            if budget is not None:
+                budget.enter(0)                  # waiting in select
+            ready = sel.select()
+            if budget is not None:
+                budget.enter(1)                  # receiving, stamping, forwarding
+            for key, events in ready:
                 src = key.fileobj
                 if src is self._listener:
                     self._accept(sel)
@@ -267,16 +280,25 @@ class UnixHub:
                     sel.unregister(src)
                     self._nodes.remove(src)
                     stalled.discard(src)
+                    self._bursts.discard(src)
                     self._regroup()
                     src.close()
+                    continue
+                if raw == TAKES_BURSTS:
+                    self._bursts.add(src)
                     continue
                 frames = split_burst(raw)
                 if frames is None:               # not a frame a controller could send: not on the wire
                     self.malformed += 1
                     continue
+                if len(frames) > 1 and self._bursts:
+                    self._forward_burst(src, frames, sel)
+                    continue
                 newly_stalled = False
                 for raw in frames:
                     _, arbitration_id, flags, length = header.unpack_from(raw)
+                    if budget is not None and arbitration_id == self.cycle_id:
+                        budget.cycle_done()
                     now = clock()
                     stamped = header.pack(now, arbitration_id, flags & ~ECHO, length) + raw[header.size:]
                     echo = header.pack(now, arbitration_id, flags, length) + raw[header.size:] if flags & ECHO else None
@@ -303,6 +325,46 @@ class UnixHub:
                         newly_stalled = False
 
 
+    def _forward_burst(self, src, frames: list[bytes], sel) -> None:
+        """A burst on the wire: each frame stamped in turn and tapped; a node that takes bursts
+        gets them in one datagram, any other node one datagram per frame (as ``_forward`` does
+        for a single frame); the sender its own frames only if it asked for them."""
+        header, clock, stalled, budget = HEADER, time.time, self._stalled, self.budget
+        stamped, echoed = [], []
+        for raw in frames:
+            _, arbitration_id, flags, length = header.unpack_from(raw)
+            if budget is not None and arbitration_id == self.cycle_id:
+                budget.cycle_done()
+            now = clock()
+            stamped.append(header.pack(now, arbitration_id, flags & ~ECHO, length) + raw[header.size:])
+            if flags & ECHO:
+                echoed.append(header.pack(now, arbitration_id, flags, length) + raw[header.size:])
+            for tap in self._taps:
+                tap.append(stamped[-1])
+        self.forwarded += len(frames)
+        if stalled:
+            self.dropped += len(frames) * len(stalled) - (len(frames) - len(echoed)) * (src in stalled)
+        newly_stalled = False
+        for node in self._reading:
+            out = echoed if node is src else stamped
+            if not out:
+                continue
+            datagrams = [b"".join(out)] if node in self._bursts else out
+            for i, datagram in enumerate(datagrams):
+                try:
+                    node.send(datagram)
+                except (BlockingIOError, InterruptedError):
+                    self.dropped += len(out) if len(datagrams) == 1 else len(datagrams) - i
+                    stalled.add(node)
+                    sel.modify(node, selectors.EVENT_READ | selectors.EVENT_WRITE)
+                    newly_stalled = True
+                    break
+                except OSError:
+                    break
+        if newly_stalled:
+            self._regroup()
+
+
 class UnixBus(can.BusABC):
     """A node on the hub of ``channel`` (python-can interface ``exohil``).
 
@@ -310,15 +372,23 @@ class UnixBus(can.BusABC):
     stopped), ``"exit"`` (the default, for python-can's tools attached to a run: ``can.logger``,
     ``can.viewer`` end as on Ctrl-C, their files flushed) says so in one line on stderr and raises
     ``SystemExit(0)``; ``"raise"`` (the rig's own nodes) raises ``CanOperationError`` as for a
-    lost bus. A hub that dies without closing is always a ``CanOperationError``."""
+    lost bus. A hub that dies without closing is always a ``CanOperationError``.
 
-    def __init__(self, channel: str, receive_own_messages: bool = False, on_hub_close: str = "exit", **kwargs):
+    ``bursts``: the hub may deliver several frames in one datagram (a burst a node sent with
+    ``send_burst``): fewer system calls and wake-ups per cycle; ``recv`` still returns them one
+    by one, but ``fileno()`` is then not readable for the rest of a burst already read, so a
+    caller that selects on it must drain ``recv(0)`` first. Off by default (python-can's asyncio
+    users select on ``fileno``); the rig's own nodes turn it on (``bus/connect.py``)."""
+
+    def __init__(self, channel: str, receive_own_messages: bool = False, on_hub_close: str = "exit",
+                 bursts: bool = False, **kwargs):
         if on_hub_close not in ON_HUB_CLOSE:
             raise ValueError(f"on_hub_close {on_hub_close!r}: expected one of {', '.join(ON_HUB_CLOSE)}")
         self.channel_info = f"exohil hub {channel}"
         self._channel = channel
         self._on_hub_close = on_hub_close
         self._echo = receive_own_messages      # own frames come back from the hub, in its order
+        self._queued: collections.deque = collections.deque()   # the rest of a burst the hub delivered
         self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         try:
             self._sock.connect(address(channel))
@@ -336,6 +406,8 @@ class UnixBus(can.BusABC):
                 f"exohil bus {channel!r}: " + (f"the hub did not accept within {CONNECT_TIMEOUT_S:g} s" if first is None
                                                else f"the hub refused this node (more than {MAX_NODES} nodes, or "
                                                     f"another user's hub)"))
+        if bursts:            # the hub may hand this node several frames per datagram (fewer wake-ups);
+            self._sock.send(TAKES_BURSTS)      # recv still returns them one by one
         super().__init__(channel=channel, **kwargs)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
@@ -381,15 +453,17 @@ class UnixBus(can.BusABC):
                 raise can.CanOperationError(f"exohil bus {self._channel!r}: {err.strerror or err}") from None
 
     def _recv_internal(self, timeout: float | None):
+        if self._queued:                        # the rest of a burst
+            return decode(self._queued.popleft(), self._channel), False
         try:
             # the socket stays blocking (for send): a poll (timeout 0, the drain after each frame)
             # is one non-blocking recv; a wait is a select, to the µs
             if timeout == 0:
-                raw = self._sock.recv(128, socket.MSG_DONTWAIT)
+                raw = self._sock.recv(MAX_DATAGRAM, socket.MSG_DONTWAIT)
             elif timeout is not None and not select.select([self._sock], [], [], timeout)[0]:
                 return None, False
             else:
-                raw = self._sock.recv(128)
+                raw = self._sock.recv(MAX_DATAGRAM)
         except BlockingIOError:
             return None, False
         except OSError as err:
@@ -398,6 +472,11 @@ class UnixBus(can.BusABC):
             raise can.CanOperationError(f"exohil bus {self._channel!r}: the hub closed the bus")
         if raw == CLOSING:
             self._hub_closed()
+        _, _, flags, length = HEADER.unpack_from(raw)
+        if len(raw) > HEADER.size + (0 if flags & REMOTE else length):   # a burst (to a node that asked)
+            frames = split_burst(raw) or [raw]
+            self._queued.extend(frames[1:])
+            raw = frames[0]
         return decode(raw, self._channel), False
 
     def _hub_closed(self):

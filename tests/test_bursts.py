@@ -116,3 +116,27 @@ def test_without_bursts_the_outbox_sends_one_by_one_and_charges_the_send_stage()
     budget.cycle_done()
     row = budget.rows.array()[0]
     assert row[1] > 0 and row[0] > 0 and budget._current == 0
+
+
+def test_a_node_that_takes_bursts_gets_one_datagram_and_reads_the_frames_one_by_one(channel):
+    sent = frames(6)
+    with UnixHub(channel) as hub:
+        a = UnixBus(channel, receive_own_messages=True, bursts=True)
+        b, plain = UnixBus(channel, bursts=True), UnixBus(channel)
+        try:
+            time.sleep(0.05)                               # the hub has read the nodes' wish
+            a.send_burst(sent)
+            b_raw = b._sock.recv(65536)                    # one datagram holds the whole burst
+            assert len(b_raw) == sum(HEADER.size + len(m.data) for m in sent)
+            b._queued.clear()
+            for node in (a, plain):
+                got = recv_all(node, len(sent))
+                assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(m.arbitration_id, bytes(m.data)) for m in sent]
+            assert [m.is_rx for m in got] == [True] * len(sent)
+            assert hub.forwarded == len(sent) and hub.dropped == 0
+            a.send(sent[0])                                # a single frame stays a single frame
+            m = b.recv(1.0)
+            assert m is not None and m.arbitration_id == sent[0].arbitration_id and b.recv(0.05) is None
+        finally:
+            for n in (a, b, plain):
+                n.shutdown()

@@ -64,6 +64,22 @@ def sample_memory(proc, deadline: float) -> list[tuple[float, dict[str, float]]]
     return samples
 
 
+def run_budgets(out: Path) -> dict:
+    """The per-cycle budgets of a run directory (record/stage_budget.py): firmware, plant, hub."""
+    found = {}
+    for role, name, key in (("firmware", "firmware.json", ("budget_us",)), ("plant", "plant.json", ("budget_us",)),
+                            ("hub", "run.json", ("hub", "budget_us"))):
+        try:
+            doc = json.loads((out / name).read_text())
+        except (OSError, ValueError):
+            continue
+        for k in key:
+            doc = (doc or {}).get(k)
+        if doc and doc.get("cycles"):
+            found[role] = doc
+    return found
+
+
 def bench_soak(cycles: int = 3000, buckets: int = 5, recording: bool = True, transport: str = DEFAULT_TRANSPORT) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
@@ -79,6 +95,7 @@ def bench_soak(cycles: int = 3000, buckets: int = 5, recording: bool = True, tra
                 raise RunError(f"bench: the soak failed: {err.read().strip().splitlines()[-1:]}")
         timeline = json.loads((out / "metrics.json").read_text())["timeline"]
         syncs = np.array([m.timestamp for m in read_log(out / "bus.log") if m.arbitration_id == SYNC_ID])
+        budgets = run_budgets(out)
     first, last = timeline["first_sync"], timeline["last_sync"]
     running = [(t, sum(mb.values()), mb) for t, mb in samples if first <= t <= last]
     if len(running) < 3:
@@ -93,7 +110,8 @@ def bench_soak(cycles: int = 3000, buckets: int = 5, recording: bool = True, tra
     rates = [float(np.sum((syncs >= a) & (syncs < b)) / (b - a)) for a, b in zip(edges[:-1], edges[1:])]
     middle = running[len(running) // 2]
     memory_over_time = [float(np.interp(b, t, total)) for b in edges[1:]]        # at the end of each bucket
-    return {"cycles": cycles, "recording": recording, "transport": transport, "lock_step_s": last - first,
+    return {"cycles": cycles, "recording": recording, "transport": transport, "budget_us": budgets,
+            "lock_step_s": last - first,
             "start_up_s": first - started, "end_of_run_s": ended - last, "cycles_per_s": (syncs.size - 1) / (last - first),
             "cycles_per_s_over_time": rates, "memory_mb_over_time": memory_over_time,
             "memory_mb": {"start": running[0][1], "middle": middle[1], "end": running[-1][1]},

@@ -13,19 +13,10 @@ from pathlib import Path
 
 from exohil.bus.embedded import DEFAULT_TRANSPORT
 from exohil.tools.rig.errors import RunError
+from exohil.tools.rig.run_phases import PHASES as RUN_PHASES
 
-#: (phase, from, to): consecutive marks of the timeline; "process_started" is the bench's own
-PHASES = (("interpreter and imports", "process_started", "rehearse_called"),
-          ("gains", "rehearse_called", "gains_computed"),
-          ("bus server and log", "gains_computed", "bus_open"),
-          ("children started", "bus_open", "children_started"),
-          ("children's start-up until the firmware's first frame", "children_started", "first_frame"),
-          ("boot-up, SDO configuration, enable", "first_frame", "first_sync"),
-          ("lock-step cycles", "first_sync", "last_sync"),
-          ("firmware end and children stopped", "last_sync", "children_stopped"),
-          ("analysis", "children_stopped", "analysed"),
-          ("overview recording", "analysed", "overview_written"),
-          ("exit", "overview_written", "process_ended"))
+#: the run's phases (tools/rig/run_phases.py) and the exit after them, measured from outside
+PHASES = RUN_PHASES + (("exit", "overview_written", "process_ended"),)
 
 
 def one_rehearsal(cycles: int, transport: str = DEFAULT_TRANSPORT) -> dict:
@@ -41,7 +32,7 @@ def one_rehearsal(cycles: int, transport: str = DEFAULT_TRANSPORT) -> dict:
             raise RunError(f"bench: the rehearsal failed: {done.stderr.strip().splitlines()[-1:]}")
         metrics = json.loads((out / "metrics.json").read_text())
         firmware = json.loads((out / "firmware.json").read_text())
-    marks = {"process_started": started, **metrics["timeline"], "process_ended": ended}
+    marks = {**metrics["timeline"], "process_started": started, "process_ended": ended}   # the bench's clock
     marks["plant_wait_s"] = firmware.get("boot_ms", {}).get("wait_for_boot_up", float("nan")) / 1000
     return marks
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from pathlib import Path
 
 from exohil.bus.embedded import DEFAULT_TRANSPORT, TRANSPORTS
 from exohil.design.gains_builder import compute_gains
@@ -35,6 +36,9 @@ def add_subparser(sub) -> None:
                    help=f"transport of the embedded bus for the start-up and soak figures (default {DEFAULT_TRANSPORT})")
     p.add_argument("--startup-repeats", type=int, default=3, metavar="N",
                    help="rehearsals of 100 cycles timed phase by phase, in fresh processes (default 3; 0: leave it out)")
+    p.add_argument("--lockstep-repeats", type=int, default=3, metavar="N",
+                   help="bare loops and rehearsals per transport, alternated; medians (default 3)")
+    p.add_argument("--png", metavar="FILE", help="draw the per-cycle budget of the lock-step rehearsal (PNG)")
     add_json_option(p, "the figures")
     p.set_defaults(run=run)
 
@@ -99,6 +103,8 @@ def run(args) -> int:
         raise UserError(f"--startup-repeats: expected an integer in [0, 100], got {args.startup_repeats}")
     if args.lockstep_cycles and not 500 <= args.lockstep_cycles <= 1_000_000:
         raise UserError(f"--lockstep-cycles: expected 0 or an integer in [500, 1000000], got {args.lockstep_cycles}")
+    if not 1 <= args.lockstep_repeats <= 50:
+        raise UserError(f"--lockstep-repeats: expected an integer in [1, 50], got {args.lockstep_repeats}")
     if args.soak_cycles and not 500 <= args.soak_cycles <= 10_000_000:
         raise UserError(f"--soak-cycles: expected 0 or an integer in [500, 10000000], got {args.soak_cycles}")
     scenario = load_scenario(args.scenario)
@@ -124,21 +130,7 @@ def run(args) -> int:
                           for n, t in sw["wall_s"].items())
               + f"; results {'identical' if sw['identical'] else 'DIFFERENT'}")
     if args.lockstep_cycles:
-        from exohil.tools.bench.soak import bench_soak
-        from exohil.bus.bare_loop import bare_loop
-        ls = result["lock_step"] = {}
-        print(f"lock-step over the embedded bus, {args.lockstep_cycles} cycles (full logging; the rehearsal also "
-              "records to Rerun):")
-        for transport in TRANSPORTS:
-            bare = bare_loop(transport, args.lockstep_cycles)
-            rehearsal = bench_soak(args.lockstep_cycles, transport=transport)
-            ls[transport] = {"bare_loop_cycles_per_s": bare["cycles_per_s"],
-                             "rehearse_cycles_per_s": rehearsal["cycles_per_s"],
-                             "ratio_to_bare_loop": rehearsal["cycles_per_s"] / bare["cycles_per_s"],
-                             "frames_per_cycle_bare_loop": bare["frames_per_cycle"]}
-            print(f"  {transport:<8} rehearse {rehearsal['cycles_per_s']:6.0f} cycles/s, bare loop {bare['cycles_per_s']:6.0f} "
-                  f"cycles/s ({bare['frames_per_cycle']} frames per cycle): {ls[transport]['ratio_to_bare_loop']:.2f} "
-                  "of the bare loop")
+        print_lock_step(result, args)
     if args.startup_repeats:
         from exohil.tools.bench.startup import bench_startup
         st = result["startup"] = bench_startup(100, args.startup_repeats, transport=args.transport)
@@ -159,4 +151,52 @@ def run(args) -> int:
               + f"), {sk['hour_at_100hz_growth_mb']:.0f} MB over an hour at 100 Hz if it stayed linear")
     if args.json:
         write_json(args.json, result)
+    if args.png and result.get("lock_step", {}).get("budget_us"):
+        from exohil.tools.rig.figures import budget_figure
+        ls = result["lock_step"]
+        bare = ls.get(DEFAULT_TRANSPORT, {}).get("bare_loop_cycles_per_s")
+        print(f"wrote {budget_figure(ls['budget_us'], 1e6 / bare if bare else None, Path(args.png))}")
     return 0
+
+
+def print_lock_step(result: dict, args) -> None:
+    """The bare loop and a lock-step rehearsal per transport, side by side (alternated, the
+    median of ``--lockstep-repeats`` each), the steal share, and the per-cycle budget of the
+    default transport's rehearsal: µs per cycle per stage, median and p99, per process."""
+    from exohil.bus.bare_loop import bare_loop
+    from exohil.tools.bench.soak import bench_soak
+    from exohil.tools.bench.steal import Steal
+    ls = result["lock_step"] = {}
+    print(f"lock-step over the embedded bus, {args.lockstep_cycles} cycles (full logging, recording on), "
+          f"bare loop and rehearsal alternated, median of {args.lockstep_repeats}:")
+    for transport in TRANSPORTS:
+        bares, runs = [], []
+        with Steal() as steal:
+            for _ in range(args.lockstep_repeats):
+                bares.append(bare_loop(transport, args.lockstep_cycles))
+                runs.append(bench_soak(args.lockstep_cycles, transport=transport))
+        bare = statistics.median(b["cycles_per_s"] for b in bares)
+        rate = statistics.median(r["cycles_per_s"] for r in runs)
+        ls[transport] = {"bare_loop_cycles_per_s": bare, "rehearse_cycles_per_s": rate, "ratio_to_bare_loop": rate / bare,
+                         "bare_loop_runs": [b["cycles_per_s"] for b in bares],
+                         "rehearse_runs": [r["cycles_per_s"] for r in runs],
+                         "frames_per_cycle_bare_loop": bares[0]["frames_per_cycle"], "steal_pct": steal.pct}
+        print(f"  {transport:<8} rehearse {rate:6.0f} cycles/s, bare loop {bare:6.0f} cycles/s "
+              f"({bares[0]['frames_per_cycle']} frames per cycle): {rate / bare:.2f} of the bare loop"
+              + ("" if steal.pct is None else f"; CPU steal {steal.pct:.1f} %"))
+        if transport == DEFAULT_TRANSPORT:
+            middle = sorted(runs, key=lambda r: r["cycles_per_s"])[len(runs) // 2]
+            ls["budget_us"] = middle["budget_us"]
+    budgets = ls.get("budget_us") or {}
+    if budgets:
+        print(f"  budget of the {DEFAULT_TRANSPORT} rehearsal (its median run), µs per cycle, median / p99 "
+              "(a cycle: SYNC to SYNC):")
+        roles = list(budgets)
+        print("    " + f"{'stage':<24}" + "".join(f"{role:>22}" for role in roles))
+        stages = list(dict.fromkeys(st for b in budgets.values() for st in b["stages_us"]))
+        for stage in stages + ["whole cycle"]:
+            cells = []
+            for role in roles:
+                f = budgets[role]["cycle_us"] if stage == "whole cycle" else budgets[role]["stages_us"].get(stage)
+                cells.append(f"{f['median']:9.1f} / {f['p99']:8.1f}" if f else f"{'-':>20}")
+            print("    " + f"{stage:<24}" + "".join(f"{c:>22}" for c in cells))

@@ -20,7 +20,6 @@ import tomli_w
 from exohil.bus.embedded import DEFAULT_TRANSPORT
 from exohil.bus.connect import BusConfig
 from exohil.bus.recorder import read_log
-from exohil.record.reader import read_entities
 from exohil.tools.rig.junit import Case, write_junit
 from exohil.tools.rig.errors import RunError
 from exohil.tools.rig.fault_injector import Injector, diag_cycle
@@ -342,6 +341,7 @@ def missing_outputs(out: Path, case: FaultCase, codes: dict) -> list[str]:
             sum(1 for _ in read_log(out / "bus.log"))
     except Exception as err:              # noqa: BLE001 - any reader error is a finding of the row
         missing.append(f"bus.log unreadable ({type(err).__name__})")
+    from exohil.record.reader import read_entities      # rerun-sdk: only when a row's recording is read
     for name in ("firmware.rrd", "plant.rrd", "overview.rrd"):
         p = out / name
         if not p.exists():

@@ -140,3 +140,34 @@ def lateness_histogram_figure(histograms: dict, ts_s: float, path: Path) -> Path
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def budget_figure(budgets: dict, bare_cycle_us: float | None, path: Path) -> Path:
+    """The per-cycle budget (``exohil bench``): one horizontal bar per process (``budgets``:
+    role -> ``budget_us`` of record/stage_budget.py), its stages' medians stacked in µs, the
+    bare loop's cycle as a line. The stages' medians need not add up to the cycle's median
+    (that is the mean's property); the cycle's median is marked on each bar."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 1.2 + 0.9 * len(budgets)), dpi=110)
+    colours = plt.get_cmap("tab20")
+    stage_colour: dict[str, object] = {}
+    for row, (role, budget) in enumerate(budgets.items()):
+        left = 0.0
+        for stage, figures in budget["stages_us"].items():
+            colour = stage_colour.setdefault(stage, colours(len(stage_colour) % 20))
+            ax.barh(row, figures["median"], left=left, color=colour, edgecolor="white", label=stage)
+            left += figures["median"]
+        ax.plot([budget["cycle_us"]["median"]] * 2, [row - 0.4, row + 0.4], color="black", lw=2)
+    if bare_cycle_us:
+        ax.axvline(bare_cycle_us, color="grey", ls="--", lw=1, label=f"bare loop's cycle ({bare_cycle_us:.0f} µs)")
+    ax.set_yticks(range(len(budgets)), list(budgets))
+    ax.invert_yaxis()
+    ax.set_xlabel("µs per lock-step cycle (median of each stage; black: the cycle's median)")
+    ax.set_title("where a lock-step cycle goes, process by process")
+    handles, labels = ax.get_legend_handles_labels()
+    unique = dict(zip(labels, handles))
+    ax.legend(unique.values(), unique.keys(), fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.25))
+    fig.tight_layout()
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+    return path

@@ -25,6 +25,7 @@ from exohil.model.metrics import classify_run, run_metrics, startup_samples
 from exohil.model.reference import build_reference
 from exohil.model.timing_stats import LogHistogram
 from exohil.tools.rig.closed_loop import control_steps
+from exohil.tools.rig.run_phases import phases
 from exohil.tools.rig.run_verdict import BY_HAND, run_verdict, verdict_lines
 
 #: the firmware's own exit codes (DONE, a user's mistake before the bus, SAFE_STOP, BUS_LOST,
@@ -258,6 +259,7 @@ def run_document(scenario, out: Path, facts: dict, analysed: dict | None = None)
         result["recording"] = facts["recording"]
     from_log = bus.pop("timeline", {})                 # the log's stamps: wall clock only with --log-time wall
     result["timeline"] = {**facts.get("timeline", {}), **(from_log if log_time == "wall" else {})}
+    result["phases_s"] = phases(result["timeline"])
     result["verdict"] = run_verdict(result)
     return result
 
