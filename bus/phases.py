@@ -42,20 +42,27 @@ class PhaseWatcher:
             self._seen.add(phase)
             self.events.append(PhaseEvent(phase, text, at))
 
+    def _drives_up(self, at: float) -> None:
+        self._event("drives up", "boot-up of " + ", ".join(self.nodes[n] for n in sorted(self.nodes)), at)
+
     def frame(self, msg) -> None:
         if self.done or msg.is_extended_id:
             return
         cob, data, at = msg.arbitration_id, msg.data, msg.timestamp
         if cob == NMT_ID and data:
             if data[0] in (NmtCommand.RESET_COMMUNICATION, NmtCommand.RESET_NODE):
+                if "boot" not in self._seen:
+                    self._booted = set()      # drives up before the master: they answer its reset again
                 self._event("boot", "NMT reset communication: waiting for the drives' boot-up", at)
             elif data[0] == NmtCommand.START:
                 self._event("enable", f"NMT start after {self._sdo_requests} SDO requests: CiA 402 enable sequence", at)
         elif cob - HEARTBEAT_BASE in self.nodes and data[:1] == b"\x00":       # a boot-up message
             self._booted.add(cob - HEARTBEAT_BASE)
-            if self._booted == set(self.nodes):
-                self._event("drives up", "boot-up of " + ", ".join(self.nodes[n] for n in sorted(self.nodes)), at)
+            if self._booted == set(self.nodes) and "boot" in self._seen:
+                self._drives_up(at)
         elif cob - SDO_REQUEST_BASE in self.nodes:
+            if self._booted == set(self.nodes):       # a master that sent no reset: up all the same
+                self._drives_up(at)
             self._sdo_requests += 1
             self._event("configuration", "SDO configuration of the drives", at)
         elif cob == SYNC_ID:

@@ -394,6 +394,7 @@ class UnixBus(can.BusABC):
             self._sock.connect(address(channel))
         except OSError as err:
             self._sock.close()
+            self._is_shutdown = True           # never opened: nothing for python-can to warn about at collection
             raise can.CanInitializationError(f"no exohil bus {channel!r} on this machine "
                                              f"({err.strerror or err}): start it with python -m exohil.bus.serve "
                                              f"--transport exohil, or let exohil rehearse start it") from None
@@ -402,6 +403,7 @@ class UnixBus(can.BusABC):
         first = self._sock.recv(128) if ready else None
         if first != WELCOME:
             self._sock.close()
+            self._is_shutdown = True
             raise can.CanInitializationError(
                 f"exohil bus {channel!r}: " + (f"the hub did not accept within {CONNECT_TIMEOUT_S:g} s" if first is None
                                                else f"the hub refused this node (more than {MAX_NODES} nodes, or "

@@ -126,12 +126,20 @@ def test_gains_rejects_a_controller_without_gains(tmp_path, capsys):
 @pytest.mark.slow
 def test_bench_prints_scalar_and_numpy_figures(capsys):
     assert main(["bench", "--repeats", "1", "--sweep-draws", "1", "--startup-repeats", "1", "--soak-cycles", "600",
-                 "--lockstep-cycles", "500"]) == 0
+                 "--lockstep-cycles", "500", "--lockstep-repeats", "1"]) == 0
     out = capsys.readouterr().out
     assert "eso_mpc (numpy)" in out and "numpy / scalar for eso_mpc:" in out
     assert "sweep of 1 draw (eso_mpc)" in out and "2 workers" in out and "results identical" in out
     assert "rehearse --cycles 100" in out and "lock-step cycles" in out and "SDO configuration" in out
     assert "soak of 600 lock-step cycles" in out and "MB per 1000 cycles" in out
     for transport in ("remote", "exohil"):        # each transport: the rehearsal next to its bare loop
-        assert re.search(rf"{transport} +rehearse +\d+ cycles/s, bare loop +\d+ cycles/s \(10 frames per cycle\): "
+        assert re.search(rf"{transport} +rehearse +\d+ cycles/s, bare loop +\d+ cycles/s \(8 frames per cycle\): "
                          r"\d\.\d\d of the bare loop", out), out
+    # the per-cycle budget of the exohil rehearsal: a column per process, a row per stage, the whole cycle
+    table = out.split("budget of the exohil rehearsal")[1].splitlines()
+    assert table[1].split() == ["stage", "firmware", "plant", "hub"]
+    rows = {line[:28].strip(): line[28:].split() for line in table[2:] if line.startswith("    ")}
+    for stage in ("wait for frames", "supervision", "control step", "integration (RK4)", "forward", "whole cycle"):
+        assert stage in rows, (stage, table)
+    whole = [float(v) for v in rows["whole cycle"] if v != "/"]
+    assert len(whole) == 6 and all(w > 0 for w in whole)

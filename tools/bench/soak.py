@@ -98,6 +98,9 @@ def bench_soak(cycles: int = 3000, buckets: int = 5, recording: bool = True, tra
         budgets = run_budgets(out)
     first, last = timeline["first_sync"], timeline["last_sync"]
     running = [(t, sum(mb.values()), mb) for t, mb in samples if first <= t <= last]
+    warm = [r for r in running if r[0] >= timeline.get("warm_up_done", first)]
+    if len(warm) >= 3:              # the rehearsal's end-of-run imports are not the run's growth
+        running = warm
     if len(running) < 3:
         raise RunError(f"bench: the soak of {cycles} cycles ran too briefly to sample; give more cycles")
     t = np.array([r[0] for r in running])

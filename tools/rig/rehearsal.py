@@ -91,10 +91,11 @@ def rehearse(scenario, options: RehearsalOptions, hooks: RunHooks | None = None)
 END_OF_RUN_IMPORTS = ("scipy.signal", "exohil.tools.rig.run_overview")
 
 
-def warm_up(modules=END_OF_RUN_IMPORTS) -> threading.Thread:
+def warm_up(modules=END_OF_RUN_IMPORTS, timeline: dict | None = None) -> threading.Thread:
     """Import ``modules`` in a daemon thread at nice 19 (a thread has a nice value of its own on
     Linux): the children, which are starting up or running, keep the CPUs; an import the main
-    thread needs before the thread finished waits for it (Python's per-module import lock)."""
+    thread needs before the thread finished waits for it (Python's per-module import lock).
+    ``timeline`` gets ``warm_up_done`` (a soak's memory slope starts there)."""
     def run():
         try:
             os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
@@ -105,6 +106,8 @@ def warm_up(modules=END_OF_RUN_IMPORTS) -> threading.Thread:
                 importlib.import_module(name)
             except ImportError:              # the main thread's own import reports it
                 pass
+        if timeline is not None:
+            timeline["warm_up_done"] = time.time()     # its imports' memory is not the run's growth
     thread = threading.Thread(target=run, name="warm-up imports", daemon=True)
     thread.start()
     return thread
@@ -226,7 +229,7 @@ class Rehearsal:
         collector.start()                              # collection of its start-up heap paused the relay for
         stack.callback(collector.stop)                 # milliseconds; frozen, it is never scanned again
         if not self.options.realtime.enabled:        # real time: nothing but the relay in this process
-            warm_up()
+            warm_up(timeline=self.timeline)
         self.hooks.phase("boot: plant and firmware processes started")
         if self.hooks.during:          # e.g. a fault injector: a node of its own on the same bus
             client = self.options.bus if e is None else BusConfig(e.client_interface, e.client_channel, None, "flags")
