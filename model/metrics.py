@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from exohil.model.lowpass import butter_highpass_sections, sosfiltfilt
+
 from exohil.model.reference import JOINTS
 
 
@@ -77,14 +79,13 @@ def high_frequency_rms_nm(torque_nm: np.ndarray, ts_s: float, cutoff_hz: float =
     measures A/√2 at every sample rate, unlike a share of the variance, which grows with the
     band above the cut-off that a faster loop adds (and with it the share of broadband noise);
     filtering rather than a spectrum keeps a short window's trend from leaking into the band."""
-    from scipy.signal import butter, sosfiltfilt
     u = np.asarray(torque_nm, dtype=float)
     if not np.all(np.isfinite(u)):
         return float("nan")
     if u.size < 16 or cutoff_hz >= 0.5 / ts_s:
         return 0.0
-    sos = butter(4, cutoff_hz, "highpass", fs=1.0 / ts_s, output="sos")
-    ripple = sosfiltfilt(sos, u - u.mean(), padlen=min(u.size - 1, 3 * (2 * len(sos) + 1)))
+    sections = butter_highpass_sections(4, cutoff_hz, 1.0 / ts_s)
+    ripple = sosfiltfilt(sections, u - u.mean(), padlen=min(u.size - 1, 3 * (2 * len(sections) + 1)))
     return float(np.sqrt(np.mean(ripple ** 2)))
 
 

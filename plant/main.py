@@ -84,12 +84,12 @@ def main(argv=None) -> int:
     recorder, recording_error = NullRecorder(), None
     if args.rrd:
         try:
-            from exohil.record.blueprint import apply_styles
-            from exohil.record.recorder import RunRecorder, lockstep_flush_every
+            from exohil.record.styles import apply_styles
             if args.realtime:        # rerun-sdk in a process of its own: none of its work in the loop's
                 from exohil.record.writer_process import RecordingClient
                 recorder = RecordingClient(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url)
-            else:
+            else:                    # lock-step: in process (a writer process costs the start-up a second
+                from exohil.record.recorder import RunRecorder, lockstep_flush_every     # interpreter)
                 recorder = RunRecorder(args.rrd, args.recording_id or uuid.uuid4().hex, live_url=args.rerun_url,
                                        flush_every=lockstep_flush_every(args.rerun_url))
             for j in JOINTS:

@@ -126,9 +126,13 @@ class RecordingClient:
         except OSError:
             pass
         try:
-            self._proc.wait(CLOSE_TIMEOUT_S)
+            code = self._proc.wait(CLOSE_TIMEOUT_S)
         except subprocess.TimeoutExpired:
             self._proc.kill()
+            raise RuntimeError(f"the recording's writer did not finish {self.path.name} within "
+                               f"{CLOSE_TIMEOUT_S:g} s") from None
+        if code != 0:                   # its own line is on this process's stderr (it inherits it)
+            raise RuntimeError(f"the recording's writer failed (exit {code}): {self.path.name} is incomplete")
 
 
 def _read_exactly(stream, n: int) -> bytes | None:
@@ -151,8 +155,16 @@ def yield_the_cpus() -> None:
 
 def main() -> int:
     yield_the_cpus()
+    try:
+        return replay_calls(sys.stdin.buffer)
+    except (OSError, RuntimeError) as err:          # a full disk, a viewer that cannot be reached
+        print(f"error: recording writer: {err}", file=sys.stderr, flush=True)
+        return 1
+
+
+def replay_calls(stream) -> int:
+    """The client's calls, one message each, on a ``RunRecorder``; closed at the end of input."""
     from exohil.record.recorder import RunRecorder
-    stream = sys.stdin.buffer
     recorder = None
     while (header := _read_exactly(stream, _HEADER.size)) is not None:
         body = _read_exactly(stream, _HEADER.unpack(header)[0])
@@ -172,4 +184,5 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from exohil.bus.node_process import exit_fast      # its files are closed: no interpreter teardown to wait for
+    exit_fast(main())

@@ -9,7 +9,8 @@ import numpy as np
 
 from exohil.firmware.decoupling import disturbance_torque
 from exohil.model.leg_dynamics import absolute_from_joint
-from exohil.record.blueprint import apply_styles, comparison_blueprint
+from exohil.record.blueprint import comparison_blueprint
+from exohil.record.styles import apply_styles
 from exohil.record.leg_figure import log_leg
 from exohil.record.recorder import RunRecorder
 

@@ -85,10 +85,9 @@ def rehearse(scenario, options: RehearsalOptions, hooks: RunHooks | None = None)
         return Rehearsal(scenario, options, hooks, plan, signals, timeline).run()
 
 
-#: what the end of a run imports (the ripple metric's filter; rerun-sdk for the overview): about
-#: 1.3 s of imports, done by a thread at the lowest CPU priority while the run goes (lock-step),
-#: not after it
-END_OF_RUN_IMPORTS = ("scipy.signal", "exohil.tools.rig.run_overview")
+#: what the end of a run imports (rerun-sdk, for the overview): about 0.4 s of imports, done by a
+#: thread at the lowest CPU priority while the run goes (lock-step), not after it
+END_OF_RUN_IMPORTS = ("exohil.tools.rig.run_overview",)
 
 
 def warm_up(modules=END_OF_RUN_IMPORTS, timeline: dict | None = None) -> threading.Thread:
