@@ -25,6 +25,10 @@ from pathlib import Path
 
 PIPE_BYTES = 1 << 20           # the pipe to the writer (F_SETPIPE_SZ; Linux caps it at pipe-max-size)
 PENDING_BYTES_MAX = 64 << 20   # the client's own buffer when the pipe is full; beyond it calls are dropped
+#: the writer runs SCHED_IDLE; once this much waits for it (it got no CPU: other work keeps the
+#: CPUs busy, e.g. the soak's busy loops) it is moved, every thread of it, to the normal scheduler
+#: at nice 0 so that it catches up (the loops, SCHED_FIFO, still come first), and so at ``close``
+PROMOTE_BYTES = 4 << 20
 CLOSE_TIMEOUT_S = 60.0
 F_SETPIPE_SZ = 1031
 _HEADER = struct.Struct(">I")
@@ -51,6 +55,7 @@ class RecordingClient:
         os.set_blocking(self._fd, False)
         self._pending = bytearray()      # bytes the pipe has not taken yet
         self._writer_gone = False
+        self._promoted = False
         self._call("__init__", str(path), recording_id, flush_every=flush_every, wall_time=wall_time,
                    live_url=live_url, run_blueprint=run_blueprint)
 
@@ -58,6 +63,8 @@ class RecordingClient:
         if self._writer_gone:
             return
         data = pickle.dumps((name, args, kwargs), protocol=pickle.HIGHEST_PROTOCOL)
+        if len(self._pending) > PROMOTE_BYTES and not self._promoted:
+            self._promote(0)
         if len(self._pending) + len(data) > PENDING_BYTES_MAX:
             self.dropped += 1
             return
@@ -108,10 +115,26 @@ class RecordingClient:
         from exohil.record.recorder import segment_files
         return segment_files(self.path)
 
+    def _promote(self, nice: int) -> None:
+        """The writer on the normal scheduler at ``nice`` (best effort: an unprivileged process
+        may not lower a nice value)."""
+        self._promoted = True
+        try:
+            tasks = [int(t) for t in os.listdir(f"/proc/{self._proc.pid}/task")]    # rerun-sdk's threads too
+        except OSError:
+            tasks = [self._proc.pid]
+        for task in tasks:
+            try:
+                os.sched_setscheduler(task, os.SCHED_OTHER, os.sched_param(0))
+                os.setpriority(os.PRIO_PROCESS, task, nice)
+            except (OSError, AttributeError):
+                pass
+
     def close(self) -> None:
         if self.closed:
             return
         self.closed = True
+        self._promote(0)                 # the loop is over: the writer need not wait for idle CPUs
         if self._pending and not self._writer_gone:
             os.set_blocking(self._fd, True)
             try:
@@ -184,5 +207,4 @@ def replay_calls(stream) -> int:
 
 
 if __name__ == "__main__":
-    from exohil.bus.node_process import exit_fast      # its files are closed: no interpreter teardown to wait for
-    exit_fast(main())
+    sys.exit(main())

@@ -205,3 +205,11 @@ def test_a_kernel_without_socketcan_is_named_as_such_with_what_to_do(monkeypatch
         open_bus(BusConfig("socketcan", "vcan0", None, "flags"))
     said = str(info.value)
     assert "this kernel has no SocketCAN" in said and "sudo modprobe vcan" in said and "\n" not in said
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["bench", "--png", "/no/such/dir/budget.png"], "--png /no/such/dir/budget.png: its directory /no/such/dir"),
+    (["bench", "--lockstep-repeats", "0"], "--lockstep-repeats: expected an integer in [1, 50], got 0"),
+])
+def test_a_bench_option_that_cannot_work_is_refused_before_anything_is_measured(capsys, argv, message):
+    assert message in one_line_error(capsys, argv)

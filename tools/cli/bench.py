@@ -103,6 +103,9 @@ def run(args) -> int:
         raise UserError(f"--startup-repeats: expected an integer in [0, 100], got {args.startup_repeats}")
     if args.lockstep_cycles and not 500 <= args.lockstep_cycles <= 1_000_000:
         raise UserError(f"--lockstep-cycles: expected 0 or an integer in [500, 1000000], got {args.lockstep_cycles}")
+    if args.png and not Path(args.png).resolve().parent.is_dir():
+        raise UserError(f"--png {args.png}: its directory {Path(args.png).resolve().parent} does not exist; "
+                        "expected a file in an existing directory")
     if not 1 <= args.lockstep_repeats <= 50:
         raise UserError(f"--lockstep-repeats: expected an integer in [1, 50], got {args.lockstep_repeats}")
     if args.soak_cycles and not 500 <= args.soak_cycles <= 10_000_000:
@@ -156,6 +159,8 @@ def run(args) -> int:
         ls = result["lock_step"]
         bare = ls.get(DEFAULT_TRANSPORT, {}).get("bare_loop_cycles_per_s")
         print(f"wrote {budget_figure(ls['budget_us'], 1e6 / bare if bare else None, Path(args.png))}")
+    elif args.png:
+        print(f"--png {args.png}: not drawn, the budget comes from the lock-step part (--lockstep-cycles 0 left it out)")
     return 0
 
 

@@ -14,6 +14,7 @@ from exohil.tools.cli.options import (add_arith_option, add_check_options, add_l
 from exohil.tools.rig.progress import Progress
 from exohil.tools.rig.options import RealTime, Recording, RehearsalOptions, RunHooks
 from exohil.tools.rig.rehearsal import rehearse
+from exohil.tools.rig.run_phases import process_started
 from exohil.tools.rig.run_analysis import summary_text
 from exohil.scenario.loader import load_scenario
 from exohil.bus.node_process import DEFAULT_RT_PRIORITY, rt_priority
@@ -78,7 +79,7 @@ def run(args) -> int:
         config, out, args.scenario, args.arith,
         RealTime(args.realtime, args.rt_priority, args.pin_cpus, args.keep_awake),
         Recording(not args.no_rerun, live_url, args.log_format, args.log_time),
-        fail_on_ending=checks is None)
+        fail_on_ending=checks is None, process_started_s=process_started())
     with Progress("rehearse", control_steps(scenario)) as progress:
         result = rehearse(scenario, options, RunHooks(progress, progress.phase, progress.write))
     print(summary_text(result))

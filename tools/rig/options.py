@@ -41,7 +41,9 @@ class RehearsalOptions:
     run's length); ``linger_s``: the plant runs on this long after the firmware ended (past the
     drives' consumer time, to see that they do not fault after an orderly end);
     ``fail_on_ending``: a run that did not complete raises ``RunError`` (off when ``--check``
-    judges the ending)."""
+    judges the ending); ``process_started_s``: the wall-clock start of the process whose job
+    this run is (``exohil rehearse``'s), so that ``metrics.json`` ``phases_s`` counts its
+    interpreter and imports too (None for a run inside a longer process: a test, a campaign)."""
     bus: BusConfig
     out: Path
     scenario_path: str | None = None
@@ -51,6 +53,7 @@ class RehearsalOptions:
     budget_s: float | None = None
     linger_s: float = 0.0
     fail_on_ending: bool = True
+    process_started_s: float | None = None
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,6 @@ from exohil.tools.rig.closed_loop import control_steps
 from exohil.tools.rig.errors import RunError, UserError
 from exohil.tools.rig.hints import command
 from exohil.tools.rig.options import RehearsalOptions, RunHooks
-from exohil.tools.rig.run_phases import process_started
 from exohil.tools.rig.run_analysis import FIRMWARE_ENDINGS, analyse, crash_linger_s, run_document, summary_text
 from exohil.tools.rig.run_directory import (RESERVED, copy_descriptions, run_directory_lock, writable_directory,
                                             write_outputs)
@@ -75,9 +74,8 @@ def rehearse(scenario, options: RehearsalOptions, hooks: RunHooks | None = None)
     outputs written either way."""
     hooks = hooks or RunHooks()
     timeline = {"rehearse_called": time.time()}      # wall clock (s) of each phase: where the time goes
-    started = process_started()
-    if started is not None and started <= timeline["rehearse_called"]:
-        timeline["process_started"] = started
+    if options.process_started_s is not None and options.process_started_s <= timeline["rehearse_called"]:
+        timeline["process_started"] = options.process_started_s
     writable_directory(options.out)
     plan = plan_children(scenario, options, hooks.phase)
     timeline["gains_computed"] = time.time()
