@@ -136,14 +136,14 @@ class RecordingClient:
         self.closed = True
         self._promote(0)                 # the loop is over: the writer need not wait for idle CPUs
         if self._pending and not self._writer_gone:
+            data, self._pending = bytes(self._pending), bytearray()     # no view left on the buffer
             os.set_blocking(self._fd, True)
             try:
-                view = memoryview(self._pending)
+                view = memoryview(data)
                 while view:
                     view = view[os.write(self._fd, view):]
             except OSError:
                 pass
-            self._pending.clear()
         try:
             self._proc.stdin.close()
         except OSError:

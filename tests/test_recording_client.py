@@ -19,3 +19,25 @@ def test_the_writer_process_writes_what_the_loop_sent_and_drops_nothing(tmp_path
     assert list(e["/hip/angle/measured"]["cycle"]) == list(range(120))
     assert e["/timing/sync_jitter_us"]["values"][-1] == 238.0
     assert "/timing/sync_lateness_histogram" in e and "/state/controller" in e and "/events" in e
+
+
+def test_calls_the_pipe_did_not_take_are_written_at_close_and_a_starved_writer_is_promoted(tmp_path):
+    """The writer stopped (as a SCHED_IDLE writer starves under busy loops): the pipe fills, the
+    rest waits in the client, the writer is moved to the normal scheduler, and close hands it
+    everything: the recording is complete."""
+    import os
+    import signal
+    path = tmp_path / "fw.rrd"
+    rec = RecordingClient(path, "rid")
+    os.kill(rec._proc.pid, signal.SIGSTOP)
+    try:
+        values = {f"/signal/{i}": 0.5 for i in range(20)}
+        for k in range(12_000):                  # about 7 MB of calls: beyond the pipe and PROMOTE_BYTES
+            rec.scalars(k, k * 0.002, values)
+        assert len(rec._pending) > 0 and rec._promoted
+    finally:
+        os.kill(rec._proc.pid, signal.SIGCONT)
+    rec.close()
+    assert rec.dropped == 0
+    e = read_entities(path)
+    assert list(e["/signal/0"]["cycle"]) == list(range(12_000))
