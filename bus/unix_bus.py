@@ -242,8 +242,7 @@ class UnixHub:
     def _forward(self, sel) -> None:
         sel.register(self._listener, selectors.EVENT_READ)
         sel.register(self._wake_r, selectors.EVENT_READ)
-        header, clock, stalled = HEADER, time.time, self._stalled
-        budget = self.budget
+        stalled, budget = self._stalled, self.budget
         while True:
             if budget is not None:
                 budget.enter(0)                  # waiting in select
@@ -291,44 +290,13 @@ class UnixHub:
                 if frames is None:               # not a frame a controller could send: not on the wire
                     self.malformed += 1
                     continue
-                if len(frames) > 1 and self._bursts:
-                    self._forward_burst(src, frames, sel)
-                    continue
-                newly_stalled = False
-                for raw in frames:
-                    _, arbitration_id, flags, length = header.unpack_from(raw)
-                    if budget is not None and arbitration_id == self.cycle_id:
-                        budget.cycle_done()
-                    now = clock()
-                    stamped = header.pack(now, arbitration_id, flags & ~ECHO, length) + raw[header.size:]
-                    echo = header.pack(now, arbitration_id, flags, length) + raw[header.size:] if flags & ECHO else None
-                    self.forwarded += 1
-                    for tap in self._taps:
-                        tap.append(stamped)
-                    if stalled:                  # the frame is lost to every node whose queue is full
-                        self.dropped += len(stalled) - (src in stalled and echo is None)
-                    for node in self._reading:
-                        out = echo if node is src else stamped     # the sender: its own frame only if it asked
-                        if out is None:
-                            continue
-                        try:
-                            node.send(out)
-                        except (BlockingIOError, InterruptedError):
-                            self.dropped += 1
-                            stalled.add(node)
-                            sel.modify(node, selectors.EVENT_READ | selectors.EVENT_WRITE)
-                            newly_stalled = True
-                        except OSError:          # a node going away: its read end reports it
-                            pass
-                    if newly_stalled:
-                        self._regroup()
-                        newly_stalled = False
+                self._forward_frames(src, frames, sel)
 
-
-    def _forward_burst(self, src, frames: list[bytes], sel) -> None:
-        """A burst on the wire: each frame stamped in turn and tapped; a node that takes bursts
-        gets them in one datagram, any other node one datagram per frame (as ``_forward`` does
-        for a single frame); the sender its own frames only if it asked for them."""
+    def _forward_frames(self, src, frames: list[bytes], sel) -> None:
+        """A datagram's frames (one, or a burst) on the wire: each stamped in turn and tapped; a
+        node that takes bursts gets them in one datagram, any other node one datagram per frame;
+        the sender its own frames only if it asked for them. A node whose queue is full loses
+        what it did not take and is skipped until it reads again."""
         header, clock, stalled, budget = HEADER, time.time, self._stalled, self.budget
         stamped, echoed = [], []
         for raw in frames:
@@ -416,8 +384,11 @@ class UnixBus(can.BusABC):
         """Hand the frame to the hub; waits while the hub's receive buffer is full (a CAN
         controller's transmit queue), up to ``timeout`` s (default ``SEND_TIMEOUT_S``), then
         the bus counts as lost (``CanOperationError``)."""
-        raw = encode(msg, msg.timestamp or time.time(), self._echo)
-        timeout = SEND_TIMEOUT_S if timeout is None else timeout
+        self._send_datagram(encode(msg, msg.timestamp or time.time(), self._echo),
+                            SEND_TIMEOUT_S if timeout is None else timeout)
+
+    def _send_datagram(self, raw: bytes, timeout: float) -> None:
+        """One datagram to the hub, waiting up to ``timeout`` s while its buffer is full."""
         try:
             try:
                 self._sock.send(raw, socket.MSG_DONTWAIT)
@@ -440,19 +411,8 @@ class UnixBus(can.BusABC):
             if len(part) == 1:
                 self.send(part[0])
                 continue
-            raw = b"".join(encode(m, m.timestamp or time.time(), self._echo) for m in part)
-            try:
-                try:
-                    self._sock.send(raw, socket.MSG_DONTWAIT)
-                    continue
-                except BlockingIOError:
-                    pass
-                if not select.select([], [self._sock], [], SEND_TIMEOUT_S)[1]:
-                    raise can.CanOperationError(f"exohil bus {self._channel!r}: the hub took no frame for "
-                                                f"{SEND_TIMEOUT_S:g} s")
-                self._sock.send(raw)
-            except OSError as err:
-                raise can.CanOperationError(f"exohil bus {self._channel!r}: {err.strerror or err}") from None
+            self._send_datagram(b"".join(encode(m, m.timestamp or time.time(), self._echo) for m in part),
+                                SEND_TIMEOUT_S)
 
     def _recv_internal(self, timeout: float | None):
         if self._queued:                        # the rest of a burst

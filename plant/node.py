@@ -211,7 +211,6 @@ class PlantNode(DriveSetup, DriveSupervision):
             if not with_emcy:
                 self.drives[j].take_emcy()                    # the fault without its EMCY
                 self.end.fault(j)
-        budget.enter(DRIVE_STATE)
         self.stamp_fault()
         self.after_state_change("SYNC")
         running = all(d.state.name == "OPERATION_ENABLED" for d in self.drives.values())

@@ -22,7 +22,6 @@ class StageBudget:
 
     def __init__(self, stages: tuple[str, ...], clock=time.perf_counter_ns):
         self.stages = tuple(stages)
-        self.index = {name: i for i, name in enumerate(self.stages)}
         self._clock = clock
         self._open = [0] * len(self.stages)
         self._current = 0
@@ -56,14 +55,9 @@ class StageBudget:
         out = {name: stats(a[:, i]) for i, name in enumerate(self.stages)}
         return {"cycles": int(len(a)), "stages_us": out, "cycle_us": stats(a.sum(axis=1))}
 
-    def close(self) -> None:
-        self.rows.close()
-
 
 class NullBudget:
     """A budget that keeps nothing (a node driven by a test or a replay)."""
-    stages: tuple = ()
-    index: dict = {}
 
     def enter(self, stage: int) -> int:
         return 0
@@ -73,6 +67,3 @@ class NullBudget:
 
     def summary(self, skip: int = 1) -> dict:
         return {"cycles": 0, "stages_us": {}}
-
-    def close(self) -> None:
-        pass

@@ -64,7 +64,7 @@ class RecordingClient:
             return
         data = pickle.dumps((name, args, kwargs), protocol=pickle.HIGHEST_PROTOCOL)
         if len(self._pending) > PROMOTE_BYTES and not self._promoted:
-            self._promote(0)
+            self._promote()
         if len(self._pending) + len(data) > PENDING_BYTES_MAX:
             self.dropped += 1
             return
@@ -115,9 +115,9 @@ class RecordingClient:
         from exohil.record.recorder import segment_files
         return segment_files(self.path)
 
-    def _promote(self, nice: int) -> None:
-        """The writer on the normal scheduler at ``nice`` (best effort: an unprivileged process
-        may not lower a nice value)."""
+    def _promote(self) -> None:
+        """The writer, every thread of it, on the normal scheduler at nice 0 (best effort: an
+        unprivileged process may not lower a nice value)."""
         self._promoted = True
         try:
             tasks = [int(t) for t in os.listdir(f"/proc/{self._proc.pid}/task")]    # rerun-sdk's threads too
@@ -126,7 +126,7 @@ class RecordingClient:
         for task in tasks:
             try:
                 os.sched_setscheduler(task, os.SCHED_OTHER, os.sched_param(0))
-                os.setpriority(os.PRIO_PROCESS, task, nice)
+                os.setpriority(os.PRIO_PROCESS, task, 0)
             except (OSError, AttributeError):
                 pass
 
@@ -134,7 +134,7 @@ class RecordingClient:
         if self.closed:
             return
         self.closed = True
-        self._promote(0)                 # the loop is over: the writer need not wait for idle CPUs
+        self._promote()                  # the loop is over: the writer need not wait for idle CPUs
         if self._pending and not self._writer_gone:
             data, self._pending = bytes(self._pending), bytearray()     # no view left on the buffer
             os.set_blocking(self._fd, True)

@@ -3,6 +3,7 @@ import dataclasses
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -79,6 +80,16 @@ def canopen_plant():
 #: a progress line of a long command on stderr (tools/rig/progress.py): "rehearse: boot: ... (2 s)",
 #: "rehearse: 300/1000 cycles (30 %), 12 s", "compare: still at ..., 31 s"
 PROGRESS_LINE = __import__("re").compile(r"^[\w {}.-]+: .*(\(\d+ s\)|, \d+ s)$")
+
+
+def recv_all(bus, n, timeout_s=2.0):
+    """Up to ``n`` frames from ``bus`` within ``timeout_s`` (wall clock, a bound, not a measure)."""
+    out, end = [], time.monotonic() + timeout_s
+    while len(out) < n and time.monotonic() < end:
+        m = bus.recv(0.1)
+        if m is not None:
+            out.append(m)
+    return out
 
 
 def without_progress(stderr: str) -> str:

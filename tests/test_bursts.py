@@ -6,6 +6,7 @@ import uuid
 
 import can
 import pytest
+from conftest import recv_all
 
 from exohil.bus.outbox import Outbox
 from exohil.bus.unix_bus import HEADER, MAX_BURST, TapBus, UnixBus, UnixHub, split_burst
@@ -19,15 +20,6 @@ def channel():
 
 def frames(n, base=0x181):
     return [can.Message(arbitration_id=base + i, data=bytes([i] * (i % 9)), is_extended_id=False) for i in range(n)]
-
-
-def recv_all(bus, n, timeout_s=2.0):
-    out, end = [], time.monotonic() + timeout_s
-    while len(out) < n and time.monotonic() < end:
-        m = bus.recv(0.1)
-        if m is not None:
-            out.append(m)
-    return out
 
 
 def test_a_burst_arrives_as_ordinary_frames_in_order_at_every_node_the_tap_and_the_echo(channel):

@@ -6,6 +6,7 @@ import uuid
 
 import can
 import pytest
+from conftest import recv_all
 
 from exohil.bus.connect import bus_errors
 from exohil.bus.embedded import EmbeddedBus
@@ -15,15 +16,6 @@ from exohil.bus.unix_bus import SEND_BUFFER_BYTES, UnixBus, UnixHub
 @pytest.fixture
 def channel():
     return f"test-{uuid.uuid4().hex[:8]}-bus"
-
-
-def recv_all(bus, n, timeout_s=2.0):
-    out, end = [], time.monotonic() + timeout_s
-    while len(out) < n and time.monotonic() < end:
-        m = bus.recv(0.1)
-        if m is not None:
-            out.append(m)
-    return out
 
 
 def test_every_field_of_a_frame_crosses_in_order_and_not_back_to_its_sender(channel):

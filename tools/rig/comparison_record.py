@@ -11,7 +11,7 @@ from exohil.firmware.decoupling import disturbance_torque
 from exohil.model.leg_dynamics import absolute_from_joint
 from exohil.record.blueprint import comparison_blueprint
 from exohil.record.styles import apply_styles
-from exohil.record.leg_figure import log_leg
+from exohil.record.leg_figure import log_legs
 from exohil.record.recorder import RunRecorder
 
 JOINTS = ("hip", "knee")
@@ -24,6 +24,7 @@ def record_traces(path: Path, scenario, traces: dict, leg_every: int = 2) -> Pat
             ("angle", "reference"), ("angle", "true"), ("angle", "measured"), ("torque", "commanded"),
             ("torque", "applied"), ("disturbance", "human"), ("disturbance", "eso_estimate"))])
         d = tr.diagnostics
+        legs = []                        # the cycles whose stick figure is drawn
         for k in range(tr.t_s.size):
             t = float(tr.t_s[k])
             if not np.isfinite(tr.true_rad[k]).all():
@@ -47,7 +48,8 @@ def record_traces(path: Path, scenario, traces: dict, leg_every: int = 2) -> Pat
             if d.get("saturated") is not None and d["saturated"][k] and (k == 0 or not d["saturated"][k - 1]):
                 rec.event(k, t, f"{name}: saturation: torque at its limit", "WARN")
             if k % leg_every == 0:
-                log_leg(rec, k, t, scenario.leg.thigh_length_m, scenario.leg.shank_length_m,
-                        tr.measured_rad[k], tr.reference_rad[k], root=f"/{name}/leg")
+                legs.append(k)
+        log_legs(rec, legs, tr.t_s[legs], scenario.leg.thigh_length_m, scenario.leg.shank_length_m,
+                 tr.measured_rad[legs], tr.reference_rad[legs], root=f"/{name}/leg")
     rec.close()
     return path

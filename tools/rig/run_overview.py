@@ -54,7 +54,7 @@ def write_overview(scenario, out: Path, recording_id: str, bitrate: int, summary
         ks, measured = fw["k"][::step], fw["measured_rad"][::step]
         finite = np.all(np.isfinite(measured), axis=1)
         ks, measured = ks[finite], measured[finite]
-        log_legs(rec, ks, ts, leg.thigh_length_m, leg.shank_length_m, measured, np.array([reference[k] for k in ks]))
+        log_legs(rec, ks, ks * ts, leg.thigh_length_m, leg.shank_length_m, measured, np.array([reference[k] for k in ks]))
     log = find_log(out)
     if log is not None:
         frames, bits = per_cycle_traffic(log, bitrate)
