@@ -146,7 +146,8 @@ class ControllerState(enum.IntEnum):
 class ArithMode(enum.IntEnum):
     """The firmware's arithmetic, reported in DIAG_Arith."""
     FLOAT = 0
-    FIXED = 1
+    FIXED = 1            # the Python integer model
+    C = 2                # the generated C step (the same integer semantics), compiled for the host
 
 
 #: DIAG_Arith's "no signal has saturated"

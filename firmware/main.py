@@ -34,6 +34,7 @@ from exohil.bus.connect import BusConfigError, add_bus_arguments, bus_errors, op
 from exohil.bus.node_process import (DEFAULT_RT_PRIORITY, add_verbose_option, configure_logging, apply_realtime_policy, close_recording, cpu_list,
                                      exit_fast, make_out_dir, rt_priority, write_outputs)
 from exohil.dbc.cia402 import ControllerState
+from exohil.firmware.arith.native import CompilerError
 from exohil.firmware.gains import GainsError, load_gains
 from exohil.firmware.registry import CONTROLLERS, ArithError, scenario_controller
 from exohil.firmware.observer_mpc import ARITH_MODES
@@ -41,7 +42,7 @@ from exohil.firmware.qformats import FormatError
 from exohil.model import strict_json
 from exohil.model.timing_stats import bin_edges_us
 from exohil.record.null_recorder import NullRecorder
-from exohil.record.stage_budget import StageBudget
+from exohil.record.stage_budget import CallTimer, StageBudget
 from exohil.record.reserved_file import write_reserved
 
 from exohil.firmware.node import FirmwareNode, arith_summary, reference_for
@@ -62,14 +63,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cycles", type=int, metavar="N", help="control periods to run (default: [run] cycles)")
     p.add_argument("--rrd", metavar="FILE", help="record the firmware's internals to this Rerun file")
     p.add_argument("--arith", choices=ARITH_MODES, default="float",
-                   help="arithmetic of the observer + MPC law: float64 or the bit-accurate fixed-point "
-                        "integer model (default float)")
+                   help="arithmetic of the observer + MPC law: float64, the bit-accurate fixed-point integer "
+                        "model, or the generated C step compiled with the host's gcc (default float)")
     p.add_argument("--recording-id", help="Rerun recording id shared with the plant's file (default: new)")
     p.add_argument("--rerun-url", metavar="URL", help="with --rrd: also stream to the Rerun viewer at this URL, "
                                                       "with the run's blueprint")
     add_verbose_option(p)
     add_bus_arguments(p)
     return p
+
+
+def timed(controller):
+    """``controller`` with its arithmetic step (the compiled program's one call per cycle) timed
+    at every call, where it has one (firmware.json ``arith.step_us``)."""
+    run = getattr(controller, "run", None)
+    if run is not None:
+        run.step = CallTimer(run.step)
+    return controller
 
 
 class StopRequest:
@@ -109,11 +119,11 @@ def main(argv=None) -> int:
         gains = load_gains(args.gains) if args.gains else None
         if gains is None and CONTROLLERS[name].needs_gains:
             raise GainsError(f"controller {name!r} runs on a gains file: pass --gains FILE (exohil gains)")
-        controller = scenario_controller(scenario, gains, args.arith)
+        controller = timed(scenario_controller(scenario, gains, args.arith))
         config = resolve_args(args)
         echo = config.interface in WIRE_ORDER_ECHO         # our frames back in wire order
         bus = open_bus(config, **({"receive_own_messages": True} if echo else {}))
-    except (ScenarioError, GainsError, BusConfigError, FormatError, ArithError) as err:
+    except (ScenarioError, GainsError, BusConfigError, FormatError, ArithError, CompilerError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     log.info("bus %s, scenario %s, controller %s (%s), %s", config.describe(), scenario.source, name, args.arith,
@@ -124,7 +134,7 @@ def main(argv=None) -> int:
     node.budget, node.cork, node.flush = budget, outbox.cork, outbox.flush
     node.wire_echo = echo
     node.wall_stamps = not echo and config.interface in WALL_CLOCK_STAMPS
-    node.controller_for = lambda lowered: scenario_controller(lowered, gains, args.arith)
+    node.controller_for = lambda lowered: timed(scenario_controller(lowered, gains, args.arith))
     reference_rad = reference_for(scenario)
     cycles = len(reference_rad)
     node.reference_rad = reference_rad
@@ -171,7 +181,7 @@ def main(argv=None) -> int:
         code = code or (1 if recording_error else 0)
         if args.out:
             summary = {"exit_code": code, "controller": name, "realtime": args.realtime,
-                       "arith": arith_summary(controller), **node.summary(loop.timing_summary(os_policy)),
+                       "arith": arith_summary(node.controller), **node.summary(loop.timing_summary(os_policy)),
                        "budget_us": budget.summary()}
             code = write_outputs(Path(args.out), (
                 ("firmware.json", lambda p: write_reserved(p, strict_json.dumps(summary, indent=2))),

@@ -441,17 +441,27 @@ def arith_diagnostics(controller) -> dict:
         return {"DiagArithMode": int(ArithMode.FLOAT), "DiagArithSignals": 0,
                 "DiagArithFirst": NO_SATURATED_SIGNAL, "DiagArithSaturations": 0}
     first = run.first_saturated()
-    return {"DiagArithMode": int(ArithMode.FIXED), "DiagArithSignals": min(len(run.saturations()), 255),
+    return {"DiagArithMode": int(ArithMode.C if run.native else ArithMode.FIXED),
+            "DiagArithSignals": min(len(run.saturations()), 255),
             "DiagArithFirst": NO_SATURATED_SIGNAL if first is None else min(first, NO_SATURATED_SIGNAL - 1),
             "DiagArithSaturations": min(run.total_saturations(), 2 ** 32 - 1)}
 
 
 def arith_summary(controller) -> dict:
-    """The arithmetic and, in fixed point, the saturation counts by signal (for firmware.json)."""
+    """The arithmetic (float, fixed, c) for firmware.json; in fixed point and C the saturation
+    counts by signal, with C where its library came from; the step's µs per call where it was
+    timed (``step_us``)."""
     run = getattr(controller, "run", None)
-    if run is None or not run.fixed:
+    if run is None:
         return {"mode": "float"}
-    return {"mode": "fixed", "saturations": run.saturations(), "counters": run.counter_table()}
+    out = {"mode": run.arith}
+    if run.fixed:
+        out.update(saturations=run.saturations(), counters=run.counter_table())
+    if run.native is not None:
+        out["c_build"] = run.native.summary()
+    if hasattr(run.step, "summary"):
+        out["step_us"] = run.step.summary()
+    return out
 
 
 def record_cycle(rec, node: FirmwareNode, k: int, reference) -> None:

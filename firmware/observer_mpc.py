@@ -1,6 +1,7 @@
 """The observer + incremental-MPC controllers as the firmware runs them: the step of
-``firmware/step_program.py`` compiled for one arithmetic, ``float`` (float64) or ``fixed``
-(the bit-accurate integer model), on precomputed gains and a reference table.
+``firmware/step_program.py`` compiled for one arithmetic, ``float`` (float64), ``fixed``
+(the bit-accurate integer model) or ``c`` (the generated C step, compiled and loaded with
+ctypes), on precomputed gains and a reference table.
 
 Per control period: measured joint angles → the program's inputs (with the reference values it
 needs at k) → one call of the compiled step → motor torques (N·m) and estimates.
@@ -30,7 +31,7 @@ from exohil.firmware.torque_feedforward import SensorFeedForward
 from exohil.model.leg_dynamics import absolute_from_joint
 
 ANGLE, RATE, ACC, TORQUE = (SIGNALS[n] for n in ("angle", "rate", "acceleration", "torque"))
-ARITH_MODES = ("float", "fixed")
+ARITH_MODES = ("float", "fixed", "c")
 #: what diagnostics() reports of the program's estimates (0 for those a variant does not have)
 DIAGNOSTIC_ROLES = ("theta_hat", "theta_rate_hat", "d_hat_theta", "phi_hat", "phi_rate_hat", "d_hat_phi")
 
@@ -48,7 +49,7 @@ class ObserverMpc:
         try:
             self.run = CompiledProgram(self.program, arith)
         except FormatError as err:
-            raise FormatError(f"--arith fixed refused for {gains.controller}: {err}") from None
+            raise FormatError(f"--arith {arith} refused for {gains.controller}: {err}") from None
         self.ts_s, self.horizon, self.start_blend_s = ts_s, p.horizon_np, start_blend_s
         outputs = self.program.outputs
         self._pred_index = (outputs.index(self.program.roles["pred_y_hip"]),

@@ -10,6 +10,7 @@ Cost: one ``perf_counter_ns`` call and a list update per stage change (about 0.1
 """
 from __future__ import annotations
 
+import array
 import time
 
 import numpy as np
@@ -67,3 +68,30 @@ class NullBudget:
 
     def summary(self, skip: int = 1) -> dict:
         return {"cycles": 0, "stages_us": {}}
+
+
+class CallTimer:
+    """A function timed at every call on the monotonic clock (ns, kept as 8 bytes a call): the
+    control law's arithmetic step, whose µs per call ``firmware.json`` reports beside the
+    stages (``arith.step_us``), so the Python integer model and the compiled C step of two
+    runs compare call for call."""
+
+    def __init__(self, fn, clock=time.perf_counter_ns):
+        self.fn, self._clock = fn, clock
+        self.ns = array.array("q")
+
+    def __call__(self, *args):
+        clock = self._clock
+        started = clock()
+        out = self.fn(*args)
+        self.ns.append(clock() - started)
+        return out
+
+    def summary(self) -> dict:
+        """µs per call: median, p99, mean, min over every call (none: {})."""
+        if not self.ns:
+            return {}
+        a = np.frombuffer(self.ns, dtype=np.int64) / 1000.0
+        return {"calls": int(len(a)), "median": round(float(np.median(a)), 3),
+                "p99": round(float(np.percentile(a, 99)), 3), "mean": round(float(np.mean(a)), 3),
+                "min": round(float(np.min(a)), 3)}

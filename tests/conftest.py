@@ -12,6 +12,10 @@ from exohil.scenario.loader import load_scenario
 # the suite's many short sweeps, comparisons and steps run serially (a local Dask cluster costs
 # 2-4 s to start); tests/test_task_pool.py and the bench test run the Dask paths explicitly
 os.environ.setdefault("EXOHIL_WORKERS", "1")
+# --arith c compiles the generated step into a cache: the suite's own, under the system's temporary
+# folder (shared by the workers, which build under temporary names), never the user's ~/.cache
+os.environ.setdefault("EXOHIL_CACHE_DIR", os.path.join(os.environ.get("TMPDIR", "/tmp"),
+                                                       f"exohil-test-cache-{os.getuid()}"))
 
 
 @pytest.fixture

@@ -20,7 +20,8 @@ from exohil.scenario.loader import load_scenario
 from exohil.tools.cli.main import main
 from exohil.tools.rig.closed_loop import make_controller, run_closed_loop, trace_metrics
 from exohil.firmware.arith.emit_python import compile_step
-from exohil.tools.gen.fixed_check import (M4_FLAGS, build_host_step, cross_compile, nominal_vectors, random_vectors, replay,
+from exohil.firmware.arith.native import build_host_step
+from exohil.tools.gen.fixed_check import (M4_FLAGS, cross_compile, nominal_vectors, random_vectors, replay,
                                run_on_cortex_m4, step_hashes, m4_step_time_us)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -79,7 +80,8 @@ UBSAN_REPLAY = """
 import json, sys
 from pathlib import Path
 from tests.test_fixed_point import program_for
-from exohil.tools.gen.fixed_check import build_host_step, random_vectors, replay
+from exohil.firmware.arith.native import build_host_step
+from exohil.tools.gen.fixed_check import random_vectors, replay
 program = program_for(sys.argv[1])
 c_step = build_host_step(program, Path(sys.argv[2]), sanitize=True)
 print(json.dumps(replay(program, c_step, [0] * len(program.state), random_vectors(program, 3000, seed=12))))

@@ -7,7 +7,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 IO_LIBRARIES = {"can", "cantools", "rerun", "socket", "subprocess", "tqdm", "time"}
 PURE_PACKAGES = ("model", "plant", "firmware", "scenario")
-EDGE_MODULES = {"main.py", "node.py", "loop.py", "loop_clock.py", "node_supervision.py"}   # a process's entry, its node, loop and watchdogs read the clock
+#: a process's entry, its node, loop and watchdogs read the clock; native.py runs the C compiler
+EDGE_MODULES = {"main.py", "node.py", "loop.py", "loop_clock.py", "node_supervision.py", "native.py"}
 
 
 PACKAGE = "exohil"

@@ -2,7 +2,10 @@
 
 In ``float`` mode values pass through as floats. In ``fixed`` mode a value enters its Q format
 rounded to nearest and saturated to int32 (the boundary of the firmware: encoder angles and
-table entries become Q words), and leaves it as raw · LSB.
+table entries become Q words), and leaves it as raw · LSB. ``c`` has the boundary of ``fixed``
+and runs the generated C step instead of the Python integer model (``native.py``: compiled with
+the host's compiler, cached, loaded with ctypes; its state and counters are ctypes arrays the
+C updates in place).
 """
 from __future__ import annotations
 
@@ -13,13 +16,20 @@ from exohil.firmware.qformats import QFormat
 
 class CompiledProgram:
     def __init__(self, program: Program, arith: str):
-        self.program = program
-        self.fixed = arith == "fixed"
-        self.step = compile_step(program, arith)
+        self.program, self.arith = program, arith
+        self.fixed = arith in ("fixed", "c")          # integer words at the boundary
         self.counter_names = program.counters()
-        self.counters = [0] * len(self.counter_names)
+        self.native = None                            # the C step's build (arith "c")
+        if arith == "c":
+            from exohil.firmware.arith.native import cached_step
+            self.step = cached_step(program)
+            self.native = self.step.build
+            self.state, self.counters = self.step.new_state(), self.step.new_counters()
+        else:
+            self.step = compile_step(program, arith)
+            self.state = [0.0] * len(program.state)
+            self.counters = [0] * len(self.counter_names)
         self.boundary_saturations = 0         # inputs outside their format, saturated on the way in
-        self.state = [0.0] * len(program.state)
         fmts = program.formats()
         self._output_lsb = [fmts[n].lsb if self.fixed else 1.0 for n in program.outputs]
 
@@ -39,7 +49,7 @@ class CompiledProgram:
         """Every state variable from ``values`` (missing ones 0), converted, in place (the list
         may be shared); counters cleared."""
         self.state[:] = [self.to_machine(values.get(n, 0.0), f) for n, f, _ in self.program.state]
-        self.counters = [0] * len(self.counter_names)
+        self.counters[:] = [0] * len(self.counter_names)
 
     def state_values(self) -> dict[str, float]:
         return {n: self.from_machine(v, f) for (n, f, _), v in zip(self.program.state, self.state)}

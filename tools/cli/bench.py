@@ -7,6 +7,7 @@ from pathlib import Path
 
 from exohil.bus.embedded import DEFAULT_TRANSPORT, TRANSPORTS
 from exohil.design.gains_builder import compute_gains
+from exohil.firmware.arith.native import has_compiler
 from exohil.firmware.observer_mpc import ANGLE
 from exohil.firmware.registry import COMPARED, FIXED_POINT
 from exohil.tools.rig.closed_loop import build_plant, build_reference, make_controller
@@ -69,7 +70,9 @@ def bench(scenario, repeats: int = 7, steps: int = 500) -> dict:
             continue
         c = make_controller(scenario, name, arith="fixed")
         rows[f"{name} (fixed)"] = time_steps(lambda k: c.step(k, measured), steps, repeats, lambda: c.reset(measured))
-    for arith in ("float", "fixed"):                # the generated step alone, no conversions
+    for arith in ("float", "fixed", "c"):           # the generated step alone, no conversions
+        if arith == "c" and not has_compiler():     # no compiler: no C row (the others stand)
+            continue
         c = make_controller(scenario, "eso_mpc", arith=arith)
         c.reset(measured)
         inputs = (c.run.to_machine(measured[0], ANGLE), c.run.to_machine(measured[1], ANGLE)) + c.rows[0]

@@ -15,7 +15,8 @@ from exohil.tools.rig.fault_matrix import Allowances, build_matrix
 from exohil.tools.rig.progress import Progress
 from exohil.tools.rig.run_directory import run_directory_lock, writable_directory
 from exohil.tools.rig.run_analysis import crash_reaction_s
-from exohil.tools.cli.options import add_json_option, write_json
+from exohil.firmware.arith.native import find_compiler
+from exohil.tools.cli.options import add_arith_option, add_json_option, write_json
 from exohil.tools.rig.task_pool import TaskPool, map_tasks
 
 
@@ -30,6 +31,8 @@ def add_subparser(sub) -> None:
                    help="the scenario every row starts from, the row's own sections laid over it key by key "
                         "(default: the packaged default), e.g. model/scenarios/drives_akd.toml for the campaign on "
                         "AKD-profile drives")
+    add_arith_option(p, "arithmetic of the firmware's observer + MPC law in every row whose controller has a "
+                        "fixed-point form: float64, the Python integer model, or the generated C step (default float)")
     add_json_option(p, "every row's result")
     add_bus_arguments(p)
     add_transport_argument(p)
@@ -98,6 +101,8 @@ def run(args) -> int:
         except ScenarioError as err:
             raise UserError(str(err)) from None
         base = Path(args.scenario).read_text(encoding="utf-8")
+    if args.arith == "c":
+        find_compiler()                     # one line now, not one per row
     writable_directory(out)
     with run_directory_lock(out):           # a second campaign on this --out would delete this one's rows
         results = _run_rows(args, rows, config, out, base)
@@ -123,7 +128,7 @@ def _run_rows(args, rows, config, out: Path, base: str) -> list:
             for i, case in enumerate(rows, 1):
                 print(f"[{i}/{len(rows)}] {case.name}: {case.fault} ...", flush=True)
                 progress.current_phase = f"row {i}/{len(rows)}, {case.name}"
-                results.append(run_row(case, out / case.name, config, base))
+                results.append(run_row(case, out / case.name, config, base, args.arith))
                 print(_row_line(results[-1]), flush=True)
         else:
             print(f"{len(rows)} rows on {pool.describe()}", flush=True)
@@ -131,7 +136,8 @@ def _run_rows(args, rows, config, out: Path, base: str) -> list:
             def done_rows(done, total):
                 print(f"[{done}/{total}] rows done", flush=True)
                 progress.current_phase = f"{done}/{total} rows done"
-            results = map_tasks(run_row, [(case, (out / case.name).resolve(), config, base) for case in rows], pool,
+            results = map_tasks(run_row, [(case, (out / case.name).resolve(), config, base, args.arith)
+                                          for case in rows], pool,
                                 progress=done_rows)
             for case, r in zip(rows, results):
                 print(f"{case.name}: {case.fault}\n{_row_line(r)}")

@@ -10,6 +10,7 @@ from exohil import __version__
 from exohil.bus.connect import BusConfigError
 from exohil.tools.cli.processes import delegate
 from exohil.tools.rig.errors import RunError, UserError
+from exohil.firmware.arith.native import CompilerError
 from exohil.firmware.gains import GainsError
 from exohil.firmware.qformats import FormatError
 from exohil.firmware.registry import ArithError
@@ -40,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (UserError, ScenarioError, GainsError, FormatError, ArithError, BusConfigError) as err:
+    except (UserError, ScenarioError, GainsError, FormatError, ArithError, BusConfigError, CompilerError) as err:
         if args.debug:
             raise
         print(f"error: {err}", file=sys.stderr)

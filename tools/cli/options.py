@@ -16,10 +16,12 @@ def write_json(path: str | Path, data: dict) -> None:
         raise UserError(f"--json {path}: cannot write: {err.strerror}") from None
 
 
-def add_arith_option(p, help: str = "arithmetic of the observer + MPC law: float64 or the bit-accurate "
-                                      "fixed-point integer model (default float)") -> None:
+def add_arith_option(p, help: str = "arithmetic of the observer + MPC law: float64, the bit-accurate "
+                                      "fixed-point integer model, or the generated C step of that model "
+                                      "compiled with the host's gcc (default float)", modes=None) -> None:
+    """``--arith`` of ``modes`` (default every mode of the firmware: float, fixed, c)."""
     from exohil.firmware.observer_mpc import ARITH_MODES
-    p.add_argument("--arith", choices=ARITH_MODES, default="float", help=help)
+    p.add_argument("--arith", choices=modes or ARITH_MODES, default="float", help=help)
 
 
 def add_scenario_option(parser) -> None:

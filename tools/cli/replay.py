@@ -20,7 +20,7 @@ def add_subparser(sub) -> None:
     p.add_argument("--log", metavar="FILE", help="the bus log (.log, .blf, .asc; default: the run's)")
     p.add_argument("--scenario", metavar="FILE", help="scenario (default: the run's scenario.toml)")
     p.add_argument("--gains", metavar="FILE", help="gains file of the firmware under test (default: the run's)")
-    p.add_argument("--arith", choices=("float", "fixed"), help="arithmetic (default: the run's)")
+    p.add_argument("--arith", choices=("float", "fixed", "c"), help="arithmetic (default: the run's)")
     add_json_option(p, "the replay's result")
     p.set_defaults(run=run)
 

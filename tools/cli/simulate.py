@@ -55,8 +55,10 @@ def simulate(scenario, arith: str = "float") -> dict:
     }
     doc["metrics"]["verdict"] = classify_run({j: doc["metrics"][j] for j in ("hip", "knee")})
     doc["warnings"] = warnings
-    if arith == "fixed":
+    if arith in ("fixed", "c"):
         doc["saturations"] = controller.run.saturations()
+    if arith == "c":
+        doc["c_build"] = controller.run.native.summary()
     return doc
 
 
@@ -70,7 +72,8 @@ def run(args) -> int:
     print(table2({result["controller"]: result["metrics"]}))
     if "saturations" in result:
         sat = result["saturations"]
-        print(f"fixed point: {sum(sat.values())} saturations" +
+        print(f"fixed point ({'the generated C step' if result['arith'] == 'c' else 'the Python integer model'}): "
+              f"{sum(sat.values())} saturations" +
               (" (" + ", ".join(f"{n} {c}" for n, c in sat.items()) + ")" if sat else ""))
     if args.json:
         write_json(args.json, result)

@@ -16,7 +16,7 @@ def add_subparser(sub) -> None:
     p.add_argument("--draws", type=int, default=20, metavar="N", help="number of draws (default 20)")
     p.add_argument("--percent", type=float, default=20.0, help="draw every leg parameter in ±PERCENT %% (default 20)")
     add_arith_option(p, "fixed: the controllers with a fixed-point form as the integer model, with the draws "
-                        "in which a signal saturated (default float)")
+                        "in which a signal saturated (default float)", modes=("float", "fixed"))
     add_scenario_option(p)
     p.add_argument("--first-seed", type=int, default=1000, metavar="SEED",
                    help="seed of the first draw; draw i uses SEED + i (default 1000)")

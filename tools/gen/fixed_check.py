@@ -1,7 +1,7 @@
 """The generated C step against the Python integer model, and its cross-compiled footprint.
 
-* :func:`build_host_step` compiles ``emit_c.c_source(program)`` with the host C compiler into a
-  shared library and loads it with ctypes;
+* the host build and its loading with ctypes are ``firmware/arith/native.py``'s (the same code
+  that runs ``--arith c`` in the firmware);
 * golden vectors: :func:`nominal_vectors` records the inputs of an in-process fixed-point run of
   a scenario, :func:`random_vectors` draws saturation-heavy inputs over the whole int32 range;
 * :func:`replay` runs both models on the same vectors and compares state, counters and outputs
@@ -12,73 +12,19 @@
 """
 from __future__ import annotations
 
-import ctypes
 import random
 import shutil
 import subprocess
 from pathlib import Path
 
-from exohil.firmware.arith.emit_c import c_source
 from exohil.firmware.arith.emit_python import compile_step
+from exohil.firmware.arith.native import CFLAGS, CompilerError, CStep, first_error, write_source
 from exohil.firmware.arith.program import INT32_MAX, INT32_MIN, Program
 
-CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
-#: undefined behaviour (signed overflow, shifts out of range) aborts the process that loads it
-SANITIZE = ["-fsanitize=undefined", "-fno-sanitize-recover=all"]
 M4_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=soft", "-ffunction-sections"]
 #: helpers that mean the C did not compile to inline integer instructions
 SOFT_HELPER_PREFIXES = ("__aeabi_l", "__aeabi_f", "__aeabi_d", "__aeabi_i2", "__aeabi_ui2", "__mul", "__div",
                         "__ashl", "__ashr", "__lshr", "__float", "__fix", "__add", "__sub")
-
-
-class CompilerError(RuntimeError):
-    """The C compiler is missing or refused the generated source (one line)."""
-
-
-def _first_error(stderr: str) -> str:
-    lines = stderr.strip().splitlines() or ["(no message)"]
-    return next((l for l in lines if "error" in l), lines[0])
-
-
-class CStep:
-    """The compiled ``exohil_step`` with the same calling convention as the Python model."""
-
-    def __init__(self, library: Path, program: Program):
-        self.lib = ctypes.CDLL(str(library))
-        self.lib.exohil_step.restype = None
-        self.n_state, self.n_in = len(program.state), len(program.inputs)
-        self.n_out, self.n_counters = len(program.outputs), len(program.counters())
-
-    def __call__(self, state: list, counters: list, inputs) -> tuple:
-        s = (ctypes.c_int32 * self.n_state)(*state)
-        c = (ctypes.c_uint32 * self.n_counters)(*counters)
-        o = (ctypes.c_int32 * self.n_out)()
-        self.lib.exohil_step(s, c, (ctypes.c_int32 * self.n_in)(*inputs), o)
-        state[:], counters[:] = list(s), list(c)
-        return tuple(o)
-
-
-def write_source(program: Program, workdir: Path) -> Path:
-    """The generated C step in ``workdir`` (created if needed)."""
-    workdir.mkdir(parents=True, exist_ok=True)
-    source = workdir / f"{program.name}_step.c"
-    source.write_text(c_source(program))
-    return source
-
-
-def build_host_step(program: Program, workdir: Path, compiler: str = "gcc", sanitize: bool = False) -> CStep:
-    """Generate, compile (``compiler`` with ``CFLAGS``, -Werror; with ``sanitize`` also
-    UBSan, which aborts on undefined behaviour) and load the C step."""
-    if shutil.which(compiler) is None:
-        raise CompilerError(f"C compiler {compiler!r} not found (bash scripts/setup.sh installs gcc)")
-    source = write_source(program, workdir)
-    library = workdir / f"lib{program.name}_step.so"
-    flags = CFLAGS + (SANITIZE if sanitize else [])
-    done = subprocess.run([compiler, *flags, "-shared", "-fPIC", "-o", str(library), str(source)],
-                          capture_output=True, text=True, timeout=120)
-    if done.returncode != 0:
-        raise CompilerError(f"{compiler} refused {source}: {_first_error(done.stderr)}")
-    return CStep(library, program)
 
 
 def nominal_vectors(scenario, name: str | None = None) -> tuple[Program, list[int], list[tuple]]:
@@ -138,7 +84,7 @@ def cross_compile(program: Program, workdir: Path, compiler: str = "arm-none-eab
     done = subprocess.run([compiler, *CFLAGS, *flags, "-c", str(source), "-o", str(obj)],
                           capture_output=True, text=True, timeout=120)
     if done.returncode != 0:
-        raise CompilerError(f"{compiler} refused {source}: {_first_error(done.stderr)}")
+        raise CompilerError(f"{compiler} refused {source}: {first_error(done.stderr)}")
     prefix = compiler[:-len("gcc")]
     sizes = {}
     for line in subprocess.run([prefix + "size", "-A", str(obj)], capture_output=True, text=True,
@@ -257,7 +203,7 @@ def run_on_cortex_m4(program: Program, initial_state: list[int], inputs: list[tu
                            "-T", str(workdir / "m4.ld"), "-Wl,-e,reset", str(workdir / "harness.c"),
                            str(source), "-o", str(elf)], capture_output=True, text=True, timeout=300)
     if done.returncode != 0:
-        raise CompilerError(f"{compiler} refused the Cortex-M4 harness: {_first_error(done.stderr)}")
+        raise CompilerError(f"{compiler} refused the Cortex-M4 harness: {first_error(done.stderr)}")
     run = subprocess.run([QEMU, "-M", QEMU_MACHINE, "-nographic", "-monitor", "none", "-serial", "none",
                           "-icount", f"shift={ICOUNT_SHIFT}",
                           "-semihosting-config", "enable=on,target=native", "-kernel", str(elf)],

@@ -20,6 +20,7 @@ import tomli_w
 from exohil.bus.embedded import DEFAULT_TRANSPORT
 from exohil.bus.connect import BusConfig
 from exohil.bus.recorder import read_log
+from exohil.firmware.registry import FIXED_POINT
 from exohil.tools.rig.junit import Case, write_junit
 from exohil.tools.rig.errors import RunError
 from exohil.tools.rig.fault_injector import Injector, diag_cycle
@@ -101,9 +102,10 @@ def start_bus_server(transport: str = DEFAULT_TRANSPORT):
     return proc, BusConfig(transport, where, None, "flags")         # a transport is its clients' interface
 
 
-def run_row(case: FaultCase, out: Path, config: BusConfig, base: str = "") -> RowResult:
+def run_row(case: FaultCase, out: Path, config: BusConfig, base: str = "", arith: str = "float") -> RowResult:
     """One row: its scenario (over ``base``, a scenario file's text), the rehearsal with the
-    injector, the verdict."""
+    injector (the firmware in ``arith`` where the row's controller has a fixed-point form,
+    else float64), the verdict."""
     out.mkdir(parents=True, exist_ok=True)
     for old in out.iterdir():
         if old.is_file():
@@ -117,7 +119,8 @@ def run_row(case: FaultCase, out: Path, config: BusConfig, base: str = "") -> Ro
     injector = Injector(case, fault_cycle(scenario.run.ts_s), server.pid if server else None) if case.how in ("node", "signal") else None
     start = time.monotonic()
     try:
-        rehearse(scenario, RehearsalOptions(config, out, str(path), budget_s=120.0, linger_s=case.linger_s),
+        row_arith = arith if scenario.controller.name in FIXED_POINT else "float"
+        rehearse(scenario, RehearsalOptions(config, out, str(path), row_arith, budget_s=120.0, linger_s=case.linger_s),
                  RunHooks(during=injector))
     except RunError:
         pass                               # a fault ending: the verdict reads what the run wrote

@@ -27,6 +27,7 @@ from exohil.bus.node_process import IdleCollector, cpus_kept_awake, realtime_thr
 from exohil.bus.phases import PhaseWatcher
 from exohil.bus.recorder import LOG_FORMATS, BusRecorder, log_path
 from exohil.design.gains_builder import compute_gains
+from exohil.firmware.arith.native import find_compiler
 from exohil.firmware.arith.program import check_int64
 from exohil.firmware.registry import CONTROLLERS
 from exohil.firmware.step_program import controller_program
@@ -133,8 +134,10 @@ def plan_children(scenario, options: RehearsalOptions, phase) -> ChildPlan:
         gains = compute_gains(name, scenario.params_for(name), scenario.run.ts_s, timing=scenario.drives.timing)
         if max(gains.stability[j]["rho_implemented"] for j in ("hip", "knee")) >= 1.0:
             raise UserError(f"refused: controller {name}'s implemented loop is unstable (exohil gains shows why)")
-        if options.arith == "fixed":         # refuse here, in one line, what the firmware would refuse
+        if options.arith in ("fixed", "c"):   # refuse here, in one line, what the firmware would refuse
             check_int64(controller_program(gains, scenario.leg, scenario.run.ts_s, scenario.actuators.limits_nm))
+        if options.arith == "c":
+            find_compiler()
         firmware += ["--gains", str(out / "gains.json")]
     cycles = control_steps(scenario)
     budget_s = options.budget_s or 60.0 + cycles * (0.05 + (scenario.run.ts_s if rt.enabled else 0.0))

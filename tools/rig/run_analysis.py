@@ -321,6 +321,30 @@ def timing_lines(timing: dict, bus_timing: dict | None) -> list[str]:
     return lines
 
 
+ARITH_NAMES = {"float": "float64", "fixed": "fixed point (the Python integer model)",
+               "c": "fixed point (the generated C step)"}
+
+
+def arith_lines(arith: dict) -> list[str]:
+    """The firmware's arithmetic, its saturations, the C step's build and the step's µs per call."""
+    if not arith:
+        return []
+    line = f"arithmetic: {ARITH_NAMES.get(arith['mode'], arith['mode'])}"
+    if "saturations" in arith:
+        sat = arith["saturations"]
+        line += f", {sum(sat.values())} saturations" + (f" ({', '.join(f'{n} {c}' for n, c in sat.items())})"
+                                                        if sat else "")
+    step = arith.get("step_us")
+    if step:
+        line += f"; step {step['median']:.1f} µs per call (median, p99 {step['p99']:.1f}, {step['calls']} calls)"
+    lines = [line]
+    build = arith.get("c_build")
+    if build:
+        how = f"compiled in {build['compile_ms']:.0f} ms" if build["compiled"] else "from the cache"
+        lines.append(f"  C step: {build['library']} ({build['compiler_version']}, {build['flags']}; {how})")
+    return lines
+
+
 def summary_text(result: dict) -> str:
     from exohil.tools.rig.report import table2
     lines = [f"scenario {result['scenario']} over {result['bus']['interface']}"]
@@ -353,13 +377,7 @@ def summary_text(result: dict) -> str:
                   for f in (fw.get("drive_config") or {}).get("fallbacks", [])]
         if fw.get("faults"):
             lines.append(f"faults: {fw['faults']}")
-        arith = fw.get("arith", {})
-        if arith.get("mode") == "fixed":
-            sat = arith.get("saturations", {})
-            lines.append(f"arithmetic: fixed point (integer model), {sum(sat.values())} saturations"
-                         + (f" ({', '.join(f'{n} {c}' for n, c in sat.items())})" if sat else ""))
-        elif arith:
-            lines.append("arithmetic: float64")
+        lines += arith_lines(fw.get("arith", {}))
     b = result.get("bus", {})
     if "frames" in b:
         lg = b["from_log"]
