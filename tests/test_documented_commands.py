@@ -31,7 +31,7 @@ REPLACE = {("sweep", "--draws"): "1", ("timing_study", "--draws"): "1",
 NOT_RUN = {"tune": "about 8 minutes of design runs at 2 ms; the rule is tested in tests/test_designs.py"}
 #: what this machine lacks for a command: the one-line error it must give instead
 NEEDS = [("socketcan", "cannot open socketcan"), ("can0", "cannot open socketcan"), ("view", "no display"),
-         ("firmware", "no bus configured")]
+         ("firmware", "no bus configured"), ("c", "C compiler"), ("--firmware-cmd", "C compiler")]   # c: --arith c
 
 
 def documented_commands() -> list[tuple[str, str]]:
@@ -54,6 +54,7 @@ def argv_for(command: str) -> tuple[list[str], str]:
         sub = words[2].rsplit(".", 1)[-1]
         argv = [sys.executable, *words[1:]]
     argv = [str(ROOT / a) if a.startswith("model/scenarios/") else a for a in argv]
+    argv = [re.sub(r"(?<![\w/.])examples/", f"{ROOT}/examples/", a) for a in argv]   # also inside a --firmware-cmd
     for i, a in enumerate(argv[:-1]):
         if (sub, a) in REPLACE:
             argv[i + 1] = REPLACE[(sub, a)]

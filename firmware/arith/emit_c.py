@@ -136,6 +136,13 @@ class _Emitter:
                 out.append("    " + ", ".join(str(v) for v in vals[i:i + 8]) + ",")
             out.append("};")
         out += ["", "const char exohil_counter_names[] = \"" + ",".join(self.counter) + "\";", "",
+                "/* the interface, for a caller that links this step without exohil's headers: the lengths of",
+                "   state, in, out and counters; each word's name and its fraction bits (value = word / 2^frac) */",
+                f"const int32_t exohil_lengths[4] = {{{len(p.state)}, {len(p.inputs)}, {len(p.outputs)}, "
+                f"{len(self.counter)}}};",
+                *_names_and_fracs("state", [(n, f) for n, f, _ in p.state]),
+                *_names_and_fracs("input", list(p.inputs)),
+                *_names_and_fracs("output", [(n, self.fmts[n]) for n in p.outputs]), "",
                 "void exohil_step(int32_t *state, uint32_t *counters, const int32_t *in, int32_t *out)", "{"]
         out += [f"    const int32_t {n} = in[{i}];" for i, (n, _) in enumerate(p.inputs) if n in used]
         out += [f"    const int32_t {n} = state[{i}];" for i, (n, _, _) in enumerate(p.state) if n in used]
@@ -148,6 +155,13 @@ class _Emitter:
         out += [f"    out[{i}] = {n};" for i, n in enumerate(p.outputs)]
         out += ["}", ""]
         return "\n".join(out)
+
+
+def _names_and_fracs(kind: str, named_formats: list) -> list[str]:
+    names = ",".join(n for n, _ in named_formats)
+    fracs = ", ".join(str(f.frac) for _, f in named_formats)
+    return [f"const char exohil_{kind}_names[] = \"{names}\";",
+            f"const int8_t exohil_{kind}_frac[{max(1, len(named_formats))}] = {{{fracs or '0'}}};"]
 
 
 def program_hash(program: Program) -> str:

@@ -36,6 +36,11 @@ def add_subparser(sub) -> None:
                    help="with --realtime: a SCHED_IDLE spinner per CPU keeps the CPUs from idling (a VM's idle vCPU "
                         "wakes late); costs every idle cycle (docs/timing.md)")
     add_arith_option(p)
+    p.add_argument("--firmware-cmd", metavar="CMD",
+                   help="run this command in place of exohil's firmware (a firmware that is not ours), with the "
+                        "plant, logger and analysis around it; placeholders such as {interface}, {channel}, {brief}, "
+                        "{c_library}, {python} are filled in, python-can's CAN_INTERFACE/CAN_CHANNEL are set "
+                        "(docs/bus.md, 'A foreign firmware in rehearse')")
     p.add_argument("--no-rerun", action="store_true", help="do not record the run for the Rerun viewer")
     p.add_argument("--live", action="store_true", help="stream the recording to a Rerun viewer while the run goes "
                                                        "on (a window, or without a display the web viewer on "
@@ -57,6 +62,9 @@ def run(args) -> int:
     if args.log_time == "sim" and args.realtime:
         raise UserError("--log-time sim: a real-time run's wall clock is its simulated time; expected --log-time wall")
     scenario = with_length(args, load_scenario(args.scenario))
+    if args.firmware_cmd is not None and args.arith != "float":
+        raise UserError(f"--arith {args.arith}: the arithmetic is the foreign firmware's own; expected no --arith "
+                        "with --firmware-cmd")
     check_arith(scenario.controller.name, args.arith)
     try:
         config = resolve_args(args, args.bus_transport)
@@ -79,7 +87,7 @@ def run(args) -> int:
         config, out, args.scenario, args.arith,
         RealTime(args.realtime, args.rt_priority, args.pin_cpus, args.keep_awake),
         Recording(not args.no_rerun, live_url, args.log_format, args.log_time),
-        fail_on_ending=checks is None, process_started_s=process_started())
+        fail_on_ending=checks is None, process_started_s=process_started(), firmware_cmd=args.firmware_cmd)
     with Progress("rehearse", control_steps(scenario)) as progress:
         result = rehearse(scenario, options, RunHooks(progress, progress.phase, progress.write))
     print(summary_text(result))

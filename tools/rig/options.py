@@ -43,7 +43,8 @@ class RehearsalOptions:
     ``fail_on_ending``: a run that did not complete raises ``RunError`` (off when ``--check``
     judges the ending); ``process_started_s``: the wall-clock start of the process whose job
     this run is (``exohil rehearse``'s), so that ``metrics.json`` ``phases_s`` counts its
-    interpreter and imports too (None for a run inside a longer process: a test, a campaign)."""
+    interpreter and imports too (None for a run inside a longer process: a test, a campaign);
+    ``firmware_cmd``: start this command (placeholders filled in) instead of our firmware."""
     bus: BusConfig
     out: Path
     scenario_path: str | None = None
@@ -54,6 +55,8 @@ class RehearsalOptions:
     linger_s: float = 0.0
     fail_on_ending: bool = True
     process_started_s: float | None = None
+    #: a foreign firmware's command in our firmware's place (tools/rig/foreign_firmware.py), or None
+    firmware_cmd: str | None = None
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -34,6 +35,8 @@ from exohil.firmware.step_program import controller_program
 from exohil.scenario.loader import scenario_text
 from exohil.tools.rig.closed_loop import control_steps
 from exohil.tools.rig.errors import RunError, UserError
+from exohil.tools.rig.foreign_firmware import BRIEF, bus_of, prepare
+from exohil.tools.rig.foreign_firmware import plan as plan_foreign
 from exohil.tools.rig.hints import command
 from exohil.tools.rig.options import RehearsalOptions, RunHooks
 from exohil.tools.rig.run_analysis import FIRMWARE_ENDINGS, analyse, crash_linger_s, run_document, summary_text
@@ -57,7 +60,8 @@ class RunHandle:
 class ChildPlan:
     """What the two processes are started with, made before the bus opens: their common
     arguments, each one's own, the gains (None for a law without), the run's length in periods,
-    its wall-clock budget, the scenario's text and the recording's id."""
+    its wall-clock budget, the scenario's text, the recording's id and, for a foreign firmware,
+    its brief."""
     common: list
     firmware: list
     plant: list
@@ -66,6 +70,7 @@ class ChildPlan:
     budget_s: float
     scenario_text: str
     recording_id: str
+    foreign_brief: dict | None = None        # a --firmware-cmd's brief (tools/rig/foreign_firmware.py)
 
 
 def rehearse(scenario, options: RehearsalOptions, hooks: RunHooks | None = None) -> dict:
@@ -139,10 +144,16 @@ def plan_children(scenario, options: RehearsalOptions, phase) -> ChildPlan:
         if options.arith == "c":
             find_compiler()
         firmware += ["--gains", str(out / "gains.json")]
+    foreign = None
+    if options.firmware_cmd:                 # its command checked, its brief's reference table and C step made
+        if CONTROLLERS[name].needs_gains:
+            find_compiler()
+        phase("firmware: a foreign one; its brief, the reference table and the generated C step")
+        foreign = plan_foreign(options.firmware_cmd, scenario, gains, out, rt.enabled)
     cycles = control_steps(scenario)
     budget_s = options.budget_s or 60.0 + cycles * (0.05 + (scenario.run.ts_s if rt.enabled else 0.0))
     return ChildPlan(common, firmware, plant, gains, cycles, budget_s, scenario_text(options.scenario_path),
-                     uuid.uuid4().hex)
+                     uuid.uuid4().hex, foreign)
 
 
 class Rehearsal:
@@ -155,6 +166,9 @@ class Rehearsal:
         self.status = {"plant": None, "firmware": None, "interrupted": False, "over_budget": False}
         self.procs: dict = {}
         self.embedded = self.recorder = None
+        self.foreign = None            # what a --firmware-cmd was started as
+        #: the exit codes that are an ending, not a crash: ours, or a foreign firmware's 0 alone
+        self.endings = (0,) if options.firmware_cmd else FIRMWARE_ENDINGS
 
     def run(self) -> dict:
         writable_directory(self.out, RESERVED)    # their room first: a run that fills the disk still ends with them
@@ -215,14 +229,16 @@ class Rehearsal:
         bus_args = ["-i", e.client_interface, "-c", e.client_channel] if e else child_args(self.options.bus)
         for role, module, extra in (("plant", "exohil.plant.main", plan.plant),
                                     ("firmware", "exohil.firmware.main", plan.firmware)):
-            if rec.rerun:
+            if rec.rerun and not (role == "firmware" and self.options.firmware_cmd):
                 extra = [*extra, "--rrd", str(self.out / f"{role}.rrd"), "--recording-id", plan.recording_id]
                 if rec.live_url:
                     extra += ["--rerun-url", rec.live_url]
+            argv, env = [sys.executable, "-m", module, *plan.common, *bus_args, *extra], None
+            if role == "firmware" and self.options.firmware_cmd:
+                argv, env = self._foreign_firmware()
             err = open(self.out / f"{role}.stderr.txt", "w")
             stack.callback(err.close)
-            self.procs[role] = subprocess.Popen([sys.executable, "-m", module, *plan.common, *bus_args, *extra],
-                                                stdout=err, stderr=subprocess.STDOUT)
+            self.procs[role] = subprocess.Popen(argv, stdout=err, stderr=subprocess.STDOUT, env=env)
             stack.callback(_stop, self.procs[role])
         self.timeline["children_started"] = time.time()
         collector = IdleCollector(automatic=True)      # this process relays and logs every frame: a full
@@ -237,6 +253,14 @@ class Rehearsal:
                                     daemon=True)
             hook.start()
             stack.callback(hook.join, 10.0)
+
+    def _foreign_firmware(self) -> tuple[list[str], dict]:
+        """The foreign firmware's argv and environment (its brief written), noted in run.json."""
+        o = self.options
+        argv, extra_env = prepare(o.firmware_cmd, self.plan.foreign_brief, self.out, bus_of(self.embedded, o.bus))
+        self.foreign = {"command": o.firmware_cmd, "argv": argv, "environment": extra_env}
+        self.hooks.announce(f"firmware: {shlex.join(argv)} (not exohil's; brief {self.out / BRIEF})")
+        return argv, {**os.environ, **extra_env}
 
     def _watch(self, phases: PhaseWatcher) -> None:
         """Until the firmware ends (or the budget does): the phases and the count; then the
@@ -258,7 +282,7 @@ class Rehearsal:
         status["firmware"] = procs["firmware"].returncode if not status["over_budget"] else None
         self.timeline["firmware_exited"] = time.time()
         linger_s = self.options.linger_s
-        if status["firmware"] not in FIRMWARE_ENDINGS and not status["over_budget"]:
+        if status["firmware"] not in self.endings and not status["over_budget"]:
             # a crash: the drives' heartbeat consumers must get their time to react, which is
             # what rehearsing a crash is for
             linger_s = max(linger_s, crash_linger_s(self.scenario, self.options.realtime.enabled))
@@ -289,7 +313,7 @@ class Rehearsal:
                  "status": self.status, "logger_error": self.recorder.error,
                  "hub": e.hub_stats if e is not None and e.transport == "exohil" else None,
                  "recording": {"id": self.plan.recording_id, "files": []} if rec.rerun else None,
-                 "timeline": self.timeline}
+                 "timeline": self.timeline, "foreign_firmware": self.foreign}
         analysed = analyse(scenario, out, facts["bus_interface"], config.bitrate or DEFAULT_BITRATE)
         self.timeline["analysed"] = time.time()
         result = run_document(scenario, out, facts, analysed)

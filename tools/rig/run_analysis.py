@@ -257,6 +257,8 @@ def run_document(scenario, out: Path, facts: dict, analysed: dict | None = None)
         bus["hub"] = facts["hub"]            # and what else it met: refused, malformed, accept errors
     if "recording" in facts:
         result["recording"] = facts["recording"]
+    if facts.get("foreign_firmware"):
+        result["foreign_firmware"] = facts["foreign_firmware"]
     from_log = bus.pop("timeline", {})                 # the log's stamps: wall clock only with --log-time wall
     result["timeline"] = {**facts.get("timeline", {}), **(from_log if log_time == "wall" else {})}
     result["phases_s"] = phases(result["timeline"])
@@ -365,6 +367,10 @@ def summary_text(result: dict) -> str:
         lines.append(f"outputs that did not read back: {', '.join(result['unreadable_outputs'])}")
     if "controllers" in result:
         lines.append(table2({n: m for n, m in result["controllers"].items()}))
+    if result.get("foreign_firmware"):
+        f = result["foreign_firmware"]
+        lines.append(f"firmware: a foreign one, {f['command']!r} (exit code "
+                     f"{(result.get('exit_codes') or {}).get('firmware')}; its output in firmware.stderr.txt)")
     fw = result.get("firmware", {})
     if fw:
         ct = fw.get("compute_us", {})
