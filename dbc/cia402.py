@@ -148,6 +148,7 @@ class ArithMode(enum.IntEnum):
     FLOAT = 0
     FIXED = 1            # the Python integer model
     C = 2                # the generated C step (the same integer semantics), compiled for the host
+    M4 = 3               # that C built for Cortex-M4, on an emulated one (processor in the loop)
 
 
 #: DIAG_Arith's "no signal has saturated"

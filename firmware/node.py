@@ -441,7 +441,8 @@ def arith_diagnostics(controller) -> dict:
         return {"DiagArithMode": int(ArithMode.FLOAT), "DiagArithSignals": 0,
                 "DiagArithFirst": NO_SATURATED_SIGNAL, "DiagArithSaturations": 0}
     first = run.first_saturated()
-    return {"DiagArithMode": int(ArithMode.C if run.native else ArithMode.FIXED),
+    mode = ArithMode.M4 if run.target else ArithMode.C if run.native else ArithMode.FIXED
+    return {"DiagArithMode": int(mode),
             "DiagArithSignals": min(len(run.saturations()), 255),
             "DiagArithFirst": NO_SATURATED_SIGNAL if first is None else min(first, NO_SATURATED_SIGNAL - 1),
             "DiagArithSaturations": min(run.total_saturations(), 2 ** 32 - 1)}
@@ -459,6 +460,8 @@ def arith_summary(controller) -> dict:
         out.update(saturations=run.saturations(), counters=run.counter_table())
     if run.native is not None:
         out["c_build"] = run.native.summary()
+    if run.target is not None:
+        out["m4"] = run.target.summary()
     if hasattr(run.step, "summary"):
         out["step_us"] = run.step.summary()
     return out

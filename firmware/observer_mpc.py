@@ -1,7 +1,8 @@
 """The observer + incremental-MPC controllers as the firmware runs them: the step of
 ``firmware/step_program.py`` compiled for one arithmetic, ``float`` (float64), ``fixed``
-(the bit-accurate integer model) or ``c`` (the generated C step, compiled and loaded with
-ctypes), on precomputed gains and a reference table.
+(the bit-accurate integer model), ``c`` (the generated C step, compiled and loaded with
+ctypes) or ``m4`` (that C on an emulated Cortex-M4, over a serial link), on precomputed gains and
+a reference table.
 
 Per control period: measured joint angles → the program's inputs (with the reference values it
 needs at k) → one call of the compiled step → motor torques (N·m) and estimates.
@@ -31,7 +32,7 @@ from exohil.firmware.torque_feedforward import SensorFeedForward
 from exohil.model.leg_dynamics import absolute_from_joint
 
 ANGLE, RATE, ACC, TORQUE = (SIGNALS[n] for n in ("angle", "rate", "acceleration", "torque"))
-ARITH_MODES = ("float", "fixed", "c")
+ARITH_MODES = ("float", "fixed", "c", "m4")
 #: what diagnostics() reports of the program's estimates (0 for those a variant does not have)
 DIAGNOSTIC_ROLES = ("theta_hat", "theta_rate_hat", "d_hat_theta", "phi_hat", "phi_rate_hat", "d_hat_phi")
 

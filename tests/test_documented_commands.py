@@ -31,7 +31,8 @@ REPLACE = {("sweep", "--draws"): "1", ("timing_study", "--draws"): "1",
 NOT_RUN = {"tune": "about 8 minutes of design runs at 2 ms; the rule is tested in tests/test_designs.py"}
 #: what this machine lacks for a command: the one-line error it must give instead
 NEEDS = [("socketcan", "cannot open socketcan"), ("can0", "cannot open socketcan"), ("view", "no display"),
-         ("firmware", "no bus configured"), ("c", "C compiler"), ("--firmware-cmd", "C compiler")]   # c: --arith c
+         ("firmware", "no bus configured"), ("c", "C compiler"), ("--firmware-cmd", "C compiler"),   # c: --arith c
+         ("m4", "--arith m4 needs")]
 
 
 def documented_commands() -> list[tuple[str, str]]:

@@ -76,3 +76,26 @@ def test_a_node_row_is_timed_from_the_cycle_its_frame_was_on_the_wire(tmp_path):
     assert wire_cycle(tmp_path, first) == 752
     assert wire_cycle(tmp_path, [*first[:3], 0.0]) == 752          # the earlier one has no DIAG before it
     assert wire_cycle(tmp_path, None) is None and wire_cycle(tmp_path / "none", first) is None
+
+
+def test_a_killed_processs_recording_cut_mid_message_counts_as_complete_when_the_rest_reads(tmp_path):
+    """SIGKILL while the file sink writes leaves the last message cut (the file ends on a page):
+    everything before it must read back; a file damaged before its end is still unreadable."""
+    from exohil.record.reader import read_entities
+    from exohil.record.recorder import RunRecorder
+    from exohil.tools.rig.fault_campaign import readable_before_cut
+    path = tmp_path / "firmware.rrd"
+    rec = RunRecorder(path, "cut", flush_every=50)
+    for k in range(600):
+        rec.scalars(k, k * 0.002, {"/hip/error": float(k), "/knee/error": -float(k)})
+    rec.close()
+    whole = path.read_bytes()
+    assert len(read_entities(path)["/hip/error"]["cycle"]) == 600
+    path.write_bytes(whole[:len(whole) - 100])                     # the last message cut
+    with pytest.raises(RuntimeError) as cut:
+        read_entities(path)
+    assert readable_before_cut(path, cut.value, read_entities)
+    path.write_bytes(whole[:200] + bytes(len(whole) - 300))          # damaged well before the end
+    with pytest.raises(RuntimeError) as damaged:
+        read_entities(path)
+    assert not readable_before_cut(path, damaged.value, read_entities)

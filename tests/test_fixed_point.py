@@ -21,8 +21,9 @@ from exohil.tools.cli.main import main
 from exohil.tools.rig.closed_loop import make_controller, run_closed_loop, trace_metrics
 from exohil.firmware.arith.emit_python import compile_step
 from exohil.firmware.arith.native import build_host_step
-from exohil.tools.gen.fixed_check import (M4_FLAGS, cross_compile, nominal_vectors, random_vectors, replay,
-                               run_on_cortex_m4, step_hashes, m4_step_time_us)
+from exohil.firmware.arith.cortex_m4 import M4_FLAGS, m4_step_time_us
+from exohil.tools.gen.fixed_check import (cross_compile, nominal_vectors, random_vectors, replay, run_on_cortex_m4,
+                                          step_hashes)
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -7,8 +7,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 IO_LIBRARIES = {"can", "cantools", "rerun", "socket", "subprocess", "tqdm", "time"}
 PURE_PACKAGES = ("model", "plant", "firmware", "scenario")
-#: a process's entry, its node, loop and watchdogs read the clock; native.py runs the C compiler
-EDGE_MODULES = {"main.py", "node.py", "loop.py", "loop_clock.py", "node_supervision.py", "native.py"}
+#: a process's entry, its node, loop and watchdogs read the clock; native.py runs the C compiler,
+#: cortex_m4.py the cross compiler and the emulated Cortex-M4
+EDGE_MODULES = {"main.py", "node.py", "loop.py", "loop_clock.py", "node_supervision.py", "native.py", "cortex_m4.py"}
 
 
 PACKAGE = "exohil"

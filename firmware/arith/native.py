@@ -86,18 +86,20 @@ class CStep:
 
 @dataclass(frozen=True)
 class Build:
-    """Where a step's library came from: its cache key, the compiler, and whether this call
-    compiled it (with the time it took) or found it."""
+    """Where a step's build came from: its cache key, the compiler, the file (a shared library,
+    or the Cortex-M4 target's image), and whether this call built it (with the time it took) or
+    found it."""
     key: str
     compiler: str
     compiler_version: str
     library: str
     compiled: bool
     compile_ms: float
+    flags: tuple = tuple(CFLAGS)
 
     def summary(self) -> dict:
         return {"key": self.key, "compiler": self.compiler, "compiler_version": self.compiler_version,
-                "flags": " ".join(CFLAGS), "library": self.library, "compiled": self.compiled,
+                "flags": " ".join(self.flags), "library": self.library, "compiled": self.compiled,
                 "compile_ms": round(self.compile_ms, 1)}
 
 
@@ -158,28 +160,40 @@ def _version(compiler: str) -> str:
     return (done.stdout.splitlines() or ["unknown"])[0].strip()
 
 
-def cached_step(program: Program, compiler: str | None = None, cache: Path | None = None) -> CStep:
-    """The step of ``program`` compiled with the host compiler, from the cache when it holds the
-    same source built by the same compiler with the same flags; ``.build`` says which."""
-    path = find_compiler(compiler)
-    source = c_source(program)
-    version = _version(path)
-    key = hashlib.sha256("\0".join([source, path, version, *CFLAGS]).encode()).hexdigest()[:20]
-    folder = (cache or cache_dir()) / "c_step" / key
-    library = folder / f"lib{program.name}_step.so"
+def cached_artifact(kind: str, sources: dict[str, str], compiler: str, flags: list[str], name: str, build,
+                    cache: Path | None = None) -> Build:
+    """``name`` built by ``build(folder, path)`` from ``sources`` (file name -> text), from the
+    cache (``cache_dir()/kind/KEY/``) when it holds the same sources built by the same compiler
+    with the same flags. Every builder works in a temporary folder of its own and renames its
+    files into place (atomic: a process sees all of a file or nothing)."""
+    version = _version(compiler)
+    key = hashlib.sha256("\0".join([*(f"{n}\0{t}" for n, t in sorted(sources.items())), compiler, version,
+                                     *flags]).encode()).hexdigest()[:20]
+    folder = (cache or cache_dir()) / kind / key
+    artifact = folder / name
     compiled, started = False, time.perf_counter()
-    if not library.exists():
+    if not artifact.exists():
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise CompilerError(f"C step cache {folder}: cannot create: {err.strerror} "
                                 f"(EXOHIL_CACHE_DIR names another folder)") from None
-        with tempfile.TemporaryDirectory(dir=folder) as tmp:     # each builder its own files
-            part_source, part = Path(tmp) / f"{program.name}_step.c", Path(tmp) / library.name
-            part_source.write_text(source)
-            _compile(path, CFLAGS, part_source, part)
-            os.replace(part_source, folder / part_source.name)
-            os.replace(part, library)            # atomic: another process sees all of it or nothing
+        with tempfile.TemporaryDirectory(dir=folder) as tmp:
+            for file_name, text in sources.items():
+                (Path(tmp) / file_name).write_text(text)
+            build(Path(tmp), Path(tmp) / name)
+            for file_name in sources:
+                os.replace(Path(tmp) / file_name, folder / file_name)
+            os.replace(Path(tmp) / name, artifact)
         compiled = True
-    build = Build(key, path, version, str(library), compiled, 1000 * (time.perf_counter() - started))
-    return CStep(library, program, build)
+    return Build(key, compiler, version, str(artifact), compiled, 1000 * (time.perf_counter() - started), tuple(flags))
+
+
+def cached_step(program: Program, compiler: str | None = None, cache: Path | None = None) -> CStep:
+    """The step of ``program`` compiled with the host compiler, from the cache when it holds the
+    same source built by the same compiler with the same flags; ``.build`` says which."""
+    path = find_compiler(compiler)
+    source = f"{program.name}_step.c"
+    build = cached_artifact("c_step", {source: c_source(program)}, path, CFLAGS, f"lib{program.name}_step.so",
+                            lambda folder, library: _compile(path, CFLAGS, folder / source, library), cache)
+    return CStep(Path(build.library), program, build)

@@ -5,7 +5,8 @@ rounded to nearest and saturated to int32 (the boundary of the firmware: encoder
 table entries become Q words), and leaves it as raw · LSB. ``c`` has the boundary of ``fixed``
 and runs the generated C step instead of the Python integer model (``native.py``: compiled with
 the host's compiler, cached, loaded with ctypes; its state and counters are ctypes arrays the
-C updates in place).
+C updates in place). ``m4`` runs that C built for Cortex-M4 on an emulated one, over its serial
+link (``cortex_m4.py``): the state lives on the target, the counters come back when they move.
 """
 from __future__ import annotations
 
@@ -17,14 +18,20 @@ from exohil.firmware.qformats import QFormat
 class CompiledProgram:
     def __init__(self, program: Program, arith: str):
         self.program, self.arith = program, arith
-        self.fixed = arith in ("fixed", "c")          # integer words at the boundary
+        self.fixed = arith in ("fixed", "c", "m4")    # integer words at the boundary
         self.counter_names = program.counters()
-        self.native = None                            # the C step's build (arith "c")
+        self.native = None                            # the C step's build (arith "c", "m4")
+        self.target = None                            # the emulated Cortex-M4 (arith "m4")
         if arith == "c":
             from exohil.firmware.arith.native import cached_step
             self.step = cached_step(program)
             self.native = self.step.build
             self.state, self.counters = self.step.new_state(), self.step.new_counters()
+        elif arith == "m4":                           # the state on the emulated target (cortex_m4.py)
+            from exohil.firmware.arith.cortex_m4 import M4Step
+            self.step = self.target = M4Step(program)
+            self.native = self.step.build
+            self.state, self.counters = [0] * len(program.state), [0] * len(self.counter_names)
         else:
             self.step = compile_step(program, arith)
             self.state = [0.0] * len(program.state)
@@ -50,6 +57,8 @@ class CompiledProgram:
         may be shared); counters cleared."""
         self.state[:] = [self.to_machine(values.get(n, 0.0), f) for n, f, _ in self.program.state]
         self.counters[:] = [0] * len(self.counter_names)
+        if self.target is not None:
+            self.target.load_state(self.state)          # the target's own state, its counters cleared
 
     def state_values(self) -> dict[str, float]:
         return {n: self.from_machine(v, f) for (n, f, _), v in zip(self.program.state, self.state)}

@@ -16,6 +16,7 @@ from exohil.tools.rig.progress import Progress
 from exohil.tools.rig.run_directory import run_directory_lock, writable_directory
 from exohil.tools.rig.run_analysis import crash_reaction_s
 from exohil.firmware.arith.native import find_compiler
+from exohil.tools.rig.rehearsal import check_m4
 from exohil.tools.cli.options import add_arith_option, add_json_option, write_json
 from exohil.tools.rig.task_pool import TaskPool, map_tasks
 
@@ -103,6 +104,8 @@ def run(args) -> int:
         base = Path(args.scenario).read_text(encoding="utf-8")
     if args.arith == "c":
         find_compiler()                     # one line now, not one per row
+    if args.arith == "m4":
+        check_m4(realtime=False)
     writable_directory(out)
     with run_directory_lock(out):           # a second campaign on this --out would delete this one's rows
         results = _run_rows(args, rows, config, out, base)

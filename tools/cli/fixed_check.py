@@ -9,8 +9,8 @@ from pathlib import Path
 from exohil.firmware.registry import FIXED_POINT
 from exohil.tools.rig.errors import RunError, UserError
 from exohil.firmware.arith.native import CompilerError, build_host_step
-from exohil.tools.gen.fixed_check import (M4_CLOCK_HZ, M4_CPI_RANGE, cross_compile, m4_step_time_us, nominal_vectors,
-                                          random_vectors, replay, run_on_cortex_m4)
+from exohil.firmware.arith.cortex_m4 import M4_CLOCK_HZ, M4_CPI_RANGE, m4_step_time_us
+from exohil.tools.gen.fixed_check import cross_compile, nominal_vectors, random_vectors, replay, run_on_cortex_m4
 from exohil.tools.cli.options import add_json_option, add_scenario_option, write_json
 from exohil.scenario.loader import load_scenario
 

@@ -55,10 +55,12 @@ def simulate(scenario, arith: str = "float") -> dict:
     }
     doc["metrics"]["verdict"] = classify_run({j: doc["metrics"][j] for j in ("hip", "knee")})
     doc["warnings"] = warnings
-    if arith in ("fixed", "c"):
+    if arith in ("fixed", "c", "m4"):
         doc["saturations"] = controller.run.saturations()
-    if arith == "c":
+    if arith in ("c", "m4"):
         doc["c_build"] = controller.run.native.summary()
+    if arith == "m4":
+        doc["m4"] = controller.run.target.summary()
     return doc
 
 
@@ -72,7 +74,8 @@ def run(args) -> int:
     print(table2({result["controller"]: result["metrics"]}))
     if "saturations" in result:
         sat = result["saturations"]
-        print(f"fixed point ({'the generated C step' if result['arith'] == 'c' else 'the Python integer model'}): "
+        where = {"c": "the generated C step", "m4": "the generated C step on an emulated Cortex-M4"}
+        print(f"fixed point ({where.get(result['arith'], 'the Python integer model')}): "
               f"{sum(sat.values())} saturations" +
               (" (" + ", ".join(f"{n} {c}" for n, c in sat.items()) + ")" if sat else ""))
     if args.json:

@@ -175,8 +175,8 @@ def controller_messages() -> list[Message]:
         ], senders=["Controller"], cycle_time=DIAG_MS, comment="controller diagnostics: ESO estimates"),
         Message(0x480 + n, "DIAG_Arith", 8, [
             sig("DiagArithMode", 0, 2, lo=0, hi=3, unit="", choices=value_table(ArithMode),
-                comment="arithmetic of the control law: float64, the fixed-point integer model, or the "
-                        "generated C step of that model"),
+                comment="arithmetic of the control law: float64, the fixed-point integer model, the "
+                        "generated C step of that model, or that C on an emulated Cortex-M4"),
             sig("DiagArithSignals", 8, 8, lo=0, hi=255, unit="",
                 comment="signals whose sticky saturation counter is non-zero"),
             sig("DiagArithFirst", 16, 8, lo=0, hi=255, unit="",

@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -353,8 +355,32 @@ def missing_outputs(out: Path, case: FaultCase, codes: dict) -> list[str]:
         try:
             read_entities(p)
         except Exception as err:          # noqa: BLE001
-            missing.append(f"{name} unreadable ({type(err).__name__})")
+            if not (name[:-len(".rrd")] in killed and readable_before_cut(p, err, read_entities)):
+                missing.append(f"{name} unreadable ({type(err).__name__})")
     return missing
+
+
+#: rerun-sdk's error for a recording whose last message was cut (a process killed while its file
+#: sink was writing): where that message's payload starts, after its 16-byte header (kind and
+#: length, two u64: rerun 0.41's RRD framing)
+CUT_MESSAGE = re.compile(r"Message payload \(start (\d+), length \d+\) exceeds file size")
+MESSAGE_HEADER_BYTES = 16
+
+
+def readable_before_cut(path: Path, err: Exception, read) -> bool:
+    """A killed process's recording may end in a message cut by the kill (its file sink wrote
+    the file a page at a time): it is complete if everything before that message reads back."""
+    m = CUT_MESSAGE.search(str(err))
+    if m is None:
+        return False
+    with tempfile.TemporaryDirectory() as tmp:
+        whole = Path(tmp) / path.name
+        whole.write_bytes(path.read_bytes()[:int(m.group(1)) - MESSAGE_HEADER_BYTES])
+        try:
+            read(whole)
+        except Exception:                 # noqa: BLE001 - unreadable before the cut too
+            return False
+    return True
 
 
 def _json(path: Path) -> dict:

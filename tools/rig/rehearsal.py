@@ -28,6 +28,7 @@ from exohil.bus.node_process import IdleCollector, cpus_kept_awake, realtime_thr
 from exohil.bus.phases import PhaseWatcher
 from exohil.bus.recorder import LOG_FORMATS, BusRecorder, log_path
 from exohil.design.gains_builder import compute_gains
+from exohil.firmware.arith.cortex_m4 import missing_tools
 from exohil.firmware.arith.native import find_compiler
 from exohil.firmware.arith.program import check_int64
 from exohil.firmware.registry import CONTROLLERS
@@ -139,10 +140,12 @@ def plan_children(scenario, options: RehearsalOptions, phase) -> ChildPlan:
         gains = compute_gains(name, scenario.params_for(name), scenario.run.ts_s, timing=scenario.drives.timing)
         if max(gains.stability[j]["rho_implemented"] for j in ("hip", "knee")) >= 1.0:
             raise UserError(f"refused: controller {name}'s implemented loop is unstable (exohil gains shows why)")
-        if options.arith in ("fixed", "c"):   # refuse here, in one line, what the firmware would refuse
+        if options.arith in ("fixed", "c", "m4"):   # refuse here, in one line, what the firmware would refuse
             check_int64(controller_program(gains, scenario.leg, scenario.run.ts_s, scenario.actuators.limits_nm))
         if options.arith == "c":
             find_compiler()
+        if options.arith == "m4":
+            check_m4(rt.enabled)
         firmware += ["--gains", str(out / "gains.json")]
     foreign = None
     if options.firmware_cmd:                 # its command checked, its brief's reference table and C step made
@@ -154,6 +157,17 @@ def plan_children(scenario, options: RehearsalOptions, phase) -> ChildPlan:
     budget_s = options.budget_s or 60.0 + cycles * (0.05 + (scenario.run.ts_s if rt.enabled else 0.0))
     return ChildPlan(common, firmware, plant, gains, cycles, budget_s, scenario_text(options.scenario_path),
                      uuid.uuid4().hex, foreign)
+
+
+def check_m4(realtime: bool) -> None:
+    """``--arith m4`` needs the cross compiler and QEMU, and runs in lock-step only."""
+    missing = missing_tools()
+    if missing:
+        raise UserError(f"--arith m4 needs {' and '.join(missing)} (bash scripts/setup.sh --cross installs "
+                        "gcc-arm-none-eabi and qemu-system-arm)")
+    if realtime:
+        raise UserError("--arith m4 --realtime: the emulated Cortex-M4 takes about 30 ms a step over its serial "
+                        "link, far over the period; expected lock-step (leave out --realtime)")
 
 
 class Rehearsal:

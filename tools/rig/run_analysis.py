@@ -324,7 +324,8 @@ def timing_lines(timing: dict, bus_timing: dict | None) -> list[str]:
 
 
 ARITH_NAMES = {"float": "float64", "fixed": "fixed point (the Python integer model)",
-               "c": "fixed point (the generated C step)"}
+               "c": "fixed point (the generated C step)",
+               "m4": "fixed point (the generated C step on an emulated Cortex-M4, over its serial link)"}
 
 
 def arith_lines(arith: dict) -> list[str]:
@@ -344,6 +345,12 @@ def arith_lines(arith: dict) -> list[str]:
     if build:
         how = f"compiled in {build['compile_ms']:.0f} ms" if build["compiled"] else "from the cache"
         lines.append(f"  C step: {build['library']} ({build['compiler_version']}, {build['flags']}; {how})")
+    m4 = arith.get("m4")
+    if m4:
+        lo, hi = m4["estimated_us_at_168_mhz"]
+        lines.append(f"  on {m4['machine']}: {m4['instructions_median']} instructions per step (median, "
+                     f"{m4['instructions_min']}-{m4['instructions_max']}), about {lo:.0f}-{hi:.0f} µs on a 168 MHz "
+                     f"Cortex-M4 (an estimate, not a board measurement)")
     return lines
 
 
