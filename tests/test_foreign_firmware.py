@@ -14,6 +14,7 @@ from conftest import without_progress
 
 from exohil.bus.recorder import find_log, read_log
 from exohil.dbc.drive_profiles import PROFILES
+from exohil.tools.rig.run_analysis import read_facts, run_document, run_scenario, summary_text
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "foreign_firmware.py"
@@ -56,9 +57,18 @@ def test_the_example_imports_nothing_of_exohil():
 def test_the_foreign_example_runs_the_gait_with_verdict_ok_on_every_drive_profile(profile, tmp_path):
     out = tmp_path / "run"
     scenario = ["--scenario", str(ROOT / PROFILE_SCENARIOS[profile])] if PROFILE_SCENARIOS[profile] else []
-    done = rehearse(out, *scenario, "--cycles", "1000", "--firmware-cmd", FOREIGN)
+    checks = tmp_path / "checks.toml"            # --check judges it as it judges ours
+    checks.write_text('[tracking]\nknee_mu_deg = 1.4\nverdict = ["ok"]\n[ending]\nkind = "completed"\n')
+    done = rehearse(out, *scenario, "--cycles", "1000", "--firmware-cmd", FOREIGN, "--check", str(checks),
+                    "--junit", str(tmp_path / "checks.xml"))
     assert done.returncode == 0, explain(out, done)
+    assert "3 of 3 checks pass" in done.stdout and 'failures="0"' in (tmp_path / "checks.xml").read_text()
     m = json.loads((out / "metrics.json").read_text())
+    assert "timing" not in m["bus"]                       # lock-step: no timing of the bus log; had it run
+    facts = read_facts(out)                               # in real time, the bus log's is its timing
+    as_realtime = run_document(run_scenario(out, facts)[0], out, {**facts, "realtime": True})
+    assert as_realtime["bus"]["timing"]["sync_period_error_us"]["count"] > 1000
+    assert "on the bus log: SYNC period error" in summary_text(as_realtime)
     assert m["ending"]["kind"] == "completed" and m["verdict"]["overall"] == "ok"
     assert m["exit_codes"]["firmware"] == 0 and m["foreign_firmware"]["command"] == FOREIGN
     assert not (out / "firmware.json").exists()              # ours did not run
@@ -67,7 +77,6 @@ def test_the_foreign_example_runs_the_gait_with_verdict_ok_on_every_drive_profil
     assert "1000 cycles, ended in order" in fw_log and "Traceback" not in fw_log
     lacking = PROFILES[profile].absent             # what the profile lacks, the example heard as aborts
     assert ("the drive has none" in fw_log) == bool(lacking & {0x1019, 0x1006, 0x6007, 0x6072})
-    plant = json.loads((out / "plant.json").read_text())
     frames = [msg for msg in read_log(find_log(out))]
     ids = [msg.arbitration_id for msg in frames]
     assert ids.count(0x201) >= 1000 and ids.count(0x202) >= 1000
@@ -77,7 +86,7 @@ def test_the_foreign_example_runs_the_gait_with_verdict_ok_on_every_drive_profil
     disarm = {n: [bytes(m.data) for m in frames if m.arbitration_id == 0x600 + n][-1] for n in (1, 2)}
     assert all(d[:4] == b"\x23\x16\x10\x01" and d[4:] == b"\0\0\0\0" for d in disarm.values()), disarm
     assert [bytes(m.data) for m in frames if m.arbitration_id == 0x710][-1] == b"\x7f"
-    assert "faulted" not in json.dumps(plant.get("torque_off", []))
+    assert ids.count(0x081) == ids.count(0x082) == 0          # no EMCY from either drive, start to end
 
 
 @NEEDS_GCC
@@ -104,6 +113,7 @@ def test_the_foreign_command_gets_the_bus_in_its_argv_and_environment(tmp_path):
     assert Path(brief["c_library"]).exists() and Path(brief["reference"]).exists()
     m = json.loads((out / "metrics.json").read_text())
     assert m["foreign_firmware"]["argv"][:3] == [sys.executable, str(probe), str(report)]
+
 
 
 @NEEDS_GCC

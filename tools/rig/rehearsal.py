@@ -327,8 +327,9 @@ class Rehearsal:
                  "status": self.status, "logger_error": self.recorder.error,
                  "hub": e.hub_stats if e is not None and e.transport == "exohil" else None,
                  "recording": {"id": self.plan.recording_id, "files": []} if rec.rerun else None,
-                 "timeline": self.timeline, "foreign_firmware": self.foreign}
-        analysed = analyse(scenario, out, facts["bus_interface"], config.bitrate or DEFAULT_BITRATE)
+                 "timeline": self.timeline, "foreign_firmware": self.foreign,
+                 "realtime": self.options.realtime.enabled}
+        analysed = analyse(scenario, out, facts["bus_interface"], config.bitrate or DEFAULT_BITRATE, facts["realtime"])
         self.timeline["analysed"] = time.time()
         result = run_document(scenario, out, facts, analysed)
         hist = (result.get("firmware", {}).get("timing") or {}).get("lateness_histogram")

@@ -239,7 +239,8 @@ def run_document(scenario, out: Path, facts: dict, analysed: dict | None = None)
     files and facts, whoever computes it (``exohil rehearse`` at its end, ``exohil analyse``).
     ``analysed``: :func:`analyse`'s document of these files, if already made (it is copied)."""
     result = copy.deepcopy(analysed) if analysed is not None else analyse(
-        scenario, out, facts.get("bus_interface", "a bus of its own (a run by hand)"), facts.get("bitrate") or DEFAULT_BITRATE)
+        scenario, out, facts.get("bus_interface", "a bus of its own (a run by hand)"), facts.get("bitrate") or DEFAULT_BITRATE,
+        facts.get("realtime"))
     bus, status = result.setdefault("bus", {}), facts.get("status")
     log_time = facts.get("log_time", "wall")
     if log_time == "sim" and "wall_frames_per_s" in bus:
@@ -266,8 +267,11 @@ def run_document(scenario, out: Path, facts: dict, analysed: dict | None = None)
     return result
 
 
-def analyse(scenario, out: Path, bus_interface: str, bitrate: int = DEFAULT_BITRATE) -> dict:
-    """Metrics (same layout as ``compare``) from the plant's ground truth, plus bus statistics."""
+def analyse(scenario, out: Path, bus_interface: str, bitrate: int = DEFAULT_BITRATE,
+            realtime: bool | None = None) -> dict:
+    """Metrics (same layout as ``compare``) from the plant's ground truth, plus bus statistics;
+    a real-time run's timing on the bus log where ``firmware.json`` says so or, for a firmware
+    that writes none (a foreign one), ``realtime``."""
     name = scenario.controller.name
     doc = {"scenario": scenario.source, "ts_s": scenario.run.ts_s, "bus": {"interface": bus_interface}}
     unreadable = doc["unreadable_outputs"] = []       # written only in part (a full disk, a killed process)
@@ -294,7 +298,7 @@ def analyse(scenario, out: Path, bus_interface: str, bitrate: int = DEFAULT_BITR
             doc["controllers"] = {name: {**m, "verdict": classify_run(m)}}
         doc["plant"] = {**plant_doc, "cycles": int(cycles)}
     simulated_s = doc.get("plant", {}).get("cycles", 0) * scenario.run.ts_s or None
-    realtime = doc["firmware"].get("realtime")
+    realtime = doc["firmware"].get("realtime", realtime)
     log = find_log(out)
     try:
         doc["bus"].update(bus_statistics(out, bitrate, simulated_s, scenario.torque_sensor.present,
@@ -304,21 +308,28 @@ def analyse(scenario, out: Path, bus_interface: str, bitrate: int = DEFAULT_BITR
     return doc
 
 
+def _histogram_text(h: dict) -> str:
+    return f"p50 {h['p50']:.0f}, p99 {h['p99']:.0f}, p99.9 {h['p99.9']:.0f}, max {h['max']:.0f} µs" if h else "none"
+
+
+def bus_timing_line(bus_timing: dict) -> str:
+    """A real-time run's timing as the bus log has it (any firmware's, ours or a foreign one)."""
+    return (f"on the bus log: SYNC period error {_histogram_text(bus_timing['sync_period_error_us'])}; SYNC to both "
+            f"TPDO1 {_histogram_text(bus_timing['sync_to_feedback_us'])}")
+
+
 def timing_lines(timing: dict, bus_timing: dict | None) -> list[str]:
     """A real-time run's timing figures (docs/timing.md), for the summary."""
     if not timing.get("sync_lateness_us"):
         return []
-    fmt = lambda h: (f"p50 {h['p50']:.0f}, p99 {h['p99']:.0f}, p99.9 {h['p99.9']:.0f}, max {h['max']:.0f} µs"
-                     if h else "none")
     m = timing["misses"]
     stall = timing.get("longest_stall_us")
-    lines = [f"SYNC lateness (firmware): {fmt(timing['sync_lateness_us'])}; {timing['overruns']} overruns, "
+    lines = [f"SYNC lateness (firmware): {_histogram_text(timing['sync_lateness_us'])}; {timing['overruns']} overruns, "
              f"longest stall {'-' if stall is None else f'{stall / 1000:.1f}'} ms",
              f"missed cycles: {m['total']} ({m['isolated']} isolated, {m['in_runs']} in runs, longest run "
              f"{m['longest_run']}); recording dropped {timing.get('recording_dropped', 0)}"]
     if bus_timing:
-        lines.append(f"on the bus log: SYNC period error {fmt(bus_timing['sync_period_error_us'])}; SYNC to both TPDO1 "
-                     f"{fmt(bus_timing['sync_to_feedback_us'])}")
+        lines.append(bus_timing_line(bus_timing))
     lines.append(f"real time: {'; '.join(timing.get('os_policy') or ['normal scheduler (--rt-priority 0)'])}")
     return lines
 
@@ -378,6 +389,8 @@ def summary_text(result: dict) -> str:
         f = result["foreign_firmware"]
         lines.append(f"firmware: a foreign one, {f['command']!r} (exit code "
                      f"{(result.get('exit_codes') or {}).get('firmware')}; its output in firmware.stderr.txt)")
+        if result.get("bus", {}).get("timing"):
+            lines.append(bus_timing_line(result["bus"]["timing"]))
     fw = result.get("firmware", {})
     if fw:
         ct = fw.get("compute_us", {})
