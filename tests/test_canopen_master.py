@@ -40,6 +40,7 @@ class Ticker:
         self.network, self.nodes, self.periods = network, nodes, periods
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self.run, daemon=True)
+        self.sent = 0                      # SYNCs sent: the drives' time (a loaded runner sends them late)
 
     def run(self):
         for _ in range(self.periods):
@@ -48,7 +49,15 @@ class Ticker:
             for node in self.nodes:
                 node.rpdo[1].transmit()
             self.network.sync.transmit()
+            self.sent += 1
             time.sleep(TS)
+
+    def wait_periods(self, n: int, timeout_s: float = 60.0) -> None:
+        """Until ``n`` more SYNC periods went out (the drives' time, not the wall clock's)."""
+        target, end = self.sent + n, time.monotonic() + timeout_s
+        while self.sent < target and time.monotonic() < end and self.thread.is_alive():
+            time.sleep(0.01)
+        assert self.sent >= target, f"{self.sent - target + n} of {n} SYNC periods in {timeout_s:g} s"
 
     def __enter__(self):
         self.thread.start()
@@ -83,17 +92,17 @@ def test_canopen_base_node_402_enables_the_drives_and_a_torque_moves_the_leg(dri
         node.sdo[0x60C2][1].raw = round(TS * 1000)                 # the SYNC period, in ms (index −3)
         node.rpdo[1]["Target torque"].raw = 0
     network.nmt.state = "OPERATIONAL"                             # canopen's SYNC has no counter: 1019h = 0
-    with Ticker(network, nodes):
+    with Ticker(network, nodes) as ticker:
         for node in nodes:
             node.state = "OPERATION ENABLED"                      # canopen's own 402 sequence
         assert [n.state for n in nodes] == ["OPERATION ENABLED"] * 2
         before = hip.sdo[0x6064].raw
         hip.rpdo[1]["Target torque"].raw = 1000                   # 25 N·m of hip flexion torque
-        time.sleep(0.5)
+        ticker.wait_periods(50)                                   # 0.5 s of the drives' time
         assert hip.sdo[0x6064].raw - before > 2 ** 20 * 5 / 360   # more than 5° of hip flexion
         assert hip.sdo[0x6077].raw == 1000                        # the torque actual is the set-point
         hip.controlword = 0x0002                                  # quick stop
-        time.sleep(0.2)
+        ticker.wait_periods(20)
         assert hip.state in ("QUICK STOP ACTIVE", "SWITCH ON DISABLED")
         assert hip.sdo[0x6077].raw == 0
 

@@ -146,12 +146,17 @@ def missing_tools() -> list[str]:
     return [tool for tool in (CROSS_COMPILER, QEMU) if shutil.which(tool) is None]
 
 
-def target_image(program: Program, cache: Path | None = None) -> Build:
-    """The target's ELF for ``program`` (the step and the serial server), built or from the cache."""
+def require_tools() -> None:
+    """A missing cross compiler or QEMU is one line naming it."""
     missing = missing_tools()
     if missing:
         raise CompilerError(f"--arith m4 needs {' and '.join(missing)} (bash scripts/setup.sh --cross installs "
                             f"gcc-arm-none-eabi and qemu-system-arm)")
+
+
+def target_image(program: Program, cache: Path | None = None) -> Build:
+    """The target's ELF for ``program`` (the step and the serial server), built or from the cache."""
+    require_tools()
     sources = {f"{program.name}_step.c": c_source(program), "target.c": TARGET.format(
         ns=len(program.state), ni=len(program.inputs), no=len(program.outputs), nc=len(program.counters())),
         "m4.ld": LINKER_SCRIPT}

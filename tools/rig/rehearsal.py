@@ -28,7 +28,7 @@ from exohil.bus.node_process import IdleCollector, cpus_kept_awake, realtime_thr
 from exohil.bus.phases import PhaseWatcher
 from exohil.bus.recorder import LOG_FORMATS, BusRecorder, log_path
 from exohil.design.gains_builder import compute_gains
-from exohil.firmware.arith.cortex_m4 import missing_tools
+from exohil.firmware.arith.cortex_m4 import require_tools
 from exohil.firmware.arith.native import find_compiler
 from exohil.firmware.arith.program import check_int64
 from exohil.firmware.registry import CONTROLLERS
@@ -161,13 +161,10 @@ def plan_children(scenario, options: RehearsalOptions, phase) -> ChildPlan:
 
 def check_m4(realtime: bool) -> None:
     """``--arith m4`` needs the cross compiler and QEMU, and runs in lock-step only."""
-    missing = missing_tools()
-    if missing:
-        raise UserError(f"--arith m4 needs {' and '.join(missing)} (bash scripts/setup.sh --cross installs "
-                        "gcc-arm-none-eabi and qemu-system-arm)")
+    require_tools()
     if realtime:
-        raise UserError("--arith m4 --realtime: the emulated Cortex-M4 takes about 30 ms a step over its serial "
-                        "link, far over the period; expected lock-step (leave out --realtime)")
+        raise UserError("--arith m4 --realtime: a step over the emulated Cortex-M4's serial link takes 5-50 ms, "
+                        "far over the period; expected lock-step (leave out --realtime)")
 
 
 class Rehearsal:
