@@ -129,9 +129,14 @@ def optional(what: str, write, fallback: str) -> bool:
         raise
 
 
-def configure(d: Drive, brief: dict, controller_id: int) -> bool:
-    """The boot configuration of docs/bus.md's checklist, steps 2-10; returns whether the drive
-    took 1019h (the SYNC counter)."""
+def take_sync_counter(d: Drive, overflow: int) -> bool:
+    """Checklist step 5, on every drive before any 1006h (1019h may change only while 1006h is
+    0): whether the drive took 1019h, the SYNC counter's overflow."""
+    return optional(f"{d.name} 1019h", lambda: setattr(d.node.sdo[0x1019], "raw", overflow), "SYNC without the counter")
+
+
+def configure(d: Drive, brief: dict, controller_id: int) -> None:
+    """The rest of the boot configuration of docs/bus.md's checklist, steps 2-4 and 6-10."""
     sdo, n = d.node.sdo, d.node.id
     for index in (0x6040, 0x6041, 0x6060, 0x6061, 0x6064, 0x6071, 0x6077):     # required: fail early
         sdo[index].raw
@@ -150,8 +155,6 @@ def configure(d: Drive, brief: dict, controller_id: int) -> bool:
     sdo[0x1017].raw = round(1000 * brief["drive_heartbeat_period_s"])
     sdo[0x1016][1].raw = controller_id << 16 | round(1000 * brief["consumer_timeout_s"])
     d.armed = True
-    counter = optional(f"{d.name} 1019h", lambda: setattr(sdo[0x1019], "raw", brief["sync_counter_overflow"]),
-                       "SYNC without the counter")
     ts_us = round(1e6 * brief["ts_s"])
     optional(f"{d.name} 1006h", lambda: setattr(sdo[0x1006], "raw", ts_us), "not checked by it")
     if ts_us % 1000 == 0:                         # value · 10^index s, in whole ms where it can
@@ -200,7 +203,6 @@ def configure(d: Drive, brief: dict, controller_id: int) -> bool:
     optional(f"{d.name} 6072h", clamp, "no drive-side clamp")
     d.node.rpdo_pointers[0x6040].raw = CW_DISABLE_VOLTAGE
     d.node.rpdo_pointers[0x6071].raw = 0
-    return counter
 
 
 # -- the master ------------------------------------------------------------------------------------
@@ -230,13 +232,15 @@ class Master:
             self.network.nmt.state = "RESET COMMUNICATION"            # to all: 0x82, 0
             with self.window:
                 self.window.wait_for(lambda: len(self.booted) == len(self.drives), timeout=1.0)
-        counters = [configure(d, self.brief, self.controller_id) for d in self.drives]
-        if all(counters):
+        took = [take_sync_counter(d, self.brief["sync_counter_overflow"]) for d in self.drives]
+        if all(took):
             self.sync_counter = 0
         else:                              # one without 1019h: SYNC without data, and 0 again on all
-            for d, took in zip(self.drives, counters):
-                if took:
+            for d, counter in zip(self.drives, took):
+                if counter:
                     d.node.sdo[0x1019].raw = 0
+        for d in self.drives:
+            configure(d, self.brief, self.controller_id)
         for d in self.drives:
             d.node.tpdo[1].add_callback(lambda _map, d=d: self._feedback(d))
         self.network.nmt.state = "OPERATIONAL"                        # to all: 0x01, 0
