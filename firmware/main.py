@@ -64,7 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rrd", metavar="FILE", help="record the firmware's internals to this Rerun file")
     p.add_argument("--arith", choices=ARITH_MODES, default="float",
                    help="arithmetic of the observer + MPC law: float64, the bit-accurate fixed-point integer "
-                        "model, or the generated C step compiled with the host's gcc (default float)")
+                        "model, the generated C step compiled with the host's gcc, or that C on an emulated "
+                        "Cortex-M4 over a serial link (default float)")
     p.add_argument("--recording-id", help="Rerun recording id shared with the plant's file (default: new)")
     p.add_argument("--rerun-url", metavar="URL", help="with --rrd: also stream to the Rerun viewer at this URL, "
                                                       "with the run's blueprint")

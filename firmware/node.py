@@ -22,7 +22,7 @@ from exohil.firmware.supervisor import (Fault, describe, joint_acceleration_boun
 from exohil.firmware.torque_report import TorqueReport
 from exohil.model.reference import build_reference
 from exohil.record.row_store import RowStore
-from exohil.record.stage_budget import NullBudget
+from exohil.record.stage_budget import CallTimer, NullBudget
 
 
 from exohil.firmware.node_rules import NodeRules
@@ -449,9 +449,9 @@ def arith_diagnostics(controller) -> dict:
 
 
 def arith_summary(controller) -> dict:
-    """The arithmetic (float, fixed, c) for firmware.json; in fixed point and C the saturation
-    counts by signal, with C where its library came from; the step's µs per call where it was
-    timed (``step_us``)."""
+    """The arithmetic (float, fixed, c, m4) for firmware.json; in fixed point, C and on the
+    Cortex-M4 the saturation counts by signal, where the C's build came from and the emulated
+    instruction counts; the step's µs per call where it was timed (``step_us``)."""
     run = getattr(controller, "run", None)
     if run is None:
         return {"mode": "float"}
@@ -462,7 +462,7 @@ def arith_summary(controller) -> dict:
         out["c_build"] = run.native.summary()
     if run.target is not None:
         out["m4"] = run.target.summary()
-    if hasattr(run.step, "summary"):
+    if isinstance(run.step, CallTimer):             # the Cortex-M4's step has a summary of its own
         out["step_us"] = run.step.summary()
     return out
 

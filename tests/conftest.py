@@ -86,6 +86,16 @@ def canopen_plant():
 PROGRESS_LINE = __import__("re").compile(r"^[\w {}.-]+: .*(\(\d+ s\)|, \d+ s)$")
 
 
+def frames_by_id(out) -> dict[int, list[bytes]]:
+    """A run directory's bus log: every frame's data by COB-ID, in the log's order."""
+    from collections import defaultdict
+    from exohil.bus.recorder import find_log, read_log
+    frames = defaultdict(list)
+    for msg in read_log(find_log(out)):
+        frames[msg.arbitration_id].append(bytes(msg.data))
+    return frames
+
+
 def recv_all(bus, n, timeout_s=2.0):
     """Up to ``n`` frames from ``bus`` within ``timeout_s`` (wall clock, a bound, not a measure)."""
     out, end = [], time.monotonic() + timeout_s

@@ -8,14 +8,12 @@ import random
 import shutil
 import subprocess
 import sys
-from collections import defaultdict
 from pathlib import Path
 
 import pytest
-from conftest import without_progress
+from conftest import frames_by_id, without_progress
 
 from exohil.bus.connect import BusConfig
-from exohil.bus.recorder import find_log, read_log
 from exohil.firmware.arith.native import CStep, CompilerError, cached_step
 from exohil.firmware.arith.runtime import CompiledProgram
 from exohil.scenario.loader import load_scenario
@@ -57,13 +55,6 @@ def cache(tmp_path_factory):
         os.environ.pop("EXOHIL_CACHE_DIR", None)
     else:
         os.environ["EXOHIL_CACHE_DIR"] = old
-
-
-def frames_by_id(out: Path) -> dict[int, list[bytes]]:
-    frames = defaultdict(list)
-    for msg in read_log(find_log(out)):
-        frames[msg.arbitration_id].append(bytes(msg.data))
-    return frames
 
 
 def lockstep(out: Path, scenario_path: Path | None, arith: str) -> dict:

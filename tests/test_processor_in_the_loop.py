@@ -8,13 +8,10 @@ import random
 import shutil
 import subprocess
 import sys
-from collections import defaultdict
-from pathlib import Path
 
 import pytest
-from conftest import without_progress
+from conftest import frames_by_id, without_progress
 
-from exohil.bus.recorder import find_log, read_log
 from exohil.firmware.arith.runtime import CompiledProgram
 from exohil.scenario.loader import load_scenario
 from exohil.tools.gen.fixed_check import random_vectors
@@ -48,13 +45,6 @@ def test_the_emulated_cortex_m4_computes_the_integer_models_outputs_and_counters
         assert report["calls"] == 160 and 500 < report["instructions_median"] < 20000
     finally:
         target.target.close()
-
-
-def frames_by_id(out: Path) -> dict:
-    frames = defaultdict(list)
-    for msg in read_log(find_log(out)):
-        frames[msg.arbitration_id].append(bytes(msg.data))
-    return frames
 
 
 @NEEDS_M4

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 from exohil.firmware.arith.emit_c import c_source
-from exohil.firmware.arith.native import CFLAGS, CompilerError, Build, cached_artifact, first_error
+from exohil.firmware.arith.native import CFLAGS, COMPILE_TIMEOUT_S, Build, CompilerError, cached_artifact, first_error
 from exohil.firmware.arith.program import Program
 
 CROSS_COMPILER = "arm-none-eabi-gcc"
@@ -49,7 +49,6 @@ M4_CPI_RANGE = (1.0, 1.5)
 LINKER_SCRIPT = """MEMORY { SRAM (rwx) : ORIGIN = 0x00000000, LENGTH = 4M }
 SECTIONS { .text : { KEEP(*(.vectors)) *(.text*) *(.rodata*) *(.data*) *(.bss*) *(COMMON) } > SRAM }
 """
-LINK_TIMEOUT_S = 30.0
 #: the longest a call waits for the target's answer (s, wall clock): an answer takes milliseconds
 ANSWER_TIMEOUT_S = 10.0
 
@@ -166,7 +165,7 @@ def target_image(program: Program, cache: Path | None = None) -> Build:
     def link(folder: Path, image: Path) -> None:
         done = subprocess.run([compiler, *flags, "-T", str(folder / "m4.ld"), str(folder / "target.c"),
                                str(folder / f"{program.name}_step.c"), "-o", str(image)],
-                              capture_output=True, text=True, timeout=LINK_TIMEOUT_S * 4)
+                              capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
         if done.returncode != 0:
             raise CompilerError(f"{CROSS_COMPILER} refused the Cortex-M4 target: {first_error(done.stderr)}")
     return cached_artifact("m4_target", sources, compiler, flags, f"{program.name}_m4.elf", link, cache)

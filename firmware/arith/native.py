@@ -95,7 +95,7 @@ class Build:
     library: str
     compiled: bool
     compile_ms: float
-    flags: tuple = tuple(CFLAGS)
+    flags: tuple
 
     def summary(self) -> dict:
         return {"key": self.key, "compiler": self.compiler, "compiler_version": self.compiler_version,

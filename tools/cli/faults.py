@@ -33,7 +33,8 @@ def add_subparser(sub) -> None:
                         "(default: the packaged default), e.g. model/scenarios/drives_akd.toml for the campaign on "
                         "AKD-profile drives")
     add_arith_option(p, "arithmetic of the firmware's observer + MPC law in every row whose controller has a "
-                        "fixed-point form: float64, the Python integer model, or the generated C step (default float)")
+                        "fixed-point form: float64, the Python integer model, the generated C step, or that C on an "
+                        "emulated Cortex-M4 (default float)")
     add_json_option(p, "every row's result")
     add_bus_arguments(p)
     add_transport_argument(p)

@@ -17,9 +17,10 @@ def write_json(path: str | Path, data: dict) -> None:
 
 
 def add_arith_option(p, help: str = "arithmetic of the observer + MPC law: float64, the bit-accurate "
-                                      "fixed-point integer model, or the generated C step of that model "
-                                      "compiled with the host's gcc (default float)", modes=None) -> None:
-    """``--arith`` of ``modes`` (default every mode of the firmware: float, fixed, c)."""
+                                      "fixed-point integer model, the generated C step of that model compiled "
+                                      "with the host's gcc, or that C on an emulated Cortex-M4 (m4, "
+                                      "lock-step) (default float)", modes=None) -> None:
+    """``--arith`` of ``modes`` (default every mode of the firmware: float, fixed, c, m4)."""
     from exohil.firmware.observer_mpc import ARITH_MODES
     p.add_argument("--arith", choices=modes or ARITH_MODES, default="float", help=help)
 

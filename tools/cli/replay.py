@@ -7,6 +7,7 @@ from pathlib import Path
 
 from exohil.bus.recorder import LOG_FORMATS, find_log, read_log
 from exohil.firmware.gains import load_gains
+from exohil.firmware.observer_mpc import ARITH_MODES
 from exohil.firmware.registry import CONTROLLERS, check_arith
 from exohil.tools.rig.errors import UserError
 from exohil.tools.cli.options import add_json_option, write_json
@@ -20,7 +21,7 @@ def add_subparser(sub) -> None:
     p.add_argument("--log", metavar="FILE", help="the bus log (.log, .blf, .asc; default: the run's)")
     p.add_argument("--scenario", metavar="FILE", help="scenario (default: the run's scenario.toml)")
     p.add_argument("--gains", metavar="FILE", help="gains file of the firmware under test (default: the run's)")
-    p.add_argument("--arith", choices=("float", "fixed", "c"), help="arithmetic (default: the run's)")
+    p.add_argument("--arith", choices=ARITH_MODES, help="arithmetic (default: the run's)")
     add_json_option(p, "the replay's result")
     p.set_defaults(run=run)
 

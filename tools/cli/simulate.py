@@ -9,6 +9,7 @@ from exohil.firmware.registry import CONTROLLERS, check_arith
 from exohil.model.metrics import classify_run
 from exohil.tools.rig.closed_loop import control_steps, make_controller, run_closed_loop, trace_metrics
 from exohil.tools.rig.report import table2
+from exohil.tools.rig.run_analysis import arith_lines
 from exohil.tools.cli.options import (add_arith_option, add_check_options, add_json_option, add_length_options,
                                  add_scenario_option, finish_checks, load_check_file,
                                  with_length, write_json)
@@ -73,11 +74,7 @@ def run(args) -> int:
           f"{result['steps']} cycles of {1000 * result['ts_s']:g} ms")
     print(table2({result["controller"]: result["metrics"]}))
     if "saturations" in result:
-        sat = result["saturations"]
-        where = {"c": "the generated C step", "m4": "the generated C step on an emulated Cortex-M4"}
-        print(f"fixed point ({where.get(result['arith'], 'the Python integer model')}): "
-              f"{sum(sat.values())} saturations" +
-              (" (" + ", ".join(f"{n} {c}" for n, c in sat.items()) + ")" if sat else ""))
+        print(arith_lines({"mode": result["arith"], "saturations": result["saturations"]})[0])
     if args.json:
         write_json(args.json, result)
     return finish_checks(args, "simulate", checks, result)

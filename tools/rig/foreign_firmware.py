@@ -28,7 +28,9 @@ import string
 import sys
 from pathlib import Path
 
-from exohil.dbc.cia402 import CONTROLLER_NODE_ID, JOINTS
+from exohil.dbc.cia402 import CONTROLLER_NODE_ID, JOINTS, SYNC_COUNTER_OVERFLOW
+from exohil.dbc.drive_objects import rpdo_transmission_type
+from exohil.firmware.arith.native import cached_step
 from exohil.firmware.registry import CONTROLLERS, scenario_controller
 from exohil.tools.rig.closed_loop import control_steps
 from exohil.tools.rig.errors import UserError
@@ -108,17 +110,17 @@ def brief(scenario, gains, out: Path, realtime: bool) -> dict:
            "nodes": {"controller": CONTROLLER_NODE_ID, **{j.lower(): n for j, n in JOINTS.items()}},
            "controller_heartbeat_period_s": sup.heartbeat_period_s,
            "drive_heartbeat_period_s": d.heartbeat_period_s, "consumer_timeout_s": d.controller_timeout_s,
-           "rpdo_transmission_type": 255 if d.rpdo_apply == "on_receipt" else 1,
+           "rpdo_transmission_type": rpdo_transmission_type(d.rpdo_apply),
            "abort_connection_option": d.abort_connection_option,
            "torque_limits_nm": dict(zip(("hip", "knee"), scenario.actuators.limits_nm)),
            "rated_torque_nm": dict(zip(("hip", "knee"), d.rated_nm)),
            "encoder_counts_per_rev": sensors.encoder_counts_per_rev,
-           "sync_counter_overflow": 240,
+           "sync_counter_overflow": SYNC_COUNTER_OVERFLOW,
            "reference": None, "c_library": None, "c_source": None, "table": None}
     if gains is not None and CONTROLLERS[name].needs_gains:
         law = scenario_controller(scenario, gains, "float")
         names = [n for n, _ in law.program.inputs][len(law.program.inputs) - len(law.rows[0]):]
-        step = scenario_controller(scenario, gains, "c").run.native
+        step = cached_step(law.program).build                 # the same program, compiled for this host
         doc.update(reference=str(out / REFERENCE), c_library=step.library,
                    c_source=str(Path(step.library).with_name(f"{law.program.name}_step.c")),
                    table=(["k", *names], [[k, *(repr(float(v)) for v in row)] for k, row in enumerate(law.rows)]))

@@ -149,8 +149,6 @@ def plan_children(scenario, options: RehearsalOptions, phase) -> ChildPlan:
         firmware += ["--gains", str(out / "gains.json")]
     foreign = None
     if options.firmware_cmd:                 # its command checked, its brief's reference table and C step made
-        if CONTROLLERS[name].needs_gains:
-            find_compiler()
         phase("firmware: a foreign one; its brief, the reference table and the generated C step")
         foreign = plan_foreign(options.firmware_cmd, scenario, gains, out, rt.enabled)
     cycles = control_steps(scenario)
